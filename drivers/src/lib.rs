@@ -1,0 +1,21 @@
+//! strapcal-drivers: how the station reaches a sensor block's ADC board.
+//!
+//! Three layers, none of which knows about SQL or HTTP:
+//! - [`protocol`]: board protocol v1 (COBS frames with CRC-16/CCITT-FALSE), sans-I/O;
+//! - [`transport`]: byte streams that carry it (serial port through `serialport`, any tokio
+//!   byte stream) and the host side of the protocol, [`transport::StreamBoard`];
+//! - [`mock`]: the simulated sensor block (A-30 accelerometers, DNG-15 gyros, 24-bit ADC),
+//!   reachable in-process, over a pseudo-terminal, or directly as a [`Board`].
+//!
+//! Procedures are written against the small async [`Board`] trait.
+
+pub mod board;
+pub mod error;
+pub mod mock;
+pub mod protocol;
+pub mod serial_number;
+pub mod transport;
+
+pub use board::{Board, ChannelCoefficients, Identity, InputSource, LinkStats, Sample};
+pub use error::{Error, ErrorKind, Result};
+pub use serial_number::SerialNumber;

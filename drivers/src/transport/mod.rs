@@ -1,0 +1,1 @@
+//! Transports: byte streams that carry protocol v1, and the host-side board over them.

@@ -1,0 +1,1 @@
+//! strapcal-procedures: calibration math and procedure steps. No I/O, no async, no SQL.

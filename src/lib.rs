@@ -1,0 +1,1 @@
+//! strapcal: the calibration station (configuration, orchestration, storage, HTTP, CLI).

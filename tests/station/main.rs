@@ -1,0 +1,1 @@
+//! whole-station integration tests
