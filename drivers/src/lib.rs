@@ -9,6 +9,7 @@
 //!
 //! Procedures are written against the small async [`Board`] trait.
 
+mod answer;
 pub mod board;
 pub mod error;
 pub mod mock;

@@ -1,1 +1,31 @@
-//! The simulated sensor block.
+//! The simulated sensor block: a first-class product feature (`strapcal calibrate --mock`).
+//!
+//! - [`block`]: what a block is (TOML description or seeded draw within datasheet ranges);
+//! - [`analog`]: its analog front end and 24-bit ADC, sample by sample;
+//! - [`device`]: its firmware logic, sans-I/O;
+//! - three ways to reach it: [`SimBoard`] (a [`crate::Board`] without bytes, fastest),
+//!   [`in_process`] (protocol v1 over an in-process pipe) and [`PtyBoardServer`] (protocol v1
+//!   on a pseudo-terminal, through the real `serialport` path).
+
+pub mod analog;
+pub mod block;
+pub mod device;
+pub mod firmware;
+mod pty;
+mod sim_board;
+
+pub use block::BlockSpec;
+pub use device::SimDevice;
+pub use firmware::Pacing;
+pub use pty::PtyBoardServer;
+pub use sim_board::SimBoard;
+
+use crate::transport::{LinkSettings, StreamBoard};
+
+/// The simulated block behind protocol v1 on an in-process pipe. Needs a tokio runtime.
+pub fn in_process(device: SimDevice, link: LinkSettings) -> StreamBoard<tokio::io::DuplexStream> {
+    let (host, board) = tokio::io::duplex(64 * 1024);
+    let name = format!("mock:in-process ({})", device.spec().serial);
+    tokio::spawn(firmware::serve(device, board, Pacing::Simulated));
+    StreamBoard::new(host, name, link)
+}

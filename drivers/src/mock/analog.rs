@@ -1,0 +1,109 @@
+//! The simulated block's analog front end and ADC, sample by sample.
+//!
+//! Per channel i and sample time t (simulated clock, `1/rate` per sample):
+//!
+//!     v_in(t)   = 0 (zero) | U_true + a·sin(2π f t) (reference) | sensor voltage (sensor)
+//!     v_s(t)    = v_s(t−dt) + (v_in − v_s(t−dt))·(1 − e^(−dt/τ))       (input settling)
+//!     v_adc(t)  = (1 + gain_error_i)·v_s(t) + offset_i + w_i(t) + n_i(t)
+//!     code(t)   = clamp(round(v_adc / lsb), −2^(b−1), 2^(b−1) − 1)
+//!
+//! with w_i a random walk of `drift_v_per_sqrt_s`, n_i white Gaussian noise of `noise_v` rms
+//! and lsb = full_scale_v / 2^(b−1). A code at either clamp is a saturated sample.
+
+use rand::prelude::*;
+use rand_distr::StandardNormal;
+
+use super::block::BlockSpec;
+use crate::board::InputSource;
+
+/// The running state of a simulated block's channels.
+#[derive(Debug)]
+pub struct AnalogFrontEnd {
+    spec: BlockSpec,
+    rng: StdRng,
+    inputs: Vec<InputSource>,
+    settled_v: Vec<f64>,
+    drift_v: Vec<f64>,
+    sensor_v: Vec<f64>,
+    saturated: Vec<bool>,
+    time_s: f64,
+}
+
+impl AnalogFrontEnd {
+    /// A front end at t = 0 with every input on its sensor, already settled.
+    pub fn new(spec: BlockSpec) -> Self {
+        let n = spec.channels.len();
+        let sensor_v: Vec<f64> = (0..n).map(|i| spec.sensor_voltage_v(i)).collect();
+        let saturated = spec
+            .channels
+            .iter()
+            .map(|c| spec.faults.saturate_channel.as_deref() == Some(c.name.as_str()))
+            .collect();
+        Self {
+            rng: StdRng::seed_from_u64(spec.noise_seed),
+            inputs: vec![InputSource::Sensor; n],
+            settled_v: sensor_v.clone(),
+            drift_v: vec![0.0; n],
+            sensor_v,
+            saturated,
+            time_s: 0.0,
+            spec,
+        }
+    }
+
+    /// The block description behind this front end.
+    pub fn spec(&self) -> &BlockSpec {
+        &self.spec
+    }
+
+    /// Switches the channels in `mask` to `input`.
+    pub fn set_input(&mut self, mask: u32, input: InputSource) {
+        for (i, slot) in self.inputs.iter_mut().enumerate() {
+            if mask & (1 << i) != 0 {
+                *slot = input;
+            }
+        }
+    }
+
+    /// Simulated time, s.
+    pub fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    /// Advances the clock by `dt_s` and writes one code per channel in `mask` into `out`.
+    /// `extra_offset_v` is added to every channel (injected offset step).
+    pub fn sample(&mut self, dt_s: f64, mask: u32, extra_offset_v: f64, out: &mut Vec<i32>) {
+        self.time_s += dt_s;
+        let adc = &self.spec.adc;
+        let half = f64::from(1u32 << (adc.bits - 1).min(31));
+        let lsb_v = adc.full_scale_v / half;
+        let code_max = half - 1.0;
+        let alpha = 1.0 - (-dt_s / adc.settling_tau_s.max(1e-9)).exp();
+        let reference = &self.spec.reference;
+        let ref_v = reference.true_v
+            + reference.ripple_amplitude_v * (std::f64::consts::TAU * reference.ripple_hz * self.time_s).sin();
+        for (i, ch) in self.spec.channels.iter().enumerate() {
+            if mask & (1 << i) == 0 {
+                continue;
+            }
+            let target_v = match self.inputs[i] {
+                InputSource::Zero => 0.0,
+                InputSource::Reference => ref_v,
+                InputSource::Sensor => self.sensor_v[i],
+            };
+            self.settled_v[i] += (target_v - self.settled_v[i]) * alpha;
+            if ch.drift_v_per_sqrt_s > 0.0 {
+                let step: f64 = self.rng.sample(StandardNormal);
+                self.drift_v[i] += ch.drift_v_per_sqrt_s * dt_s.sqrt() * step;
+            }
+            let noise: f64 = self.rng.sample(StandardNormal);
+            let v_adc = (1.0 + ch.adc_gain_error) * self.settled_v[i]
+                + ch.adc_offset_v
+                + extra_offset_v
+                + self.drift_v[i]
+                + ch.noise_v * noise;
+            let code = if self.saturated[i] { code_max } else { (v_adc / lsb_v).round().clamp(-half, code_max) };
+            out.push(code as i32);
+        }
+    }
+}

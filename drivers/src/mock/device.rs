@@ -1,0 +1,179 @@
+//! The simulated board's firmware logic, sans-I/O: requests in, responses and samples out.
+//!
+//! [`SimDevice`] is what both the in-process [`super::SimBoard`] and the byte-stream
+//! firmware ([`super::firmware`]) run, so they behave identically.
+
+use super::analog::AnalogFrontEnd;
+use super::block::BlockSpec;
+use crate::board::{ChannelCoefficients, Identity, Sample};
+use crate::protocol::{NackCode, PROTOCOL_VERSION, Request, Response};
+
+/// What the device does after a request.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Reply {
+    /// Send this response.
+    Send(Response),
+    /// Send nothing (a silent board).
+    Nothing,
+}
+
+/// The simulated board: configuration, streaming state, NVM, analog front end.
+#[derive(Debug)]
+pub struct SimDevice {
+    front_end: AnalogFrontEnd,
+    rate_hz: u32,
+    mask: u32,
+    configured: bool,
+    streaming: bool,
+    sequence: u32,
+    timestamp_us: u64,
+    streamed: u64,
+    nvm: Vec<ChannelCoefficients>,
+}
+
+impl SimDevice {
+    /// A powered-up board with empty NVM.
+    pub fn new(spec: BlockSpec) -> Self {
+        Self {
+            front_end: AnalogFrontEnd::new(spec),
+            rate_hz: 1000,
+            mask: 0,
+            configured: false,
+            streaming: false,
+            sequence: 0,
+            timestamp_us: 0,
+            streamed: 0,
+            nvm: Vec::new(),
+        }
+    }
+
+    /// The block description.
+    pub fn spec(&self) -> &BlockSpec {
+        self.front_end.spec()
+    }
+
+    /// Whether samples are flowing.
+    pub fn is_streaming(&self) -> bool {
+        self.streaming && !self.is_silent()
+    }
+
+    /// Whether the injected "silent board" fault has struck.
+    pub fn is_silent(&self) -> bool {
+        self.spec().faults.silent_after_samples.is_some_and(|n| self.streamed >= n)
+    }
+
+    /// Whether the injected "unplugged" fault has struck.
+    pub fn is_unplugged(&self) -> bool {
+        self.spec().faults.unplug_after_samples.is_some_and(|n| self.streamed >= n)
+    }
+
+    /// The board's IDENTITY.
+    pub fn identity(&self) -> Identity {
+        let spec = self.spec();
+        Identity {
+            protocol_version: PROTOCOL_VERSION,
+            serial: spec.serial.clone(),
+            firmware_version: spec.firmware_version.clone(),
+            channel_count: spec.channels.len() as u8,
+            adc_bits: spec.adc.bits,
+            adc_full_scale_v: spec.adc.full_scale_v,
+            max_sample_rate_hz: spec.adc.max_sample_rate_hz,
+            channel_names: spec.channels.iter().map(|c| c.name.clone()).collect(),
+        }
+    }
+
+    /// Handles one request.
+    pub fn handle(&mut self, request: Request) -> Reply {
+        if self.is_silent() {
+            return Reply::Nothing;
+        }
+        let kind = request.message_type();
+        let nack = |code| Reply::Send(Response::Nack { request: kind, code });
+        let ack = Reply::Send(Response::Ack { request: kind });
+        let channels = self.spec().channels.len();
+        let all = if channels >= 32 { u32::MAX } else { (1u32 << channels) - 1 };
+        match request {
+            Request::Identify => Reply::Send(Response::Identity(self.identity())),
+            Request::Configure { sample_rate_hz, channel_mask } => {
+                if self.streaming {
+                    return nack(NackCode::Busy);
+                }
+                if sample_rate_hz == 0
+                    || sample_rate_hz > self.spec().adc.max_sample_rate_hz
+                    || channel_mask == 0
+                    || channel_mask & !all != 0
+                {
+                    return nack(NackCode::BadParameter);
+                }
+                self.rate_hz = sample_rate_hz;
+                self.mask = channel_mask;
+                self.configured = true;
+                ack
+            }
+            Request::SetInput { channel_mask, input } => {
+                if channel_mask & !all != 0 {
+                    return nack(NackCode::BadParameter);
+                }
+                self.front_end.set_input(channel_mask, input);
+                ack
+            }
+            Request::StartStream => {
+                if !self.configured {
+                    return nack(NackCode::NotConfigured);
+                }
+                self.streaming = true;
+                self.sequence = 0;
+                ack
+            }
+            Request::StopStream => {
+                self.streaming = false;
+                ack
+            }
+            Request::WriteCoefficients(coefficients) => {
+                if self.streaming {
+                    return nack(NackCode::Busy);
+                }
+                if coefficients.len() != channels
+                    || coefficients.iter().any(|c| !(c.offset_v.is_finite() && c.gain.is_finite()))
+                {
+                    return nack(NackCode::BadParameter);
+                }
+                self.nvm = coefficients;
+                if let (Some(err), Some(first)) = (self.spec().faults.nvm_offset_corruption_v, self.nvm.first_mut()) {
+                    first.offset_v += err;
+                }
+                ack
+            }
+            Request::ReadCoefficients => Reply::Send(Response::Coefficients(self.nvm.clone())),
+        }
+    }
+
+    /// The next sample while streaming (advances the simulated clock by 1/rate).
+    pub fn next_sample(&mut self) -> Option<Sample> {
+        if !self.is_streaming() || self.is_unplugged() {
+            return None;
+        }
+        let dt_s = 1.0 / f64::from(self.rate_hz);
+        let step_v = match self.spec().faults.offset_step {
+            Some((from, v)) if self.streamed >= from => v,
+            _ => 0.0,
+        };
+        let mut codes = Vec::with_capacity(self.mask.count_ones() as usize);
+        self.front_end.sample(dt_s, self.mask, step_v, &mut codes);
+        self.timestamp_us = (self.front_end.time_s() * 1e6).round() as u64;
+        let sample = Sample { sequence: self.sequence, timestamp_us: self.timestamp_us, codes };
+        self.sequence = self.sequence.wrapping_add(1);
+        self.streamed += 1;
+        Some(sample)
+    }
+
+    /// Configured sample rate, Hz.
+    pub fn sample_rate_hz(&self) -> u32 {
+        self.rate_hz
+    }
+
+    /// What the NVM holds.
+    pub fn nvm(&self) -> &[ChannelCoefficients] {
+        &self.nvm
+    }
+}

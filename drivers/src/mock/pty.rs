@@ -1,0 +1,59 @@
+//! The simulated block on a pseudo-terminal, so hosts reach it through the real serial path.
+//!
+//! The firmware runs on the pty's master side; the slave side's path (`/dev/pts/N`) is what
+//! a host opens with `serialport`, exactly as it would open `/dev/ttyUSB0`. A pty accepts any
+//! baud rate and runs at memory speed.
+
+use serialport::{SerialPort, TTYPort};
+use tokio::task::JoinHandle;
+
+use super::device::SimDevice;
+use super::firmware::{Pacing, serve};
+use crate::transport::serial_bridge;
+use crate::{Error, ErrorKind, Result};
+
+/// A simulated block served on a pseudo-terminal until dropped or the host unplugs it.
+pub struct PtyBoardServer {
+    path: String,
+    task: Option<JoinHandle<std::io::Result<()>>>,
+    // Held open so the pty stays up between host connections.
+    _slave: TTYPort,
+}
+
+impl PtyBoardServer {
+    /// Creates a pty pair and serves `device` on it. Must be called inside a tokio runtime.
+    pub fn start(device: SimDevice, pacing: Pacing) -> Result<Self> {
+        let (master, mut slave) = TTYPort::pair()
+            .map_err(|e| Error::new(ErrorKind::Io, format!("creating a pseudo-terminal pair: {e}")))?;
+        slave
+            .set_exclusive(false)
+            .map_err(|e| Error::new(ErrorKind::Io, format!("making the pty shareable: {e}")))?;
+        let path = slave
+            .name()
+            .ok_or_else(|| Error::new(ErrorKind::Io, "the pseudo-terminal has no path"))?;
+        let stream = serial_bridge(Box::new(master), &format!("pty master of {path}"))?;
+        let task = tokio::spawn(serve(device, stream, pacing));
+        Ok(Self { path, task: Some(task), _slave: slave })
+    }
+
+    /// The path a host opens (`/dev/pts/N`).
+    pub fn path(&self) -> &str {
+        &self.path
+    }
+
+    /// Waits until the firmware stops (host closed the link or an injected unplug).
+    pub async fn wait(mut self) -> std::io::Result<()> {
+        match self.task.take() {
+            Some(task) => task.await.unwrap_or_else(|e| Err(std::io::Error::other(e))),
+            None => Ok(()),
+        }
+    }
+}
+
+impl Drop for PtyBoardServer {
+    fn drop(&mut self) {
+        if let Some(task) = &self.task {
+            task.abort();
+        }
+    }
+}
