@@ -1,1 +1,16 @@
 //! strapcal: the calibration station (configuration, orchestration, storage, HTTP, CLI).
+//!
+//! Where a coefficient is computed, stored and served, in three hops:
+//! `strapcal_procedures::channel` computes it, [`storage`] stores it, [`http`] serves it.
+//! [`station`] wires boards (from `strapcal-drivers`) to procedures and storage.
+
+pub mod cli;
+pub mod config;
+pub mod http;
+pub mod report;
+pub mod selector;
+pub mod station;
+pub mod storage;
+
+/// The version stored with every run.
+pub const SOFTWARE_VERSION: &str = concat!("strapcal ", env!("CARGO_PKG_VERSION"));

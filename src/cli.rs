@@ -1,0 +1,305 @@
+//! The command line (clap): parsed flags become a validated [`Config`] and board selectors;
+//! orchestration never sees raw strings.
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+
+use anyhow::{Context, bail};
+use clap::{Parser, Subcommand, ValueEnum};
+use strapcal_drivers::SerialNumber;
+use strapcal_drivers::mock::{Pacing, PtyBoardServer, SimDevice};
+
+use crate::config::Config;
+use crate::report;
+use crate::selector::{BoardSelector, MockSource, MockTransport, seed_for_serial};
+use crate::station::{self, NoProgress, Progress, RunContext, boards};
+use crate::storage::{RunStatus, Store};
+
+/// strapcal: calibration station for strapdown inertial sensor blocks.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+pub struct Cli {
+    /// Log filter (tracing env-filter syntax), e.g. `info` or `strapcal=debug`.
+    #[arg(long, global = true, default_value = "warn", env = "STRAPCAL_LOG")]
+    pub log: String,
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Output format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Format {
+    /// A table for people.
+    Table,
+    /// JSON for programs.
+    Json,
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Calibrate one or more blocks and store the results.
+    Calibrate(CalibrateArgs),
+    /// Print the current coefficient set of a block.
+    Coefficients {
+        /// Block serial number.
+        serial: String,
+        /// Database file.
+        #[arg(long, default_value = "strapcal.db")]
+        db: PathBuf,
+        /// Output format.
+        #[arg(long, value_enum, default_value_t = Format::Json)]
+        format: Format,
+    },
+    /// Print the run history of a block, newest first.
+    History {
+        /// Block serial number.
+        serial: String,
+        /// Database file.
+        #[arg(long, default_value = "strapcal.db")]
+        db: PathBuf,
+        /// Output format.
+        #[arg(long, value_enum, default_value_t = Format::Table)]
+        format: Format,
+    },
+    /// Serve the web page and the HTTP API.
+    Serve {
+        /// Database file.
+        #[arg(long, default_value = "strapcal.db")]
+        db: PathBuf,
+        /// Address to listen on.
+        #[arg(long, default_value = "127.0.0.1:8080")]
+        listen: SocketAddr,
+    },
+    /// Serve a simulated block on a pseudo-terminal until stopped (Ctrl-C).
+    MockBoard {
+        /// Serve on a pseudo-terminal (the only transport for now).
+        #[arg(long, required = true)]
+        pty: bool,
+        /// Serial number of the simulated block (its parameters are drawn from it).
+        #[arg(long)]
+        serial: Option<String>,
+        /// Block description file instead of a seeded draw.
+        #[arg(long, conflicts_with_all = ["serial", "seed"])]
+        block: Option<PathBuf>,
+        /// Seed of the draw (default: derived from the serial number).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Stream at the configured rate in wall time instead of as fast as read.
+        #[arg(long)]
+        realtime: bool,
+    },
+    /// Print the default station configuration as TOML.
+    DefaultConfig,
+}
+
+/// `strapcal calibrate` flags.
+#[derive(Debug, clap::Args)]
+pub struct CalibrateArgs {
+    /// Calibrate a simulated block.
+    #[arg(long, conflicts_with = "port")]
+    pub mock: bool,
+    /// How to reach the simulated block.
+    #[arg(long, value_enum, default_value_t = MockTransport::Pty, requires = "mock")]
+    pub mock_transport: MockTransport,
+    /// Number of simulated blocks to calibrate concurrently (serials SIM-0001…).
+    #[arg(long, default_value_t = 1, requires = "mock", conflicts_with_all = ["serial", "block"])]
+    pub count: usize,
+    /// Serial number of the simulated block (its parameters are drawn from it).
+    #[arg(long, requires = "mock")]
+    pub serial: Option<String>,
+    /// Seed of the simulated block's draw (default: derived from the serial number).
+    #[arg(long, requires = "mock")]
+    pub seed: Option<u64>,
+    /// Simulated block description file.
+    #[arg(long, requires = "mock", conflicts_with_all = ["serial", "seed"])]
+    pub block: Option<PathBuf>,
+    /// A block on this serial port.
+    #[arg(long)]
+    pub port: Option<String>,
+    /// Baud rate of --port (default from the configuration: 921600).
+    #[arg(long, requires = "port")]
+    pub baud: Option<u32>,
+    /// Station configuration file (TOML).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Database file.
+    #[arg(long, default_value = "strapcal.db")]
+    pub db: PathBuf,
+    /// Operator name stored with the run (default from the configuration).
+    #[arg(long)]
+    pub operator: Option<String>,
+    /// Mock only: write `[{"coefficient", "estimate", "truth", "u"}]` for every coefficient.
+    #[arg(long, requires = "mock")]
+    pub truth_out: Option<PathBuf>,
+    /// No progress bars.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Parses the command line and runs it.
+pub fn run() -> anyhow::Result<ExitCode> {
+    let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_new(&cli.log).context("--log filter")?)
+        .with_writer(std::io::stderr)
+        .init();
+    let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    runtime.block_on(dispatch(cli.command))
+}
+
+fn parse_serial(text: &str) -> anyhow::Result<SerialNumber> {
+    SerialNumber::parse(text).with_context(|| format!("serial number {text:?}"))
+}
+
+async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
+    match command {
+        Command::Calibrate(args) => calibrate(args).await,
+        Command::Coefficients { serial, db, format } => {
+            let serial = parse_serial(&serial)?;
+            let store = open_existing(&db).await?;
+            match store.current_coefficients(&serial).await? {
+                Some(view) => {
+                    match format {
+                        Format::Json => println!("{}", serde_json::to_string_pretty(&view)?),
+                        Format::Table => print!("{}", report::coefficients_table(&view)),
+                    }
+                    Ok(ExitCode::SUCCESS)
+                }
+                None if store.device_exists(&serial).await? => {
+                    eprintln!("error: block {serial} has no current coefficient set (no run has passed) in {}", db.display());
+                    Ok(ExitCode::from(1))
+                }
+                None => {
+                    eprintln!("error: no block with serial {serial} in {}", db.display());
+                    Ok(ExitCode::from(1))
+                }
+            }
+        }
+        Command::History { serial, db, format } => {
+            let serial = parse_serial(&serial)?;
+            let store = open_existing(&db).await?;
+            if !store.device_exists(&serial).await? {
+                eprintln!("error: no block with serial {serial} in {}", db.display());
+                return Ok(ExitCode::from(1));
+            }
+            let runs = store.history(&serial).await?;
+            match format {
+                Format::Json => println!("{}", serde_json::to_string_pretty(&runs)?),
+                Format::Table => print!("{}", report::history_table(&runs)),
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Serve { db, listen } => {
+            let store = Store::open(&db).await?;
+            let listener = tokio::net::TcpListener::bind(listen).await.with_context(|| format!("listening on {listen}"))?;
+            eprintln!("strapcal: serving {} on http://{}", db.display(), listener.local_addr()?);
+            let shutdown = tokio_util::sync::CancellationToken::new();
+            let on_signal = shutdown.clone();
+            tokio::spawn(async move {
+                let _ = tokio::signal::ctrl_c().await;
+                on_signal.cancel();
+            });
+            crate::http::serve(listener, crate::http::AppState { store }, shutdown).await?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::MockBoard { pty: _, serial, block, seed, realtime } => {
+            let source = match block {
+                Some(path) => MockSource::Block(path),
+                None => {
+                    let serial = parse_serial(serial.as_deref().unwrap_or("SIM-0001"))?;
+                    MockSource::Seed { seed: seed.unwrap_or_else(|| seed_for_serial(&serial)), serial }
+                }
+            };
+            let spec = boards::mock_spec(&source)?;
+            let serial = spec.serial.clone();
+            let pacing = if realtime { Pacing::RealTime } else { Pacing::Simulated };
+            let server = PtyBoardServer::start(SimDevice::new(spec), pacing)?;
+            println!("{}", server.path());
+            eprintln!("strapcal: simulated block {serial} on {} (Ctrl-C to stop)", server.path());
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                result = server.wait() => result.context("simulated block stopped")?,
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::DefaultConfig => {
+            print!("{}", Config::default().toml);
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+async fn open_existing(db: &Path) -> anyhow::Result<Store> {
+    if !db.exists() {
+        bail!("database {} does not exist (run `strapcal calibrate` first, or pass --db)", db.display());
+    }
+    Ok(Store::open(db).await?)
+}
+
+fn selectors(args: &CalibrateArgs, config: &Config) -> anyhow::Result<Vec<BoardSelector>> {
+    if args.mock {
+        let transport = args.mock_transport;
+        if let Some(path) = &args.block {
+            return Ok(vec![BoardSelector::Mock { source: MockSource::Block(path.clone()), transport }]);
+        }
+        if args.count == 0 {
+            bail!("--count must be at least 1");
+        }
+        if args.count > 1 {
+            return (1..=args.count)
+                .map(|i| {
+                    let serial = parse_serial(&format!("SIM-{i:04}"))?;
+                    let seed = args.seed.map_or_else(|| seed_for_serial(&serial), |s| s + i as u64);
+                    Ok(BoardSelector::Mock { source: MockSource::Seed { seed, serial }, transport })
+                })
+                .collect();
+        }
+        let serial = parse_serial(args.serial.as_deref().unwrap_or("SIM-0001"))?;
+        let seed = args.seed.unwrap_or_else(|| seed_for_serial(&serial));
+        return Ok(vec![BoardSelector::Mock { source: MockSource::Seed { seed, serial }, transport }]);
+    }
+    if let Some(path) = &args.port {
+        return Ok(vec![BoardSelector::Serial { path: path.clone(), baud: args.baud }]);
+    }
+    if config.boards.is_empty() {
+        bail!("no board to calibrate: give --mock, --port PATH, or boards in the --config file");
+    }
+    Ok(config.boards.clone())
+}
+
+async fn calibrate(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
+    let config = match &args.config {
+        Some(path) => Config::load(path)?,
+        None => Config::default(),
+    };
+    let selectors = selectors(&args, &config)?;
+    let store = Store::open(&args.db).await?;
+    let run = RunContext {
+        operator: args.operator.clone().unwrap_or_else(|| config.station.operator.clone()),
+        ..RunContext::default()
+    };
+    let mut opened = Vec::new();
+    for selector in &selectors {
+        opened.push(boards::open(selector, &config).with_context(|| format!("opening board {selector}"))?);
+    }
+    let bars = (!args.quiet).then(report::Bars::new);
+    let reports = station::calibrate_all(opened, &config, &store, &run, |i| -> Arc<dyn Progress> {
+        match &bars {
+            Some(bars) => Arc::new(bars.bar(i, &selectors[i].to_string())),
+            None => Arc::new(NoProgress),
+        }
+    })
+    .await?;
+    print!("{}", report::summary(&reports, &args.db));
+    if let Some(path) = &args.truth_out {
+        let rows = report::truth_rows(&reports);
+        std::fs::write(path, serde_json::to_string_pretty(&rows)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    let all_passed = reports.iter().all(|(r, _)| r.status == RunStatus::Passed);
+    Ok(if all_passed { ExitCode::SUCCESS } else { ExitCode::from(1) })
+}

@@ -1,0 +1,178 @@
+//! What the CLI prints: progress bars, the end-of-run summary, tables, `--truth-out` rows.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
+use serde::Serialize;
+use strapcal_drivers::mock::BlockSpec;
+
+use crate::station::{Progress, RunReport};
+use crate::storage::{CoefficientsView, RunSummary};
+
+/// Progress bars, one per board.
+pub struct Bars {
+    multi: MultiProgress,
+}
+
+impl Default for Bars {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Bars {
+    /// Bars drawn on stderr.
+    pub fn new() -> Self {
+        Self { multi: MultiProgress::new() }
+    }
+
+    /// The bar of board `index`.
+    pub fn bar(&self, index: usize, board: &str) -> BoardBar {
+        let bar = self.multi.add(ProgressBar::new(0));
+        let style = ProgressStyle::with_template("{prefix:>12} {msg:<26} [{bar:30}] {pos}/{len} samples")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> ");
+        bar.set_style(style);
+        bar.set_prefix(format!("board {}", index + 1));
+        bar.set_message(board.to_owned());
+        BoardBar { bar }
+    }
+}
+
+/// One board's progress bar.
+pub struct BoardBar {
+    bar: ProgressBar,
+}
+
+impl Progress for BoardBar {
+    fn begin(&self, step: &str, total_samples: u64) {
+        self.bar.set_message(step.to_owned());
+        self.bar.set_length(total_samples);
+        self.bar.set_position(0);
+    }
+    fn advance(&self, samples: u64) {
+        self.bar.inc(samples);
+    }
+    fn finish(&self, message: &str) {
+        self.bar.finish_with_message(message.to_owned());
+    }
+}
+
+/// The end-of-run summary: one block per board, coefficients with uncertainties.
+pub fn summary(reports: &[(RunReport, Option<BlockSpec>)], db: &Path) -> String {
+    let mut out = String::new();
+    for (r, _) in reports {
+        let serial = r.serial.as_ref().map_or("?", |s| s.as_str());
+        let run = r.run_id.map_or("-".to_owned(), |id| id.to_string());
+        let _ = writeln!(out, "\n{serial}  run {run}  {}  ({})", r.status.as_str().to_uppercase(), r.board);
+        if let Some(reason) = &r.reason {
+            let _ = writeln!(out, "  reason: {reason}");
+        }
+        if let Some(output) = &r.output {
+            let _ = writeln!(
+                out,
+                "  {:<6} {:>14} {:>10} {:>16} {:>10}",
+                "chan", "offset [µV]", "u [µV]", "gain − 1 [ppm]", "u [ppm]"
+            );
+            for c in &output.coefficients {
+                let _ = writeln!(
+                    out,
+                    "  {:<6} {:>14.3} {:>10.3} {:>16.3} {:>10.3}",
+                    c.name,
+                    c.offset_v * 1e6,
+                    c.offset_u_v * 1e6,
+                    (c.gain - 1.0) * 1e6,
+                    c.gain_u * 1e6
+                );
+            }
+            let _ = writeln!(out, "  N = {} cycles per stage", output.plan.cycles);
+        }
+        let verdicts = r.log.measurements.iter().filter_map(|m| m.verdict.as_deref());
+        let (mut pass, mut marginal, mut fail) = (0, 0, 0);
+        for v in verdicts {
+            match v {
+                "pass" => pass += 1,
+                "marginal" => marginal += 1,
+                _ => fail += 1,
+            }
+        }
+        if pass + marginal + fail > 0 {
+            let _ = writeln!(out, "  verification: {pass} pass, {marginal} marginal, {fail} fail");
+        }
+        let rejected = r.log.events.iter().filter(|e| e.kind == "stage_rejected").count();
+        if rejected > 0 {
+            let _ = writeln!(out, "  {rejected} stage value(s) rejected as outliers (see history)");
+        }
+    }
+    let passed = reports.iter().filter(|(r, _)| r.status.as_str() == "passed").count();
+    let _ = writeln!(out, "\n{passed} of {} run(s) passed; stored in {}", reports.len(), db.display());
+    out
+}
+
+/// The current coefficients as a table.
+pub fn coefficients_table(view: &CoefficientsView) -> String {
+    let mut out = format!("{}  run {}  calibrated {}\n", view.serial, view.run_id, view.calibrated_at);
+    let _ = writeln!(out, "{:>5} {:<6} {:>14} {:>12} {:>14} {:>12}", "index", "name", "offset_v", "offset_u_v", "gain", "gain_u");
+    for c in &view.channels {
+        let _ = writeln!(
+            out,
+            "{:>5} {:<6} {:>14.6e} {:>12.3e} {:>14.9} {:>12.3e}",
+            c.index, c.name, c.offset_v, c.offset_u_v, c.gain, c.gain_u
+        );
+    }
+    out
+}
+
+/// The run history as a table.
+pub fn history_table(runs: &[RunSummary]) -> String {
+    let mut out = format!("{:>5} {:<9} {:<25} {:<8} {}\n", "run", "procedure", "started", "status", "reason");
+    for r in runs {
+        let current = if r.is_current { " (current)" } else { "" };
+        let _ = writeln!(
+            out,
+            "{:>5} {:<9} {:<25} {:<8} {}{current}",
+            r.id,
+            r.procedure,
+            r.started_at,
+            r.status,
+            r.reason.as_deref().unwrap_or("")
+        );
+    }
+    out
+}
+
+/// One `--truth-out` row.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct TruthRow {
+    /// `<serial>/<channel>.offset_v` or `<serial>/<channel>.gain` (serial omitted for one block).
+    pub coefficient: String,
+    /// The station's estimate.
+    pub estimate: f64,
+    /// The simulated block's true value.
+    pub truth: f64,
+    /// The estimate's standard uncertainty.
+    pub u: f64,
+}
+
+/// Estimate vs truth for every estimated coefficient of every passed simulated block.
+pub fn truth_rows(reports: &[(RunReport, Option<BlockSpec>)]) -> Vec<TruthRow> {
+    let several = reports.len() > 1;
+    let mut rows = Vec::new();
+    for (r, spec) in reports {
+        let (Some(output), Some(spec)) = (&r.output, spec) else { continue };
+        let truth = spec.true_channel_coefficients();
+        for c in &output.coefficients {
+            let Some(t) = truth.get(c.index as usize) else { continue };
+            let prefix = if several { format!("{}/", spec.serial) } else { String::new() };
+            rows.push(TruthRow {
+                coefficient: format!("{prefix}{}.offset_v", c.name),
+                estimate: c.offset_v,
+                truth: t.offset_v,
+                u: c.offset_u_v,
+            });
+            rows.push(TruthRow { coefficient: format!("{prefix}{}.gain", c.name), estimate: c.gain, truth: t.gain, u: c.gain_u });
+        }
+    }
+    rows
+}

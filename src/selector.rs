@@ -1,0 +1,179 @@
+//! Board selectors: how a configuration or the CLI names a board, not a type.
+//!
+//! - `serial:/dev/ttyUSB0` or `serial:/dev/ttyUSB0@115200`: a block on a serial port;
+//! - `mock:seed=7[,serial=SB-7][,transport=pty|in-process|direct]`: a simulated block drawn
+//!   from a seed (the serial number defaults to `SIM-<seed>`);
+//! - `mock:block=path/to/block.toml[,transport=...]`: a simulated block from its description.
+//!
+//! The default mock transport is `pty`: the simulated block is served on a pseudo-terminal
+//! and reached through the same `serialport` code as real hardware.
+
+use std::fmt;
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use strapcal_drivers::SerialNumber;
+
+/// How the station reaches a simulated block.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum MockTransport {
+    /// Protocol v1 on a pseudo-terminal through `serialport` (the real serial path).
+    #[default]
+    Pty,
+    /// Protocol v1 on an in-process pipe.
+    InProcess,
+    /// The simulated device as a `Board`, without bytes (fastest).
+    Direct,
+}
+
+/// Where a simulated block's description comes from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum MockSource {
+    /// Drawn within datasheet ranges from a seed.
+    Seed {
+        /// The seed.
+        seed: u64,
+        /// Its serial number.
+        serial: SerialNumber,
+    },
+    /// Read from a block TOML file.
+    Block(PathBuf),
+}
+
+/// A board, as named in configuration or on the command line.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum BoardSelector {
+    /// A block on a serial port.
+    Serial {
+        /// Port path.
+        path: String,
+        /// Baud rate, if not the configured one.
+        baud: Option<u32>,
+    },
+    /// A simulated block.
+    Mock {
+        /// Its description.
+        source: MockSource,
+        /// How to reach it.
+        transport: MockTransport,
+    },
+}
+
+/// A stable seed for a serial number (FNV-1a), so `--serial SN` always gives the same block.
+pub fn seed_for_serial(serial: &SerialNumber) -> u64 {
+    serial.as_str().bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3))
+}
+
+impl BoardSelector {
+    /// Parses a selector; the error says which part is wrong.
+    pub fn parse(text: &str) -> anyhow::Result<Self> {
+        let (scheme, rest) = text.split_once(':').unwrap_or((text, ""));
+        match scheme {
+            "serial" => {
+                if rest.is_empty() {
+                    bail!("serial selector needs a port path, e.g. serial:/dev/ttyUSB0");
+                }
+                match rest.rsplit_once('@') {
+                    Some((path, baud)) => {
+                        let baud = baud.parse().with_context(|| format!("baud rate {baud:?} is not a number"))?;
+                        Ok(Self::Serial { path: path.to_owned(), baud: Some(baud) })
+                    }
+                    None => Ok(Self::Serial { path: rest.to_owned(), baud: None }),
+                }
+            }
+            "mock" => {
+                let (mut seed, mut serial, mut block, mut transport) = (None, None, None, MockTransport::default());
+                for part in rest.split(',').filter(|p| !p.is_empty()) {
+                    let (key, value) =
+                        part.split_once('=').with_context(|| format!("mock option {part:?} is not key=value"))?;
+                    match key {
+                        "seed" => seed = Some(value.parse().with_context(|| format!("seed {value:?} is not a number"))?),
+                        "serial" => serial = Some(SerialNumber::parse(value).with_context(|| format!("serial {value:?}"))?),
+                        "block" => block = Some(PathBuf::from(value)),
+                        "transport" => {
+                            transport = match value {
+                                "pty" => MockTransport::Pty,
+                                "in-process" => MockTransport::InProcess,
+                                "direct" => MockTransport::Direct,
+                                other => bail!("mock transport {other:?} (expected pty, in-process or direct)"),
+                            }
+                        }
+                        other => bail!("unknown mock option {other:?} (expected seed, serial, block, transport)"),
+                    }
+                }
+                let source = match (block, seed, serial) {
+                    (Some(_), Some(_), _) | (Some(_), _, Some(_)) => {
+                        bail!("mock: give either block=FILE or seed/serial, not both")
+                    }
+                    (Some(path), None, None) => MockSource::Block(path),
+                    (None, seed, serial) => {
+                        let (seed, serial) = match (seed, serial) {
+                            (Some(seed), Some(serial)) => (seed, serial),
+                            (Some(seed), None) => (seed, SerialNumber::parse(&format!("SIM-{seed}"))?),
+                            (None, Some(serial)) => (seed_for_serial(&serial), serial),
+                            (None, None) => (1, SerialNumber::parse("SIM-1")?),
+                        };
+                        MockSource::Seed { seed, serial }
+                    }
+                };
+                Ok(Self::Mock { source, transport })
+            }
+            other => bail!("unknown board kind {other:?} (expected serial:PATH or mock:...)"),
+        }
+    }
+}
+
+impl fmt::Display for BoardSelector {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Serial { path, baud: Some(b) } => write!(f, "serial:{path}@{b}"),
+            Self::Serial { path, baud: None } => write!(f, "serial:{path}"),
+            Self::Mock { source: MockSource::Seed { seed, serial }, transport } => {
+                write!(f, "mock:seed={seed},serial={serial},transport={transport:?}")
+            }
+            Self::Mock { source: MockSource::Block(p), transport } => {
+                write!(f, "mock:block={},transport={transport:?}", p.display())
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_serial_and_mock_selectors() {
+        assert_eq!(
+            BoardSelector::parse("serial:/dev/ttyUSB0@115200").unwrap(),
+            BoardSelector::Serial { path: "/dev/ttyUSB0".into(), baud: Some(115_200) }
+        );
+        let BoardSelector::Mock { source: MockSource::Seed { seed, serial }, transport } =
+            BoardSelector::parse("mock:seed=7,transport=direct").unwrap()
+        else {
+            panic!("not a seeded mock")
+        };
+        assert_eq!((seed, serial.as_str(), transport), (7, "SIM-7", MockTransport::Direct));
+    }
+
+    #[test]
+    fn rejects_bad_selectors_with_the_part_named() {
+        for (text, needle) in [
+            ("usb:/x", "usb"),
+            ("mock:seed=x", "seed"),
+            ("mock:serial=a/b", "serial"),
+            ("mock:colour=red", "colour"),
+            ("serial:", "port path"),
+        ] {
+            let err = format!("{:#}", BoardSelector::parse(text).unwrap_err());
+            assert!(err.contains(needle), "{text}: {err}");
+        }
+    }
+
+    #[test]
+    fn same_serial_same_seed() {
+        let sn = SerialNumber::parse("SB-42").unwrap();
+        assert_eq!(seed_for_serial(&sn), seed_for_serial(&sn.clone()));
+        assert_ne!(seed_for_serial(&sn), seed_for_serial(&SerialNumber::parse("SB-43").unwrap()));
+    }
+}

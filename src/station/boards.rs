@@ -1,0 +1,65 @@
+//! Opening the board a [`BoardSelector`] names: a serial port, or a simulated block on the
+//! transport it asks for.
+
+use anyhow::Context;
+use strapcal_drivers::mock::{self, BlockSpec, PtyBoardServer, SimBoard, SimDevice};
+use strapcal_drivers::transport::open_serial;
+use strapcal_drivers::Board;
+
+use crate::config::Config;
+use crate::selector::{BoardSelector, MockSource, MockTransport};
+
+/// An open board, and what keeps a simulated one alive.
+pub struct OpenedBoard {
+    /// The board.
+    pub board: Box<dyn Board>,
+    /// For a simulated block, its description (the truth behind the estimates).
+    pub truth: Option<BlockSpec>,
+    /// For a simulated block on a pty, the server (stops when dropped).
+    pub server: Option<PtyBoardServer>,
+}
+
+/// The block description a mock selector names.
+pub fn mock_spec(source: &MockSource) -> anyhow::Result<BlockSpec> {
+    match source {
+        MockSource::Seed { seed, serial } => Ok(BlockSpec::random(*seed, serial.clone())),
+        MockSource::Block(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading block description {}", path.display()))?;
+            BlockSpec::from_toml(&text).with_context(|| format!("in block description {}", path.display()))
+        }
+    }
+}
+
+/// Opens the board `selector` names.
+pub fn open(selector: &BoardSelector, config: &Config) -> anyhow::Result<OpenedBoard> {
+    match selector {
+        BoardSelector::Serial { path, baud } => {
+            let mut serial = config.serial_settings();
+            if let Some(baud) = baud {
+                serial.baud = *baud;
+            }
+            let board = open_serial(path, &serial, config.link_settings())?;
+            Ok(OpenedBoard { board: Box::new(board), truth: None, server: None })
+        }
+        BoardSelector::Mock { source, transport } => {
+            let spec = mock_spec(source)?;
+            open_mock(spec, *transport, config)
+        }
+    }
+}
+
+/// Serves `spec` as a simulated block on `transport` and opens it.
+pub fn open_mock(spec: BlockSpec, transport: MockTransport, config: &Config) -> anyhow::Result<OpenedBoard> {
+    let device = SimDevice::new(spec.clone());
+    let (board, server): (Box<dyn Board>, _) = match transport {
+        MockTransport::Direct => (Box::new(SimBoard::new(device)), None),
+        MockTransport::InProcess => (Box::new(mock::in_process(device, config.link_settings())), None),
+        MockTransport::Pty => {
+            let server = PtyBoardServer::start(device, mock::Pacing::Simulated)?;
+            let board = open_serial(server.path(), &config.serial_settings(), config.link_settings())?;
+            (Box::new(board), Some(server))
+        }
+    };
+    Ok(OpenedBoard { board, truth: Some(spec), server })
+}

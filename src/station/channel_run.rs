@@ -1,0 +1,229 @@
+//! The two-stage channel calibration run on one board (method notes, section 3).
+//!
+//! pilot (zero input) → N from the measured noise → K × (zero stage, full-scale stage) →
+//! robust stage rejection and averaging over stages → verification with the new
+//! coefficients → write to NVM and read back. The math lives in `strapcal-procedures`; this
+//! file only sequences the board and records what happened.
+
+use strapcal_drivers::{Board, ChannelCoefficients, InputSource};
+use strapcal_procedures::channel::{ChannelEstimate, StageEstimate, combine_stages, stage_estimate};
+use strapcal_procedures::plan::{CyclePlan, plan_cycles};
+use strapcal_procedures::verdict::{Measurement, Verdict};
+use strapcal_procedures::verify::verification_measurements;
+
+use super::acquire::{Acquisition, BoardContext, acquire};
+use super::error::RunError;
+use super::progress::Progress;
+use crate::config::Config;
+use crate::storage::{ChannelCoefficientRecord, MeasurementRecord, RunEvent};
+
+/// What a run recorded, kept even when the run fails (so it is stored with the failure).
+#[derive(Debug, Default, Clone)]
+pub struct RunLog {
+    /// Measurements with limits and verdicts.
+    pub measurements: Vec<MeasurementRecord>,
+    /// Events (plan, rejected stages, link statistics).
+    pub events: Vec<RunEvent>,
+}
+
+impl RunLog {
+    fn event(&mut self, step: &str, channel: Option<&str>, kind: &str, message: String) {
+        tracing::info!(step, channel, kind, "{message}");
+        self.events.push(RunEvent {
+            step: step.to_owned(),
+            channel: channel.map(str::to_owned),
+            kind: kind.to_owned(),
+            message,
+        });
+    }
+
+    fn measurement(&mut self, m: &Measurement, names: &[String]) {
+        self.measurements.push(MeasurementRecord {
+            step: m.step.clone(),
+            channel: m.channel.map(|i| names[i].clone()),
+            name: m.name.clone(),
+            value: m.value,
+            unit: m.unit.clone(),
+            u: m.u,
+            lower_limit: m.limits.map(|l| l.lower),
+            upper_limit: m.limits.map(|l| l.upper),
+            verdict: m.verdict.map(|v| v.as_str().to_owned()),
+        });
+    }
+}
+
+/// The result of a passed channel calibration.
+#[derive(Debug, Clone)]
+pub struct ChannelRunOutput {
+    /// The cycle plan chosen from the pilot.
+    pub plan: CyclePlan,
+    /// Per calibrated channel, in [`BoardContext::channels`] order.
+    pub estimates: Vec<ChannelEstimate>,
+    /// The same, as stored.
+    pub coefficients: Vec<ChannelCoefficientRecord>,
+}
+
+/// Runs the channel calibration on `board`; `log` collects what happened either way.
+pub async fn run_channel_calibration(
+    board: &mut dyn Board,
+    ctx: &BoardContext,
+    config: &Config,
+    progress: &dyn Progress,
+    log: &mut RunLog,
+) -> Result<ChannelRunOutput, RunError> {
+    let c = &config.station.channels;
+    let reference = config.reference();
+    board.configure(c.sample_rate_hz, ctx.mask).await.map_err(RunError::board("configure"))?;
+    let acq = |step: &'static str, input, cycles| Acquisition {
+        step,
+        input,
+        settle: c.settle_samples,
+        cycles,
+        samples_per_cycle: c.samples_per_cycle,
+        max_lost_fraction: c.max_lost_fraction,
+    };
+
+    // Pilot: the noise of the zero input decides N (procedures::plan).
+    let pilot = acquire(board, ctx, &acq("pilot", InputSource::Zero, c.pilot_cycles), progress).await?;
+    let plan = plan_cycles(&pilot, &config.cycle_plan()).map_err(RunError::procedure("pilot"))?;
+    log.event(
+        "pilot",
+        Some(&ctx.names[plan.limiting_channel]),
+        "plan",
+        format!(
+            "N = {} cycles of {} samples × {} stages; predicted offset u up to {:.3e} V (target {:.3e} V){}",
+            plan.cycles,
+            c.samples_per_cycle,
+            c.stages,
+            plan.predicted_offset_u_v.iter().cloned().fold(0.0, f64::max),
+            c.target_offset_u_v,
+            if plan.target_reached { "" } else { "; target NOT reachable within max_cycles" }
+        ),
+    );
+
+    // K stages of zero + full scale.
+    let mut stages: Vec<Vec<StageEstimate>> = Vec::with_capacity(c.stages);
+    for k in 0..c.stages {
+        let zero_step = format!("stage {} zero", k + 1);
+        let full_step = format!("stage {} full_scale", k + 1);
+        let zero = acquire(board, ctx, &Acquisition { step: &zero_step, ..acq("", InputSource::Zero, plan.cycles) }, progress).await?;
+        let full =
+            acquire(board, ctx, &Acquisition { step: &full_step, ..acq("", InputSource::Reference, plan.cycles) }, progress)
+                .await?;
+        let estimate = stage_estimate(&zero, &full, reference).map_err(RunError::procedure(full_step.clone()))?;
+        let tolerance = config.station.reference.gain_tolerance;
+        if let Some((i, e)) = estimate.iter().enumerate().find(|(_, e)| (e.gain - 1.0).abs() > tolerance) {
+            return Err(RunError::ReferenceOutOfTolerance {
+                step: full_step,
+                channel: ctx.names[i].clone(),
+                gain: e.gain,
+                tolerance,
+            });
+        }
+        stages.push(estimate);
+    }
+
+    let combined = combine_stages(&stages, reference, config.outlier_rule()).map_err(RunError::procedure("combine"))?;
+    for r in &combined.rejections {
+        log.event(
+            &format!("stage {}", r.stage + 1),
+            Some(&ctx.names[r.channel]),
+            "stage_rejected",
+            format!(
+                "{} {:.4e} V rejected: {:.1} robust deviations from the median {:.4e} V (scale {:.2e} V)",
+                r.quantity, r.value_v, r.score, r.median_v, r.scale_v
+            ),
+        );
+    }
+    for (i, e) in combined.channels.iter().enumerate() {
+        let name = &ctx.names[i];
+        let info = |name: &str, value: f64, unit: &str, u: f64| Measurement {
+            step: "calibration".into(),
+            channel: Some(i),
+            name: name.into(),
+            value,
+            unit: unit.into(),
+            u,
+            limits: None,
+            verdict: None,
+        };
+        log.measurement(&info("offset", e.offset_v, "V", e.offset_u_v), &ctx.names);
+        log.measurement(&info("gain", e.gain, "1", e.gain_u), &ctx.names);
+        if e.offset_birge_applied {
+            log.event(
+                "combine",
+                Some(name),
+                "birge",
+                format!("stages disagree beyond their noise: offset u scaled by the Birge ratio {:.2}", e.offset_birge_ratio),
+            );
+        }
+    }
+
+    // Verification with the new coefficients, on fresh data.
+    let cycles = if config.station.verification.cycles > 0 { config.station.verification.cycles } else { plan.cycles };
+    let zero = acquire(board, ctx, &acq("verification zero", InputSource::Zero, cycles), progress).await?;
+    let full = acquire(board, ctx, &acq("verification full_scale", InputSource::Reference, cycles), progress).await?;
+    let checks = verification_measurements(&zero, &full, &combined.channels, reference, &config.verification_limits())
+        .map_err(RunError::procedure("verification"))?;
+    let mut failed = Vec::new();
+    for m in &checks {
+        log.measurement(m, &ctx.names);
+        if m.verdict == Some(Verdict::Fail) {
+            let channel = m.channel.map(|i| ctx.names[i].as_str()).unwrap_or("-");
+            failed.push(format!("{channel} {} = {:.3e} {} ± {:.1e}", m.name, m.value, m.unit, m.u));
+        }
+    }
+    if !failed.is_empty() {
+        return Err(RunError::VerificationFailed(format!("outside limits: {}", failed.join("; "))));
+    }
+
+    write_and_read_back(board, ctx, &combined.channels).await?;
+    let coefficients = combined
+        .channels
+        .iter()
+        .enumerate()
+        .map(|(i, e)| ChannelCoefficientRecord {
+            index: ctx.channels[i] as u32,
+            name: ctx.names[i].clone(),
+            offset_v: e.offset_v,
+            offset_u_v: e.offset_u_v,
+            gain: e.gain,
+            gain_u: e.gain_u,
+        })
+        .collect();
+    Ok(ChannelRunOutput { plan, estimates: combined.channels, coefficients })
+}
+
+/// Writes the coefficients into NVM (keeping what NVM holds for channels not calibrated)
+/// and reads them back; any difference fails the run.
+async fn write_and_read_back(
+    board: &mut dyn Board,
+    ctx: &BoardContext,
+    estimates: &[ChannelEstimate],
+) -> Result<(), RunError> {
+    let count = usize::from(ctx.identity.channel_count);
+    let mut table = board.read_coefficients().await.map_err(RunError::board("nvm_read"))?;
+    if table.len() != count {
+        table = vec![ChannelCoefficients { offset_v: 0.0, gain: 1.0 }; count];
+    }
+    for (e, &index) in estimates.iter().zip(&ctx.channels) {
+        table[index] = ChannelCoefficients { offset_v: e.offset_v, gain: e.gain };
+    }
+    board.write_coefficients(&table).await.map_err(RunError::board("nvm_write"))?;
+    let read = board.read_coefficients().await.map_err(RunError::board("nvm_readback"))?;
+    if read.len() != table.len() {
+        return Err(RunError::ReadbackLength { wrote: table.len(), read: read.len() });
+    }
+    for (i, (w, r)) in table.iter().zip(&read).enumerate() {
+        if w.offset_v.to_bits() != r.offset_v.to_bits() || w.gain.to_bits() != r.gain.to_bits() {
+            return Err(RunError::ReadbackMismatch {
+                channel: ctx.identity.channel_names.get(i).cloned().unwrap_or_else(|| i.to_string()),
+                wrote_offset_v: w.offset_v,
+                wrote_gain: w.gain,
+                read_offset_v: r.offset_v,
+                read_gain: r.gain,
+            });
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,124 @@
+//! Why a run did not pass, naming the step and the channel.
+
+use strapcal_drivers::ErrorKind;
+use strapcal_procedures::ProcedureError;
+
+use crate::storage::RunStatus;
+
+/// A run that stopped before passing.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The board failed, refused or went away.
+    #[error("step {step}: {source}")]
+    Board {
+        /// Procedure step.
+        step: String,
+        /// Driver error.
+        #[source]
+        source: strapcal_drivers::Error,
+    },
+    /// A channel's samples reached full scale.
+    #[error("step {step}, channel {channel}: saturated ({count} samples at the ADC's full-scale code)")]
+    Saturated {
+        /// Procedure step.
+        step: String,
+        /// Channel name.
+        channel: String,
+        /// Saturated samples seen.
+        count: u64,
+    },
+    /// A gain far from 1: the reference is out of tolerance or not connected.
+    #[error(
+        "step {step}, channel {channel}: reference out of tolerance: measured gain {gain:.6} differs from 1 by more than {tolerance}"
+    )]
+    ReferenceOutOfTolerance {
+        /// Procedure step.
+        step: String,
+        /// Channel name.
+        channel: String,
+        /// The gain that was measured.
+        gain: f64,
+        /// Configured tolerance.
+        tolerance: f64,
+    },
+    /// The board answered with samples that do not fit its configuration.
+    #[error("step {step}: {message}")]
+    BadData {
+        /// Procedure step.
+        step: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The link lost too many samples.
+    #[error("step {step}: the link lost {lost} of {expected} samples (more than the configured {max_fraction})")]
+    LinkLoss {
+        /// Procedure step.
+        step: String,
+        /// Samples lost.
+        lost: u64,
+        /// Samples expected.
+        expected: u64,
+        /// Configured limit.
+        max_fraction: f64,
+    },
+    /// The math refused the data.
+    #[error("step {step}: {source}")]
+    Procedure {
+        /// Procedure step.
+        step: String,
+        /// Procedure error.
+        #[source]
+        source: ProcedureError,
+    },
+    /// Verification failed.
+    #[error("step verification: {0}")]
+    VerificationFailed(String),
+    /// The NVM does not hold what was written.
+    #[error("step nvm_readback, channel {channel}: wrote offset_v={wrote_offset_v:e}, gain={wrote_gain}; read offset_v={read_offset_v:e}, gain={read_gain}")]
+    ReadbackMismatch {
+        /// Channel name.
+        channel: String,
+        /// Offset written.
+        wrote_offset_v: f64,
+        /// Gain written.
+        wrote_gain: f64,
+        /// Offset read back.
+        read_offset_v: f64,
+        /// Gain read back.
+        read_gain: f64,
+    },
+    /// The NVM answered with the wrong number of channels.
+    #[error("step nvm_readback: wrote {wrote} channels, read {read}")]
+    ReadbackLength {
+        /// Channels written.
+        wrote: usize,
+        /// Channels read.
+        read: usize,
+    },
+}
+
+impl RunError {
+    /// Wraps a driver error at `step`.
+    pub fn board(step: impl Into<String>) -> impl FnOnce(strapcal_drivers::Error) -> Self {
+        let step = step.into();
+        move |source| Self::Board { step, source }
+    }
+
+    /// Wraps a procedure error at `step`.
+    pub fn procedure(step: impl Into<String>) -> impl FnOnce(ProcedureError) -> Self {
+        let step = step.into();
+        move |source| Self::Procedure { step, source }
+    }
+
+    /// How the run ends: aborted when the board went away or fell silent, failed otherwise.
+    pub fn status(&self) -> RunStatus {
+        match self {
+            Self::Board { source, .. }
+                if matches!(source.kind(), ErrorKind::Disconnected | ErrorKind::Timeout) =>
+            {
+                RunStatus::Aborted
+            }
+            _ => RunStatus::Failed,
+        }
+    }
+}

@@ -1,0 +1,227 @@
+//! Orchestration: procedures over boards, one task per board, each with its own stored run.
+//!
+//! [`calibrate`] runs one board end to end: identify, record the device and a `running` run,
+//! run the channel calibration ([`channel_run`]), then store the outcome — the coefficient
+//! set made current only if the run passed.
+
+pub mod acquire;
+pub mod boards;
+pub mod channel_run;
+pub mod error;
+pub mod progress;
+
+use std::sync::Arc;
+
+use strapcal_drivers::{Board, SerialNumber};
+
+use crate::config::Config;
+use crate::storage::{DeviceInfo, NewCoefficientSet, NewRun, ReferenceRecord, RunOutcome, RunStatus, Store};
+use acquire::BoardContext;
+use boards::OpenedBoard;
+use channel_run::{ChannelRunOutput, RunLog, run_channel_calibration};
+pub use error::RunError;
+pub use progress::{NoProgress, Progress};
+
+/// Who runs the station, stored with every run.
+#[derive(Debug, Clone)]
+pub struct RunContext {
+    /// Operator name.
+    pub operator: String,
+    /// strapcal version.
+    pub software_version: String,
+}
+
+impl Default for RunContext {
+    fn default() -> Self {
+        Self { operator: "operator".into(), software_version: crate::SOFTWARE_VERSION.into() }
+    }
+}
+
+/// What happened on one board.
+#[derive(Debug)]
+pub struct RunReport {
+    /// Where the board was.
+    pub board: String,
+    /// Its serial number, if it identified itself.
+    pub serial: Option<SerialNumber>,
+    /// The stored run, if one was begun.
+    pub run_id: Option<i64>,
+    /// How the run ended.
+    pub status: RunStatus,
+    /// Why it did not pass.
+    pub reason: Option<String>,
+    /// Channel names of the calibrated channels.
+    pub channel_names: Vec<String>,
+    /// The estimates, if it passed.
+    pub output: Option<ChannelRunOutput>,
+    /// What was recorded.
+    pub log: RunLog,
+}
+
+fn context_for(board_identity: strapcal_drivers::Identity, config: &Config) -> Result<BoardContext, RunError> {
+    let wanted = &config.station.channels.channels;
+    let mut channels = Vec::new();
+    for (i, name) in board_identity.channel_names.iter().enumerate() {
+        if wanted.is_empty() || wanted.contains(name) {
+            channels.push(i);
+        }
+    }
+    if let Some(missing) = wanted.iter().find(|w| !board_identity.channel_names.contains(w)) {
+        return Err(RunError::BadData {
+            step: "identify".into(),
+            message: format!(
+                "configured channel {missing:?} is not on this board (it has {})",
+                board_identity.channel_names.join(", ")
+            ),
+        });
+    }
+    if board_identity.channel_names.len() != usize::from(board_identity.channel_count) || channels.is_empty() {
+        return Err(RunError::BadData {
+            step: "identify".into(),
+            message: format!(
+                "board reports {} channels but names {}",
+                board_identity.channel_count,
+                board_identity.channel_names.len()
+            ),
+        });
+    }
+    let mask = channels.iter().fold(0u32, |m, &i| m | (1 << i));
+    let names = channels.iter().map(|&i| board_identity.channel_names[i].clone()).collect();
+    Ok(BoardContext { identity: board_identity, channels, names, mask })
+}
+
+/// Calibrates one board end to end and stores the run.
+pub async fn calibrate(
+    board: &mut dyn Board,
+    config: &Config,
+    store: &Store,
+    run: &RunContext,
+    progress: &dyn Progress,
+) -> anyhow::Result<RunReport> {
+    let describe = board.describe();
+    let mut report = RunReport {
+        board: describe.clone(),
+        serial: None,
+        run_id: None,
+        status: RunStatus::Failed,
+        reason: None,
+        channel_names: Vec::new(),
+        output: None,
+        log: RunLog::default(),
+    };
+    let identity = match board.identify().await {
+        Ok(identity) => identity,
+        Err(e) => {
+            let e = RunError::board("identify")(e);
+            report.status = e.status();
+            report.reason = Some(e.to_string());
+            progress.finish(&format!("{describe}: {e}"));
+            return Ok(report);
+        }
+    };
+    let serial = identity.serial.clone();
+    report.serial = Some(serial.clone());
+    store
+        .upsert_device(&DeviceInfo {
+            serial: serial.clone(),
+            firmware_version: identity.firmware_version.clone(),
+            channel_names: identity.channel_names.clone(),
+            adc_bits: identity.adc_bits,
+            adc_full_scale_v: identity.adc_full_scale_v,
+        })
+        .await?;
+    let r = &config.station.reference;
+    let run_id = store
+        .begin_run(&NewRun {
+            serial: serial.clone(),
+            procedure: "channels".into(),
+            started_at: chrono::Utc::now(),
+            station_id: config.station.station_id.clone(),
+            operator: run.operator.clone(),
+            config_toml: config.toml.clone(),
+            reference: ReferenceRecord {
+                instrument: r.instrument.clone(),
+                certificate: r.certificate.clone(),
+                value_v: r.value_v,
+                u_v: r.u_v,
+            },
+            software_version: run.software_version.clone(),
+            board: describe.clone(),
+        })
+        .await?;
+    report.run_id = Some(run_id);
+
+    let result = match context_for(identity, config) {
+        Ok(ctx) => {
+            report.channel_names = ctx.names.clone();
+            run_channel_calibration(board, &ctx, config, progress, &mut report.log).await
+        }
+        Err(e) => Err(e),
+    };
+    let stats = board.link_stats();
+    report.log.events.push(crate::storage::RunEvent {
+        step: "end".into(),
+        channel: None,
+        kind: "link".into(),
+        message: format!(
+            "frames ok {}, crc errors {}, framing errors {}, oversize {}, malformed {}, lost samples {}",
+            stats.frames_ok, stats.crc_errors, stats.framing_errors, stats.oversize_frames, stats.malformed, stats.lost_samples
+        ),
+    });
+    store.add_measurements(run_id, &report.log.measurements).await?;
+    for event in &report.log.events {
+        store.add_event(run_id, event).await?;
+    }
+    match result {
+        Ok(output) => {
+            let set = NewCoefficientSet { kind: "channel".into(), channels: output.coefficients.clone() };
+            store.finish_run(run_id, RunOutcome::Passed(set)).await?;
+            report.status = RunStatus::Passed;
+            report.output = Some(output);
+            progress.finish(&format!("{serial}: passed (run {run_id})"));
+        }
+        Err(e) => {
+            let reason = e.to_string();
+            tracing::warn!(%serial, run_id, "run did not pass: {reason}");
+            report.status = e.status();
+            let outcome = match report.status {
+                RunStatus::Aborted => RunOutcome::Aborted { reason: reason.clone() },
+                _ => RunOutcome::Failed { reason: reason.clone() },
+            };
+            store.finish_run(run_id, outcome).await?;
+            progress.finish(&format!("{serial}: {} — {reason}", report.status.as_str()));
+            report.reason = Some(reason);
+        }
+    }
+    Ok(report)
+}
+
+/// Calibrates several boards concurrently, one task per board, each with its own run.
+///
+/// `progress_for(i)` gives the progress sink of board `i`. Reports come back in board order.
+pub async fn calibrate_all(
+    boards: Vec<OpenedBoard>,
+    config: &Config,
+    store: &Store,
+    run: &RunContext,
+    progress_for: impl Fn(usize) -> Arc<dyn Progress>,
+) -> anyhow::Result<Vec<(RunReport, Option<strapcal_drivers::mock::BlockSpec>)>> {
+    let mut tasks = tokio::task::JoinSet::new();
+    for (i, opened) in boards.into_iter().enumerate() {
+        let (config, store, run, progress) = (config.clone(), store.clone(), run.clone(), progress_for(i));
+        tasks.spawn(async move {
+            let OpenedBoard { mut board, truth, server } = opened;
+            let report = calibrate(board.as_mut(), &config, &store, &run, progress.as_ref()).await;
+            drop(board);
+            drop(server);
+            (i, report.map(|r| (r, truth)))
+        });
+    }
+    let mut reports = Vec::new();
+    while let Some(joined) = tasks.join_next().await {
+        let (i, report) = joined?;
+        reports.push((i, report?));
+    }
+    reports.sort_by_key(|(i, _)| *i);
+    Ok(reports.into_iter().map(|(_, r)| r).collect())
+}
