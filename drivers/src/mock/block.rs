@@ -186,8 +186,20 @@ pub struct FaultSpec {
     pub saturate_channel: Option<String>,
     /// NVM stores this much more on channel 0's offset than was written (readback mismatch).
     pub nvm_offset_corruption_v: Option<f64>,
-    /// A step added to every channel's offset from this streamed sample on, as (sample, V).
-    pub offset_step: Option<(u64, f64)>,
+    /// A transient offset on every channel during a window of streamed samples.
+    pub transient: Option<Transient>,
+}
+
+/// A temporary offset on every channel (a disturbance during one stage, say).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Transient {
+    /// First streamed sample affected (counted over the whole session, from 0).
+    pub from_sample: u64,
+    /// How many samples are affected.
+    pub samples: u64,
+    /// The offset added, V.
+    pub offset_v: f64,
 }
 
 impl BlockSpec {

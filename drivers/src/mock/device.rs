@@ -154,8 +154,8 @@ impl SimDevice {
             return None;
         }
         let dt_s = 1.0 / f64::from(self.rate_hz);
-        let step_v = match self.spec().faults.offset_step {
-            Some((from, v)) if self.streamed >= from => v,
+        let step_v = match &self.spec().faults.transient {
+            Some(t) if (t.from_sample..t.from_sample + t.samples).contains(&self.streamed) => t.offset_v,
             _ => 0.0,
         };
         let mut codes = Vec::with_capacity(self.mask.count_ones() as usize);

@@ -1,0 +1,121 @@
+//! Bad hardware: unplugged, silent, saturated, wrong reference, NVM that lies, a jumpy stage.
+
+use strapcal::selector::MockTransport;
+use strapcal::station::{NoProgress, RunContext, RunReport, calibrate};
+use strapcal::storage::{RunStatus, Store};
+use strapcal_drivers::mock::BlockSpec;
+use strapcal_drivers::mock::block::Transient;
+
+use crate::support::{block, file_store, open, quick_config};
+
+async fn run(spec: BlockSpec, transport: MockTransport, store: &Store) -> RunReport {
+    let config = quick_config();
+    let mut opened = open(spec, transport, &config);
+    calibrate(opened.board.as_mut(), &config, store, &RunContext::default(), &NoProgress).await.expect("storage works")
+}
+
+#[tokio::test]
+async fn unplugged_mid_run_is_aborted_and_keeps_the_previous_current_set() {
+    let (_dir, store) = file_store().await;
+    let good = run(block(21), MockTransport::InProcess, &store).await;
+    assert_eq!(good.status, RunStatus::Passed);
+    let before = store.current_coefficients(&block(21).serial).await.unwrap().expect("current");
+
+    let mut spec = block(21);
+    spec.faults.unplug_after_samples = Some(3_000);
+    let report = run(spec.clone(), MockTransport::InProcess, &store).await;
+    assert_eq!(report.status, RunStatus::Aborted, "{:?}", report.reason);
+    let reason = report.reason.unwrap();
+    assert!(reason.contains("stage") && reason.contains("disconnected"), "{reason}");
+    let after = store.current_coefficients(&spec.serial).await.unwrap().expect("still current");
+    assert_eq!(after.run_id, before.run_id, "the aborted run must not become current");
+    let history = store.history(&spec.serial).await.unwrap();
+    assert_eq!(history.len(), 2);
+    assert_eq!(history[0].status, "aborted");
+    assert!(history[0].coefficient_set_id.is_none());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn unplugged_pty_board_leaves_no_current_coefficients() {
+    let (_dir, store) = file_store().await;
+    let mut spec = block(22);
+    spec.faults.unplug_after_samples = Some(2_000);
+    let report = run(spec.clone(), MockTransport::Pty, &store).await;
+    assert_eq!(report.status, RunStatus::Aborted, "{:?}", report.reason);
+    assert!(store.current_coefficients(&spec.serial).await.unwrap().is_none());
+    assert_eq!(store.history(&spec.serial).await.unwrap()[0].status, "aborted");
+}
+
+#[tokio::test]
+async fn silent_board_times_out_naming_the_step() {
+    let (_dir, store) = file_store().await;
+    let mut spec = block(23);
+    spec.faults.silent_after_samples = Some(1_500);
+    let report = run(spec.clone(), MockTransport::InProcess, &store).await;
+    assert_eq!(report.status, RunStatus::Aborted);
+    let reason = report.reason.unwrap();
+    assert!(reason.starts_with("step ") && reason.contains("timeout"), "{reason}");
+    assert!(store.current_coefficients(&spec.serial).await.unwrap().is_none());
+}
+
+#[tokio::test]
+async fn saturated_channel_fails_naming_step_and_channel() {
+    let (_dir, store) = file_store().await;
+    let mut spec = block(24);
+    spec.faults.saturate_channel = Some("gy".into());
+    let report = run(spec.clone(), MockTransport::Direct, &store).await;
+    assert_eq!(report.status, RunStatus::Failed);
+    let reason = report.reason.unwrap();
+    assert!(reason.contains("step pilot") && reason.contains("channel gy") && reason.contains("saturated"), "{reason}");
+}
+
+#[tokio::test]
+async fn reference_out_of_tolerance_fails_naming_the_channel() {
+    let (_dir, store) = file_store().await;
+    let mut spec = block(25);
+    spec.reference.true_v = 9.5; // 5 % low: the certificate says 10 V
+    let report = run(spec.clone(), MockTransport::Direct, &store).await;
+    assert_eq!(report.status, RunStatus::Failed);
+    let reason = report.reason.unwrap();
+    assert!(reason.contains("stage 1 full_scale") && reason.contains("channel ax") && reason.contains("reference out of tolerance"), "{reason}");
+    assert!(store.current_coefficients(&spec.serial).await.unwrap().is_none());
+}
+
+#[tokio::test]
+async fn nvm_readback_mismatch_fails_the_run() {
+    let (_dir, store) = file_store().await;
+    let mut spec = block(26);
+    spec.faults.nvm_offset_corruption_v = Some(1e-6);
+    let report = run(spec.clone(), MockTransport::InProcess, &store).await;
+    assert_eq!(report.status, RunStatus::Failed);
+    let reason = report.reason.unwrap();
+    assert!(reason.contains("nvm_readback") && reason.contains("channel ax"), "{reason}");
+    assert!(store.current_coefficients(&spec.serial).await.unwrap().is_none());
+}
+
+#[tokio::test]
+async fn a_disturbed_stage_is_rejected_and_recorded() {
+    let config = quick_config();
+    let (_dir, store) = file_store().await;
+    // Where stage 2's zero acquisition runs: after the pilot and stage 1 (zero + full scale).
+    let probe = run(block(27), MockTransport::Direct, &store).await;
+    let n = probe.output.expect("passed").plan.cycles;
+    let c = &config.station.channels;
+    let acquisition = (c.settle_samples + n * c.samples_per_cycle) as u64;
+    let pilot = (c.settle_samples + c.pilot_cycles * c.samples_per_cycle) as u64;
+    let mut spec = block(27);
+    spec.faults.transient = Some(Transient {
+        from_sample: pilot + 2 * acquisition,
+        samples: acquisition,
+        offset_v: 200e-6,
+    });
+    let (_dir2, store2) = file_store().await;
+    let report = run(spec, MockTransport::Direct, &store2).await;
+    assert_eq!(report.status, RunStatus::Passed, "{:?}", report.reason);
+    let rejected: Vec<_> = report.log.events.iter().filter(|e| e.kind == "stage_rejected").collect();
+    assert_eq!(rejected.len(), 8, "stage 2 rejected on every channel: {rejected:?}");
+    assert!(rejected.iter().all(|e| e.step == "stage 2"), "{rejected:?}");
+    let run_id = report.run_id.unwrap();
+    let detail = store2.run_detail(run_id).await.unwrap().expect("stored run");
+    assert_eq!(detail.events.iter().filter(|e| e.kind == "stage_rejected").count(), 8);
+}

@@ -1,0 +1,44 @@
+//! Shared helpers of the station tests: configurations, simulated blocks, stores.
+
+use strapcal::config::{Config, StationConfig};
+use strapcal::selector::MockTransport;
+use strapcal::station::boards::{OpenedBoard, open_mock};
+use strapcal::storage::Store;
+use strapcal_drivers::SerialNumber;
+use strapcal_drivers::mock::BlockSpec;
+
+/// A quicker configuration than the default, still well inside the physics: 3 stages.
+pub fn quick_config() -> Config {
+    let mut station = StationConfig::default();
+    station.channels.stages = 3;
+    station.channels.pilot_cycles = 5;
+    station.channels.target_offset_u_v = 1e-6;
+    station.channels.min_cycles = 5;
+    station.channels.max_cycles = 40;
+    station.link.answer_timeout_ms = 300;
+    station.link.sample_timeout_ms = 500;
+    station.link.retries = 1;
+    Config::from_station(station).expect("valid configuration")
+}
+
+/// A simulated block drawn from `seed`, serial `T-<seed>`.
+pub fn block(seed: u64) -> BlockSpec {
+    BlockSpec::random(seed, SerialNumber::parse(&format!("T-{seed}")).expect("valid serial"))
+}
+
+/// Opens `spec` on `transport`.
+pub fn open(spec: BlockSpec, transport: MockTransport, config: &Config) -> OpenedBoard {
+    open_mock(spec, transport, config).expect("mock board opens")
+}
+
+/// A store on a fresh SQLite file; keep the directory alive as long as the store.
+pub async fn file_store() -> (tempfile::TempDir, Store) {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let store = Store::open(&dir.path().join("strapcal.db")).await.expect("store opens");
+    (dir, store)
+}
+
+/// Serial number from text.
+pub fn sn(text: &str) -> SerialNumber {
+    SerialNumber::parse(text).expect("valid serial")
+}
