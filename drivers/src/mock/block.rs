@@ -336,3 +336,75 @@ impl BlockSpec {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sn(s: &str) -> SerialNumber {
+        SerialNumber::parse(s).unwrap()
+    }
+
+    #[test]
+    fn same_seed_same_block_other_seed_other_block() {
+        assert_eq!(BlockSpec::random(7, sn("A")), BlockSpec::random(7, sn("A")));
+        assert_ne!(BlockSpec::random(7, sn("A")).channels, BlockSpec::random(8, sn("A")).channels);
+    }
+
+    #[test]
+    fn seeded_draws_stay_within_datasheet_ranges() {
+        for seed in 0..200 {
+            let spec = BlockSpec::random(seed, sn("R"));
+            spec.validate().unwrap();
+            assert_eq!(spec.channels.len(), 8);
+            for ch in &spec.channels {
+                assert!(ch.adc_offset_v.abs() <= 1e-3 && ch.adc_gain_error.abs() <= 2e-3);
+                match ch.sensor {
+                    SensorSpec::Accelerometer { bias_g, scale_error_ppm, .. } => {
+                        assert!(bias_g.abs() <= 10e-3 && scale_error_ppm.abs() <= 100.0);
+                    }
+                    SensorSpec::Gyro { bias_deg_h, g_sensitivity_deg_h_per_g, .. } => {
+                        assert!(bias_deg_h.abs() <= 45.0 && g_sensitivity_deg_h_per_g.abs() <= 5.0);
+                    }
+                    SensorSpec::Temperature { .. } => {}
+                }
+            }
+            assert!((spec.reference.true_v - 10.0).abs() < 10.0 * 20e-6);
+        }
+    }
+
+    #[test]
+    fn example_block_parses_and_round_trips() {
+        let spec = BlockSpec::from_toml(include_str!("../../../examples/block.toml")).unwrap();
+        assert_eq!(spec.serial.as_str(), "SB-EXAMPLE-01");
+        assert_eq!(spec.channels.len(), 8);
+        assert_eq!(BlockSpec::from_toml(&spec.to_toml()).unwrap(), spec);
+    }
+
+    #[test]
+    fn bad_descriptions_name_the_problem() {
+        let base = include_str!("../../../examples/block.toml");
+        let err = BlockSpec::from_toml(&base.replace("bits = 24", "bits = 40")).unwrap_err();
+        assert!(err.to_string().contains("adc.bits"), "{err}");
+        let err = BlockSpec::from_toml(&base.replace("noise_seed = 42", "noise_sed = 42")).unwrap_err();
+        assert!(err.to_string().contains("noise_sed"), "{err}");
+        let err = BlockSpec::from_toml(&base.replace("# saturate_channel = \"az\"", "saturate_channel = \"zz\""))
+            .unwrap_err();
+        assert!(err.to_string().contains("zz"), "{err}");
+    }
+
+    #[test]
+    fn resting_block_sees_one_g_on_z_and_earth_rate() {
+        let spec = BlockSpec::random(3, sn("S"));
+        let SensorSpec::Accelerometer { v_per_g, bias_g, scale_error_ppm, .. } = spec.channels[2].sensor else {
+            panic!("az is an accelerometer")
+        };
+        let expected = v_per_g * ((1.0 + scale_error_ppm * 1e-6) + bias_g);
+        assert!((spec.sensor_voltage_v(2) - expected).abs() < 1e-12);
+        let SensorSpec::Gyro { v_per_deg_s, bias_deg_h, scale_error_ppm, .. } = spec.channels[4].sensor else {
+            panic!("gy is a gyro")
+        };
+        // Y points west: no Earth rate, no g; only the drift.
+        assert!((spec.sensor_voltage_v(4) - v_per_deg_s * bias_deg_h / 3600.0).abs() < 1e-12, "{scale_error_ppm}");
+    }
+}
