@@ -1,1 +1,54 @@
-//! strapcal-procedures: calibration math and procedure steps. No I/O, no async, no SQL.
+//! strapcal-procedures: the calibration math of the strapcal station. No I/O, no async, no SQL.
+//!
+//! The station reads raw ADC codes from a sensor block, converts them to nominal volts and
+//! feeds them here; this crate turns them into calibration coefficients, uncertainties and
+//! verdicts. It only takes numbers and returns numbers, so every step can be tested with
+//! simulated data and replayed from a stored acquisition.
+//!
+//! # The two-stage channel calibration (method notes §3)
+//!
+//! Model per channel: v_nominal = gain·v_in + offset_v + noise. All channels are calibrated
+//! at once:
+//!
+//! 1. **Pilot**: a short zero-input acquisition, accumulated with [`CycleAccumulator`];
+//!    [`plan_cycles`] sizes N, the cycles per stage, from its noise.
+//! 2. **K stages**, each a zero stage (inputs shorted) and a full-scale stage (inputs at the
+//!    reference U_ref), N cycles of M samples each; [`stage_estimate`] gives ō_s, r̄_s, g_s.
+//! 3. [`combine_stages`] rejects outlying stages (median/MAD), averages the rest, scales the
+//!    uncertainty by the Birge ratio when the stages disagree, and propagates the
+//!    uncertainties into the gain (GUM 5.1.2); [`check_reference`] flags a reference that is
+//!    out of tolerance or not connected.
+//! 4. [`verification_measurements`] applies the coefficients ([`apply`]) to a fresh zero and
+//!    reference acquisition and judges the residuals with guard bands ([`decide`], ILAC-G8).
+//!
+//! # Design goals
+//!
+//! * No I/O, no async, no dependency on other strapcal crates (only `serde`, `thiserror`).
+//! * No panics on input: empty data, zero counts and non-finite values are
+//!   [`ProcedureError`]s naming what and where.
+//! * Units in names (`_v` volts, `_s` seconds); uncertainties are standard uncertainties
+//!   (k = 1) unless called expanded.
+//! * [`CycleAccumulator::push`] is on the ingest hot path and does not allocate.
+
+pub mod channel;
+pub mod combine;
+pub mod cycles;
+pub mod error;
+pub mod plan;
+pub mod robust;
+pub mod stats;
+pub mod verdict;
+pub mod verify;
+
+pub use channel::{
+    ChannelCombination, ChannelEstimate, CombinedEstimates, Reference, StageEstimate, apply,
+    check_reference, combine_stages, stage_estimate,
+};
+pub use combine::{Combination, combine_values};
+pub use cycles::{CycleAccumulator, StageData};
+pub use error::{ProcedureError, Result};
+pub use plan::{CyclePlan, CyclePlanConfig, plan_cycles};
+pub use robust::{OutlierRule, Rejection};
+pub use stats::{RunningStats, chi_squared_quantile, median, normal_quantile};
+pub use verdict::{Limits, Measurement, Verdict, decide};
+pub use verify::{VerificationLimits, verification_measurements};
