@@ -1,0 +1,65 @@
+//! The station's HTTP server: a small server-rendered overview page and a read-only JSON API
+//! over the [`Store`](crate::storage::Store).
+//!
+//! Routes:
+//! - `GET /` — devices with their current coefficients and recent runs (HTML);
+//! - `GET /devices/{serial}` — one device with its whole run history (HTML);
+//! - `GET /static/style.css` — the page's style sheet;
+//! - `GET /api/devices` — `Vec<DeviceSummary>`;
+//! - `GET /api/devices/{serial}/coefficients` — `CoefficientsView`;
+//! - `GET /api/devices/{serial}/runs` — `Vec<RunSummary>`, newest first;
+//! - `GET /api/runs/{id}` — `RunDetail`.
+//!
+//! Errors are JSON `{"error": "..."}` with status 400 (bad serial or run id in the URL),
+//! 404 (unknown device, run or route) or 500 (details only in the log).
+
+mod api;
+mod error;
+mod extract;
+mod page;
+
+use axum::Router;
+use axum::routing::get;
+use tokio_util::sync::CancellationToken;
+
+use crate::storage::Store;
+
+pub use error::AppError;
+
+/// What every handler shares.
+#[derive(Debug, Clone)]
+pub struct AppState {
+    /// The station database.
+    pub store: Store,
+}
+
+/// The station's routes over `state`.
+pub fn router(state: AppState) -> Router {
+    Router::new()
+        .route("/", get(page::index))
+        .route("/devices/{serial}", get(page::device))
+        .route("/static/style.css", get(page::style_css))
+        .route("/api/devices", get(api::devices))
+        .route("/api/devices/{serial}/coefficients", get(api::coefficients))
+        .route("/api/devices/{serial}/runs", get(api::runs))
+        .route("/api/runs/{id}", get(api::run))
+        .fallback(api::no_route)
+        .with_state(state)
+}
+
+/// Serves [`router`] on `listener` until `shutdown` is cancelled, then lets in-flight requests
+/// finish and returns.
+pub async fn serve(
+    listener: tokio::net::TcpListener,
+    state: AppState,
+    shutdown: CancellationToken,
+) -> std::io::Result<()> {
+    if let Ok(address) = listener.local_addr() {
+        tracing::info!(%address, "HTTP server listening");
+    }
+    axum::serve(listener, router(state))
+        .with_graceful_shutdown(shutdown.cancelled_owned())
+        .await?;
+    tracing::info!("HTTP server stopped");
+    Ok(())
+}

@@ -1,0 +1,87 @@
+//! Errors of the station database, each naming what was being done and where.
+
+use std::path::PathBuf;
+
+use strapcal_drivers::SerialNumber;
+
+use super::RunStatus;
+
+/// Why a storage operation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum StorageError {
+    /// The database file could not be opened or created.
+    #[error("cannot open the station database {}", path.display())]
+    Open {
+        /// The database file.
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: sqlx::Error,
+    },
+    /// The schema migrations could not be applied.
+    #[error("cannot bring the station database {location} to the current schema")]
+    Migrate {
+        /// The database file, or `":memory:"`.
+        location: String,
+        /// The underlying error.
+        #[source]
+        source: sqlx::migrate::MigrateError,
+    },
+    /// A query failed.
+    #[error("station database error while {action}")]
+    Query {
+        /// What was being done, e.g. "inserting measurements of run 12".
+        action: String,
+        /// The underlying error.
+        #[source]
+        source: sqlx::Error,
+    },
+    /// A run was begun for a device that was never upserted.
+    #[error("no device with serial {serial} in the station database (upsert_device comes first)")]
+    UnknownDevice {
+        /// The serial asked for.
+        serial: SerialNumber,
+    },
+    /// A run id that does not exist.
+    #[error("no run with id {run_id} in the station database")]
+    UnknownRun {
+        /// The run id asked for.
+        run_id: i64,
+    },
+    /// A write to a run that is no longer running.
+    #[error("run {run_id} is already {status}: {action} refused")]
+    RunNotRunning {
+        /// The run.
+        run_id: i64,
+        /// Its status.
+        status: RunStatus,
+        /// What was refused, e.g. "finishing it".
+        action: &'static str,
+    },
+    /// A record that cannot be stored as given.
+    #[error("invalid {what}: {problem}")]
+    InvalidRecord {
+        /// Which record, e.g. "measurement 'offset' of run 3".
+        what: String,
+        /// What is wrong with it.
+        problem: String,
+    },
+    /// A stored row that does not decode into the model.
+    #[error("corrupt {what} in the station database: {problem}")]
+    Corrupt {
+        /// Which row, e.g. "serial of run 3".
+        what: String,
+        /// What is wrong with it.
+        problem: String,
+    },
+}
+
+impl StorageError {
+    /// A [`StorageError::Query`] for `action`.
+    pub(crate) fn query(action: impl Into<String>, source: sqlx::Error) -> Self {
+        Self::Query {
+            action: action.into(),
+            source,
+        }
+    }
+}

@@ -1,0 +1,112 @@
+//! The station database: devices, calibration runs, their measurements and events, and the
+//! coefficient sets passed runs produced, in SQLite through sqlx.
+//!
+//! History is append-only. Coefficient sets, coefficients and measurements are never updated
+//! or deleted (triggers in `migrations/` refuse it); a run changes only its status, end time
+//! and reason, and only while it is running; each device has one *current* coefficient set per
+//! kind, moved by [`Store::finish_run`] when a run passes.
+//!
+//! Every write that touches more than one row runs in one `BEGIN IMMEDIATE` transaction, so
+//! several boards can be calibrated concurrently against one database file (WAL journal, 5 s
+//! busy timeout).
+
+mod error;
+mod model;
+mod read;
+mod write;
+
+use std::path::Path;
+use std::str::FromStr;
+use std::time::Duration;
+
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions};
+
+pub use error::StorageError;
+pub use model::{
+    ChannelCoefficientRecord, CoefficientsView, DeviceInfo, DeviceSummary, MeasurementRecord,
+    NewCoefficientSet, NewRun, ReferenceRecord, RunDetail, RunEvent, RunOutcome, RunStatus,
+    RunSummary, StoredEvent,
+};
+
+/// How long a connection waits for another writer before giving up.
+const BUSY_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// Most connections a file-backed store keeps open.
+const MAX_CONNECTIONS: u32 = 8;
+
+/// The station database. Cheap to clone: clones share one connection pool.
+#[derive(Debug, Clone)]
+pub struct Store {
+    pool: SqlitePool,
+}
+
+impl Store {
+    /// Opens (creating it if missing) the database file at `path` and migrates it to the
+    /// current schema.
+    pub async fn open(path: &Path) -> Result<Store, StorageError> {
+        let options = SqliteConnectOptions::new()
+            .filename(path)
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            .foreign_keys(true)
+            .busy_timeout(BUSY_TIMEOUT);
+        let pool = SqlitePoolOptions::new()
+            .max_connections(MAX_CONNECTIONS)
+            .acquire_timeout(BUSY_TIMEOUT * 2)
+            .connect_with(options)
+            .await
+            .map_err(|source| StorageError::Open {
+                path: path.to_owned(),
+                source,
+            })?;
+        Self::migrated(pool, &path.display().to_string()).await
+    }
+
+    /// Opens a fresh, empty in-memory database (one connection, kept for the store's life).
+    pub async fn open_in_memory() -> Result<Store, StorageError> {
+        let location = ":memory:";
+        let options = SqliteConnectOptions::from_str("sqlite::memory:")
+            .map_err(|source| StorageError::Open {
+                path: location.into(),
+                source,
+            })?
+            .foreign_keys(true);
+        let pool = SqlitePoolOptions::new()
+            .max_connections(1)
+            .min_connections(1)
+            .idle_timeout(None)
+            .max_lifetime(None)
+            .connect_with(options)
+            .await
+            .map_err(|source| StorageError::Open {
+                path: location.into(),
+                source,
+            })?;
+        Self::migrated(pool, location).await
+    }
+
+    async fn migrated(pool: SqlitePool, location: &str) -> Result<Store, StorageError> {
+        sqlx::migrate!("./migrations")
+            .run(&pool)
+            .await
+            .map_err(|source| StorageError::Migrate {
+                location: location.to_owned(),
+                source,
+            })?;
+        Ok(Store { pool })
+    }
+
+    /// Closes every connection (checkpointing the WAL). Other clones become unusable.
+    pub async fn close(&self) {
+        self.pool.close().await;
+    }
+}
+
+/// Now, as stored: RFC 3339 UTC with microseconds, so that text order is time order.
+fn now_text() -> String {
+    timestamp_text(chrono::Utc::now())
+}
+
+fn timestamp_text(at: chrono::DateTime<chrono::Utc>) -> String {
+    at.to_rfc3339_opts(chrono::SecondsFormat::Micros, true)
+}

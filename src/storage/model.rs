@@ -1,0 +1,277 @@
+//! What the station writes into the database and the views it reads back.
+//!
+//! The views ([`CoefficientsView`], [`RunSummary`], [`RunDetail`], [`DeviceSummary`]) are
+//! serialized with serde and their JSON is a contract shared by the CLI and the HTTP API:
+//! renaming or removing a field is a breaking change.
+
+use serde::{Deserialize, Serialize};
+use strapcal_drivers::SerialNumber;
+
+/// A device as identified by the station when it connects to a board.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DeviceInfo {
+    /// The block's serial number.
+    pub serial: SerialNumber,
+    /// Firmware version reported by the board.
+    pub firmware_version: String,
+    /// ADC channel names, in channel-index order.
+    pub channel_names: Vec<String>,
+    /// ADC resolution, in bits.
+    pub adc_bits: u8,
+    /// ADC full-scale input, in volts.
+    pub adc_full_scale_v: f64,
+}
+
+/// The reference instrument used for a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReferenceRecord {
+    /// Instrument identification (make, model, serial).
+    pub instrument: String,
+    /// Calibration certificate of the instrument.
+    pub certificate: String,
+    /// The reference value applied, in volts.
+    pub value_v: f64,
+    /// Uncertainty of the reference value, in volts.
+    pub u_v: f64,
+}
+
+/// A run about to start.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NewRun {
+    /// Serial of the block under calibration; the device must have been upserted first.
+    pub serial: SerialNumber,
+    /// Procedure name, e.g. `"channels"`.
+    pub procedure: String,
+    /// When the run started.
+    pub started_at: chrono::DateTime<chrono::Utc>,
+    /// Which station ran it.
+    pub station_id: String,
+    /// Who ran it.
+    pub operator: String,
+    /// The whole configuration used, as TOML text.
+    pub config_toml: String,
+    /// The reference instrument used.
+    pub reference: ReferenceRecord,
+    /// Version of the station software.
+    pub software_version: String,
+    /// Where the board was, e.g. `"serial:/dev/pts/3"`.
+    pub board: String,
+}
+
+/// Status of a run. Only `Running` runs may change.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, sqlx::Type)]
+#[serde(rename_all = "lowercase")]
+#[sqlx(rename_all = "lowercase")]
+pub enum RunStatus {
+    /// Started and not finished yet (or the station died while it ran).
+    Running,
+    /// Finished with a coefficient set.
+    Passed,
+    /// Finished without a coefficient set; see the run's reason.
+    Failed,
+    /// Stopped before the end; see the run's reason.
+    Aborted,
+}
+
+impl RunStatus {
+    /// The status as stored and serialized: `"running"`, `"passed"`, `"failed"` or `"aborted"`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Running => "running",
+            Self::Passed => "passed",
+            Self::Failed => "failed",
+            Self::Aborted => "aborted",
+        }
+    }
+}
+
+impl std::fmt::Display for RunStatus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// One measured quantity of a run, with its limits and verdict.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, sqlx::FromRow)]
+pub struct MeasurementRecord {
+    /// Procedure step that measured it.
+    pub step: String,
+    /// Channel name, if the measurement belongs to one channel.
+    pub channel: Option<String>,
+    /// Quantity name.
+    pub name: String,
+    /// Measured value, in `unit`.
+    pub value: f64,
+    /// Unit of `value`, `u` and the limits.
+    pub unit: String,
+    /// Uncertainty of `value`, in `unit`.
+    pub u: f64,
+    /// Lower acceptance limit, in `unit`.
+    pub lower_limit: Option<f64>,
+    /// Upper acceptance limit, in `unit`.
+    pub upper_limit: Option<f64>,
+    /// `"pass"`, `"marginal"` or `"fail"`, if judged.
+    pub verdict: Option<String>,
+}
+
+/// Something notable that happened during a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, sqlx::FromRow)]
+pub struct RunEvent {
+    /// Procedure step it happened in.
+    pub step: String,
+    /// Channel name, if it concerns one channel.
+    pub channel: Option<String>,
+    /// Kind, e.g. `"stage_rejected"`, `"plan"`, `"link"`.
+    pub kind: String,
+    /// Human-readable message.
+    pub message: String,
+}
+
+/// A stored [`RunEvent`] with the time it was recorded.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, sqlx::FromRow)]
+pub struct StoredEvent {
+    /// When it was recorded (RFC 3339 UTC).
+    pub at: String,
+    /// The event.
+    #[serde(flatten)]
+    #[sqlx(flatten)]
+    pub event: RunEvent,
+}
+
+/// Offset and gain of one ADC channel, with uncertainties.
+///
+/// A corrected reading is `(v_nominal - offset_v) / gain`, where `v_nominal` is the reading
+/// converted to volts with the nominal ADC scale.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, sqlx::FromRow)]
+pub struct ChannelCoefficientRecord {
+    /// Channel index on the ADC.
+    pub index: u32,
+    /// Channel name.
+    pub name: String,
+    /// Offset, in volts.
+    pub offset_v: f64,
+    /// Uncertainty of the offset, in volts.
+    pub offset_u_v: f64,
+    /// Gain, dimensionless (1 is nominal).
+    pub gain: f64,
+    /// Uncertainty of the gain, dimensionless.
+    pub gain_u: f64,
+}
+
+/// The coefficients a passed run produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NewCoefficientSet {
+    /// Kind of set: `"channel"` (later `"accelerometer"`, `"gyro"`).
+    pub kind: String,
+    /// Per-channel coefficients.
+    pub channels: Vec<ChannelCoefficientRecord>,
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RunOutcome {
+    /// Passed: its coefficient set becomes the device's current set of that kind.
+    Passed(NewCoefficientSet),
+    /// Failed; the current set is untouched.
+    Failed {
+        /// Why.
+        reason: String,
+    },
+    /// Aborted; the current set is untouched.
+    Aborted {
+        /// Why.
+        reason: String,
+    },
+}
+
+/// A device's channel coefficient set as served to the CLI and the HTTP API.
+///
+/// A corrected reading is `(v_nominal - offset_v) / gain` for each channel.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CoefficientsView {
+    /// The block's serial number.
+    pub serial: SerialNumber,
+    /// The run that produced the set.
+    pub run_id: i64,
+    /// When that run ended (RFC 3339 UTC).
+    pub calibrated_at: String,
+    /// Per-channel coefficients, by channel index.
+    pub channels: Vec<ChannelCoefficientRecord>,
+}
+
+/// One run, as listed in a device's history.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunSummary {
+    /// Run id.
+    pub id: i64,
+    /// The block's serial number.
+    pub serial: SerialNumber,
+    /// Procedure name.
+    pub procedure: String,
+    /// Run status.
+    pub status: RunStatus,
+    /// Why it failed or was aborted.
+    pub reason: Option<String>,
+    /// When it started (RFC 3339 UTC).
+    pub started_at: String,
+    /// When it ended (RFC 3339 UTC), if it did.
+    pub ended_at: Option<String>,
+    /// Which station ran it.
+    pub station_id: String,
+    /// Who ran it.
+    pub operator: String,
+    /// Station software version.
+    pub software_version: String,
+    /// Reference instrument identification.
+    pub reference_instrument: String,
+    /// Reference instrument certificate.
+    pub reference_certificate: String,
+    /// Reference value applied, in volts.
+    pub reference_value_v: f64,
+    /// Uncertainty of the reference value, in volts.
+    pub reference_u_v: f64,
+    /// Where the board was.
+    pub board: String,
+    /// The coefficient set it produced, if it passed.
+    pub coefficient_set_id: Option<i64>,
+    /// Whether that set is the device's current set of its kind.
+    pub is_current: bool,
+    /// Number of measurements recorded.
+    pub measurements: i64,
+    /// Number of measurements with verdict `"fail"`.
+    pub failed_measurements: i64,
+}
+
+/// Everything recorded about one run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunDetail {
+    /// The run's summary.
+    pub run: RunSummary,
+    /// The whole configuration used, as TOML text.
+    pub config_toml: String,
+    /// Measurements, in recording order.
+    pub measurements: Vec<MeasurementRecord>,
+    /// Events, in recording order.
+    pub events: Vec<StoredEvent>,
+    /// The coefficient set it produced, if it passed.
+    pub coefficients: Option<CoefficientsView>,
+}
+
+/// One device, as listed on the station overview.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DeviceSummary {
+    /// The block's serial number.
+    pub serial: SerialNumber,
+    /// Firmware version last reported.
+    pub firmware_version: String,
+    /// When the station first saw it (RFC 3339 UTC).
+    pub first_seen: String,
+    /// When its latest run started (RFC 3339 UTC).
+    pub last_run_at: Option<String>,
+    /// Status of its latest run.
+    pub last_status: Option<RunStatus>,
+    /// The run that produced its current channel coefficient set.
+    pub current_run_id: Option<i64>,
+    /// Number of runs.
+    pub runs: i64,
+}

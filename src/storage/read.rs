@@ -1,0 +1,271 @@
+//! Reads: current coefficients, run history and detail, and the device list.
+
+use strapcal_drivers::SerialNumber;
+
+use super::{
+    ChannelCoefficientRecord, CoefficientsView, DeviceSummary, MeasurementRecord, RunDetail,
+    RunStatus, RunSummary, StorageError, Store, StoredEvent,
+};
+
+/// Kind of the coefficient set served as a device's "current coefficients".
+const CHANNEL_KIND: &str = "channel";
+
+/// Columns of [`SummaryRow`], selected from `runs r` left-joined with `coefficient_sets cs`.
+const SUMMARY_SELECT: &str = "
+    SELECT r.id, r.serial, r.procedure, r.status, r.reason, r.started_at, r.ended_at,
+           r.station_id, r.operator, r.software_version, r.reference_instrument,
+           r.reference_certificate, r.reference_value_v, r.reference_u_v, r.board,
+           cs.id AS coefficient_set_id,
+           EXISTS (SELECT 1 FROM current_coefficients cc WHERE cc.set_id = cs.id) AS is_current,
+           (SELECT COUNT(*) FROM measurements m WHERE m.run_id = r.id) AS measurements,
+           (SELECT COUNT(*) FROM measurements m WHERE m.run_id = r.id AND m.verdict = 'fail')
+               AS failed_measurements
+    FROM runs r LEFT JOIN coefficient_sets cs ON cs.run_id = r.id";
+
+#[derive(sqlx::FromRow)]
+struct SummaryRow {
+    id: i64,
+    serial: String,
+    procedure: String,
+    status: RunStatus,
+    reason: Option<String>,
+    started_at: String,
+    ended_at: Option<String>,
+    station_id: String,
+    operator: String,
+    software_version: String,
+    reference_instrument: String,
+    reference_certificate: String,
+    reference_value_v: f64,
+    reference_u_v: f64,
+    board: String,
+    coefficient_set_id: Option<i64>,
+    is_current: bool,
+    measurements: i64,
+    failed_measurements: i64,
+}
+
+impl SummaryRow {
+    fn into_summary(self) -> Result<RunSummary, StorageError> {
+        let id = self.id;
+        Ok(RunSummary {
+            id,
+            serial: stored_serial(&self.serial, || format!("serial of run {id}"))?,
+            procedure: self.procedure,
+            status: self.status,
+            reason: self.reason,
+            started_at: self.started_at,
+            ended_at: self.ended_at,
+            station_id: self.station_id,
+            operator: self.operator,
+            software_version: self.software_version,
+            reference_instrument: self.reference_instrument,
+            reference_certificate: self.reference_certificate,
+            reference_value_v: self.reference_value_v,
+            reference_u_v: self.reference_u_v,
+            board: self.board,
+            coefficient_set_id: self.coefficient_set_id,
+            is_current: self.is_current,
+            measurements: self.measurements,
+            failed_measurements: self.failed_measurements,
+        })
+    }
+}
+
+#[derive(sqlx::FromRow)]
+struct SetRow {
+    set_id: i64,
+    serial: String,
+    run_id: i64,
+    calibrated_at: Option<String>,
+}
+
+#[derive(sqlx::FromRow)]
+struct DeviceRow {
+    serial: String,
+    firmware_version: String,
+    first_seen: String,
+    last_run_at: Option<String>,
+    last_status: Option<RunStatus>,
+    current_run_id: Option<i64>,
+    runs: i64,
+}
+
+impl Store {
+    /// The current channel coefficient set of `serial`, if it has one.
+    pub async fn current_coefficients(
+        &self,
+        serial: &SerialNumber,
+    ) -> Result<Option<CoefficientsView>, StorageError> {
+        let row: Option<SetRow> = sqlx::query_as(
+            "SELECT cs.id AS set_id, cs.serial, cs.run_id, r.ended_at AS calibrated_at
+             FROM current_coefficients cc
+             JOIN coefficient_sets cs ON cs.id = cc.set_id
+             JOIN runs r ON r.id = cs.run_id
+             WHERE cc.serial = ? AND cc.kind = ?",
+        )
+        .bind(serial.as_str())
+        .bind(CHANNEL_KIND)
+        .fetch_optional(&self.pool)
+        .await
+        .map_err(|e| StorageError::query(format!("reading current coefficients of {serial}"), e))?;
+        match row {
+            Some(row) => self.coefficients_view(row).await.map(Some),
+            None => Ok(None),
+        }
+    }
+
+    /// Every run of `serial`, newest first (empty for an unknown serial).
+    pub async fn history(&self, serial: &SerialNumber) -> Result<Vec<RunSummary>, StorageError> {
+        let rows: Vec<SummaryRow> = sqlx::query_as(sqlx::AssertSqlSafe(format!(
+            "{SUMMARY_SELECT} WHERE r.serial = ? ORDER BY r.started_at DESC, r.id DESC"
+        )))
+        .bind(serial.as_str())
+        .fetch_all(&self.pool)
+        .await
+        .map_err(|e| StorageError::query(format!("reading the run history of {serial}"), e))?;
+        rows.into_iter().map(SummaryRow::into_summary).collect()
+    }
+
+    /// Everything recorded about run `run_id`, if it exists.
+    pub async fn run_detail(&self, run_id: i64) -> Result<Option<RunDetail>, StorageError> {
+        let action = || format!("reading run {run_id}");
+        let mut conn = self
+            .pool
+            .begin()
+            .await
+            .map_err(|e| StorageError::query(action(), e))?;
+        let row: Option<SummaryRow> = sqlx::query_as(sqlx::AssertSqlSafe(format!(
+            "{SUMMARY_SELECT} WHERE r.id = ?"
+        )))
+        .bind(run_id)
+        .fetch_optional(&mut *conn)
+        .await
+        .map_err(|e| StorageError::query(action(), e))?;
+        let Some(row) = row else {
+            return Ok(None);
+        };
+        let config_toml: String = sqlx::query_scalar("SELECT config_toml FROM runs WHERE id = ?")
+            .bind(run_id)
+            .fetch_one(&mut *conn)
+            .await
+            .map_err(|e| StorageError::query(action(), e))?;
+        let measurements: Vec<MeasurementRecord> = sqlx::query_as(
+            "SELECT step, channel, name, value, unit, u, lower_limit, upper_limit, verdict
+             FROM measurements WHERE run_id = ? ORDER BY id",
+        )
+        .bind(run_id)
+        .fetch_all(&mut *conn)
+        .await
+        .map_err(|e| StorageError::query(action(), e))?;
+        let events: Vec<StoredEvent> = sqlx::query_as(
+            "SELECT at, step, channel, kind, message FROM run_events WHERE run_id = ? ORDER BY id",
+        )
+        .bind(run_id)
+        .fetch_all(&mut *conn)
+        .await
+        .map_err(|e| StorageError::query(action(), e))?;
+        let set: Option<SetRow> = sqlx::query_as(
+            "SELECT cs.id AS set_id, cs.serial, cs.run_id, r.ended_at AS calibrated_at
+             FROM coefficient_sets cs JOIN runs r ON r.id = cs.run_id
+             WHERE cs.run_id = ?",
+        )
+        .bind(run_id)
+        .fetch_optional(&mut *conn)
+        .await
+        .map_err(|e| StorageError::query(action(), e))?;
+        conn.commit()
+            .await
+            .map_err(|e| StorageError::query(action(), e))?;
+        let coefficients = match set {
+            Some(set) => Some(self.coefficients_view(set).await?),
+            None => None,
+        };
+        Ok(Some(RunDetail {
+            run: row.into_summary()?,
+            config_toml,
+            measurements,
+            events,
+            coefficients,
+        }))
+    }
+
+    /// Every known device, by serial.
+    pub async fn devices(&self) -> Result<Vec<DeviceSummary>, StorageError> {
+        let rows: Vec<DeviceRow> = sqlx::query_as(
+            "SELECT d.serial, d.firmware_version, d.first_seen,
+                    latest.started_at AS last_run_at, latest.status AS last_status,
+                    (SELECT cs.run_id FROM current_coefficients cc
+                     JOIN coefficient_sets cs ON cs.id = cc.set_id
+                     WHERE cc.serial = d.serial AND cc.kind = ?) AS current_run_id,
+                    (SELECT COUNT(*) FROM runs r WHERE r.serial = d.serial) AS runs
+             FROM devices d
+             LEFT JOIN runs latest ON latest.id = (
+                 SELECT r.id FROM runs r WHERE r.serial = d.serial
+                 ORDER BY r.started_at DESC, r.id DESC LIMIT 1)
+             ORDER BY d.serial",
+        )
+        .bind(CHANNEL_KIND)
+        .fetch_all(&self.pool)
+        .await
+        .map_err(|e| StorageError::query("listing devices", e))?;
+        rows.into_iter()
+            .map(|row| {
+                Ok(DeviceSummary {
+                    serial: stored_serial(&row.serial, || "serial of a device".into())?,
+                    firmware_version: row.firmware_version,
+                    first_seen: row.first_seen,
+                    last_run_at: row.last_run_at,
+                    last_status: row.last_status,
+                    current_run_id: row.current_run_id,
+                    runs: row.runs,
+                })
+            })
+            .collect()
+    }
+
+    /// Whether `serial` was ever upserted.
+    pub async fn device_exists(&self, serial: &SerialNumber) -> Result<bool, StorageError> {
+        sqlx::query_scalar("SELECT EXISTS (SELECT 1 FROM devices WHERE serial = ?)")
+            .bind(serial.as_str())
+            .fetch_one(&self.pool)
+            .await
+            .map_err(|e| StorageError::query(format!("looking up device {serial}"), e))
+    }
+
+    async fn coefficients_view(&self, set: SetRow) -> Result<CoefficientsView, StorageError> {
+        let set_id = set.set_id;
+        let channels: Vec<ChannelCoefficientRecord> = sqlx::query_as(
+            "SELECT o.channel_index AS \"index\", o.channel_name AS name,
+                    o.value AS offset_v, o.u AS offset_u_v, g.value AS gain, g.u AS gain_u
+             FROM coefficients o
+             JOIN coefficients g ON g.set_id = o.set_id AND g.channel_index = o.channel_index
+                                AND g.coefficient = 'gain'
+             WHERE o.set_id = ? AND o.coefficient = 'offset'
+             ORDER BY o.channel_index",
+        )
+        .bind(set_id)
+        .fetch_all(&self.pool)
+        .await
+        .map_err(|e| StorageError::query(format!("reading coefficient set {set_id}"), e))?;
+        Ok(CoefficientsView {
+            serial: stored_serial(&set.serial, || {
+                format!("serial of coefficient set {set_id}")
+            })?,
+            run_id: set.run_id,
+            calibrated_at: set.calibrated_at.ok_or_else(|| StorageError::Corrupt {
+                what: format!("coefficient set {set_id}"),
+                problem: format!("its run {} has no end time", set.run_id),
+            })?,
+            channels,
+        })
+    }
+}
+
+/// Parses a serial as stored; the API only stores valid ones, so failure means corruption.
+fn stored_serial(text: &str, what: impl Fn() -> String) -> Result<SerialNumber, StorageError> {
+    SerialNumber::parse(text).map_err(|e| StorageError::Corrupt {
+        what: what(),
+        problem: e.to_string(),
+    })
+}
