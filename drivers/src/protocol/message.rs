@@ -1,6 +1,20 @@
 //! Message layer: typed requests (host → board) and responses (board → host).
+//!
+//! A payload is one message-type byte ([`msg`]) followed by the body; all integers are
+//! little-endian, floats IEEE-754 binary64 little-endian. [`Request::decode`] and
+//! [`Response::decode`] accept exactly the payloads `docs/protocol.md` describes and return a
+//! [`MessageError`] (never panic) for anything else; `validate` tells whether a value can be
+//! encoded faithfully, and for every value that passes it, `decode(encode(m)) == m`.
 
-use crate::board::{ChannelCoefficients, Identity, InputSource, LinkStats, Sample};
+mod decode;
+mod encode;
+
+use std::fmt;
+
+use crate::board::{ChannelCoefficients, Identity, InputSource, Sample};
+
+pub use super::decoder::{DeviceDecoder, HostDecoder};
+use super::frame::encode_frame;
 
 /// Message type codes.
 pub mod msg {
@@ -30,6 +44,12 @@ pub mod msg {
     pub const COEFFICIENTS: u8 = 0x84;
 }
 
+/// Most channels a board can have (channel masks are `u32`); bounds every per-channel list.
+pub const MAX_CHANNELS: usize = 32;
+
+/// Length of the SAMPLES body before the codes: sequence u32 + timestamp_us u64.
+pub const SAMPLES_HEADER_LEN: usize = 12;
+
 /// NACK error codes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum NackCode {
@@ -45,8 +65,55 @@ pub enum NackCode {
     NvmFailure,
     /// 0x06 START_STREAM before CONFIGURE.
     NotConfigured,
-    /// Any other code.
+    /// Any other code (never 1–6: those decode to the named variants).
     Other(u8),
+}
+
+impl NackCode {
+    /// The wire code.
+    pub fn code(self) -> u8 {
+        match self {
+            Self::UnknownMessage => 1,
+            Self::BadLength => 2,
+            Self::BadParameter => 3,
+            Self::Busy => 4,
+            Self::NvmFailure => 5,
+            Self::NotConfigured => 6,
+            Self::Other(code) => code,
+        }
+    }
+
+    /// The NACK code for a wire code; unlisted codes become [`NackCode::Other`].
+    pub fn from_code(code: u8) -> Self {
+        match code {
+            1 => Self::UnknownMessage,
+            2 => Self::BadLength,
+            3 => Self::BadParameter,
+            4 => Self::Busy,
+            5 => Self::NvmFailure,
+            6 => Self::NotConfigured,
+            other => Self::Other(other),
+        }
+    }
+
+    /// What the code means, for operators.
+    pub fn description(self) -> &'static str {
+        match self {
+            Self::UnknownMessage => "unknown message type",
+            Self::BadLength => "message body has the wrong length",
+            Self::BadParameter => "a parameter is out of range",
+            Self::Busy => "not allowed while streaming",
+            Self::NvmFailure => "non-volatile memory write failed",
+            Self::NotConfigured => "START_STREAM before CONFIGURE",
+            Self::Other(_) => "unknown NACK code",
+        }
+    }
+}
+
+impl fmt::Display for NackCode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{} (code {})", self.description(), self.code())
+    }
 }
 
 /// Host → board requests.
@@ -107,12 +174,139 @@ pub enum Response {
 pub struct MessageError {
     /// The payload's message type byte (0 if the payload was empty).
     pub message_type: u8,
+    /// The NACK code a board answers this with ([`NackCode::UnknownMessage`],
+    /// [`NackCode::BadLength`] or [`NackCode::BadParameter`]).
+    pub code: NackCode,
     /// What is wrong.
     pub reason: String,
 }
 
-/// Host-side decoder: frames → responses, with link counters and sample-sequence tracking.
-#[derive(Debug)]
-pub struct HostDecoder {
-    _todo: (),
+impl MessageError {
+    /// An error about message type `message_type`.
+    pub fn new(message_type: u8, code: NackCode, reason: impl Into<String>) -> Self {
+        Self {
+            message_type,
+            code,
+            reason: reason.into(),
+        }
+    }
+
+    /// The NACK a board sends for a request that failed to decode with this error.
+    pub fn to_nack(&self) -> Response {
+        Response::Nack {
+            request: self.message_type,
+            code: self.code,
+        }
+    }
+}
+
+impl Request {
+    /// This request's message type code ([`msg`]).
+    pub fn message_type(&self) -> u8 {
+        match self {
+            Self::Identify => msg::IDENTIFY,
+            Self::Configure { .. } => msg::CONFIGURE,
+            Self::SetInput { .. } => msg::SET_INPUT,
+            Self::StartStream => msg::START_STREAM,
+            Self::StopStream => msg::STOP_STREAM,
+            Self::WriteCoefficients(_) => msg::WRITE_COEFFICIENTS,
+            Self::ReadCoefficients => msg::READ_COEFFICIENTS,
+        }
+    }
+
+    /// Appends the payload (type byte + body, no CRC, no framing) to `out`.
+    ///
+    /// Values that fail [`Request::validate`] are encoded with lists cut to 255 entries, and
+    /// the board will refuse them.
+    pub fn encode(&self, out: &mut Vec<u8>) {
+        encode::request(self, out);
+    }
+
+    /// Decodes a payload (type byte + body).
+    pub fn decode(payload: &[u8]) -> Result<Request, MessageError> {
+        decode::request(payload)
+    }
+
+    /// Whether this request is encodable and acceptable at the message level: at most
+    /// [`MAX_CHANNELS`] coefficients, all finite.
+    pub fn validate(&self) -> Result<(), MessageError> {
+        match self {
+            Self::WriteCoefficients(coefficients) => {
+                decode::check_coefficients(msg::WRITE_COEFFICIENTS, coefficients, true)
+            }
+            _ => Ok(()),
+        }
+    }
+
+    /// The complete wire frame of this request.
+    pub fn to_frame(&self) -> Vec<u8> {
+        let mut out = Vec::new();
+        self.write_frame(&mut out);
+        out
+    }
+
+    /// Appends the complete wire frame of this request to `out`.
+    pub fn write_frame(&self, out: &mut Vec<u8>) {
+        let mut payload = Vec::with_capacity(64);
+        self.encode(&mut payload);
+        encode_frame(&payload, out);
+    }
+}
+
+impl Response {
+    /// This response's message type code ([`msg`]).
+    pub fn message_type(&self) -> u8 {
+        match self {
+            Self::Ack { .. } => msg::ACK,
+            Self::Nack { .. } => msg::NACK,
+            Self::Identity(_) => msg::IDENTITY,
+            Self::Samples(_) => msg::SAMPLES,
+            Self::Coefficients(_) => msg::COEFFICIENTS,
+        }
+    }
+
+    /// Appends the payload (type byte + body, no CRC, no framing) to `out`.
+    ///
+    /// Values that fail [`Response::validate`] are encoded with texts cut to 255 bytes and
+    /// lists to 255 entries; the receiver then rejects or misreads them.
+    pub fn encode(&self, out: &mut Vec<u8>) {
+        encode::response(self, out);
+    }
+
+    /// Decodes a payload (type byte + body).
+    pub fn decode(payload: &[u8]) -> Result<Response, MessageError> {
+        decode::response(payload)
+    }
+
+    /// Whether this response can be encoded so that it decodes back to itself: IDENTITY
+    /// rules (see `docs/protocol.md`), at most [`MAX_CHANNELS`] codes or coefficients.
+    pub fn validate(&self) -> Result<(), MessageError> {
+        match self {
+            Self::Ack { .. } | Self::Nack { .. } => Ok(()),
+            Self::Identity(identity) => decode::check_identity(identity),
+            Self::Samples(sample) if sample.codes.len() > MAX_CHANNELS => Err(MessageError::new(
+                msg::SAMPLES,
+                NackCode::BadParameter,
+                format!("{} codes, at most {MAX_CHANNELS}", sample.codes.len()),
+            )),
+            Self::Samples(_) => Ok(()),
+            Self::Coefficients(coefficients) => {
+                decode::check_coefficients(msg::COEFFICIENTS, coefficients, false)
+            }
+        }
+    }
+
+    /// The complete wire frame of this response.
+    pub fn to_frame(&self) -> Vec<u8> {
+        let mut out = Vec::new();
+        self.write_frame(&mut out);
+        out
+    }
+
+    /// Appends the complete wire frame of this response to `out`.
+    pub fn write_frame(&self, out: &mut Vec<u8>) {
+        let mut payload = Vec::with_capacity(64);
+        self.encode(&mut payload);
+        encode_frame(&payload, out);
+    }
 }

@@ -1,0 +1,191 @@
+//! Stream decoders: bytes in, typed messages out, for each end of the link.
+//!
+//! [`HostDecoder`] (station side) turns board bytes into [`Response`]s and keeps the
+//! [`LinkStats`] counters, including lost SAMPLES from sequence gaps; [`DeviceDecoder`]
+//! (firmware / simulated block side) turns host bytes into [`Request`]s.
+
+use super::frame::{FrameDecoder, FrameStats, MAX_PAYLOAD_LEN};
+use super::message::{MessageError, Request, Response};
+use crate::board::LinkStats;
+
+/// Host-side decoder: frames → responses, with link counters and sample-sequence tracking.
+///
+/// Sequence tracking: after [`HostDecoder::expect_stream_start`] the next SAMPLES is expected
+/// to carry sequence 0, and each later one the previous + 1 (mod 2^32). A SAMPLES whose
+/// sequence is `k` ahead of the expected one (`0 < k < 2^31`) adds `k` to
+/// [`LinkStats::lost_samples`]. A sequence behind the expected one (a board that restarted
+/// its stream without the host asking) is not counted; tracking resynchronizes on it. Before
+/// the first `expect_stream_start`, the first SAMPLES sets the expectation.
+#[derive(Debug)]
+pub struct HostDecoder {
+    frames: FrameDecoder,
+    malformed: u64,
+    lost_samples: u64,
+    next_sequence: Option<u32>,
+    last_error: Option<MessageError>,
+}
+
+impl HostDecoder {
+    /// A decoder with the protocol's payload limit and zeroed counters.
+    pub fn new() -> Self {
+        Self {
+            frames: FrameDecoder::new(MAX_PAYLOAD_LEN),
+            malformed: 0,
+            lost_samples: 0,
+            next_sequence: None,
+            last_error: None,
+        }
+    }
+
+    /// Feeds bytes from the board; appends every decoded response to `out`, in order.
+    ///
+    /// Frames that fail COBS/CRC are counted by the frame layer; payloads that pass CRC but
+    /// are not a valid response are counted in [`LinkStats::malformed`] and dropped.
+    pub fn push(&mut self, bytes: &[u8], out: &mut Vec<Response>) {
+        let Self {
+            frames,
+            malformed,
+            lost_samples,
+            next_sequence,
+            last_error,
+        } = self;
+        frames.push(bytes, &mut |payload| match Response::decode(payload) {
+            Ok(response) => {
+                if let Response::Samples(sample) = &response {
+                    if let Some(expected) = *next_sequence {
+                        let gap = sample.sequence.wrapping_sub(expected);
+                        if gap < 1 << 31 {
+                            *lost_samples += u64::from(gap);
+                        }
+                    }
+                    *next_sequence = Some(sample.sequence.wrapping_add(1));
+                }
+                out.push(response);
+            }
+            Err(error) => {
+                tracing::debug!(%error, "dropping malformed board message");
+                *malformed += 1;
+                *last_error = Some(error);
+            }
+        });
+    }
+
+    /// The next SAMPLES starts a new stream: its sequence is expected to be 0. Call when
+    /// sending START_STREAM.
+    pub fn expect_stream_start(&mut self) {
+        self.next_sequence = Some(0);
+    }
+
+    /// Link counters since construction.
+    pub fn stats(&self) -> LinkStats {
+        let frames = self.frames.stats();
+        LinkStats {
+            frames_ok: frames.frames_ok,
+            crc_errors: frames.crc_errors,
+            framing_errors: frames.framing_errors,
+            oversize_frames: frames.oversize_frames,
+            malformed: self.malformed,
+            lost_samples: self.lost_samples,
+        }
+    }
+
+    /// The most recent malformed-message error, for diagnostics.
+    pub fn last_error(&self) -> Option<&MessageError> {
+        self.last_error.as_ref()
+    }
+}
+
+impl Default for HostDecoder {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Board-side decoder (firmware, simulated block): frames → requests.
+///
+/// Every frame that passes CRC yields one item: the request, or the [`MessageError`] to answer
+/// with a NACK ([`MessageError::to_nack`]). Frames that fail COBS/CRC yield nothing (the board
+/// stays silent and the host times out) and are only counted.
+#[derive(Debug)]
+pub struct DeviceDecoder {
+    frames: FrameDecoder,
+}
+
+impl DeviceDecoder {
+    /// A decoder with the protocol's payload limit.
+    pub fn new() -> Self {
+        Self {
+            frames: FrameDecoder::new(MAX_PAYLOAD_LEN),
+        }
+    }
+
+    /// Feeds bytes from the host; appends one result per good frame to `out`, in order.
+    pub fn push(&mut self, bytes: &[u8], out: &mut Vec<Result<Request, MessageError>>) {
+        self.frames
+            .push(bytes, &mut |payload| out.push(Request::decode(payload)));
+    }
+
+    /// Frame-layer counters since construction.
+    pub fn stats(&self) -> FrameStats {
+        self.frames.stats()
+    }
+}
+
+impl Default for DeviceDecoder {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::board::Sample;
+
+    fn samples_stream(sequences: &[u32]) -> Vec<u8> {
+        let mut bytes = Vec::new();
+        for &sequence in sequences {
+            Response::Samples(Sample {
+                sequence,
+                timestamp_us: 0,
+                codes: vec![1],
+            })
+            .write_frame(&mut bytes);
+        }
+        bytes
+    }
+
+    fn lost_after(start: bool, sequences: &[u32]) -> u64 {
+        let mut decoder = HostDecoder::new();
+        if start {
+            decoder.expect_stream_start();
+        }
+        decoder.push(&samples_stream(sequences), &mut Vec::new());
+        decoder.stats().lost_samples
+    }
+
+    #[test]
+    fn sequence_gaps_count_lost_samples() {
+        assert_eq!(lost_after(true, &[0, 1, 2, 3]), 0);
+        assert_eq!(lost_after(true, &[2, 3, 7]), 2 + 3);
+        assert_eq!(lost_after(false, &[5, 6, 9]), 2);
+        // A first sequence far from 0 after a stream start reads as "behind": resync, not loss.
+        assert_eq!(lost_after(true, &[u32::MAX - 1, u32::MAX, 0, 2]), 1);
+        assert_eq!(lost_after(false, &[u32::MAX - 1, u32::MAX, 0, 2]), 1);
+        assert_eq!(lost_after(false, &[100, 101, 0, 1]), 0); // restart without expect_stream_start
+    }
+
+    #[test]
+    fn malformed_payloads_are_counted_not_returned() {
+        let mut bytes = Vec::new();
+        super::super::encode_frame(&[0x83, 1, 2, 3], &mut bytes);
+        super::super::encode_frame(&[0x01], &mut bytes);
+        let mut decoder = HostDecoder::new();
+        let mut out = Vec::new();
+        decoder.push(&bytes, &mut out);
+        assert!(out.is_empty());
+        assert_eq!(decoder.stats().frames_ok, 2);
+        assert_eq!(decoder.stats().malformed, 2);
+        assert_eq!(decoder.last_error().map(|e| e.message_type), Some(0x01));
+    }
+}

@@ -1,0 +1,346 @@
+//! Payload decoding: type byte + little-endian body → typed messages, strictly.
+//!
+//! Every read is bounds-checked through [`Reader`]; a body that ends early or has bytes left
+//! over is [`NackCode::BadLength`], a value outside its range [`NackCode::BadParameter`], a
+//! type byte this side does not receive [`NackCode::UnknownMessage`].
+
+use super::{MAX_CHANNELS, MessageError, NackCode, Request, Response, SAMPLES_HEADER_LEN, msg};
+use crate::SerialNumber;
+use crate::board::{ChannelCoefficients, Identity, InputSource, Sample};
+use crate::protocol::frame::MAX_PAYLOAD_LEN;
+
+/// Bytes of one coefficient entry: offset_v f64 + gain f64.
+const COEFFICIENT_LEN: usize = 16;
+
+/// Decodes a request payload.
+pub(super) fn request(payload: &[u8]) -> Result<Request, MessageError> {
+    let mut r = Reader::new(payload)?;
+    let request = match r.message_type {
+        msg::IDENTIFY => Request::Identify,
+        msg::START_STREAM => Request::StartStream,
+        msg::STOP_STREAM => Request::StopStream,
+        msg::READ_COEFFICIENTS => Request::ReadCoefficients,
+        msg::CONFIGURE => Request::Configure {
+            sample_rate_hz: r.u32()?,
+            channel_mask: r.u32()?,
+        },
+        msg::SET_INPUT => {
+            let channel_mask = r.u32()?;
+            let code = r.u8()?;
+            r.finish()?;
+            let input = InputSource::from_code(code).ok_or_else(|| {
+                r.error(
+                    NackCode::BadParameter,
+                    format!("input {code} is not 0, 1 or 2"),
+                )
+            })?;
+            Request::SetInput {
+                channel_mask,
+                input,
+            }
+        }
+        msg::WRITE_COEFFICIENTS => {
+            let coefficients = coefficients(&mut r)?;
+            check_coefficients(msg::WRITE_COEFFICIENTS, &coefficients, true)?;
+            Request::WriteCoefficients(coefficients)
+        }
+        other => {
+            return Err(r.error(
+                NackCode::UnknownMessage,
+                format!("0x{other:02x} is not a request type"),
+            ));
+        }
+    };
+    r.finish()?;
+    Ok(request)
+}
+
+/// Decodes a response payload.
+pub(super) fn response(payload: &[u8]) -> Result<Response, MessageError> {
+    let mut r = Reader::new(payload)?;
+    let response = match r.message_type {
+        msg::ACK => Response::Ack { request: r.u8()? },
+        msg::NACK => Response::Nack {
+            request: r.u8()?,
+            code: NackCode::from_code(r.u8()?),
+        },
+        msg::IDENTITY => Response::Identity(identity(&mut r)?),
+        msg::SAMPLES => Response::Samples(samples(&mut r)?),
+        msg::COEFFICIENTS => {
+            let coefficients = coefficients(&mut r)?;
+            check_coefficients(msg::COEFFICIENTS, &coefficients, false)?;
+            Response::Coefficients(coefficients)
+        }
+        other => {
+            return Err(r.error(
+                NackCode::UnknownMessage,
+                format!("0x{other:02x} is not a response type"),
+            ));
+        }
+    };
+    r.finish()?;
+    Ok(response)
+}
+
+fn identity(r: &mut Reader<'_>) -> Result<Identity, MessageError> {
+    let protocol_version = r.u8()?;
+    let serial_text = r.text("serial number")?;
+    let serial = SerialNumber::parse(serial_text).map_err(|e| {
+        r.error(
+            NackCode::BadParameter,
+            format!("serial number {serial_text:?}: {e}"),
+        )
+    })?;
+    let firmware_version = r.text("firmware version")?.to_owned();
+    let channel_count = r.u8()?;
+    let adc_bits = r.u8()?;
+    let adc_full_scale_v = r.f64()?;
+    let max_sample_rate_hz = r.u32()?;
+    if usize::from(channel_count) > MAX_CHANNELS {
+        return Err(r.error(
+            NackCode::BadParameter,
+            format!("{channel_count} channels, at most {MAX_CHANNELS}"),
+        ));
+    }
+    let mut channel_names = Vec::with_capacity(channel_count.into());
+    for _ in 0..channel_count {
+        channel_names.push(r.text("channel name")?.to_owned());
+    }
+    let identity = Identity {
+        protocol_version,
+        serial,
+        firmware_version,
+        channel_count,
+        adc_bits,
+        adc_full_scale_v,
+        max_sample_rate_hz,
+        channel_names,
+    };
+    check_identity(&identity)?;
+    Ok(identity)
+}
+
+/// The IDENTITY rules of `docs/protocol.md`, shared by decoding and `Response::validate`.
+pub(super) fn check_identity(identity: &Identity) -> Result<(), MessageError> {
+    let bad = |reason: String| {
+        Err(MessageError::new(
+            msg::IDENTITY,
+            NackCode::BadParameter,
+            reason,
+        ))
+    };
+    if identity.firmware_version.len() > 255 {
+        return bad(format!(
+            "firmware version is {} bytes, at most 255",
+            identity.firmware_version.len()
+        ));
+    }
+    if usize::from(identity.channel_count) > MAX_CHANNELS {
+        return bad(format!(
+            "{} channels, at most {MAX_CHANNELS}",
+            identity.channel_count
+        ));
+    }
+    if identity.channel_names.len() != usize::from(identity.channel_count) {
+        return bad(format!(
+            "{} channel names for {} channels",
+            identity.channel_names.len(),
+            identity.channel_count
+        ));
+    }
+    for (i, name) in identity.channel_names.iter().enumerate() {
+        if name.is_empty() || name.len() > 255 || !name.bytes().all(|b| (0x20..=0x7E).contains(&b))
+        {
+            return bad(format!(
+                "channel {i} name {name:?} is not 1-255 printable ASCII characters"
+            ));
+        }
+    }
+    if !(2..=32).contains(&identity.adc_bits) {
+        return bad(format!("adc_bits {} is not in 2..=32", identity.adc_bits));
+    }
+    if !(identity.adc_full_scale_v.is_finite() && identity.adc_full_scale_v > 0.0) {
+        return bad(format!(
+            "adc_full_scale_v {} is not a positive finite number",
+            identity.adc_full_scale_v
+        ));
+    }
+    if identity.max_sample_rate_hz == 0 {
+        return bad("max_sample_rate_hz is 0".to_owned());
+    }
+    let len = identity_payload_len(identity);
+    if len > MAX_PAYLOAD_LEN {
+        return bad(format!(
+            "IDENTITY payload would be {len} bytes, at most {MAX_PAYLOAD_LEN}"
+        ));
+    }
+    Ok(())
+}
+
+/// Encoded IDENTITY payload length: type, version, serial, firmware, count, bits, f64, u32, names.
+fn identity_payload_len(identity: &Identity) -> usize {
+    let texts: usize = identity
+        .channel_names
+        .iter()
+        .map(|name| 1 + name.len())
+        .sum();
+    2 + (1 + identity.serial.as_str().len())
+        + (1 + identity.firmware_version.len())
+        + 2
+        + 8
+        + 4
+        + texts
+}
+
+fn samples(r: &mut Reader<'_>) -> Result<Sample, MessageError> {
+    let body_len = r.remaining();
+    if body_len < SAMPLES_HEADER_LEN || !(body_len - SAMPLES_HEADER_LEN).is_multiple_of(4) {
+        return Err(r.error(
+            NackCode::BadLength,
+            format!("SAMPLES body is {body_len} bytes, not 12 + 4·n"),
+        ));
+    }
+    let count = (body_len - SAMPLES_HEADER_LEN) / 4;
+    if count > MAX_CHANNELS {
+        return Err(r.error(
+            NackCode::BadParameter,
+            format!("{count} codes, at most {MAX_CHANNELS}"),
+        ));
+    }
+    let sequence = r.u32()?;
+    let timestamp_us = r.u64()?;
+    let mut codes = Vec::with_capacity(count);
+    for _ in 0..count {
+        codes.push(r.u32()? as i32);
+    }
+    Ok(Sample {
+        sequence,
+        timestamp_us,
+        codes,
+    })
+}
+
+fn coefficients(r: &mut Reader<'_>) -> Result<Vec<ChannelCoefficients>, MessageError> {
+    let count = usize::from(r.u8()?);
+    if r.remaining() != count * COEFFICIENT_LEN {
+        let reason = format!(
+            "count {count} needs {} bytes of entries, got {}",
+            count * COEFFICIENT_LEN,
+            r.remaining()
+        );
+        return Err(r.error(NackCode::BadLength, reason));
+    }
+    let mut coefficients = Vec::with_capacity(count);
+    for _ in 0..count {
+        coefficients.push(ChannelCoefficients {
+            offset_v: r.f64()?,
+            gain: r.f64()?,
+        });
+    }
+    Ok(coefficients)
+}
+
+/// At most [`MAX_CHANNELS`] entries, and (for WRITE_COEFFICIENTS) all finite.
+pub(super) fn check_coefficients(
+    message_type: u8,
+    coefficients: &[ChannelCoefficients],
+    require_finite: bool,
+) -> Result<(), MessageError> {
+    if coefficients.len() > MAX_CHANNELS {
+        let reason = format!(
+            "{} coefficient entries, at most {MAX_CHANNELS}",
+            coefficients.len()
+        );
+        return Err(MessageError::new(
+            message_type,
+            NackCode::BadParameter,
+            reason,
+        ));
+    }
+    if require_finite
+        && let Some(i) = coefficients
+            .iter()
+            .position(|c| !(c.offset_v.is_finite() && c.gain.is_finite()))
+    {
+        return Err(MessageError::new(
+            message_type,
+            NackCode::BadParameter,
+            format!("entry {i} is not finite"),
+        ));
+    }
+    Ok(())
+}
+
+/// Bounds-checked little-endian reader over a payload body.
+struct Reader<'a> {
+    message_type: u8,
+    body: &'a [u8],
+}
+
+impl<'a> Reader<'a> {
+    fn new(payload: &'a [u8]) -> Result<Self, MessageError> {
+        match payload.split_first() {
+            Some((&message_type, body)) => Ok(Self { message_type, body }),
+            None => Err(MessageError::new(0, NackCode::BadLength, "empty payload")),
+        }
+    }
+
+    fn error(&self, code: NackCode, reason: String) -> MessageError {
+        MessageError::new(self.message_type, code, reason)
+    }
+
+    fn remaining(&self) -> usize {
+        self.body.len()
+    }
+
+    fn take<const N: usize>(&mut self) -> Result<[u8; N], MessageError> {
+        match self.body.split_first_chunk::<N>() {
+            Some((bytes, rest)) => {
+                self.body = rest;
+                Ok(*bytes)
+            }
+            None => Err(self.error(NackCode::BadLength, "body ends early".to_owned())),
+        }
+    }
+
+    fn u8(&mut self) -> Result<u8, MessageError> {
+        self.take::<1>().map(|[b]| b)
+    }
+
+    fn u32(&mut self) -> Result<u32, MessageError> {
+        self.take().map(u32::from_le_bytes)
+    }
+
+    fn u64(&mut self) -> Result<u64, MessageError> {
+        self.take().map(u64::from_le_bytes)
+    }
+
+    fn f64(&mut self) -> Result<f64, MessageError> {
+        self.take().map(f64::from_le_bytes)
+    }
+
+    /// len u8 + UTF-8 text.
+    fn text(&mut self, what: &str) -> Result<&'a str, MessageError> {
+        let len = usize::from(self.u8()?);
+        if self.body.len() < len {
+            return Err(self.error(
+                NackCode::BadLength,
+                format!("{what} runs past the end of the body"),
+            ));
+        }
+        let (bytes, rest) = self.body.split_at(len);
+        self.body = rest;
+        std::str::from_utf8(bytes)
+            .map_err(|_| self.error(NackCode::BadParameter, format!("{what} is not UTF-8")))
+    }
+
+    fn finish(&self) -> Result<(), MessageError> {
+        match self.body.len() {
+            0 => Ok(()),
+            extra => Err(self.error(
+                NackCode::BadLength,
+                format!("{extra} bytes after the end of the body"),
+            )),
+        }
+    }
+}
