@@ -19,8 +19,14 @@ const REPEATS: usize = 7;
 fn record() -> Vec<u8> {
     let spec = BlockSpec::random(7, SerialNumber::parse("BENCH-1").expect("valid serial"));
     let mut device = SimDevice::new(spec);
-    let _ = device.handle(Request::Configure { sample_rate_hz: 1000, channel_mask: 0xFF });
-    let _ = device.handle(Request::SetInput { channel_mask: 0xFF, input: InputSource::Zero });
+    let _ = device.handle(Request::Configure {
+        sample_rate_hz: 1000,
+        channel_mask: 0xFF,
+    });
+    let _ = device.handle(Request::SetInput {
+        channel_mask: 0xFF,
+        input: InputSource::Zero,
+    });
     let _ = device.handle(Request::StartStream);
     let mut bytes = Vec::with_capacity(SAMPLES * 60);
     for _ in 0..SAMPLES {
@@ -94,8 +100,14 @@ fn main() {
         acc.complete_cycles() as u64
     });
 
-    println!("ingest benchmark: {SAMPLES} SAMPLES frames x {CHANNELS} channels, {mb:.2} MB, median of {REPEATS}");
-    for (name, t) in [("bare scan", scan), ("decode", decode), ("decode + accumulate", ingest)] {
+    println!(
+        "ingest benchmark: {SAMPLES} SAMPLES frames x {CHANNELS} channels, {mb:.2} MB, median of {REPEATS}"
+    );
+    for (name, t) in [
+        ("bare scan", scan),
+        ("decode", decode),
+        ("decode + accumulate", ingest),
+    ] {
         let s = t.as_secs_f64();
         println!(
             "{name:>20}: {:>9.3} ms  {:>8.1} MB/s  {:>12.0} samples/s",

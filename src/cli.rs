@@ -22,7 +22,7 @@ use crate::storage::{RunStatus, Store};
 #[command(version, about)]
 pub struct Cli {
     /// Log filter (tracing env-filter syntax), e.g. `info` or `strapcal=debug`.
-    #[arg(long, global = true, default_value = "warn", env = "STRAPCAL_LOG")]
+    #[arg(long, global = true, default_value = "warn")]
     pub log: String,
     /// What to do.
     #[command(subcommand)]
@@ -147,7 +147,9 @@ pub fn run() -> anyhow::Result<ExitCode> {
         .with_env_filter(tracing_subscriber::EnvFilter::try_new(&cli.log).context("--log filter")?)
         .with_writer(std::io::stderr)
         .init();
-    let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
     runtime.block_on(dispatch(cli.command))
 }
 
@@ -170,7 +172,10 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
                     Ok(ExitCode::SUCCESS)
                 }
                 None if store.device_exists(&serial).await? => {
-                    eprintln!("error: block {serial} has no current coefficient set (no run has passed) in {}", db.display());
+                    eprintln!(
+                        "error: block {serial} has no current coefficient set (no run has passed) in {}",
+                        db.display()
+                    );
                     Ok(ExitCode::from(1))
                 }
                 None => {
@@ -195,8 +200,14 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
         }
         Command::Serve { db, listen } => {
             let store = Store::open(&db).await?;
-            let listener = tokio::net::TcpListener::bind(listen).await.with_context(|| format!("listening on {listen}"))?;
-            eprintln!("strapcal: serving {} on http://{}", db.display(), listener.local_addr()?);
+            let listener = tokio::net::TcpListener::bind(listen)
+                .await
+                .with_context(|| format!("listening on {listen}"))?;
+            eprintln!(
+                "strapcal: serving {} on http://{}",
+                db.display(),
+                listener.local_addr()?
+            );
             let shutdown = tokio_util::sync::CancellationToken::new();
             let on_signal = shutdown.clone();
             tokio::spawn(async move {
@@ -206,20 +217,36 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             crate::http::serve(listener, crate::http::AppState { store }, shutdown).await?;
             Ok(ExitCode::SUCCESS)
         }
-        Command::MockBoard { pty: _, serial, block, seed, realtime } => {
+        Command::MockBoard {
+            pty: _,
+            serial,
+            block,
+            seed,
+            realtime,
+        } => {
             let source = match block {
                 Some(path) => MockSource::Block(path),
                 None => {
                     let serial = parse_serial(serial.as_deref().unwrap_or("SIM-0001"))?;
-                    MockSource::Seed { seed: seed.unwrap_or_else(|| seed_for_serial(&serial)), serial }
+                    MockSource::Seed {
+                        seed: seed.unwrap_or_else(|| seed_for_serial(&serial)),
+                        serial,
+                    }
                 }
             };
             let spec = boards::mock_spec(&source)?;
             let serial = spec.serial.clone();
-            let pacing = if realtime { Pacing::RealTime } else { Pacing::Simulated };
+            let pacing = if realtime {
+                Pacing::RealTime
+            } else {
+                Pacing::Simulated
+            };
             let server = PtyBoardServer::start(SimDevice::new(spec), pacing)?;
             println!("{}", server.path());
-            eprintln!("strapcal: simulated block {serial} on {} (Ctrl-C to stop)", server.path());
+            eprintln!(
+                "strapcal: simulated block {serial} on {} (Ctrl-C to stop)",
+                server.path()
+            );
             tokio::select! {
                 _ = tokio::signal::ctrl_c() => {}
                 result = server.wait() => result.context("simulated block stopped")?,
@@ -235,7 +262,10 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
 
 async fn open_existing(db: &Path) -> anyhow::Result<Store> {
     if !db.exists() {
-        bail!("database {} does not exist (run `strapcal calibrate` first, or pass --db)", db.display());
+        bail!(
+            "database {} does not exist (run `strapcal calibrate` first, or pass --db)",
+            db.display()
+        );
     }
     Ok(Store::open(db).await?)
 }
@@ -244,7 +274,10 @@ fn selectors(args: &CalibrateArgs, config: &Config) -> anyhow::Result<Vec<BoardS
     if args.mock {
         let transport = args.mock_transport;
         if let Some(path) = &args.block {
-            return Ok(vec![BoardSelector::Mock { source: MockSource::Block(path.clone()), transport }]);
+            return Ok(vec![BoardSelector::Mock {
+                source: MockSource::Block(path.clone()),
+                transport,
+            }]);
         }
         if args.count == 0 {
             bail!("--count must be at least 1");
@@ -253,17 +286,28 @@ fn selectors(args: &CalibrateArgs, config: &Config) -> anyhow::Result<Vec<BoardS
             return (1..=args.count)
                 .map(|i| {
                     let serial = parse_serial(&format!("SIM-{i:04}"))?;
-                    let seed = args.seed.map_or_else(|| seed_for_serial(&serial), |s| s + i as u64);
-                    Ok(BoardSelector::Mock { source: MockSource::Seed { seed, serial }, transport })
+                    let seed = args
+                        .seed
+                        .map_or_else(|| seed_for_serial(&serial), |s| s + i as u64);
+                    Ok(BoardSelector::Mock {
+                        source: MockSource::Seed { seed, serial },
+                        transport,
+                    })
                 })
                 .collect();
         }
         let serial = parse_serial(args.serial.as_deref().unwrap_or("SIM-0001"))?;
         let seed = args.seed.unwrap_or_else(|| seed_for_serial(&serial));
-        return Ok(vec![BoardSelector::Mock { source: MockSource::Seed { seed, serial }, transport }]);
+        return Ok(vec![BoardSelector::Mock {
+            source: MockSource::Seed { seed, serial },
+            transport,
+        }]);
     }
     if let Some(path) = &args.port {
-        return Ok(vec![BoardSelector::Serial { path: path.clone(), baud: args.baud }]);
+        return Ok(vec![BoardSelector::Serial {
+            path: path.clone(),
+            baud: args.baud,
+        }]);
     }
     if config.boards.is_empty() {
         bail!("no board to calibrate: give --mock, --port PATH, or boards in the --config file");
@@ -279,12 +323,17 @@ async fn calibrate(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     let selectors = selectors(&args, &config)?;
     let store = Store::open(&args.db).await?;
     let run = RunContext {
-        operator: args.operator.clone().unwrap_or_else(|| config.station.operator.clone()),
+        operator: args
+            .operator
+            .clone()
+            .unwrap_or_else(|| config.station.operator.clone()),
         ..RunContext::default()
     };
     let mut opened = Vec::new();
     for selector in &selectors {
-        opened.push(boards::open(selector, &config).with_context(|| format!("opening board {selector}"))?);
+        opened.push(
+            boards::open(selector, &config).with_context(|| format!("opening board {selector}"))?,
+        );
     }
     let bars = (!args.quiet).then(report::Bars::new);
     let reports = station::calibrate_all(opened, &config, &store, &run, |i| -> Arc<dyn Progress> {
@@ -301,5 +350,9 @@ async fn calibrate(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
             .with_context(|| format!("writing {}", path.display()))?;
     }
     let all_passed = reports.iter().all(|(r, _)| r.status == RunStatus::Passed);
-    Ok(if all_passed { ExitCode::SUCCESS } else { ExitCode::from(1) })
+    Ok(if all_passed {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
 }

@@ -10,9 +10,9 @@ use std::time::Duration;
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 use strapcal_drivers::transport::{LinkSettings, SerialSettings};
-use strapcal_procedures::channel::{OutlierRule, Reference};
 use strapcal_procedures::plan::CyclePlanConfig;
 use strapcal_procedures::verify::VerificationLimits;
+use strapcal_procedures::{OutlierRule, Reference};
 
 use crate::selector::BoardSelector;
 
@@ -137,7 +137,12 @@ impl Default for ReferenceConfig {
 
 impl Default for LinkConfig {
     fn default() -> Self {
-        Self { baud: 921_600, answer_timeout_ms: 1000, sample_timeout_ms: 2000, retries: 2 }
+        Self {
+            baud: 921_600,
+            answer_timeout_ms: 1000,
+            sample_timeout_ms: 2000,
+            retries: 2,
+        }
     }
 }
 
@@ -161,7 +166,12 @@ impl Default for ChannelConfig {
 
 impl Default for VerificationConfig {
     fn default() -> Self {
-        Self { zero_limit_v: 20e-6, reference_limit_v: 100e-6, coverage_k: 2.0, cycles: 0 }
+        Self {
+            zero_limit_v: 20e-6,
+            reference_limit_v: 100e-6,
+            coverage_k: 2.0,
+            cycles: 0,
+        }
     }
 }
 
@@ -194,20 +204,29 @@ impl Config {
     pub fn from_station(station: StationConfig) -> anyhow::Result<Self> {
         let r = &station.reference;
         if !(r.value_v.is_finite() && r.value_v > 0.0) {
-            bail!("reference.value_v = {} must be a positive voltage", r.value_v);
+            bail!(
+                "reference.value_v = {} must be a positive voltage",
+                r.value_v
+            );
         }
         if !(r.u_v.is_finite() && r.u_v >= 0.0) {
             bail!("reference.u_v = {} must be ≥ 0", r.u_v);
         }
         if !(r.gain_tolerance > 0.0 && r.gain_tolerance < 0.5) {
-            bail!("reference.gain_tolerance = {} must be in (0, 0.5)", r.gain_tolerance);
+            bail!(
+                "reference.gain_tolerance = {} must be in (0, 0.5)",
+                r.gain_tolerance
+            );
         }
         let c = &station.channels;
         if c.sample_rate_hz == 0 {
             bail!("channels.sample_rate_hz must be > 0");
         }
         if c.samples_per_cycle < 2 {
-            bail!("channels.samples_per_cycle = {} must be ≥ 2", c.samples_per_cycle);
+            bail!(
+                "channels.samples_per_cycle = {} must be ≥ 2",
+                c.samples_per_cycle
+            );
         }
         if c.stages == 0 {
             bail!("channels.stages must be ≥ 1");
@@ -216,16 +235,26 @@ impl Config {
             bail!("channels.pilot_cycles = {} must be ≥ 2", c.pilot_cycles);
         }
         if c.min_cycles < 2 || c.min_cycles > c.max_cycles {
-            bail!("channels.min_cycles = {} and max_cycles = {} must satisfy 2 ≤ min ≤ max", c.min_cycles, c.max_cycles);
+            bail!(
+                "channels.min_cycles = {} and max_cycles = {} must satisfy 2 ≤ min ≤ max",
+                c.min_cycles,
+                c.max_cycles
+            );
         }
         if !(c.target_offset_u_v.is_finite() && c.target_offset_u_v > 0.0) {
-            bail!("channels.target_offset_u_v = {} must be a positive voltage", c.target_offset_u_v);
+            bail!(
+                "channels.target_offset_u_v = {} must be a positive voltage",
+                c.target_offset_u_v
+            );
         }
         if !(c.outlier_threshold.is_finite() && c.outlier_threshold > 0.0) {
             bail!("channels.outlier_threshold must be > 0");
         }
         if !(0.0..1.0).contains(&c.max_lost_fraction) {
-            bail!("channels.max_lost_fraction = {} must be in [0, 1)", c.max_lost_fraction);
+            bail!(
+                "channels.max_lost_fraction = {} must be in [0, 1)",
+                c.max_lost_fraction
+            );
         }
         let v = &station.verification;
         if !(v.zero_limit_v > 0.0 && v.reference_limit_v > 0.0 && v.coverage_k >= 1.0) {
@@ -238,7 +267,11 @@ impl Config {
             .map(|(i, s)| BoardSelector::parse(s).with_context(|| format!("boards[{i}] = {s:?}")))
             .collect::<anyhow::Result<Vec<_>>>()?;
         let toml = toml::to_string_pretty(&station).context("serializing the configuration")?;
-        Ok(Self { station, boards, toml })
+        Ok(Self {
+            station,
+            boards,
+            toml,
+        })
     }
 
     /// Link timing for board drivers.
@@ -253,12 +286,17 @@ impl Config {
 
     /// Serial line settings.
     pub fn serial_settings(&self) -> SerialSettings {
-        SerialSettings { baud: self.station.link.baud }
+        SerialSettings {
+            baud: self.station.link.baud,
+        }
     }
 
     /// The reference as the procedures see it.
     pub fn reference(&self) -> Reference {
-        Reference { value_v: self.station.reference.value_v, u_v: self.station.reference.u_v }
+        Reference {
+            value_v: self.station.reference.value_v,
+            u_v: self.station.reference.u_v,
+        }
     }
 
     /// Cycle planning settings.
@@ -274,7 +312,9 @@ impl Config {
 
     /// The outlier rule.
     pub fn outlier_rule(&self) -> OutlierRule {
-        OutlierRule { threshold: self.station.channels.outlier_threshold }
+        OutlierRule {
+            threshold: self.station.channels.outlier_threshold,
+        }
     }
 
     /// Verification limits.

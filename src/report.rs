@@ -24,15 +24,18 @@ impl Default for Bars {
 impl Bars {
     /// Bars drawn on stderr.
     pub fn new() -> Self {
-        Self { multi: MultiProgress::new() }
+        Self {
+            multi: MultiProgress::new(),
+        }
     }
 
     /// The bar of board `index`.
     pub fn bar(&self, index: usize, board: &str) -> BoardBar {
         let bar = self.multi.add(ProgressBar::new(0));
-        let style = ProgressStyle::with_template("{prefix:>12} {msg:<26} [{bar:30}] {pos}/{len} samples")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> ");
+        let style =
+            ProgressStyle::with_template("{prefix:>12} {msg:<26} [{bar:30}] {pos}/{len} samples")
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> ");
         bar.set_style(style);
         bar.set_prefix(format!("board {}", index + 1));
         bar.set_message(board.to_owned());
@@ -65,7 +68,12 @@ pub fn summary(reports: &[(RunReport, Option<BlockSpec>)], db: &Path) -> String 
     for (r, _) in reports {
         let serial = r.serial.as_ref().map_or("?", |s| s.as_str());
         let run = r.run_id.map_or("-".to_owned(), |id| id.to_string());
-        let _ = writeln!(out, "\n{serial}  run {run}  {}  ({})", r.status.as_str().to_uppercase(), r.board);
+        let _ = writeln!(
+            out,
+            "\n{serial}  run {run}  {}  ({})",
+            r.status.as_str().to_uppercase(),
+            r.board
+        );
         if let Some(reason) = &r.reason {
             let _ = writeln!(out, "  reason: {reason}");
         }
@@ -88,7 +96,11 @@ pub fn summary(reports: &[(RunReport, Option<BlockSpec>)], db: &Path) -> String 
             }
             let _ = writeln!(out, "  N = {} cycles per stage", output.plan.cycles);
         }
-        let verdicts = r.log.measurements.iter().filter_map(|m| m.verdict.as_deref());
+        let verdicts = r
+            .log
+            .measurements
+            .iter()
+            .filter_map(|m| m.verdict.as_deref());
         let (mut pass, mut marginal, mut fail) = (0, 0, 0);
         for v in verdicts {
             match v {
@@ -98,22 +110,48 @@ pub fn summary(reports: &[(RunReport, Option<BlockSpec>)], db: &Path) -> String 
             }
         }
         if pass + marginal + fail > 0 {
-            let _ = writeln!(out, "  verification: {pass} pass, {marginal} marginal, {fail} fail");
+            let _ = writeln!(
+                out,
+                "  verification: {pass} pass, {marginal} marginal, {fail} fail"
+            );
         }
-        let rejected = r.log.events.iter().filter(|e| e.kind == "stage_rejected").count();
+        let rejected = r
+            .log
+            .events
+            .iter()
+            .filter(|e| e.kind == "stage_rejected")
+            .count();
         if rejected > 0 {
-            let _ = writeln!(out, "  {rejected} stage value(s) rejected as outliers (see history)");
+            let _ = writeln!(
+                out,
+                "  {rejected} stage value(s) rejected as outliers (see history)"
+            );
         }
     }
-    let passed = reports.iter().filter(|(r, _)| r.status.as_str() == "passed").count();
-    let _ = writeln!(out, "\n{passed} of {} run(s) passed; stored in {}", reports.len(), db.display());
+    let passed = reports
+        .iter()
+        .filter(|(r, _)| r.status.as_str() == "passed")
+        .count();
+    let _ = writeln!(
+        out,
+        "\n{passed} of {} run(s) passed; stored in {}",
+        reports.len(),
+        db.display()
+    );
     out
 }
 
 /// The current coefficients as a table.
 pub fn coefficients_table(view: &CoefficientsView) -> String {
-    let mut out = format!("{}  run {}  calibrated {}\n", view.serial, view.run_id, view.calibrated_at);
-    let _ = writeln!(out, "{:>5} {:<6} {:>14} {:>12} {:>14} {:>12}", "index", "name", "offset_v", "offset_u_v", "gain", "gain_u");
+    let mut out = format!(
+        "{}  run {}  calibrated {}\n",
+        view.serial, view.run_id, view.calibrated_at
+    );
+    let _ = writeln!(
+        out,
+        "{:>5} {:<6} {:>14} {:>12} {:>14} {:>12}",
+        "index", "name", "offset_v", "offset_u_v", "gain", "gain_u"
+    );
     for c in &view.channels {
         let _ = writeln!(
             out,
@@ -126,7 +164,10 @@ pub fn coefficients_table(view: &CoefficientsView) -> String {
 
 /// The run history as a table.
 pub fn history_table(runs: &[RunSummary]) -> String {
-    let mut out = format!("{:>5} {:<9} {:<25} {:<8} {}\n", "run", "procedure", "started", "status", "reason");
+    let mut out = format!(
+        "{:>5} {:<9} {:<25} {:<8} {}\n",
+        "run", "procedure", "started", "status", "reason"
+    );
     for r in runs {
         let current = if r.is_current { " (current)" } else { "" };
         let _ = writeln!(
@@ -135,7 +176,7 @@ pub fn history_table(runs: &[RunSummary]) -> String {
             r.id,
             r.procedure,
             r.started_at,
-            r.status,
+            r.status.as_str(),
             r.reason.as_deref().unwrap_or("")
         );
     }
@@ -160,18 +201,31 @@ pub fn truth_rows(reports: &[(RunReport, Option<BlockSpec>)]) -> Vec<TruthRow> {
     let several = reports.len() > 1;
     let mut rows = Vec::new();
     for (r, spec) in reports {
-        let (Some(output), Some(spec)) = (&r.output, spec) else { continue };
+        let (Some(output), Some(spec)) = (&r.output, spec) else {
+            continue;
+        };
         let truth = spec.true_channel_coefficients();
         for c in &output.coefficients {
-            let Some(t) = truth.get(c.index as usize) else { continue };
-            let prefix = if several { format!("{}/", spec.serial) } else { String::new() };
+            let Some(t) = truth.get(c.index as usize) else {
+                continue;
+            };
+            let prefix = if several {
+                format!("{}/", spec.serial)
+            } else {
+                String::new()
+            };
             rows.push(TruthRow {
                 coefficient: format!("{prefix}{}.offset_v", c.name),
                 estimate: c.offset_v,
                 truth: t.offset_v,
                 u: c.offset_u_v,
             });
-            rows.push(TruthRow { coefficient: format!("{prefix}{}.gain", c.name), estimate: c.gain, truth: t.gain, u: c.gain_u });
+            rows.push(TruthRow {
+                coefficient: format!("{prefix}{}.gain", c.name),
+                estimate: c.gain,
+                truth: t.gain,
+                u: c.gain_u,
+            });
         }
     }
     rows

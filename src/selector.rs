@@ -61,7 +61,12 @@ pub enum BoardSelector {
 
 /// A stable seed for a serial number (FNV-1a), so `--serial SN` always gives the same block.
 pub fn seed_for_serial(serial: &SerialNumber) -> u64 {
-    serial.as_str().bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3))
+    serial
+        .as_str()
+        .bytes()
+        .fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+            (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3)
+        })
 }
 
 impl BoardSelector {
@@ -75,30 +80,55 @@ impl BoardSelector {
                 }
                 match rest.rsplit_once('@') {
                     Some((path, baud)) => {
-                        let baud = baud.parse().with_context(|| format!("baud rate {baud:?} is not a number"))?;
-                        Ok(Self::Serial { path: path.to_owned(), baud: Some(baud) })
+                        let baud = baud
+                            .parse()
+                            .with_context(|| format!("baud rate {baud:?} is not a number"))?;
+                        Ok(Self::Serial {
+                            path: path.to_owned(),
+                            baud: Some(baud),
+                        })
                     }
-                    None => Ok(Self::Serial { path: rest.to_owned(), baud: None }),
+                    None => Ok(Self::Serial {
+                        path: rest.to_owned(),
+                        baud: None,
+                    }),
                 }
             }
             "mock" => {
-                let (mut seed, mut serial, mut block, mut transport) = (None, None, None, MockTransport::default());
+                let (mut seed, mut serial, mut block, mut transport) =
+                    (None, None, None, MockTransport::default());
                 for part in rest.split(',').filter(|p| !p.is_empty()) {
-                    let (key, value) =
-                        part.split_once('=').with_context(|| format!("mock option {part:?} is not key=value"))?;
+                    let (key, value) = part
+                        .split_once('=')
+                        .with_context(|| format!("mock option {part:?} is not key=value"))?;
                     match key {
-                        "seed" => seed = Some(value.parse().with_context(|| format!("seed {value:?} is not a number"))?),
-                        "serial" => serial = Some(SerialNumber::parse(value).with_context(|| format!("serial {value:?}"))?),
+                        "seed" => {
+                            seed = Some(
+                                value
+                                    .parse()
+                                    .with_context(|| format!("seed {value:?} is not a number"))?,
+                            )
+                        }
+                        "serial" => {
+                            serial = Some(
+                                SerialNumber::parse(value)
+                                    .with_context(|| format!("serial {value:?}"))?,
+                            )
+                        }
                         "block" => block = Some(PathBuf::from(value)),
                         "transport" => {
                             transport = match value {
                                 "pty" => MockTransport::Pty,
                                 "in-process" => MockTransport::InProcess,
                                 "direct" => MockTransport::Direct,
-                                other => bail!("mock transport {other:?} (expected pty, in-process or direct)"),
+                                other => bail!(
+                                    "mock transport {other:?} (expected pty, in-process or direct)"
+                                ),
                             }
                         }
-                        other => bail!("unknown mock option {other:?} (expected seed, serial, block, transport)"),
+                        other => bail!(
+                            "unknown mock option {other:?} (expected seed, serial, block, transport)"
+                        ),
                     }
                 }
                 let source = match (block, seed, serial) {
@@ -109,7 +139,9 @@ impl BoardSelector {
                     (None, seed, serial) => {
                         let (seed, serial) = match (seed, serial) {
                             (Some(seed), Some(serial)) => (seed, serial),
-                            (Some(seed), None) => (seed, SerialNumber::parse(&format!("SIM-{seed}"))?),
+                            (Some(seed), None) => {
+                                (seed, SerialNumber::parse(&format!("SIM-{seed}"))?)
+                            }
                             (None, Some(serial)) => (seed_for_serial(&serial), serial),
                             (None, None) => (1, SerialNumber::parse("SIM-1")?),
                         };
@@ -126,12 +158,24 @@ impl BoardSelector {
 impl fmt::Display for BoardSelector {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Self::Serial { path, baud: Some(b) } => write!(f, "serial:{path}@{b}"),
+            Self::Serial {
+                path,
+                baud: Some(b),
+            } => write!(f, "serial:{path}@{b}"),
             Self::Serial { path, baud: None } => write!(f, "serial:{path}"),
-            Self::Mock { source: MockSource::Seed { seed, serial }, transport } => {
-                write!(f, "mock:seed={seed},serial={serial},transport={transport:?}")
+            Self::Mock {
+                source: MockSource::Seed { seed, serial },
+                transport,
+            } => {
+                write!(
+                    f,
+                    "mock:seed={seed},serial={serial},transport={transport:?}"
+                )
             }
-            Self::Mock { source: MockSource::Block(p), transport } => {
+            Self::Mock {
+                source: MockSource::Block(p),
+                transport,
+            } => {
                 write!(f, "mock:block={},transport={transport:?}", p.display())
             }
         }
@@ -146,14 +190,22 @@ mod tests {
     fn parses_serial_and_mock_selectors() {
         assert_eq!(
             BoardSelector::parse("serial:/dev/ttyUSB0@115200").unwrap(),
-            BoardSelector::Serial { path: "/dev/ttyUSB0".into(), baud: Some(115_200) }
+            BoardSelector::Serial {
+                path: "/dev/ttyUSB0".into(),
+                baud: Some(115_200)
+            }
         );
-        let BoardSelector::Mock { source: MockSource::Seed { seed, serial }, transport } =
-            BoardSelector::parse("mock:seed=7,transport=direct").unwrap()
+        let BoardSelector::Mock {
+            source: MockSource::Seed { seed, serial },
+            transport,
+        } = BoardSelector::parse("mock:seed=7,transport=direct").unwrap()
         else {
             panic!("not a seeded mock")
         };
-        assert_eq!((seed, serial.as_str(), transport), (7, "SIM-7", MockTransport::Direct));
+        assert_eq!(
+            (seed, serial.as_str(), transport),
+            (7, "SIM-7", MockTransport::Direct)
+        );
     }
 
     #[test]
@@ -174,6 +226,9 @@ mod tests {
     fn same_serial_same_seed() {
         let sn = SerialNumber::parse("SB-42").unwrap();
         assert_eq!(seed_for_serial(&sn), seed_for_serial(&sn.clone()));
-        assert_ne!(seed_for_serial(&sn), seed_for_serial(&SerialNumber::parse("SB-43").unwrap()));
+        assert_ne!(
+            seed_for_serial(&sn),
+            seed_for_serial(&SerialNumber::parse("SB-43").unwrap())
+        );
     }
 }

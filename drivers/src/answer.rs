@@ -35,7 +35,10 @@ fn refused(request: &Request, response: &Response, board: &str) -> Error {
         Response::Nack { code, .. } => {
             Error::new(ErrorKind::Nack, format!("{board} refused {name}: {code:?}"))
         }
-        other => Error::new(ErrorKind::Protocol, format!("{board} answered {name} with {other:?}")),
+        other => Error::new(
+            ErrorKind::Protocol,
+            format!("{board} answered {name} with {other:?}"),
+        ),
     }
 }
 

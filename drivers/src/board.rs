@@ -74,7 +74,11 @@ impl Identity {
 
     /// Channel mask with every channel enabled.
     pub fn all_channels_mask(&self) -> u32 {
-        if self.channel_count >= 32 { u32::MAX } else { (1u32 << self.channel_count) - 1 }
+        if self.channel_count >= 32 {
+            u32::MAX
+        } else {
+            (1u32 << self.channel_count) - 1
+        }
     }
 }
 
@@ -120,7 +124,12 @@ pub struct LinkStats {
 impl LinkStats {
     /// Whether any frame was lost or dropped.
     pub fn has_errors(&self) -> bool {
-        self.crc_errors + self.framing_errors + self.oversize_frames + self.malformed + self.lost_samples > 0
+        self.crc_errors
+            + self.framing_errors
+            + self.oversize_frames
+            + self.malformed
+            + self.lost_samples
+            > 0
     }
 }
 

@@ -92,10 +92,16 @@ mod tests {
     #[test]
     fn rejects_empty_long_and_foreign_characters() {
         assert_eq!(SerialNumber::parse(""), Err(SerialNumberError::Empty));
-        assert_eq!(SerialNumber::parse(&"x".repeat(65)), Err(SerialNumberError::TooLong(65)));
+        assert_eq!(
+            SerialNumber::parse(&"x".repeat(65)),
+            Err(SerialNumberError::TooLong(65))
+        );
         assert_eq!(
             SerialNumber::parse("ab/c"),
-            Err(SerialNumberError::BadCharacter { found: '/', position: 2 })
+            Err(SerialNumberError::BadCharacter {
+                found: '/',
+                position: 2
+            })
         );
         assert!(SerialNumber::parse("é").is_err());
         assert!(SerialNumber::parse("a b").is_err());

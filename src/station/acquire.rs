@@ -47,7 +47,10 @@ pub async fn acquire(
     progress: &dyn Progress,
 ) -> Result<StageData, RunError> {
     let step = what.step;
-    board.set_input(ctx.mask, what.input).await.map_err(RunError::board(step))?;
+    board
+        .set_input(ctx.mask, what.input)
+        .await
+        .map_err(RunError::board(step))?;
     board.start_stream().await.map_err(RunError::board(step))?;
     let result = collect(board, ctx, what, progress).await;
     let stopped = board.stop_stream().await.map_err(RunError::board(step));
@@ -72,7 +75,8 @@ async fn collect(
     progress.begin(step, total);
 
     let lost_before = board.link_stats().lost_samples;
-    let mut acc = CycleAccumulator::new(width, what.samples_per_cycle).map_err(RunError::procedure(step))?;
+    let mut acc =
+        CycleAccumulator::new(width, what.samples_per_cycle).map_err(RunError::procedure(step))?;
     let mut batch: Vec<Sample> = Vec::with_capacity(256);
     let mut volts = vec![0.0; width];
     let mut saturated = vec![0u64; width];
@@ -80,7 +84,10 @@ async fn collect(
     while seen < what.settle + wanted {
         batch.clear();
         let room = what.settle + wanted - seen;
-        board.read_samples(&mut batch, room.min(256)).await.map_err(RunError::board(step))?;
+        board
+            .read_samples(&mut batch, room.min(256))
+            .await
+            .map_err(RunError::board(step))?;
         for sample in &batch {
             if sample.codes.len() != width {
                 return Err(RunError::BadData {
@@ -107,7 +114,11 @@ async fn collect(
         progress.advance(batch.len() as u64);
     }
     if let Some((i, &count)) = saturated.iter().enumerate().find(|(_, c)| **c > 0) {
-        return Err(RunError::Saturated { step: step.to_owned(), channel: ctx.names[i].clone(), count });
+        return Err(RunError::Saturated {
+            step: step.to_owned(),
+            channel: ctx.names[i].clone(),
+            count,
+        });
     }
     let lost = board.link_stats().lost_samples - lost_before;
     if lost as f64 > what.max_lost_fraction * total as f64 {

@@ -2,9 +2,9 @@
 //! transport it asks for.
 
 use anyhow::Context;
+use strapcal_drivers::Board;
 use strapcal_drivers::mock::{self, BlockSpec, PtyBoardServer, SimBoard, SimDevice};
 use strapcal_drivers::transport::open_serial;
-use strapcal_drivers::Board;
 
 use crate::config::Config;
 use crate::selector::{BoardSelector, MockSource, MockTransport};
@@ -26,7 +26,8 @@ pub fn mock_spec(source: &MockSource) -> anyhow::Result<BlockSpec> {
         MockSource::Block(path) => {
             let text = std::fs::read_to_string(path)
                 .with_context(|| format!("reading block description {}", path.display()))?;
-            BlockSpec::from_toml(&text).with_context(|| format!("in block description {}", path.display()))
+            BlockSpec::from_toml(&text)
+                .with_context(|| format!("in block description {}", path.display()))
         }
     }
 }
@@ -40,7 +41,11 @@ pub fn open(selector: &BoardSelector, config: &Config) -> anyhow::Result<OpenedB
                 serial.baud = *baud;
             }
             let board = open_serial(path, &serial, config.link_settings())?;
-            Ok(OpenedBoard { board: Box::new(board), truth: None, server: None })
+            Ok(OpenedBoard {
+                board: Box::new(board),
+                truth: None,
+                server: None,
+            })
         }
         BoardSelector::Mock { source, transport } => {
             let spec = mock_spec(source)?;
@@ -50,16 +55,31 @@ pub fn open(selector: &BoardSelector, config: &Config) -> anyhow::Result<OpenedB
 }
 
 /// Serves `spec` as a simulated block on `transport` and opens it.
-pub fn open_mock(spec: BlockSpec, transport: MockTransport, config: &Config) -> anyhow::Result<OpenedBoard> {
+pub fn open_mock(
+    spec: BlockSpec,
+    transport: MockTransport,
+    config: &Config,
+) -> anyhow::Result<OpenedBoard> {
     let device = SimDevice::new(spec.clone());
     let (board, server): (Box<dyn Board>, _) = match transport {
         MockTransport::Direct => (Box::new(SimBoard::new(device)), None),
-        MockTransport::InProcess => (Box::new(mock::in_process(device, config.link_settings())), None),
+        MockTransport::InProcess => (
+            Box::new(mock::in_process(device, config.link_settings())),
+            None,
+        ),
         MockTransport::Pty => {
             let server = PtyBoardServer::start(device, mock::Pacing::Simulated)?;
-            let board = open_serial(server.path(), &config.serial_settings(), config.link_settings())?;
+            let board = open_serial(
+                server.path(),
+                &config.serial_settings(),
+                config.link_settings(),
+            )?;
             (Box::new(board), Some(server))
         }
     };
-    Ok(OpenedBoard { board, truth: Some(spec), server })
+    Ok(OpenedBoard {
+        board,
+        truth: Some(spec),
+        server,
+    })
 }

@@ -6,7 +6,9 @@
 //! file only sequences the board and records what happened.
 
 use strapcal_drivers::{Board, ChannelCoefficients, InputSource};
-use strapcal_procedures::channel::{ChannelEstimate, StageEstimate, combine_stages, stage_estimate};
+use strapcal_procedures::channel::{
+    ChannelEstimate, StageEstimate, combine_stages, stage_estimate,
+};
 use strapcal_procedures::plan::{CyclePlan, plan_cycles};
 use strapcal_procedures::verdict::{Measurement, Verdict};
 use strapcal_procedures::verify::verification_measurements;
@@ -73,7 +75,10 @@ pub async fn run_channel_calibration(
 ) -> Result<ChannelRunOutput, RunError> {
     let c = &config.station.channels;
     let reference = config.reference();
-    board.configure(c.sample_rate_hz, ctx.mask).await.map_err(RunError::board("configure"))?;
+    board
+        .configure(c.sample_rate_hz, ctx.mask)
+        .await
+        .map_err(RunError::board("configure"))?;
     let acq = |step: &'static str, input, cycles| Acquisition {
         step,
         input,
@@ -84,7 +89,13 @@ pub async fn run_channel_calibration(
     };
 
     // Pilot: the noise of the zero input decides N (procedures::plan).
-    let pilot = acquire(board, ctx, &acq("pilot", InputSource::Zero, c.pilot_cycles), progress).await?;
+    let pilot = acquire(
+        board,
+        ctx,
+        &acq("pilot", InputSource::Zero, c.pilot_cycles),
+        progress,
+    )
+    .await?;
     let plan = plan_cycles(&pilot, &config.cycle_plan()).map_err(RunError::procedure("pilot"))?;
     log.event(
         "pilot",
@@ -106,13 +117,34 @@ pub async fn run_channel_calibration(
     for k in 0..c.stages {
         let zero_step = format!("stage {} zero", k + 1);
         let full_step = format!("stage {} full_scale", k + 1);
-        let zero = acquire(board, ctx, &Acquisition { step: &zero_step, ..acq("", InputSource::Zero, plan.cycles) }, progress).await?;
-        let full =
-            acquire(board, ctx, &Acquisition { step: &full_step, ..acq("", InputSource::Reference, plan.cycles) }, progress)
-                .await?;
-        let estimate = stage_estimate(&zero, &full, reference).map_err(RunError::procedure(full_step.clone()))?;
+        let zero = acquire(
+            board,
+            ctx,
+            &Acquisition {
+                step: &zero_step,
+                ..acq("", InputSource::Zero, plan.cycles)
+            },
+            progress,
+        )
+        .await?;
+        let full = acquire(
+            board,
+            ctx,
+            &Acquisition {
+                step: &full_step,
+                ..acq("", InputSource::Reference, plan.cycles)
+            },
+            progress,
+        )
+        .await?;
+        let estimate = stage_estimate(&zero, &full, reference)
+            .map_err(RunError::procedure(full_step.clone()))?;
         let tolerance = config.station.reference.gain_tolerance;
-        if let Some((i, e)) = estimate.iter().enumerate().find(|(_, e)| (e.gain - 1.0).abs() > tolerance) {
+        if let Some((i, e)) = estimate
+            .iter()
+            .enumerate()
+            .find(|(_, e)| (e.gain - 1.0).abs() > tolerance)
+        {
             return Err(RunError::ReferenceOutOfTolerance {
                 step: full_step,
                 channel: ctx.names[i].clone(),
@@ -123,7 +155,8 @@ pub async fn run_channel_calibration(
         stages.push(estimate);
     }
 
-    let combined = combine_stages(&stages, reference, config.outlier_rule()).map_err(RunError::procedure("combine"))?;
+    let combined = combine_stages(&stages, reference, config.outlier_rule())
+        .map_err(RunError::procedure("combine"))?;
     for r in &combined.rejections {
         log.event(
             &format!("stage {}", r.stage + 1),
@@ -154,27 +187,58 @@ pub async fn run_channel_calibration(
                 "combine",
                 Some(name),
                 "birge",
-                format!("stages disagree beyond their noise: offset u scaled by the Birge ratio {:.2}", e.offset_birge_ratio),
+                format!(
+                    "stages disagree beyond their noise: offset u scaled by the Birge ratio {:.2}",
+                    e.offset_birge_ratio
+                ),
             );
         }
     }
 
     // Verification with the new coefficients, on fresh data.
-    let cycles = if config.station.verification.cycles > 0 { config.station.verification.cycles } else { plan.cycles };
-    let zero = acquire(board, ctx, &acq("verification zero", InputSource::Zero, cycles), progress).await?;
-    let full = acquire(board, ctx, &acq("verification full_scale", InputSource::Reference, cycles), progress).await?;
-    let checks = verification_measurements(&zero, &full, &combined.channels, reference, &config.verification_limits())
-        .map_err(RunError::procedure("verification"))?;
+    let cycles = if config.station.verification.cycles > 0 {
+        config.station.verification.cycles
+    } else {
+        plan.cycles
+    };
+    let zero = acquire(
+        board,
+        ctx,
+        &acq("verification zero", InputSource::Zero, cycles),
+        progress,
+    )
+    .await?;
+    let full = acquire(
+        board,
+        ctx,
+        &acq("verification full_scale", InputSource::Reference, cycles),
+        progress,
+    )
+    .await?;
+    let checks = verification_measurements(
+        &zero,
+        &full,
+        &combined.channels,
+        reference,
+        &config.verification_limits(),
+    )
+    .map_err(RunError::procedure("verification"))?;
     let mut failed = Vec::new();
     for m in &checks {
         log.measurement(m, &ctx.names);
         if m.verdict == Some(Verdict::Fail) {
             let channel = m.channel.map(|i| ctx.names[i].as_str()).unwrap_or("-");
-            failed.push(format!("{channel} {} = {:.3e} {} ± {:.1e}", m.name, m.value, m.unit, m.u));
+            failed.push(format!(
+                "{channel} {} = {:.3e} {} ± {:.1e}",
+                m.name, m.value, m.unit, m.u
+            ));
         }
     }
     if !failed.is_empty() {
-        return Err(RunError::VerificationFailed(format!("outside limits: {}", failed.join("; "))));
+        return Err(RunError::VerificationFailed(format!(
+            "outside limits: {}",
+            failed.join("; ")
+        )));
     }
 
     write_and_read_back(board, ctx, &combined.channels).await?;
@@ -191,7 +255,11 @@ pub async fn run_channel_calibration(
             gain_u: e.gain_u,
         })
         .collect();
-    Ok(ChannelRunOutput { plan, estimates: combined.channels, coefficients })
+    Ok(ChannelRunOutput {
+        plan,
+        estimates: combined.channels,
+        coefficients,
+    })
 }
 
 /// Writes the coefficients into NVM (keeping what NVM holds for channels not calibrated)
@@ -202,22 +270,48 @@ async fn write_and_read_back(
     estimates: &[ChannelEstimate],
 ) -> Result<(), RunError> {
     let count = usize::from(ctx.identity.channel_count);
-    let mut table = board.read_coefficients().await.map_err(RunError::board("nvm_read"))?;
+    let mut table = board
+        .read_coefficients()
+        .await
+        .map_err(RunError::board("nvm_read"))?;
     if table.len() != count {
-        table = vec![ChannelCoefficients { offset_v: 0.0, gain: 1.0 }; count];
+        table = vec![
+            ChannelCoefficients {
+                offset_v: 0.0,
+                gain: 1.0
+            };
+            count
+        ];
     }
     for (e, &index) in estimates.iter().zip(&ctx.channels) {
-        table[index] = ChannelCoefficients { offset_v: e.offset_v, gain: e.gain };
+        table[index] = ChannelCoefficients {
+            offset_v: e.offset_v,
+            gain: e.gain,
+        };
     }
-    board.write_coefficients(&table).await.map_err(RunError::board("nvm_write"))?;
-    let read = board.read_coefficients().await.map_err(RunError::board("nvm_readback"))?;
+    board
+        .write_coefficients(&table)
+        .await
+        .map_err(RunError::board("nvm_write"))?;
+    let read = board
+        .read_coefficients()
+        .await
+        .map_err(RunError::board("nvm_readback"))?;
     if read.len() != table.len() {
-        return Err(RunError::ReadbackLength { wrote: table.len(), read: read.len() });
+        return Err(RunError::ReadbackLength {
+            wrote: table.len(),
+            read: read.len(),
+        });
     }
     for (i, (w, r)) in table.iter().zip(&read).enumerate() {
         if w.offset_v.to_bits() != r.offset_v.to_bits() || w.gain.to_bits() != r.gain.to_bits() {
             return Err(RunError::ReadbackMismatch {
-                channel: ctx.identity.channel_names.get(i).cloned().unwrap_or_else(|| i.to_string()),
+                channel: ctx
+                    .identity
+                    .channel_names
+                    .get(i)
+                    .cloned()
+                    .unwrap_or_else(|| i.to_string()),
                 wrote_offset_v: w.offset_v,
                 wrote_gain: w.gain,
                 read_offset_v: r.offset_v,

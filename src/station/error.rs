@@ -18,7 +18,9 @@ pub enum RunError {
         source: strapcal_drivers::Error,
     },
     /// A channel's samples reached full scale.
-    #[error("step {step}, channel {channel}: saturated ({count} samples at the ADC's full-scale code)")]
+    #[error(
+        "step {step}, channel {channel}: saturated ({count} samples at the ADC's full-scale code)"
+    )]
     Saturated {
         /// Procedure step.
         step: String,
@@ -50,7 +52,9 @@ pub enum RunError {
         message: String,
     },
     /// The link lost too many samples.
-    #[error("step {step}: the link lost {lost} of {expected} samples (more than the configured {max_fraction})")]
+    #[error(
+        "step {step}: the link lost {lost} of {expected} samples (more than the configured {max_fraction})"
+    )]
     LinkLoss {
         /// Procedure step.
         step: String,
@@ -74,7 +78,9 @@ pub enum RunError {
     #[error("step verification: {0}")]
     VerificationFailed(String),
     /// The NVM does not hold what was written.
-    #[error("step nvm_readback, channel {channel}: wrote offset_v={wrote_offset_v:e}, gain={wrote_gain}; read offset_v={read_offset_v:e}, gain={read_gain}")]
+    #[error(
+        "step nvm_readback, channel {channel}: wrote offset_v={wrote_offset_v:e}, gain={wrote_gain}; read offset_v={read_offset_v:e}, gain={read_gain}"
+    )]
     ReadbackMismatch {
         /// Channel name.
         channel: String,

@@ -15,7 +15,9 @@ use std::sync::Arc;
 use strapcal_drivers::{Board, SerialNumber};
 
 use crate::config::Config;
-use crate::storage::{DeviceInfo, NewCoefficientSet, NewRun, ReferenceRecord, RunOutcome, RunStatus, Store};
+use crate::storage::{
+    DeviceInfo, NewCoefficientSet, NewRun, ReferenceRecord, RunOutcome, RunStatus, Store,
+};
 use acquire::BoardContext;
 use boards::OpenedBoard;
 use channel_run::{ChannelRunOutput, RunLog, run_channel_calibration};
@@ -33,7 +35,10 @@ pub struct RunContext {
 
 impl Default for RunContext {
     fn default() -> Self {
-        Self { operator: "operator".into(), software_version: crate::SOFTWARE_VERSION.into() }
+        Self {
+            operator: "operator".into(),
+            software_version: crate::SOFTWARE_VERSION.into(),
+        }
     }
 }
 
@@ -58,7 +63,10 @@ pub struct RunReport {
     pub log: RunLog,
 }
 
-fn context_for(board_identity: strapcal_drivers::Identity, config: &Config) -> Result<BoardContext, RunError> {
+fn context_for(
+    board_identity: strapcal_drivers::Identity,
+    config: &Config,
+) -> Result<BoardContext, RunError> {
     let wanted = &config.station.channels.channels;
     let mut channels = Vec::new();
     for (i, name) in board_identity.channel_names.iter().enumerate() {
@@ -66,7 +74,10 @@ fn context_for(board_identity: strapcal_drivers::Identity, config: &Config) -> R
             channels.push(i);
         }
     }
-    if let Some(missing) = wanted.iter().find(|w| !board_identity.channel_names.contains(w)) {
+    if let Some(missing) = wanted
+        .iter()
+        .find(|w| !board_identity.channel_names.contains(w))
+    {
         return Err(RunError::BadData {
             step: "identify".into(),
             message: format!(
@@ -75,7 +86,9 @@ fn context_for(board_identity: strapcal_drivers::Identity, config: &Config) -> R
             ),
         });
     }
-    if board_identity.channel_names.len() != usize::from(board_identity.channel_count) || channels.is_empty() {
+    if board_identity.channel_names.len() != usize::from(board_identity.channel_count)
+        || channels.is_empty()
+    {
         return Err(RunError::BadData {
             step: "identify".into(),
             message: format!(
@@ -86,8 +99,16 @@ fn context_for(board_identity: strapcal_drivers::Identity, config: &Config) -> R
         });
     }
     let mask = channels.iter().fold(0u32, |m, &i| m | (1 << i));
-    let names = channels.iter().map(|&i| board_identity.channel_names[i].clone()).collect();
-    Ok(BoardContext { identity: board_identity, channels, names, mask })
+    let names = channels
+        .iter()
+        .map(|&i| board_identity.channel_names[i].clone())
+        .collect();
+    Ok(BoardContext {
+        identity: board_identity,
+        channels,
+        names,
+        mask,
+    })
 }
 
 /// Calibrates one board end to end and stores the run.
@@ -168,13 +189,18 @@ pub async fn calibrate(
             stats.frames_ok, stats.crc_errors, stats.framing_errors, stats.oversize_frames, stats.malformed, stats.lost_samples
         ),
     });
-    store.add_measurements(run_id, &report.log.measurements).await?;
+    store
+        .add_measurements(run_id, &report.log.measurements)
+        .await?;
     for event in &report.log.events {
         store.add_event(run_id, event).await?;
     }
     match result {
         Ok(output) => {
-            let set = NewCoefficientSet { kind: "channel".into(), channels: output.coefficients.clone() };
+            let set = NewCoefficientSet {
+                kind: "channel".into(),
+                channels: output.coefficients.clone(),
+            };
             store.finish_run(run_id, RunOutcome::Passed(set)).await?;
             report.status = RunStatus::Passed;
             report.output = Some(output);
@@ -185,8 +211,12 @@ pub async fn calibrate(
             tracing::warn!(%serial, run_id, "run did not pass: {reason}");
             report.status = e.status();
             let outcome = match report.status {
-                RunStatus::Aborted => RunOutcome::Aborted { reason: reason.clone() },
-                _ => RunOutcome::Failed { reason: reason.clone() },
+                RunStatus::Aborted => RunOutcome::Aborted {
+                    reason: reason.clone(),
+                },
+                _ => RunOutcome::Failed {
+                    reason: reason.clone(),
+                },
             };
             store.finish_run(run_id, outcome).await?;
             progress.finish(&format!("{serial}: {} — {reason}", report.status.as_str()));
@@ -208,9 +238,14 @@ pub async fn calibrate_all(
 ) -> anyhow::Result<Vec<(RunReport, Option<strapcal_drivers::mock::BlockSpec>)>> {
     let mut tasks = tokio::task::JoinSet::new();
     for (i, opened) in boards.into_iter().enumerate() {
-        let (config, store, run, progress) = (config.clone(), store.clone(), run.clone(), progress_for(i));
+        let (config, store, run, progress) =
+            (config.clone(), store.clone(), run.clone(), progress_for(i));
         tasks.spawn(async move {
-            let OpenedBoard { mut board, truth, server } = opened;
+            let OpenedBoard {
+                mut board,
+                truth,
+                server,
+            } = opened;
             let report = calibrate(board.as_mut(), &config, &store, &run, progress.as_ref()).await;
             drop(board);
             drop(server);

@@ -12,15 +12,29 @@ fn calibrate_mock_then_coefficients_and_history() {
     let db = dir.path().join("station.db");
     let truth = dir.path().join("truth.json");
     let out = strapcal()
-        .args(["calibrate", "--mock", "--serial", "SB-CLI-1", "--quiet", "--db"])
+        .args([
+            "calibrate",
+            "--mock",
+            "--serial",
+            "SB-CLI-1",
+            "--quiet",
+            "--db",
+        ])
         .arg(&db)
         .arg("--truth-out")
         .arg(&truth)
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "stdout: {stdout}\nstderr: {}", String::from_utf8_lossy(&out.stderr));
-    assert!(stdout.contains("SB-CLI-1") && stdout.contains("PASSED"), "{stdout}");
+    assert!(
+        out.status.success(),
+        "stdout: {stdout}\nstderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("SB-CLI-1") && stdout.contains("PASSED"),
+        "{stdout}"
+    );
 
     let rows: serde_json::Value = serde_json::from_slice(&std::fs::read(&truth).unwrap()).unwrap();
     let rows = rows.as_array().unwrap();
@@ -29,11 +43,16 @@ fn calibrate_mock_then_coefficients_and_history() {
         for key in ["coefficient", "estimate", "truth", "u"] {
             assert!(row.get(key).is_some(), "{row}");
         }
-        let z = (row["estimate"].as_f64().unwrap() - row["truth"].as_f64().unwrap()) / row["u"].as_f64().unwrap();
+        let z = (row["estimate"].as_f64().unwrap() - row["truth"].as_f64().unwrap())
+            / row["u"].as_f64().unwrap();
         assert!(z.abs() < 5.0, "{row}");
     }
 
-    let out = strapcal().args(["coefficients", "SB-CLI-1", "--db"]).arg(&db).output().unwrap();
+    let out = strapcal()
+        .args(["coefficients", "SB-CLI-1", "--db"])
+        .arg(&db)
+        .output()
+        .unwrap();
     assert!(out.status.success());
     let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(json["serial"], "SB-CLI-1");
@@ -41,12 +60,23 @@ fn calibrate_mock_then_coefficients_and_history() {
     let channels = json["channels"].as_array().unwrap();
     assert_eq!(channels.len(), 8);
     let keys: Vec<_> = channels[0].as_object().unwrap().keys().cloned().collect();
-    assert_eq!(keys, ["gain", "gain_u", "index", "name", "offset_u_v", "offset_v"]);
+    assert_eq!(
+        keys,
+        ["gain", "gain_u", "index", "name", "offset_u_v", "offset_v"]
+    );
 
-    let out = strapcal().args(["coefficients", "SB-CLI-1", "--format", "table", "--db"]).arg(&db).output().unwrap();
+    let out = strapcal()
+        .args(["coefficients", "SB-CLI-1", "--format", "table", "--db"])
+        .arg(&db)
+        .output()
+        .unwrap();
     assert!(out.status.success() && String::from_utf8_lossy(&out.stdout).contains("offset_u_v"));
 
-    let out = strapcal().args(["history", "SB-CLI-1", "--db"]).arg(&db).output().unwrap();
+    let out = strapcal()
+        .args(["history", "SB-CLI-1", "--db"])
+        .arg(&db)
+        .output()
+        .unwrap();
     assert!(out.status.success() && String::from_utf8_lossy(&out.stdout).contains("passed"));
 }
 
@@ -55,20 +85,45 @@ fn unknown_and_invalid_serials_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("station.db");
     let out = strapcal()
-        .args(["calibrate", "--mock", "--mock-transport", "direct", "--serial", "SB-CLI-2", "--quiet", "--db"])
+        .args([
+            "calibrate",
+            "--mock",
+            "--mock-transport",
+            "direct",
+            "--serial",
+            "SB-CLI-2",
+            "--quiet",
+            "--db",
+        ])
         .arg(&db)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 
-    let out = strapcal().args(["coefficients", "NOPE-1", "--db"]).arg(&db).output().unwrap();
+    let out = strapcal()
+        .args(["coefficients", "NOPE-1", "--db"])
+        .arg(&db)
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(1));
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("no block with serial NOPE-1"), "{stderr}");
 
-    let out = strapcal().args(["coefficients", "bad/serial", "--db"]).arg(&db).output().unwrap();
+    let out = strapcal()
+        .args(["coefficients", "bad/serial", "--db"])
+        .arg(&db)
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("'/'"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("'/'"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 #[test]
@@ -86,7 +141,10 @@ fn malformed_config_names_file_and_key_and_stores_nothing() {
         .unwrap();
     assert_eq!(out.status.code(), Some(1));
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("station.toml") && stderr.contains("stages"), "{stderr}");
+    assert!(
+        stderr.contains("station.toml") && stderr.contains("stages"),
+        "{stderr}"
+    );
     assert!(!db.exists(), "nothing stored for a run that never started");
 }
 
@@ -95,10 +153,22 @@ fn failed_run_exits_non_zero() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("station.db");
     let block = dir.path().join("block.toml");
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/block.toml")).unwrap();
-    std::fs::write(&block, text.replace("# saturate_channel = \"az\"", "saturate_channel = \"az\"")).unwrap();
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/block.toml"))
+        .unwrap();
+    std::fs::write(
+        &block,
+        text.replace("# saturate_channel = \"az\"", "saturate_channel = \"az\""),
+    )
+    .unwrap();
     let out = strapcal()
-        .args(["calibrate", "--mock", "--mock-transport", "in-process", "--quiet", "--block"])
+        .args([
+            "calibrate",
+            "--mock",
+            "--mock-transport",
+            "in-process",
+            "--quiet",
+            "--block",
+        ])
         .arg(&block)
         .arg("--db")
         .arg(&db)
@@ -106,5 +176,8 @@ fn failed_run_exits_non_zero() {
         .unwrap();
     assert_eq!(out.status.code(), Some(1));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("FAILED") && stdout.contains("channel az"), "{stdout}");
+    assert!(
+        stdout.contains("FAILED") && stdout.contains("channel az"),
+        "{stdout}"
+    );
 }

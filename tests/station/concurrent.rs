@@ -12,20 +12,43 @@ use crate::support::{block, file_store, open, quick_config};
 async fn six_blocks_calibrate_concurrently_each_with_its_own_run() {
     let config = quick_config();
     let (_dir, store) = file_store().await;
-    let transports = [MockTransport::Pty, MockTransport::InProcess, MockTransport::Direct];
-    let boards = (0..6u64).map(|i| open(block(100 + i), transports[i as usize % 3], &config)).collect();
-    let reports = calibrate_all(boards, &config, &store, &RunContext::default(), |_| -> Arc<dyn Progress> {
-        Arc::new(NoProgress)
-    })
+    let transports = [
+        MockTransport::Pty,
+        MockTransport::InProcess,
+        MockTransport::Direct,
+    ];
+    let boards = (0..6u64)
+        .map(|i| open(block(100 + i), transports[i as usize % 3], &config))
+        .collect();
+    let reports = calibrate_all(
+        boards,
+        &config,
+        &store,
+        &RunContext::default(),
+        |_| -> Arc<dyn Progress> { Arc::new(NoProgress) },
+    )
     .await
     .expect("storage works");
     assert_eq!(reports.len(), 6);
     let mut run_ids = Vec::new();
     for (i, (report, truth)) in reports.iter().enumerate() {
         let spec = truth.as_ref().expect("mock truth");
-        assert_eq!(report.serial.as_ref(), Some(&spec.serial), "reports come back in board order");
-        assert_eq!(report.status, RunStatus::Passed, "board {i}: {:?}", report.reason);
-        let current = store.current_coefficients(&spec.serial).await.unwrap().expect("current set");
+        assert_eq!(
+            report.serial.as_ref(),
+            Some(&spec.serial),
+            "reports come back in board order"
+        );
+        assert_eq!(
+            report.status,
+            RunStatus::Passed,
+            "board {i}: {:?}",
+            report.reason
+        );
+        let current = store
+            .current_coefficients(&spec.serial)
+            .await
+            .unwrap()
+            .expect("current set");
         assert_eq!(Some(current.run_id), report.run_id);
         // Each block got its own coefficients, not a neighbour's.
         let truth = spec.true_channel_coefficients();

@@ -11,7 +11,15 @@ use crate::support::{block, file_store, open, quick_config};
 async fn run(spec: BlockSpec, transport: MockTransport, store: &Store) -> RunReport {
     let config = quick_config();
     let mut opened = open(spec, transport, &config);
-    calibrate(opened.board.as_mut(), &config, store, &RunContext::default(), &NoProgress).await.expect("storage works")
+    calibrate(
+        opened.board.as_mut(),
+        &config,
+        store,
+        &RunContext::default(),
+        &NoProgress,
+    )
+    .await
+    .expect("storage works")
 }
 
 #[tokio::test]
@@ -19,19 +27,33 @@ async fn unplugged_mid_run_is_aborted_and_keeps_the_previous_current_set() {
     let (_dir, store) = file_store().await;
     let good = run(block(21), MockTransport::InProcess, &store).await;
     assert_eq!(good.status, RunStatus::Passed);
-    let before = store.current_coefficients(&block(21).serial).await.unwrap().expect("current");
+    let before = store
+        .current_coefficients(&block(21).serial)
+        .await
+        .unwrap()
+        .expect("current");
 
     let mut spec = block(21);
     spec.faults.unplug_after_samples = Some(3_000);
     let report = run(spec.clone(), MockTransport::InProcess, &store).await;
     assert_eq!(report.status, RunStatus::Aborted, "{:?}", report.reason);
     let reason = report.reason.unwrap();
-    assert!(reason.contains("stage") && reason.contains("disconnected"), "{reason}");
-    let after = store.current_coefficients(&spec.serial).await.unwrap().expect("still current");
-    assert_eq!(after.run_id, before.run_id, "the aborted run must not become current");
+    assert!(
+        reason.contains("stage") && reason.contains("disconnected"),
+        "{reason}"
+    );
+    let after = store
+        .current_coefficients(&spec.serial)
+        .await
+        .unwrap()
+        .expect("still current");
+    assert_eq!(
+        after.run_id, before.run_id,
+        "the aborted run must not become current"
+    );
     let history = store.history(&spec.serial).await.unwrap();
     assert_eq!(history.len(), 2);
-    assert_eq!(history[0].status, "aborted");
+    assert_eq!(history[0].status, RunStatus::Aborted);
     assert!(history[0].coefficient_set_id.is_none());
 }
 
@@ -42,8 +64,17 @@ async fn unplugged_pty_board_leaves_no_current_coefficients() {
     spec.faults.unplug_after_samples = Some(2_000);
     let report = run(spec.clone(), MockTransport::Pty, &store).await;
     assert_eq!(report.status, RunStatus::Aborted, "{:?}", report.reason);
-    assert!(store.current_coefficients(&spec.serial).await.unwrap().is_none());
-    assert_eq!(store.history(&spec.serial).await.unwrap()[0].status, "aborted");
+    assert!(
+        store
+            .current_coefficients(&spec.serial)
+            .await
+            .unwrap()
+            .is_none()
+    );
+    assert_eq!(
+        store.history(&spec.serial).await.unwrap()[0].status,
+        RunStatus::Aborted
+    );
 }
 
 #[tokio::test]
@@ -54,8 +85,17 @@ async fn silent_board_times_out_naming_the_step() {
     let report = run(spec.clone(), MockTransport::InProcess, &store).await;
     assert_eq!(report.status, RunStatus::Aborted);
     let reason = report.reason.unwrap();
-    assert!(reason.starts_with("step ") && reason.contains("timeout"), "{reason}");
-    assert!(store.current_coefficients(&spec.serial).await.unwrap().is_none());
+    assert!(
+        reason.starts_with("step ") && reason.contains("timeout"),
+        "{reason}"
+    );
+    assert!(
+        store
+            .current_coefficients(&spec.serial)
+            .await
+            .unwrap()
+            .is_none()
+    );
 }
 
 #[tokio::test]
@@ -66,7 +106,12 @@ async fn saturated_channel_fails_naming_step_and_channel() {
     let report = run(spec.clone(), MockTransport::Direct, &store).await;
     assert_eq!(report.status, RunStatus::Failed);
     let reason = report.reason.unwrap();
-    assert!(reason.contains("step pilot") && reason.contains("channel gy") && reason.contains("saturated"), "{reason}");
+    assert!(
+        reason.contains("step pilot")
+            && reason.contains("channel gy")
+            && reason.contains("saturated"),
+        "{reason}"
+    );
 }
 
 #[tokio::test]
@@ -77,8 +122,19 @@ async fn reference_out_of_tolerance_fails_naming_the_channel() {
     let report = run(spec.clone(), MockTransport::Direct, &store).await;
     assert_eq!(report.status, RunStatus::Failed);
     let reason = report.reason.unwrap();
-    assert!(reason.contains("stage 1 full_scale") && reason.contains("channel ax") && reason.contains("reference out of tolerance"), "{reason}");
-    assert!(store.current_coefficients(&spec.serial).await.unwrap().is_none());
+    assert!(
+        reason.contains("stage 1 full_scale")
+            && reason.contains("channel ax")
+            && reason.contains("reference out of tolerance"),
+        "{reason}"
+    );
+    assert!(
+        store
+            .current_coefficients(&spec.serial)
+            .await
+            .unwrap()
+            .is_none()
+    );
 }
 
 #[tokio::test]
@@ -89,8 +145,17 @@ async fn nvm_readback_mismatch_fails_the_run() {
     let report = run(spec.clone(), MockTransport::InProcess, &store).await;
     assert_eq!(report.status, RunStatus::Failed);
     let reason = report.reason.unwrap();
-    assert!(reason.contains("nvm_readback") && reason.contains("channel ax"), "{reason}");
-    assert!(store.current_coefficients(&spec.serial).await.unwrap().is_none());
+    assert!(
+        reason.contains("nvm_readback") && reason.contains("channel ax"),
+        "{reason}"
+    );
+    assert!(
+        store
+            .current_coefficients(&spec.serial)
+            .await
+            .unwrap()
+            .is_none()
+    );
 }
 
 #[tokio::test]
@@ -112,10 +177,30 @@ async fn a_disturbed_stage_is_rejected_and_recorded() {
     let (_dir2, store2) = file_store().await;
     let report = run(spec, MockTransport::Direct, &store2).await;
     assert_eq!(report.status, RunStatus::Passed, "{:?}", report.reason);
-    let rejected: Vec<_> = report.log.events.iter().filter(|e| e.kind == "stage_rejected").collect();
-    assert_eq!(rejected.len(), 8, "stage 2 rejected on every channel: {rejected:?}");
+    let rejected: Vec<_> = report
+        .log
+        .events
+        .iter()
+        .filter(|e| e.kind == "stage_rejected")
+        .collect();
+    assert_eq!(
+        rejected.len(),
+        8,
+        "stage 2 rejected on every channel: {rejected:?}"
+    );
     assert!(rejected.iter().all(|e| e.step == "stage 2"), "{rejected:?}");
     let run_id = report.run_id.unwrap();
-    let detail = store2.run_detail(run_id).await.unwrap().expect("stored run");
-    assert_eq!(detail.events.iter().filter(|e| e.kind == "stage_rejected").count(), 8);
+    let detail = store2
+        .run_detail(run_id)
+        .await
+        .unwrap()
+        .expect("stored run");
+    assert_eq!(
+        detail
+            .events
+            .iter()
+            .filter(|e| e.event.kind == "stage_rejected")
+            .count(),
+        8
+    );
 }

@@ -24,9 +24,22 @@ async fn z_scores_of_offsets_and_gains_are_standard_normal() {
         let spec = block(10_000 + seed);
         let truth = spec.true_channel_coefficients();
         let mut opened = open(spec, MockTransport::Direct, &config);
-        let report =
-            calibrate(opened.board.as_mut(), &config, &store, &RunContext::default(), &NoProgress).await.unwrap();
-        assert_eq!(report.status, RunStatus::Passed, "seed {}: {:?}", 10_000 + seed, report.reason);
+        let report = calibrate(
+            opened.board.as_mut(),
+            &config,
+            &store,
+            &RunContext::default(),
+            &NoProgress,
+        )
+        .await
+        .unwrap();
+        assert_eq!(
+            report.status,
+            RunStatus::Passed,
+            "seed {}: {:?}",
+            10_000 + seed,
+            report.reason
+        );
         let coefficients = report.output.unwrap().coefficients;
         for c in &coefficients {
             let t = truth[c.index as usize];
@@ -40,8 +53,14 @@ async fn z_scores_of_offsets_and_gains_are_standard_normal() {
     let mean = |z: &[f64]| z.iter().sum::<f64>() / z.len() as f64;
     let (om, oc, ob) = (mean_sq(&offset_z), coverage(&offset_z), mean(&offset_z));
     let (gm, gc) = (mean_sq(&gain_z), coverage(&gain_z));
-    eprintln!("offsets: n={} mean z² {om:.3}, 95% coverage {oc:.3}, mean z {ob:.3}", offset_z.len());
-    eprintln!("gains:   n={} mean z² {gm:.3}, 95% coverage {gc:.3}", gain_z.len());
+    eprintln!(
+        "offsets: n={} mean z² {om:.3}, 95% coverage {oc:.3}, mean z {ob:.3}",
+        offset_z.len()
+    );
+    eprintln!(
+        "gains:   n={} mean z² {gm:.3}, 95% coverage {gc:.3}",
+        gain_z.len()
+    );
     assert!((0.85..=1.15).contains(&om), "offset mean z² {om}");
     assert!((0.93..=0.97).contains(&oc), "offset coverage {oc}");
     assert!(ob.abs() < 0.15, "offset bias: mean z {ob}");

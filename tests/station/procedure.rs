@@ -12,28 +12,67 @@ async fn passes_and_recovers_truth(transport: MockTransport, seed: u64) {
     let spec = block(seed);
     let truth = spec.true_channel_coefficients();
     let mut opened = open(spec.clone(), transport, &config);
-    let report = calibrate(opened.board.as_mut(), &config, &store, &RunContext::default(), &NoProgress)
-        .await
-        .expect("storage works");
-    assert_eq!(report.status, RunStatus::Passed, "seed {seed}: {:?}", report.reason);
+    let report = calibrate(
+        opened.board.as_mut(),
+        &config,
+        &store,
+        &RunContext::default(),
+        &NoProgress,
+    )
+    .await
+    .expect("storage works");
+    assert_eq!(
+        report.status,
+        RunStatus::Passed,
+        "seed {seed}: {:?}",
+        report.reason
+    );
     let output = report.output.expect("passed run has output");
     assert_eq!(output.coefficients.len(), 8);
     for c in &output.coefficients {
         let t = truth[c.index as usize];
         // 5 standard uncertainties: a wrong estimate fails, an honest one essentially never does.
-        assert!((c.offset_v - t.offset_v).abs() < 5.0 * c.offset_u_v, "seed {seed} {}: offset {} vs {} ± {}", c.name, c.offset_v, t.offset_v, c.offset_u_v);
-        assert!((c.gain - t.gain).abs() < 5.0 * c.gain_u, "seed {seed} {}: gain {} vs {} ± {}", c.name, c.gain, t.gain, c.gain_u);
-        assert!(c.offset_u_v > 0.0 && c.offset_u_v < 2e-6, "{}: offset u {}", c.name, c.offset_u_v);
+        assert!(
+            (c.offset_v - t.offset_v).abs() < 5.0 * c.offset_u_v,
+            "seed {seed} {}: offset {} vs {} ± {}",
+            c.name,
+            c.offset_v,
+            t.offset_v,
+            c.offset_u_v
+        );
+        assert!(
+            (c.gain - t.gain).abs() < 5.0 * c.gain_u,
+            "seed {seed} {}: gain {} vs {} ± {}",
+            c.name,
+            c.gain,
+            t.gain,
+            c.gain_u
+        );
+        assert!(
+            c.offset_u_v > 0.0 && c.offset_u_v < 2e-6,
+            "{}: offset u {}",
+            c.name,
+            c.offset_u_v
+        );
     }
     // Stored, current, and the same numbers.
-    let view = store.current_coefficients(&spec.serial).await.unwrap().expect("current set");
+    let view = store
+        .current_coefficients(&spec.serial)
+        .await
+        .unwrap()
+        .expect("current set");
     assert_eq!(Some(view.run_id), report.run_id);
     for (stored, computed) in view.channels.iter().zip(&output.coefficients) {
         assert_eq!(stored.offset_v, computed.offset_v);
         assert_eq!(stored.gain_u, computed.gain_u);
     }
     // Verification recorded with verdicts.
-    let verdicts: Vec<_> = report.log.measurements.iter().filter_map(|m| m.verdict.clone()).collect();
+    let verdicts: Vec<_> = report
+        .log
+        .measurements
+        .iter()
+        .filter_map(|m| m.verdict.clone())
+        .collect();
     assert_eq!(verdicts.len(), 16, "zero and reference check per channel");
     assert!(verdicts.iter().all(|v| v != "fail"));
 }
@@ -60,8 +99,15 @@ async fn same_seed_gives_same_coefficients_on_every_transport() {
     for transport in [MockTransport::Direct, MockTransport::InProcess] {
         let (_dir, store) = file_store().await;
         let mut opened = open(block(9), transport, &config);
-        let report =
-            calibrate(opened.board.as_mut(), &config, &store, &RunContext::default(), &NoProgress).await.unwrap();
+        let report = calibrate(
+            opened.board.as_mut(),
+            &config,
+            &store,
+            &RunContext::default(),
+            &NoProgress,
+        )
+        .await
+        .unwrap();
         results.push(report.output.expect("passed").coefficients);
     }
     assert_eq!(results[0], results[1]);

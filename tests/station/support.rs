@@ -23,7 +23,10 @@ pub fn quick_config() -> Config {
 
 /// A simulated block drawn from `seed`, serial `T-<seed>`.
 pub fn block(seed: u64) -> BlockSpec {
-    BlockSpec::random(seed, SerialNumber::parse(&format!("T-{seed}")).expect("valid serial"))
+    BlockSpec::random(
+        seed,
+        SerialNumber::parse(&format!("T-{seed}")).expect("valid serial"),
+    )
 }
 
 /// Opens `spec` on `transport`.
@@ -34,11 +37,8 @@ pub fn open(spec: BlockSpec, transport: MockTransport, config: &Config) -> Opene
 /// A store on a fresh SQLite file; keep the directory alive as long as the store.
 pub async fn file_store() -> (tempfile::TempDir, Store) {
     let dir = tempfile::tempdir().expect("tempdir");
-    let store = Store::open(&dir.path().join("strapcal.db")).await.expect("store opens");
+    let store = Store::open(&dir.path().join("strapcal.db"))
+        .await
+        .expect("store opens");
     (dir, store)
-}
-
-/// Serial number from text.
-pub fn sn(text: &str) -> SerialNumber {
-    SerialNumber::parse(text).expect("valid serial")
 }

@@ -2,13 +2,21 @@
 //!
 //! Per channel i and sample time t (simulated clock, `1/rate` per sample):
 //!
+//! ```text
 //!     v_in(t)   = 0 (zero) | U_true + a·sin(2π f t) (reference) | sensor voltage (sensor)
 //!     v_s(t)    = v_s(t−dt) + (v_in − v_s(t−dt))·(1 − e^(−dt/τ))       (input settling)
 //!     v_adc(t)  = (1 + gain_error_i)·v_s(t) + offset_i + w_i(t) + n_i(t)
 //!     code(t)   = clamp(round(v_adc / lsb), −2^(b−1), 2^(b−1) − 1)
+//! ```
 //!
 //! with w_i a random walk of `drift_v_per_sqrt_s`, n_i white Gaussian noise of `noise_v` rms
 //! and lsb = full_scale_v / 2^(b−1). A code at either clamp is a saturated sample.
+//!
+//! Noise is drawn per stream segment: START_STREAM number k reseeds the generator from
+//! (noise_seed, k), so the values a host receives do not depend on how many samples a
+//! transport generated ahead and discarded after STOP_STREAM. With the default settings
+//! (cycles of whole ripple periods, inputs settled, no drift) every transport therefore
+//! yields the same samples and the same coefficients.
 
 use rand::prelude::*;
 use rand_distr::StandardNormal;
@@ -56,6 +64,12 @@ impl AnalogFrontEnd {
         &self.spec
     }
 
+    /// Starts stream segment `k` (one per START_STREAM): reseeds the noise generator.
+    pub fn start_segment(&mut self, k: u64) {
+        let key = self.spec.noise_seed ^ k.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        self.rng = StdRng::seed_from_u64(key);
+    }
+
     /// Switches the channels in `mask` to `input`.
     pub fn set_input(&mut self, mask: u32, input: InputSource) {
         for (i, slot) in self.inputs.iter_mut().enumerate() {
@@ -81,7 +95,8 @@ impl AnalogFrontEnd {
         let alpha = 1.0 - (-dt_s / adc.settling_tau_s.max(1e-9)).exp();
         let reference = &self.spec.reference;
         let ref_v = reference.true_v
-            + reference.ripple_amplitude_v * (std::f64::consts::TAU * reference.ripple_hz * self.time_s).sin();
+            + reference.ripple_amplitude_v
+                * (std::f64::consts::TAU * reference.ripple_hz * self.time_s).sin();
         for (i, ch) in self.spec.channels.iter().enumerate() {
             if mask & (1 << i) == 0 {
                 continue;
@@ -102,7 +117,11 @@ impl AnalogFrontEnd {
                 + extra_offset_v
                 + self.drift_v[i]
                 + ch.noise_v * noise;
-            let code = if self.saturated[i] { code_max } else { (v_adc / lsb_v).round().clamp(-half, code_max) };
+            let code = if self.saturated[i] {
+                code_max
+            } else {
+                (v_adc / lsb_v).round().clamp(-half, code_max)
+            };
             out.push(code as i32);
         }
     }

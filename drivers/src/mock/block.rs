@@ -68,7 +68,12 @@ pub struct AdcSpec {
 
 impl Default for AdcSpec {
     fn default() -> Self {
-        Self { bits: 24, full_scale_v: 10.24, max_sample_rate_hz: 4000, settling_tau_s: 0.002 }
+        Self {
+            bits: 24,
+            full_scale_v: 10.24,
+            max_sample_rate_hz: 4000,
+            settling_tau_s: 0.002,
+        }
     }
 }
 
@@ -102,7 +107,10 @@ pub struct Environment {
 
 impl Default for Environment {
     fn default() -> Self {
-        Self { latitude_deg: 55.0, temperature_c: 25.0 }
+        Self {
+            latitude_deg: 55.0,
+            temperature_c: 25.0,
+        }
     }
 }
 
@@ -218,7 +226,12 @@ impl BlockSpec {
 
     /// Checks ranges that would make the simulation meaningless.
     pub fn validate(&self) -> Result<()> {
-        let bad = |what: String| Err(Error::new(ErrorKind::InvalidInput, format!("block {}: {what}", self.serial)));
+        let bad = |what: String| {
+            Err(Error::new(
+                ErrorKind::InvalidInput,
+                format!("block {}: {what}", self.serial),
+            ))
+        };
         if !(8..=32).contains(&self.adc.bits) {
             return bad(format!("adc.bits = {} (expected 8..=32)", self.adc.bits));
         }
@@ -226,23 +239,37 @@ impl BlockSpec {
             return bad("adc.full_scale_v must be positive".into());
         }
         if self.channels.is_empty() || self.channels.len() > 32 {
-            return bad(format!("{} channels (expected 1..=32)", self.channels.len()));
+            return bad(format!(
+                "{} channels (expected 1..=32)",
+                self.channels.len()
+            ));
         }
         for ch in &self.channels {
             if ch.name.is_empty() || ch.name.len() > 32 || !ch.name.is_ascii() {
-                return bad(format!("channel name {:?} must be 1-32 ASCII characters", ch.name));
+                return bad(format!(
+                    "channel name {:?} must be 1-32 ASCII characters",
+                    ch.name
+                ));
             }
             if !(ch.noise_v >= 0.0 && ch.drift_v_per_sqrt_s >= 0.0) {
                 return bad(format!("channel {}: noise and drift must be ≥ 0", ch.name));
             }
-            if !(ch.adc_offset_v.is_finite() && ch.adc_gain_error.is_finite() && ch.adc_gain_error > -0.5) {
-                return bad(format!("channel {}: offset/gain error out of range", ch.name));
+            if !(ch.adc_offset_v.is_finite()
+                && ch.adc_gain_error.is_finite()
+                && ch.adc_gain_error > -0.5)
+            {
+                return bad(format!(
+                    "channel {}: offset/gain error out of range",
+                    ch.name
+                ));
             }
         }
         if let Some(name) = &self.faults.saturate_channel
             && !self.channels.iter().any(|c| &c.name == name)
         {
-            return bad(format!("faults.saturate_channel names unknown channel {name:?}"));
+            return bad(format!(
+                "faults.saturate_channel names unknown channel {name:?}"
+            ));
         }
         Ok(())
     }
@@ -272,7 +299,13 @@ impl BlockSpec {
             channels.push((name, sensor));
         }
         for name in ["t1", "t2"] {
-            channels.push((name, SensorSpec::Temperature { v_per_c: 0.01, offset_v: 0.0 }));
+            channels.push((
+                name,
+                SensorSpec::Temperature {
+                    v_per_c: 0.01,
+                    offset_v: 0.0,
+                },
+            ));
         }
         let channels = channels
             .into_iter()
@@ -287,7 +320,9 @@ impl BlockSpec {
             .collect();
         // The reference source's true value scatters around its 10 V certificate value with
         // the certificate's standard uncertainty (20 µV, the default station configuration).
-        let reference_error_v = Normal::new(0.0, 20e-6).map(|n| n.sample(&mut rng)).unwrap_or(0.0);
+        let reference_error_v = Normal::new(0.0, 20e-6)
+            .map(|n| n.sample(&mut rng))
+            .unwrap_or(0.0);
         Self {
             serial,
             firmware_version: default_firmware(),
@@ -308,7 +343,10 @@ impl BlockSpec {
     pub fn true_channel_coefficients(&self) -> Vec<ChannelCoefficients> {
         self.channels
             .iter()
-            .map(|c| ChannelCoefficients { offset_v: c.adc_offset_v, gain: 1.0 + c.adc_gain_error })
+            .map(|c| ChannelCoefficients {
+                offset_v: c.adc_offset_v,
+                gain: 1.0 + c.adc_gain_error,
+            })
             .collect()
     }
 
@@ -324,10 +362,19 @@ impl BlockSpec {
             Axis::Z => EARTH_RATE_RAD_S * lat.sin(),
         };
         match &self.channels[channel].sensor {
-            SensorSpec::Accelerometer { axis, bias_g, scale_error_ppm, v_per_g } => {
-                v_per_g * ((1.0 + scale_error_ppm * 1e-6) * f_g(*axis) + bias_g)
-            }
-            SensorSpec::Gyro { axis, bias_deg_h, g_sensitivity_deg_h_per_g, scale_error_ppm, v_per_deg_s } => {
+            SensorSpec::Accelerometer {
+                axis,
+                bias_g,
+                scale_error_ppm,
+                v_per_g,
+            } => v_per_g * ((1.0 + scale_error_ppm * 1e-6) * f_g(*axis) + bias_g),
+            SensorSpec::Gyro {
+                axis,
+                bias_deg_h,
+                g_sensitivity_deg_h_per_g,
+                scale_error_ppm,
+                v_per_deg_s,
+            } => {
                 let rate_deg_s = w_rad_s(*axis).to_degrees() * (1.0 + scale_error_ppm * 1e-6);
                 let drift_deg_s = (bias_deg_h + g_sensitivity_deg_h_per_g * f_g(*axis)) / 3600.0;
                 v_per_deg_s * (rate_deg_s + drift_deg_s)
@@ -348,7 +395,10 @@ mod tests {
     #[test]
     fn same_seed_same_block_other_seed_other_block() {
         assert_eq!(BlockSpec::random(7, sn("A")), BlockSpec::random(7, sn("A")));
-        assert_ne!(BlockSpec::random(7, sn("A")).channels, BlockSpec::random(8, sn("A")).channels);
+        assert_ne!(
+            BlockSpec::random(7, sn("A")).channels,
+            BlockSpec::random(8, sn("A")).channels
+        );
     }
 
     #[test]
@@ -360,10 +410,18 @@ mod tests {
             for ch in &spec.channels {
                 assert!(ch.adc_offset_v.abs() <= 1e-3 && ch.adc_gain_error.abs() <= 2e-3);
                 match ch.sensor {
-                    SensorSpec::Accelerometer { bias_g, scale_error_ppm, .. } => {
+                    SensorSpec::Accelerometer {
+                        bias_g,
+                        scale_error_ppm,
+                        ..
+                    } => {
                         assert!(bias_g.abs() <= 10e-3 && scale_error_ppm.abs() <= 100.0);
                     }
-                    SensorSpec::Gyro { bias_deg_h, g_sensitivity_deg_h_per_g, .. } => {
+                    SensorSpec::Gyro {
+                        bias_deg_h,
+                        g_sensitivity_deg_h_per_g,
+                        ..
+                    } => {
                         assert!(bias_deg_h.abs() <= 45.0 && g_sensitivity_deg_h_per_g.abs() <= 5.0);
                     }
                     SensorSpec::Temperature { .. } => {}
@@ -386,25 +444,43 @@ mod tests {
         let base = include_str!("../../../examples/block.toml");
         let err = BlockSpec::from_toml(&base.replace("bits = 24", "bits = 40")).unwrap_err();
         assert!(err.to_string().contains("adc.bits"), "{err}");
-        let err = BlockSpec::from_toml(&base.replace("noise_seed = 42", "noise_sed = 42")).unwrap_err();
+        let err =
+            BlockSpec::from_toml(&base.replace("noise_seed = 42", "noise_sed = 42")).unwrap_err();
         assert!(err.to_string().contains("noise_sed"), "{err}");
-        let err = BlockSpec::from_toml(&base.replace("# saturate_channel = \"az\"", "saturate_channel = \"zz\""))
-            .unwrap_err();
+        let err = BlockSpec::from_toml(
+            &base.replace("# saturate_channel = \"az\"", "saturate_channel = \"zz\""),
+        )
+        .unwrap_err();
         assert!(err.to_string().contains("zz"), "{err}");
     }
 
     #[test]
     fn resting_block_sees_one_g_on_z_and_earth_rate() {
         let spec = BlockSpec::random(3, sn("S"));
-        let SensorSpec::Accelerometer { v_per_g, bias_g, scale_error_ppm, .. } = spec.channels[2].sensor else {
+        let SensorSpec::Accelerometer {
+            v_per_g,
+            bias_g,
+            scale_error_ppm,
+            ..
+        } = spec.channels[2].sensor
+        else {
             panic!("az is an accelerometer")
         };
         let expected = v_per_g * ((1.0 + scale_error_ppm * 1e-6) + bias_g);
         assert!((spec.sensor_voltage_v(2) - expected).abs() < 1e-12);
-        let SensorSpec::Gyro { v_per_deg_s, bias_deg_h, scale_error_ppm, .. } = spec.channels[4].sensor else {
+        let SensorSpec::Gyro {
+            v_per_deg_s,
+            bias_deg_h,
+            scale_error_ppm,
+            ..
+        } = spec.channels[4].sensor
+        else {
             panic!("gy is a gyro")
         };
         // Y points west: no Earth rate, no g; only the drift.
-        assert!((spec.sensor_voltage_v(4) - v_per_deg_s * bias_deg_h / 3600.0).abs() < 1e-12, "{scale_error_ppm}");
+        assert!(
+            (spec.sensor_voltage_v(4) - v_per_deg_s * bias_deg_h / 3600.0).abs() < 1e-12,
+            "{scale_error_ppm}"
+        );
     }
 }

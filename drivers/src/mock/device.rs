@@ -28,6 +28,7 @@ pub struct SimDevice {
     sequence: u32,
     timestamp_us: u64,
     streamed: u64,
+    segments: u64,
     nvm: Vec<ChannelCoefficients>,
 }
 
@@ -43,6 +44,7 @@ impl SimDevice {
             sequence: 0,
             timestamp_us: 0,
             streamed: 0,
+            segments: 0,
             nvm: Vec::new(),
         }
     }
@@ -59,12 +61,18 @@ impl SimDevice {
 
     /// Whether the injected "silent board" fault has struck.
     pub fn is_silent(&self) -> bool {
-        self.spec().faults.silent_after_samples.is_some_and(|n| self.streamed >= n)
+        self.spec()
+            .faults
+            .silent_after_samples
+            .is_some_and(|n| self.streamed >= n)
     }
 
     /// Whether the injected "unplugged" fault has struck.
     pub fn is_unplugged(&self) -> bool {
-        self.spec().faults.unplug_after_samples.is_some_and(|n| self.streamed >= n)
+        self.spec()
+            .faults
+            .unplug_after_samples
+            .is_some_and(|n| self.streamed >= n)
     }
 
     /// The board's IDENTITY.
@@ -88,13 +96,25 @@ impl SimDevice {
             return Reply::Nothing;
         }
         let kind = request.message_type();
-        let nack = |code| Reply::Send(Response::Nack { request: kind, code });
+        let nack = |code| {
+            Reply::Send(Response::Nack {
+                request: kind,
+                code,
+            })
+        };
         let ack = Reply::Send(Response::Ack { request: kind });
         let channels = self.spec().channels.len();
-        let all = if channels >= 32 { u32::MAX } else { (1u32 << channels) - 1 };
+        let all = if channels >= 32 {
+            u32::MAX
+        } else {
+            (1u32 << channels) - 1
+        };
         match request {
             Request::Identify => Reply::Send(Response::Identity(self.identity())),
-            Request::Configure { sample_rate_hz, channel_mask } => {
+            Request::Configure {
+                sample_rate_hz,
+                channel_mask,
+            } => {
                 if self.streaming {
                     return nack(NackCode::Busy);
                 }
@@ -110,7 +130,10 @@ impl SimDevice {
                 self.configured = true;
                 ack
             }
-            Request::SetInput { channel_mask, input } => {
+            Request::SetInput {
+                channel_mask,
+                input,
+            } => {
                 if channel_mask & !all != 0 {
                     return nack(NackCode::BadParameter);
                 }
@@ -123,6 +146,8 @@ impl SimDevice {
                 }
                 self.streaming = true;
                 self.sequence = 0;
+                self.front_end.start_segment(self.segments);
+                self.segments += 1;
                 ack
             }
             Request::StopStream => {
@@ -134,12 +159,17 @@ impl SimDevice {
                     return nack(NackCode::Busy);
                 }
                 if coefficients.len() != channels
-                    || coefficients.iter().any(|c| !(c.offset_v.is_finite() && c.gain.is_finite()))
+                    || coefficients
+                        .iter()
+                        .any(|c| !(c.offset_v.is_finite() && c.gain.is_finite()))
                 {
                     return nack(NackCode::BadParameter);
                 }
                 self.nvm = coefficients;
-                if let (Some(err), Some(first)) = (self.spec().faults.nvm_offset_corruption_v, self.nvm.first_mut()) {
+                if let (Some(err), Some(first)) = (
+                    self.spec().faults.nvm_offset_corruption_v,
+                    self.nvm.first_mut(),
+                ) {
                     first.offset_v += err;
                 }
                 ack
@@ -155,13 +185,19 @@ impl SimDevice {
         }
         let dt_s = 1.0 / f64::from(self.rate_hz);
         let step_v = match &self.spec().faults.transient {
-            Some(t) if (t.from_sample..t.from_sample + t.samples).contains(&self.streamed) => t.offset_v,
+            Some(t) if (t.from_sample..t.from_sample + t.samples).contains(&self.streamed) => {
+                t.offset_v
+            }
             _ => 0.0,
         };
         let mut codes = Vec::with_capacity(self.mask.count_ones() as usize);
         self.front_end.sample(dt_s, self.mask, step_v, &mut codes);
         self.timestamp_us = (self.front_end.time_s() * 1e6).round() as u64;
-        let sample = Sample { sequence: self.sequence, timestamp_us: self.timestamp_us, codes };
+        let sample = Sample {
+            sequence: self.sequence,
+            timestamp_us: self.timestamp_us,
+            codes,
+        };
         self.sequence = self.sequence.wrapping_add(1);
         self.streamed += 1;
         Some(sample)

@@ -72,12 +72,16 @@ where
                 let reply = match request {
                     Ok(request) => device.handle(request),
                     Err(e) => {
-                        let code = if (msg::IDENTIFY..=msg::READ_COEFFICIENTS).contains(&e.message_type) {
-                            NackCode::BadLength
-                        } else {
-                            NackCode::UnknownMessage
-                        };
-                        Reply::Send(Response::Nack { request: e.message_type, code })
+                        let code =
+                            if (msg::IDENTIFY..=msg::READ_COEFFICIENTS).contains(&e.message_type) {
+                                NackCode::BadLength
+                            } else {
+                                NackCode::UnknownMessage
+                            };
+                        Reply::Send(Response::Nack {
+                            request: e.message_type,
+                            code,
+                        })
                     }
                 };
                 if let Reply::Send(response) = reply {

@@ -23,17 +23,24 @@ pub struct PtyBoardServer {
 impl PtyBoardServer {
     /// Creates a pty pair and serves `device` on it. Must be called inside a tokio runtime.
     pub fn start(device: SimDevice, pacing: Pacing) -> Result<Self> {
-        let (master, mut slave) = TTYPort::pair()
-            .map_err(|e| Error::new(ErrorKind::Io, format!("creating a pseudo-terminal pair: {e}")))?;
-        slave
-            .set_exclusive(false)
-            .map_err(|e| Error::new(ErrorKind::Io, format!("making the pty shareable: {e}")))?;
+        // `pair()` takes no flock on the slave, so the host's exclusive open succeeds while
+        // the server keeps its own slave handle open.
+        let (master, slave) = TTYPort::pair().map_err(|e| {
+            Error::new(
+                ErrorKind::Io,
+                format!("creating a pseudo-terminal pair: {e}"),
+            )
+        })?;
         let path = slave
             .name()
             .ok_or_else(|| Error::new(ErrorKind::Io, "the pseudo-terminal has no path"))?;
         let stream = serial_bridge(Box::new(master), &format!("pty master of {path}"))?;
         let task = tokio::spawn(serve(device, stream, pacing));
-        Ok(Self { path, task: Some(task), _slave: slave })
+        Ok(Self {
+            path,
+            task: Some(task),
+            _slave: slave,
+        })
     }
 
     /// The path a host opens (`/dev/pts/N`).

@@ -31,7 +31,10 @@ impl SimBoard {
 
     fn exchange(&mut self, request: &Request) -> Result<Response> {
         if self.device.is_unplugged() {
-            return Err(Error::new(ErrorKind::Disconnected, "mock:direct was unplugged"));
+            return Err(Error::new(
+                ErrorKind::Disconnected,
+                "mock:direct was unplugged",
+            ));
         }
         match self.device.handle(request.clone()) {
             Reply::Send(response) => Ok(response),
@@ -52,13 +55,19 @@ impl Board for SimBoard {
     }
 
     async fn configure(&mut self, sample_rate_hz: u32, channel_mask: u32) -> Result<()> {
-        let request = Request::Configure { sample_rate_hz, channel_mask };
+        let request = Request::Configure {
+            sample_rate_hz,
+            channel_mask,
+        };
         let response = self.exchange(&request)?;
         expect_ack(&request, response, "mock:direct")
     }
 
     async fn set_input(&mut self, channel_mask: u32, input: InputSource) -> Result<()> {
-        let request = Request::SetInput { channel_mask, input };
+        let request = Request::SetInput {
+            channel_mask,
+            input,
+        };
         let response = self.exchange(&request)?;
         expect_ack(&request, response, "mock:direct")
     }
@@ -80,10 +89,16 @@ impl Board for SimBoard {
             match self.device.next_sample() {
                 Some(sample) => out.push(sample),
                 None if self.device.is_unplugged() => {
-                    return Err(Error::new(ErrorKind::Disconnected, "mock:direct was unplugged"));
+                    return Err(Error::new(
+                        ErrorKind::Disconnected,
+                        "mock:direct was unplugged",
+                    ));
                 }
                 None => {
-                    return Err(Error::new(ErrorKind::Timeout, "mock:direct sends no samples"));
+                    return Err(Error::new(
+                        ErrorKind::Timeout,
+                        "mock:direct sends no samples",
+                    ));
                 }
             }
         }

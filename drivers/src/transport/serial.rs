@@ -49,7 +49,12 @@ pub fn open_serial(
         .flow_control(serialport::FlowControl::None)
         .timeout(POLL)
         .open()
-        .map_err(|e| Error::new(ErrorKind::Io, format!("opening serial port {path} at {} baud: {e}", serial.baud)))?;
+        .map_err(|e| {
+            Error::new(
+                ErrorKind::Io,
+                format!("opening serial port {path} at {} baud: {e}", serial.baud),
+            )
+        })?;
     let _ = port.clear(serialport::ClearBuffer::All);
     let stream = serial_bridge(port, path)?;
     Ok(StreamBoard::new(stream, format!("serial:{path}"), link))
@@ -59,8 +64,12 @@ pub fn open_serial(
 ///
 /// Must be called inside a tokio runtime.
 pub fn serial_bridge(port: Box<dyn SerialPort>, name: &str) -> Result<DuplexStream> {
-    let handle = tokio::runtime::Handle::try_current()
-        .map_err(|e| Error::new(ErrorKind::Io, format!("serial bridge for {name} needs a tokio runtime: {e}")))?;
+    let handle = tokio::runtime::Handle::try_current().map_err(|e| {
+        Error::new(
+            ErrorKind::Io,
+            format!("serial bridge for {name} needs a tokio runtime: {e}"),
+        )
+    })?;
     let mut reader_port = port
         .try_clone()
         .map_err(|e| Error::new(ErrorKind::Io, format!("cloning serial port {name}: {e}")))?;

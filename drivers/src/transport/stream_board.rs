@@ -75,7 +75,10 @@ impl<S: AsyncRead + AsyncWrite + Send> StreamBoard<S> {
         self.frame.extend_from_slice(&request.to_frame());
         let name = request_name(request.message_type());
         let io = |e: std::io::Error| {
-            Error::new(ErrorKind::Disconnected, format!("sending {name} to {}: {e}", self.name))
+            Error::new(
+                ErrorKind::Disconnected,
+                format!("sending {name} to {}: {e}", self.name),
+            )
         };
         self.writer.write_all(&self.frame).await.map_err(io)?;
         self.writer.flush().await.map_err(io)
@@ -94,14 +97,20 @@ impl<S: AsyncRead + AsyncWrite + Send> StreamBoard<S> {
             Ok(Ok(0)) => {
                 return Err(Error::new(
                     ErrorKind::Disconnected,
-                    format!("{} closed the link while the station waited for {waiting_for}", self.name),
+                    format!(
+                        "{} closed the link while the station waited for {waiting_for}",
+                        self.name
+                    ),
                 ));
             }
             Ok(Ok(n)) => n,
             Ok(Err(e)) => {
                 return Err(Error::new(
                     ErrorKind::Disconnected,
-                    format!("reading from {} while waiting for {waiting_for}: {e}", self.name),
+                    format!(
+                        "reading from {} while waiting for {waiting_for}: {e}",
+                        self.name
+                    ),
                 ));
             }
         };
@@ -157,13 +166,19 @@ impl<S: AsyncRead + AsyncWrite + Send> Board for StreamBoard<S> {
     }
 
     async fn configure(&mut self, sample_rate_hz: u32, channel_mask: u32) -> Result<()> {
-        let request = Request::Configure { sample_rate_hz, channel_mask };
+        let request = Request::Configure {
+            sample_rate_hz,
+            channel_mask,
+        };
         let response = self.exchange(&request).await?;
         expect_ack(&request, response, &self.name)
     }
 
     async fn set_input(&mut self, channel_mask: u32, input: InputSource) -> Result<()> {
-        let request = Request::SetInput { channel_mask, input };
+        let request = Request::SetInput {
+            channel_mask,
+            input,
+        };
         let response = self.exchange(&request).await?;
         expect_ack(&request, response, &self.name)
     }
