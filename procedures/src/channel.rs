@@ -12,6 +12,7 @@ use crate::combine::{Combination, combine_values};
 use crate::cycles::StageData;
 use crate::error::{ProcedureError, Result};
 use crate::robust::{OutlierRule, Rejection, robust_scores, stages_to_reject};
+use crate::stats::chi_squared_quantile;
 
 /// The reference voltage source: certificate value and its standard uncertainty.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -190,7 +191,47 @@ pub fn combine_stages(
         );
         let off_scores = robust_scores(&off, &off_u);
         let ref_scores = robust_scores(&refm, &refm_u);
-        let rejected = stages_to_reject(&[&off_scores, &ref_scores], rule.threshold);
+        let mut rejected = stages_to_reject(&[&off_scores, &ref_scores], rule.threshold);
+        let kept = |rejected: &[usize]| -> Vec<usize> {
+            (0..stages.len())
+                .filter(|s| !rejected.contains(s))
+                .collect()
+        };
+        let pick = |kept: &[usize], v: &[f64]| -> Vec<f64> { kept.iter().map(|&s| v[s]).collect() };
+        let combine = |kept: &[usize]| -> Result<(Combination, Combination)> {
+            Ok((
+                combine_values(&pick(kept, &off), &pick(kept, &off_u))?,
+                combine_values(&pick(kept, &refm), &pick(kept, &refm_u))?,
+            ))
+        };
+        let mut kept_stages = kept(&rejected);
+        let (mut offset, mut reference_mean) = combine(&kept_stages)?;
+        // An outlier is an isolated stage: the stages that remain must agree within their
+        // noise. If they clearly do not (drift: the stages wander, and the median rule would
+        // only cut off the ends of the walk), nothing is rejected and the Birge ratio over all
+        // stages carries the disagreement into the uncertainty. "Clearly": the spread of the
+        // kept stages against their pooled within-stage variance, χ² = Σ(x_s − x̄)²/mean(u_s²),
+        // exceeds its 99.99 % quantile. The u_s are estimates themselves (N − 1 degrees of freedom
+        // each), so the statistic has a heavier tail than χ²; drift gives values in the hundreds.
+        let disagree = |values: &[f64], u: &[f64]| {
+            let n = values.len();
+            if n < 2 {
+                return false;
+            }
+            let mean = values.iter().sum::<f64>() / n as f64;
+            let pooled = u.iter().map(|u| u * u).sum::<f64>() / n as f64;
+            let chi2 = values.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / pooled;
+            pooled > 0.0 && chi2 > chi_squared_quantile(0.9999, (n - 1) as f64)
+        };
+        let clearly_disagree = |kept: &[usize]| {
+            disagree(&pick(kept, &off), &pick(kept, &off_u))
+                || disagree(&pick(kept, &refm), &pick(kept, &refm_u))
+        };
+        if !rejected.is_empty() && clearly_disagree(&kept_stages) {
+            rejected.clear();
+            kept_stages = kept(&rejected);
+            (offset, reference_mean) = combine(&kept_stages)?;
+        }
         for &stage in &rejected {
             let quantities = [
                 ("offset", &off_scores, &off),
@@ -210,12 +251,6 @@ pub fn combine_stages(
                 }
             }
         }
-        let kept_stages: Vec<usize> = (0..stages.len())
-            .filter(|s| !rejected.contains(s))
-            .collect();
-        let pick = |v: &[f64]| -> Vec<f64> { kept_stages.iter().map(|&s| v[s]).collect() };
-        let offset = combine_values(&pick(&off), &pick(&off_u))?;
-        let reference_mean = combine_values(&pick(&refm), &pick(&refm_u))?;
         let gain = (reference_mean.mean_v - offset.mean_v) / u_ref_v;
         let gain_u_reference = (gain * reference.u_v / u_ref_v).abs();
         // GUM 5.1.2: u²(g) = (u²(r̄) + u²(ō))/U_ref² + g²·u²(U_ref)/U_ref².

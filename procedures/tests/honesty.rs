@@ -324,9 +324,9 @@ fn birge_scaling_covers_random_walk_drift() {
 }
 
 #[test]
-fn default_pipeline_under_moderate_drift() {
-    // The full pipeline (default rule) under 0.4 µV/cycle drift. Known limitation: the rule
-    // rejects the wandering end stages of a random walk as outliers, which biases the mean and
-    // shrinks the Birge ratio; at 1 µV/cycle the pipeline gives mean z² ≈ 2.9.
-    drift_run(2001..=2150, 0.4e-6, OutlierRule::default()).assert_birge_covers(0.6);
+fn default_pipeline_under_drift() {
+    // The full pipeline (default rule) under the same 1 µV/cycle drift: the median rule
+    // would cut off the wandering end stages of the walk, but a rejection only stands when
+    // the remaining stages agree, so the Birge ratio over all stages covers the drift.
+    drift_run(2001..=2150, 1e-6, OutlierRule::default()).assert_birge_covers(0.9);
 }
