@@ -135,6 +135,10 @@ pub struct CalibrateArgs {
     /// Mock only: write `[{"coefficient", "estimate", "truth", "u"}]` for every coefficient.
     #[arg(long, requires = "mock")]
     pub truth_out: Option<PathBuf>,
+    /// Mock on a pty only: stream at the configured sample rate in wall time (a 1000 Hz
+    /// calibration then takes as long as on hardware) instead of simulated time.
+    #[arg(long, requires = "mock")]
+    pub realtime: bool,
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
@@ -330,10 +334,14 @@ async fn calibrate(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
         ..RunContext::default()
     };
     let mut opened = Vec::new();
+    let pacing = if args.realtime {
+        Pacing::RealTime
+    } else {
+        Pacing::Simulated
+    };
     for selector in &selectors {
-        opened.push(
-            boards::open(selector, &config).with_context(|| format!("opening board {selector}"))?,
-        );
+        let board = boards::open(selector, &config, pacing);
+        opened.push(board.with_context(|| format!("opening board {selector}"))?);
     }
     let bars = (!args.quiet).then(report::Bars::new);
     let reports = station::calibrate_all(opened, &config, &store, &run, |i| -> Arc<dyn Progress> {

@@ -33,7 +33,11 @@ pub fn mock_spec(source: &MockSource) -> anyhow::Result<BlockSpec> {
 }
 
 /// Opens the board `selector` names.
-pub fn open(selector: &BoardSelector, config: &Config) -> anyhow::Result<OpenedBoard> {
+pub fn open(
+    selector: &BoardSelector,
+    config: &Config,
+    pacing: mock::Pacing,
+) -> anyhow::Result<OpenedBoard> {
     match selector {
         BoardSelector::Serial { path, baud } => {
             let mut serial = config.serial_settings();
@@ -49,16 +53,18 @@ pub fn open(selector: &BoardSelector, config: &Config) -> anyhow::Result<OpenedB
         }
         BoardSelector::Mock { source, transport } => {
             let spec = mock_spec(source)?;
-            open_mock(spec, *transport, config)
+            open_mock(spec, *transport, config, pacing)
         }
     }
 }
 
-/// Serves `spec` as a simulated block on `transport` and opens it.
+/// Serves `spec` as a simulated block on `transport` and opens it. `pacing` applies to the
+/// pty transport (the others always run on simulated time).
 pub fn open_mock(
     spec: BlockSpec,
     transport: MockTransport,
     config: &Config,
+    pacing: mock::Pacing,
 ) -> anyhow::Result<OpenedBoard> {
     let device = SimDevice::new(spec.clone());
     let (board, server): (Box<dyn Board>, _) = match transport {
@@ -68,7 +74,7 @@ pub fn open_mock(
             None,
         ),
         MockTransport::Pty => {
-            let server = PtyBoardServer::start(device, mock::Pacing::Simulated)?;
+            let server = PtyBoardServer::start(device, pacing)?;
             let board = open_serial(
                 server.path(),
                 &config.serial_settings(),

@@ -181,3 +181,55 @@ fn failed_run_exits_non_zero() {
         "{stdout}"
     );
 }
+
+#[test]
+fn mock_board_on_a_pty_is_calibrated_from_another_process() {
+    use std::io::{BufRead, BufReader};
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("station.db");
+    let mut server = strapcal()
+        .args(["mock-board", "--pty", "--serial", "SB-PTY-7"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut path = String::new();
+    BufReader::new(server.stdout.take().unwrap())
+        .read_line(&mut path)
+        .unwrap();
+    let path = path.trim().to_owned();
+    assert!(path.starts_with("/dev/pts/"), "mock-board printed {path:?}");
+    let out = strapcal()
+        .args([
+            "calibrate",
+            "--quiet",
+            "--port",
+            &path,
+            "--baud",
+            "115200",
+            "--db",
+        ])
+        .arg(&db)
+        .output()
+        .unwrap();
+    let _ = server.kill();
+    let _ = server.wait();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("SB-PTY-7") && stdout.contains(&format!("serial:{path}")),
+        "{stdout}"
+    );
+    let out = strapcal()
+        .args(["history", "SB-PTY-7", "--format", "json", "--db"])
+        .arg(&db)
+        .output()
+        .unwrap();
+    let runs: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(runs[0]["board"], format!("serial:{path}"));
+    assert_eq!(runs[0]["status"], "passed");
+}

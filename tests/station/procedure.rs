@@ -3,6 +3,7 @@
 use strapcal::selector::MockTransport;
 use strapcal::station::{NoProgress, RunContext, calibrate};
 use strapcal::storage::RunStatus;
+use strapcal_drivers::mock::{SimBoard, SimDevice};
 
 use crate::support::{block, file_store, open, quick_config};
 
@@ -111,4 +112,35 @@ async fn same_seed_gives_same_coefficients_on_every_transport() {
         results.push(report.output.expect("passed").coefficients);
     }
     assert_eq!(results[0], results[1]);
+}
+
+#[tokio::test]
+async fn a_ten_minute_procedure_runs_on_the_simulated_clock() {
+    // N fixed at 500 cycles of 100 samples at 1 kHz: (2·5 stages + 2 verification) × 50 s
+    // plus the pilot = 10 minutes of board time, generated as fast as it is consumed.
+    let mut station = quick_config().station;
+    station.channels.stages = 5;
+    station.channels.min_cycles = 500;
+    station.channels.max_cycles = 500;
+    let config = strapcal::config::Config::from_station(station).unwrap();
+    let (_dir, store) = file_store().await;
+    let spec = block(31);
+    let mut board = SimBoard::new(SimDevice::new(spec.clone()));
+    let report = calibrate(
+        &mut board,
+        &config,
+        &store,
+        &RunContext::default(),
+        &NoProgress,
+    )
+    .await
+    .unwrap();
+    assert_eq!(report.status, RunStatus::Passed, "{:?}", report.reason);
+    assert_eq!(report.output.as_ref().unwrap().plan.cycles, 500);
+    let board_time_s = board.device().time_s();
+    assert!(board_time_s >= 600.0, "board time {board_time_s} s");
+    // 60× more averaging than the quick runs: the offsets' uncertainty shrinks accordingly.
+    for c in &report.output.unwrap().coefficients {
+        assert!(c.offset_u_v < 0.15e-6, "{}: {}", c.name, c.offset_u_v);
+    }
 }

@@ -5,7 +5,7 @@ use strapcal::selector::MockTransport;
 use strapcal::station::boards::{OpenedBoard, open_mock};
 use strapcal::storage::Store;
 use strapcal_drivers::SerialNumber;
-use strapcal_drivers::mock::BlockSpec;
+use strapcal_drivers::mock::{BlockSpec, Pacing};
 
 /// A quicker configuration than the default, still well inside the physics: 3 stages.
 pub fn quick_config() -> Config {
@@ -31,7 +31,7 @@ pub fn block(seed: u64) -> BlockSpec {
 
 /// Opens `spec` on `transport`.
 pub fn open(spec: BlockSpec, transport: MockTransport, config: &Config) -> OpenedBoard {
-    open_mock(spec, transport, config).expect("mock board opens")
+    open_mock(spec, transport, config, Pacing::Simulated).expect("mock board opens")
 }
 
 /// A store on a fresh SQLite file; keep the directory alive as long as the store.

@@ -144,6 +144,9 @@ impl SimDevice {
                 if !self.configured {
                     return nack(NackCode::NotConfigured);
                 }
+                if self.streaming {
+                    return nack(NackCode::Busy);
+                }
                 self.streaming = true;
                 self.sequence = 0;
                 self.front_end.start_segment(self.segments);
@@ -201,6 +204,11 @@ impl SimDevice {
         self.sequence = self.sequence.wrapping_add(1);
         self.streamed += 1;
         Some(sample)
+    }
+
+    /// The simulated clock: seconds of board time since power-up.
+    pub fn time_s(&self) -> f64 {
+        self.front_end.time_s()
     }
 
     /// Configured sample rate, Hz.

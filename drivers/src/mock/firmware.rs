@@ -15,7 +15,7 @@ use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::sync::mpsc;
 
 use super::device::{Reply, SimDevice};
-use crate::protocol::{DeviceDecoder, NackCode, Response, msg};
+use crate::protocol::{DeviceDecoder, Response};
 
 /// How the simulated board's clock relates to wall time.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -71,18 +71,7 @@ where
             for request in requests.drain(..) {
                 let reply = match request {
                     Ok(request) => device.handle(request),
-                    Err(e) => {
-                        let code =
-                            if (msg::IDENTIFY..=msg::READ_COEFFICIENTS).contains(&e.message_type) {
-                                NackCode::BadLength
-                            } else {
-                                NackCode::UnknownMessage
-                            };
-                        Reply::Send(Response::Nack {
-                            request: e.message_type,
-                            code,
-                        })
-                    }
+                    Err(e) => Reply::Send(e.to_nack()),
                 };
                 if let Reply::Send(response) = reply {
                     response.write_frame(&mut out);

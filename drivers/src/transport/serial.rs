@@ -88,7 +88,12 @@ pub fn serial_bridge(port: Box<dyn SerialPort>, name: &str) -> Result<DuplexStre
             let mut buf = vec![0u8; 4096];
             while !reader_closed.load(Ordering::Relaxed) {
                 match reader_port.read(&mut buf) {
-                    Ok(0) => continue,
+                    // serialport reports a quiet line as TimedOut; 0 bytes is end of file
+                    // (the other end of a pty closed, the device is gone).
+                    Ok(0) => {
+                        tracing::warn!(port = %reader_name, "serial port reached end of file; closing link");
+                        break;
+                    }
                     Ok(n) => {
                         if reader_handle.block_on(far_write.write_all(&buf[..n])).is_err() {
                             break;
@@ -102,7 +107,9 @@ pub fn serial_bridge(port: Box<dyn SerialPort>, name: &str) -> Result<DuplexStre
                 }
             }
             reader_closed.store(true, Ordering::Relaxed);
-            // Dropping far_write ends the stream for the board.
+            // End of stream for the async side. Dropping far_write is not enough: the duplex
+            // stays open while the writer thread holds its other half.
+            let _ = reader_handle.block_on(far_write.shutdown());
         })
         .map_err(|e| Error::new(ErrorKind::Io, format!("starting reader thread for {name}: {e}")))?;
 

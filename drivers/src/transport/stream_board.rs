@@ -125,8 +125,13 @@ impl<S: AsyncRead + AsyncWrite + Send> StreamBoard<S> {
     }
 
     async fn exchange(&mut self, request: &Request) -> Result<Response> {
+        self.exchange_attempts(request, self.settings.retries + 1)
+            .await
+    }
+
+    async fn exchange_attempts(&mut self, request: &Request, attempts: u32) -> Result<Response> {
         let name = request_name(request.message_type());
-        for attempt in 0..=self.settings.retries {
+        for attempt in 0..attempts.max(1) {
             self.send(request).await?;
             let deadline = Instant::now() + self.settings.answer_timeout;
             loop {
@@ -150,7 +155,7 @@ impl<S: AsyncRead + AsyncWrite + Send> StreamBoard<S> {
             format!(
                 "{} did not answer {name} ({} attempts, {} ms each)",
                 self.name,
-                self.settings.retries + 1,
+                attempts.max(1),
                 self.settings.answer_timeout.as_millis()
             ),
         ))
@@ -184,11 +189,22 @@ impl<S: AsyncRead + AsyncWrite + Send> Board for StreamBoard<S> {
     }
 
     async fn start_stream(&mut self) -> Result<()> {
+        // START_STREAM is not idempotent (a board already streaming answers NACK busy), so a
+        // lost ACK is recovered with STOP_STREAM, then START_STREAM again (docs/protocol.md 6.3).
         let request = Request::StartStream;
-        self.samples.clear();
-        self.decoder.expect_stream_start();
-        let response = self.exchange(&request).await?;
-        expect_ack(&request, response, &self.name)
+        let mut attempt = 0;
+        loop {
+            self.samples.clear();
+            self.decoder.expect_stream_start();
+            match self.exchange_attempts(&request, 1).await {
+                Ok(response) => return expect_ack(&request, response, &self.name),
+                Err(e) if e.kind() == ErrorKind::Timeout && attempt < self.settings.retries => {
+                    attempt += 1;
+                    self.stop_stream().await?;
+                }
+                Err(e) => return Err(e),
+            }
+        }
     }
 
     async fn stop_stream(&mut self) -> Result<()> {
