@@ -152,7 +152,7 @@ fn history_table(runs: &[RunSummary]) -> String {
     let mut out = String::from(
         "<table class=\"runs\">\n<thead><tr><th>run</th><th>started</th><th>ended</th>\
          <th>status</th><th>procedure</th><th>operator</th><th>station</th><th>reference</th>\
-         <th>failed / measurements</th><th>reason</th></tr></thead>\n<tbody>\n",
+         <th>failed / measurements</th></tr></thead>\n<tbody>\n",
     );
     for run in runs {
         let current = if run.is_current {
@@ -164,8 +164,8 @@ fn history_table(runs: &[RunSummary]) -> String {
             "<tr><td><a href=\"/api/runs/{id}\">#{id}</a></td><td>{started}</td><td>{ended}</td>\
              <td><span class=\"status status-{status}\">{status}</span>{current}</td>\
              <td>{procedure}</td><td>{operator}</td><td>{station}</td>\
-             <td>{instrument} ({certificate})</td><td class=\"num\">{failed} / {total}</td>\
-             <td class=\"reason\">{reason}</td></tr>\n",
+             <td title=\"{instrument}\">{certificate}</td><td class=\"num\">{failed} / {total}</td>\
+             </tr>\n{reason}",
             id = run.id,
             started = time(&run.started_at),
             ended = run.ended_at.as_deref().map(time).unwrap_or_default(),
@@ -173,11 +173,18 @@ fn history_table(runs: &[RunSummary]) -> String {
             procedure = text(&run.procedure),
             operator = text(&run.operator),
             station = text(&run.station_id),
-            instrument = text(&run.reference_instrument),
+            instrument = attr(&run.reference_instrument),
             certificate = text(&run.reference_certificate),
             failed = run.failed_measurements,
             total = run.measurements,
-            reason = text(run.reason.as_deref().unwrap_or("")),
+            // The reason of a failed or aborted run gets a full-width row of its own.
+            reason = match run.reason.as_deref() {
+                Some(reason) => format!(
+                    "<tr class=\"reason-row\"><td></td><td colspan=\"8\" class=\"reason\">{}</td></tr>\n",
+                    text(reason)
+                ),
+                None => String::new(),
+            },
         ));
     }
     out.push_str("</tbody>\n</table>\n");

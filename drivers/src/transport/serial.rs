@@ -91,7 +91,7 @@ pub fn serial_bridge(port: Box<dyn SerialPort>, name: &str) -> Result<DuplexStre
                     // serialport reports a quiet line as TimedOut; 0 bytes is end of file
                     // (the other end of a pty closed, the device is gone).
                     Ok(0) => {
-                        tracing::warn!(port = %reader_name, "serial port reached end of file; closing link");
+                        tracing::debug!(port = %reader_name, "serial port reached end of file; closing link");
                         break;
                     }
                     Ok(n) => {
@@ -101,7 +101,7 @@ pub fn serial_bridge(port: Box<dyn SerialPort>, name: &str) -> Result<DuplexStre
                     }
                     Err(e) if matches!(e.kind(), IoKind::TimedOut | IoKind::WouldBlock | IoKind::Interrupted) => {}
                     Err(e) => {
-                        tracing::warn!(port = %reader_name, error = %e, "serial port read failed; closing link");
+                        tracing::debug!(port = %reader_name, error = %e, "serial port read failed; closing link");
                         break;
                     }
                 }
@@ -123,7 +123,7 @@ pub fn serial_bridge(port: Box<dyn SerialPort>, name: &str) -> Result<DuplexStre
                     Ok(0) | Err(_) => break,
                     Ok(n) => {
                         if let Err(e) = writer_port.write_all(&buf[..n]).and_then(|()| writer_port.flush()) {
-                            tracing::warn!(port = %writer_name, error = %e, "serial port write failed; closing link");
+                            tracing::debug!(port = %writer_name, error = %e, "serial port write failed; closing link");
                             break;
                         }
                     }
