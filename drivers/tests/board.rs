@@ -10,6 +10,18 @@ fn spec(seed: u64) -> BlockSpec {
     BlockSpec::random(seed, SerialNumber::parse(&format!("DRV-{seed}")).unwrap())
 }
 
+/// Reads samples until the board fails; returns the error.
+async fn read_until_error(
+    board: &mut dyn Board,
+    samples: &mut Vec<strapcal_drivers::Sample>,
+) -> strapcal_drivers::Error {
+    loop {
+        if let Err(e) = board.read_samples(samples, 64).await {
+            return e;
+        }
+    }
+}
+
 fn quick() -> LinkSettings {
     LinkSettings {
         answer_timeout: Duration::from_millis(200),
@@ -119,11 +131,7 @@ async fn silent_board_is_a_timeout_and_unplugged_board_is_a_disconnect() {
     board.configure(1000, 0xFF).await.unwrap();
     board.start_stream().await.unwrap();
     let mut samples = Vec::new();
-    let err = loop {
-        if let Err(e) = board.read_samples(&mut samples, 64).await {
-            break e;
-        }
-    };
+    let err = read_until_error(&mut board, &mut samples).await;
     assert_eq!(err.kind(), ErrorKind::Timeout, "{err}");
     assert!(samples.len() >= 100, "samples before the fault arrive");
     let err = board.stop_stream().await.unwrap_err();
@@ -139,11 +147,7 @@ async fn silent_board_is_a_timeout_and_unplugged_board_is_a_disconnect() {
     let mut board = mock::in_process(SimDevice::new(unplugged), quick());
     board.configure(1000, 0xFF).await.unwrap();
     board.start_stream().await.unwrap();
-    let err = loop {
-        if let Err(e) = board.read_samples(&mut samples, 64).await {
-            break e;
-        }
-    };
+    let err = read_until_error(&mut board, &mut samples).await;
     assert_eq!(err.kind(), ErrorKind::Disconnected, "{err}");
     assert_eq!(
         board.identify().await.unwrap_err().kind(),
@@ -160,11 +164,7 @@ async fn unplugged_pty_board_is_a_disconnect_on_the_serial_path() {
     board.configure(1000, 0xFF).await.unwrap();
     board.start_stream().await.unwrap();
     let mut samples = Vec::new();
-    let err = loop {
-        if let Err(e) = board.read_samples(&mut samples, 64).await {
-            break e;
-        }
-    };
+    let err = read_until_error(&mut board, &mut samples).await;
     assert_eq!(err.kind(), ErrorKind::Disconnected, "{err}");
 }
 

@@ -22,6 +22,28 @@ async fn run(spec: BlockSpec, transport: MockTransport, store: &Store) -> RunRep
     .expect("storage works")
 }
 
+/// Runs a block that must not pass: checks the status and that nothing became current, and
+/// returns the stored reason.
+async fn run_not_passing(spec: BlockSpec, transport: MockTransport, status: RunStatus) -> String {
+    let (_dir, store) = file_store().await;
+    let report = run(spec.clone(), transport, &store).await;
+    assert_eq!(report.status, status, "{:?}", report.reason);
+    assert!(
+        store
+            .current_coefficients(&spec.serial)
+            .await
+            .unwrap()
+            .is_none()
+    );
+    let history = store.history(&spec.serial).await.unwrap();
+    assert_eq!(history[0].status, status);
+    assert_eq!(
+        history[0].reason, report.reason,
+        "the reason is stored with the run"
+    );
+    report.reason.expect("a run that did not pass has a reason")
+}
+
 #[tokio::test]
 async fn unplugged_mid_run_is_aborted_and_keeps_the_previous_current_set() {
     let (_dir, store) = file_store().await;
@@ -59,53 +81,31 @@ async fn unplugged_mid_run_is_aborted_and_keeps_the_previous_current_set() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn unplugged_pty_board_leaves_no_current_coefficients() {
-    let (_dir, store) = file_store().await;
     let mut spec = block(22);
     spec.faults.unplug_after_samples = Some(2_000);
-    let report = run(spec.clone(), MockTransport::Pty, &store).await;
-    assert_eq!(report.status, RunStatus::Aborted, "{:?}", report.reason);
+    let reason = run_not_passing(spec, MockTransport::Pty, RunStatus::Aborted).await;
     assert!(
-        store
-            .current_coefficients(&spec.serial)
-            .await
-            .unwrap()
-            .is_none()
-    );
-    assert_eq!(
-        store.history(&spec.serial).await.unwrap()[0].status,
-        RunStatus::Aborted
+        reason.contains("disconnected") && reason.contains("serial:/dev/pts/"),
+        "{reason}"
     );
 }
 
 #[tokio::test]
 async fn silent_board_times_out_naming_the_step() {
-    let (_dir, store) = file_store().await;
     let mut spec = block(23);
     spec.faults.silent_after_samples = Some(1_500);
-    let report = run(spec.clone(), MockTransport::InProcess, &store).await;
-    assert_eq!(report.status, RunStatus::Aborted);
-    let reason = report.reason.unwrap();
+    let reason = run_not_passing(spec, MockTransport::InProcess, RunStatus::Aborted).await;
     assert!(
         reason.starts_with("step ") && reason.contains("timeout"),
         "{reason}"
-    );
-    assert!(
-        store
-            .current_coefficients(&spec.serial)
-            .await
-            .unwrap()
-            .is_none()
     );
 }
 
 #[tokio::test]
 async fn saturated_channel_fails_naming_step_and_channel() {
-    let (_dir, store) = file_store().await;
     let mut spec = block(24);
     spec.faults.saturate_channel = Some("gy".into());
-    let report = run(spec.clone(), MockTransport::Direct, &store).await;
-    assert_eq!(report.status, RunStatus::Failed);
-    let reason = report.reason.unwrap();
+    let reason = run_not_passing(spec, MockTransport::Direct, RunStatus::Failed).await;
     assert!(
         reason.contains("step pilot")
             && reason.contains("channel gy")
@@ -116,45 +116,25 @@ async fn saturated_channel_fails_naming_step_and_channel() {
 
 #[tokio::test]
 async fn reference_out_of_tolerance_fails_naming_the_channel() {
-    let (_dir, store) = file_store().await;
     let mut spec = block(25);
     spec.reference.true_v = 9.5; // 5 % low: the certificate says 10 V
-    let report = run(spec.clone(), MockTransport::Direct, &store).await;
-    assert_eq!(report.status, RunStatus::Failed);
-    let reason = report.reason.unwrap();
+    let reason = run_not_passing(spec, MockTransport::Direct, RunStatus::Failed).await;
     assert!(
         reason.contains("stage 1 full_scale")
             && reason.contains("channel ax")
             && reason.contains("reference out of tolerance"),
         "{reason}"
     );
-    assert!(
-        store
-            .current_coefficients(&spec.serial)
-            .await
-            .unwrap()
-            .is_none()
-    );
 }
 
 #[tokio::test]
 async fn nvm_readback_mismatch_fails_the_run() {
-    let (_dir, store) = file_store().await;
     let mut spec = block(26);
     spec.faults.nvm_offset_corruption_v = Some(1e-6);
-    let report = run(spec.clone(), MockTransport::InProcess, &store).await;
-    assert_eq!(report.status, RunStatus::Failed);
-    let reason = report.reason.unwrap();
+    let reason = run_not_passing(spec, MockTransport::InProcess, RunStatus::Failed).await;
     assert!(
         reason.contains("nvm_readback") && reason.contains("channel ax"),
         "{reason}"
-    );
-    assert!(
-        store
-            .current_coefficients(&spec.serial)
-            .await
-            .unwrap()
-            .is_none()
     );
 }
 
