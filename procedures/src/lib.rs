@@ -36,6 +36,7 @@ pub mod cycles;
 pub mod error;
 pub mod plan;
 pub mod robust;
+pub mod sensor;
 pub mod stats;
 pub mod verdict;
 pub mod verify;
