@@ -21,9 +21,18 @@
 //! 4. [`verification_measurements`] applies the coefficients ([`apply`]) to a fresh zero and
 //!    reference acquisition and judges the residuals with guard bands ([`decide`], ILAC-G8).
 //!
+//! # Sensor-level calibration (method notes §1, §2)
+//!
+//! [`sensor`] fits the accelerometer model f = S·a + b (+ χ·A·A⊥) to static positions with
+//! gravity as the reference, and the gyro model ω_meas = M·ω + b + G·a to static positions
+//! (Earth rate removed) and rate-table segments, with full covariances, and turns the
+//! estimates into guard-banded measurements against the datasheet limits
+//! ([`sensor::SensorModel`]).
+//!
 //! # Design goals
 //!
-//! * No I/O, no async, no dependency on other strapcal crates (only `serde`, `thiserror`).
+//! * No I/O, no async, no dependency on other strapcal crates (only `serde`, `thiserror`,
+//!   and `nalgebra` for the sensor-level fits).
 //! * No panics on input: empty data, zero counts and non-finite values are
 //!   [`ProcedureError`]s naming what and where.
 //! * Units in names (`_v` volts, `_s` seconds); uncertainties are standard uncertainties

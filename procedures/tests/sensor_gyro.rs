@@ -382,6 +382,10 @@ fn non_finite_and_invalid_inputs_are_errors() {
         fit_gyros(&run.statics, &rates, &cfg),
         Err(SensorError::InvalidObservation { index: 0, .. })
     ));
+    let mut rates = run.rates.clone();
+    rates[1].table_rate_block_rad_per_s = Vector3::new(0.1, 0.1, 0.0);
+    let err = fit_gyros(&run.statics, &rates, &cfg).unwrap_err();
+    assert!(err.to_string().contains("vertical"), "{err}");
     let mut bad_site = cfg;
     bad_site.site.latitude_deg = f64::NAN;
     assert!(matches!(

@@ -138,8 +138,8 @@ impl GyroEstimate {
 
 /// Fits the gyro model to static positions and rate-table segments.
 ///
-/// Errors: non-finite inputs, non-unit gravity directions, zero uncertainties (naming the
-/// static position or segment); a bad site; observations that do not determine every
+/// Errors: non-finite inputs, non-unit gravity directions, zero uncertainties, a table
+/// rate not parallel to gravity (naming the static position or segment); a bad site; observations that do not determine every
 /// parameter ([`SensorError::Degenerate`] naming it), e.g. no rate segments, or all
 /// positions the same.
 pub fn fit_gyros(
@@ -166,6 +166,16 @@ pub fn fit_gyros(
         check_unit(&o.gravity_dir_block, WR, k, "gravity direction")?;
         check_finite(&o.mean_rate_rad_per_s, WR, k, "mean rate")?;
         check_uncertainty(&o.u_mean_rad_per_s, WR, k, "uncertainty of the mean")?;
+        // The Earth-rate term below assumes a vertical table axis.
+        let w = o.table_rate_block_rad_per_s;
+        if w.cross(&o.gravity_dir_block).norm() > 1e-6 * w.norm() {
+            return Err(SensorError::InvalidObservation {
+                what: WR,
+                index: k,
+                quantity: "table rate",
+                reason: "the table axis must be vertical (rate parallel to gravity)",
+            });
+        }
     }
     let up_rate = config.site.earth_rate_up_rad_per_s();
     // (true rate ω, true specific force a, measured, u) per observation, statics first.

@@ -5,7 +5,7 @@
 //! [`decide`] (ILAC-G8). The defaults are the thesis's sensors (method notes §1): A-30
 //! accelerometers and DNG-15 gyros.
 //!
-//! Unit conversions: g₀ = 9.80665 m/s² ([`STANDARD_GRAVITY_M_PER_S2`]) for "g";
+//! Unit conversions: g₀ = 9.80665 m/s² ([`STANDARD_GRAVITY_M_PER_S2`](super::STANDARD_GRAVITY_M_PER_S2)) for "g";
 //! misalignments as small angles, Sᵢⱼ ≈ angle in rad.
 
 use serde::{Deserialize, Serialize};
