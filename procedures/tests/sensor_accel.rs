@@ -126,6 +126,18 @@ fn pendulosity_model_is_honest_on_eighteen_positions() {
     }
     z.check("18 positions with χ", seeds.clone());
     chi_z.check("18 positions, χ only", seeds);
+
+    // The 12 edge positions alone also determine all 15 parameters.
+    let seeds = 22_000..22_500;
+    let mut z = ZStats::default();
+    for seed in seeds.clone() {
+        let mut r = rng(seed);
+        let truth = TrueAccel::draw(&mut r);
+        let obs = truth.measure_all(&mut r, &twelve_positions(), g);
+        let est = fit_accelerometers(&obs, &cfg).unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+        z.push(seed, &est.parameters, &truth.params(true));
+    }
+    z.check("12 edge positions with χ", seeds);
 }
 
 /// With the noise scale estimated from the residuals (24 positions, 20 dof per axis) the

@@ -50,7 +50,9 @@ pub struct AccelObservation {
 /// Which accelerometer model to fit.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum AccelModel {
-    /// f = S·a + b: 12 parameters, needs ≥ 6 positions spanning ±X, ±Y, ±Z.
+    /// f = S·a + b: 12 parameters, needs ≥ 6 positions spanning ±X, ±Y, ±Z. At tilted
+    /// positions an unmodelled χ·A·A⊥ (even in a) leaks into b; at face positions it is
+    /// zero.
     Linear,
     /// f = S·a + b + χ·a·a⊥: 15 parameters; needs positions where aᵢ·a_⊥(i) ≠ 0 (tilted
     /// positions, e.g. [`twelve_positions`](super::twelve_positions)).
