@@ -1,4 +1,4 @@
-//! The driver error type: what went wrong talking to a board, with a kind to branch on.
+//! The driver error type: what went wrong talking to a board or rig, with a kind to branch on.
 
 use std::fmt;
 
@@ -18,6 +18,8 @@ pub enum ErrorKind {
     Io,
     /// A block description or argument is invalid.
     InvalidInput,
+    /// The operator aborted (answered a rig prompt with 'a').
+    Aborted,
 }
 
 /// A driver error: a kind plus a message naming what and where.
@@ -64,6 +66,7 @@ impl fmt::Display for Error {
             ErrorKind::Protocol => "protocol error",
             ErrorKind::Io => "transport error",
             ErrorKind::InvalidInput => "invalid input",
+            ErrorKind::Aborted => "aborted by the operator",
         };
         write!(f, "{kind}: {}", self.message)
     }

@@ -7,16 +7,21 @@
 //! - [`mock`]: the simulated sensor block (A-30 accelerometers, DNG-15 gyros, 24-bit ADC),
 //!   reachable in-process, over a pseudo-terminal, or directly as a [`Board`].
 //!
-//! Procedures are written against the small async [`Board`] trait.
+//! - [`rig`]: how the block gets to each position or rate (operator prompts, a serial
+//!   positioner / rate table, or the simulation).
+//!
+//! Procedures are written against the small async [`Board`] and [`Rig`] traits.
 
 mod answer;
 pub mod board;
 pub mod error;
 pub mod mock;
 pub mod protocol;
+pub mod rig;
 pub mod serial_number;
 pub mod transport;
 
 pub use board::{Board, ChannelCoefficients, Identity, InputSource, LinkStats, Sample};
 pub use error::{Error, ErrorKind, Result};
+pub use rig::{Orientation, RateCommand, Rig};
 pub use serial_number::SerialNumber;

@@ -79,6 +79,13 @@ impl AnalogFrontEnd {
         }
     }
 
+    /// Moves the block: recomputes every sensor input for motion state `state`.
+    pub fn set_motion(&mut self, state: &super::motion::MotionState) {
+        for (i, v) in self.sensor_v.iter_mut().enumerate() {
+            *v = super::motion::sensor_voltage_v(&self.spec, i, state).unwrap_or(*v);
+        }
+    }
+
     /// Simulated time, s.
     pub fn time_s(&self) -> f64 {
         self.time_s

@@ -350,37 +350,11 @@ impl BlockSpec {
             .collect()
     }
 
-    /// The sensor's output voltage with the block at rest (before the ADC path).
+    /// The sensor's output voltage with the block at rest, level, Z up, X north (before the
+    /// ADC path); NaN for a channel that does not exist. Moving blocks: [`super::motion`].
     pub fn sensor_voltage_v(&self, channel: usize) -> f64 {
-        let env = &self.environment;
-        let lat = env.latitude_deg.to_radians();
-        // Specific force of a block at rest, Z up: +1 g along Z. Earth rate: X north, Z up.
-        let f_g = |axis: Axis| if axis == Axis::Z { 1.0 } else { 0.0 };
-        let w_rad_s = |axis: Axis| match axis {
-            Axis::X => EARTH_RATE_RAD_S * lat.cos(),
-            Axis::Y => 0.0,
-            Axis::Z => EARTH_RATE_RAD_S * lat.sin(),
-        };
-        match &self.channels[channel].sensor {
-            SensorSpec::Accelerometer {
-                axis,
-                bias_g,
-                scale_error_ppm,
-                v_per_g,
-            } => v_per_g * ((1.0 + scale_error_ppm * 1e-6) * f_g(*axis) + bias_g),
-            SensorSpec::Gyro {
-                axis,
-                bias_deg_h,
-                g_sensitivity_deg_h_per_g,
-                scale_error_ppm,
-                v_per_deg_s,
-            } => {
-                let rate_deg_s = w_rad_s(*axis).to_degrees() * (1.0 + scale_error_ppm * 1e-6);
-                let drift_deg_s = (bias_deg_h + g_sensitivity_deg_h_per_g * f_g(*axis)) / 3600.0;
-                v_per_deg_s * (rate_deg_s + drift_deg_s)
-            }
-            SensorSpec::Temperature { v_per_c, offset_v } => offset_v + v_per_c * env.temperature_c,
-        }
+        let rest = super::motion::MotionState::at_rest(&self.environment);
+        super::motion::sensor_voltage_v(self, channel, &rest).unwrap_or(f64::NAN)
     }
 }
 

@@ -5,6 +5,7 @@
 
 use super::analog::AnalogFrontEnd;
 use super::block::BlockSpec;
+use super::motion::{MotionHandle, MotionReceiver};
 use crate::board::{ChannelCoefficients, Identity, Sample};
 use crate::protocol::{NackCode, PROTOCOL_VERSION, Request, Response};
 
@@ -30,6 +31,7 @@ pub struct SimDevice {
     streamed: u64,
     segments: u64,
     nvm: Vec<ChannelCoefficients>,
+    motion: Option<MotionReceiver>,
 }
 
 impl SimDevice {
@@ -46,7 +48,14 @@ impl SimDevice {
             streamed: 0,
             segments: 0,
             nvm: Vec::new(),
+            motion: None,
         }
+    }
+
+    /// Lets a rig move the block: the device takes `handle`'s state before every sample.
+    /// Without this call the block rests level, Z up, X north ([`super::motion`]).
+    pub fn attach_motion(&mut self, handle: &MotionHandle) {
+        self.motion = Some(handle.receiver());
     }
 
     /// The block description.
@@ -185,6 +194,9 @@ impl SimDevice {
     pub fn next_sample(&mut self) -> Option<Sample> {
         if !self.is_streaming() || self.is_unplugged() {
             return None;
+        }
+        if let Some(state) = self.motion.as_mut().and_then(MotionReceiver::poll) {
+            self.front_end.set_motion(&state);
         }
         let dt_s = 1.0 / f64::from(self.rate_hz);
         let step_v = match &self.spec().faults.transient {

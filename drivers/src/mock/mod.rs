@@ -3,6 +3,8 @@
 //! - [`block`]: what a block is (TOML description or seeded draw within datasheet ranges);
 //! - [`analog`]: its analog front end and 24-bit ADC, sample by sample;
 //! - [`device`]: its firmware logic, sans-I/O;
+//! - [`motion`]: how it moves (orientation and table rate → what its sensors feel);
+//! - [`positioner`]: a simulated motorized positioner / rate table (docs/rig.md protocol);
 //! - three ways to reach it: [`SimBoard`] (a [`crate::Board`] without bytes, fastest),
 //!   [`in_process`] (protocol v1 over an in-process pipe) and [`PtyBoardServer`] (protocol v1
 //!   on a pseudo-terminal, through the real `serialport` path).
@@ -11,12 +13,16 @@ pub mod analog;
 pub mod block;
 pub mod device;
 pub mod firmware;
+pub mod motion;
+pub mod positioner;
 mod pty;
 mod sim_board;
 
 pub use block::BlockSpec;
 pub use device::SimDevice;
 pub use firmware::Pacing;
+pub use motion::{MotionHandle, MotionSite, MotionState};
+pub use positioner::{PtyPositionerServer, SimPositioner};
 pub use pty::PtyBoardServer;
 pub use sim_board::SimBoard;
 

@@ -1,0 +1,298 @@
+//! How the simulated block moves: its orientation and table rate, turned into what its
+//! sensors feel (specific force and angular rate in the block frame).
+//!
+//! Without a rig the simulated block rests level, Z up, X north (Y west) at
+//! [`Environment::latitude_deg`]; a rig ([`crate::rig::SimRig`], or the simulated positioner
+//! [`super::positioner`]) changes that through a [`MotionHandle`] shared with the block's
+//! [`super::SimDevice`].
+//!
+//! Frames (as in `procedures::sensor`): NED (north, east, down) and the block frame;
+//! orientations are C_b←n (`c_block_from_ned`). At rest C_b←n = diag(1, −1, −1).
+//!
+//! ```text
+//!     f_b = −g·C_b←n·(0, 0, 1)                 specific force, m/s² (points up)
+//!     Ω_b = C_b←n·(U·cos φ, 0, −U·sin φ)       Earth rate, rad/s, U = 7.292115e-5 rad/s
+//!     ω_b = Ω_b                                static
+//! ```
+//!
+//! On a rate table turning at ω_t (block frame, relative to the Earth) about the unit axis e,
+//! the state is the **mean over whole revolutions** (the simulation does not resolve the
+//! rotation within a revolution; the block sits at the table's centre, so there is no
+//! centripetal term):
+//!
+//! ```text
+//!     f_b = (f_b·e)·e        ω_b = ω_t + (Ω_b·e)·e
+//! ```
+//!
+//! This is the model `procedures::sensor::gyro` fits for rate segments (table axis vertical:
+//! ω = ω_table + U·sin φ·up).
+//!
+//! Sensor outputs (before the ADC path), with "g" = [`G_MPS2`] the accelerometers' unit:
+//!
+//! ```text
+//!     accelerometer i: v = v_per_g·((1 + k_i)·f_i/G + bias_g)
+//!     gyro i:          v = v_per_deg_s·(ω_i[°/s]·(1 + k_i) + (bias_deg_h + G_i·f_i/G)/3600)
+//! ```
+
+use std::sync::{Arc, Mutex};
+
+use nalgebra::{Rotation3, Vector3};
+
+use super::block::{Axis, BlockSpec, EARTH_RATE_RAD_S, Environment, G_MPS2, SensorSpec};
+
+/// Where the simulated block is on the Earth, for gravity and the Earth rate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotionSite {
+    /// Geodetic latitude, degrees north.
+    pub latitude_deg: f64,
+    /// Local gravity magnitude, m/s² (default [`G_MPS2`] = 9.81, the method notes' value).
+    pub local_g_mps2: f64,
+}
+
+impl MotionSite {
+    /// The block description's latitude with g = [`G_MPS2`].
+    pub fn from_environment(environment: &Environment) -> Self {
+        Self {
+            latitude_deg: environment.latitude_deg,
+            local_g_mps2: G_MPS2,
+        }
+    }
+
+    /// The Earth-rate vector in NED, rad/s: (U·cos φ, 0, −U·sin φ).
+    pub fn earth_rate_ned_rad_s(&self) -> Vector3<f64> {
+        let phi = self.latitude_deg.to_radians();
+        Vector3::new(
+            EARTH_RATE_RAD_S * phi.cos(),
+            0.0,
+            -EARTH_RATE_RAD_S * phi.sin(),
+        )
+    }
+}
+
+/// C_b←n of the block at rest: level, Z up, X north, Y west.
+pub fn rest_c_block_from_ned() -> Rotation3<f64> {
+    Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_diagonal(&Vector3::new(
+        1.0, -1.0, -1.0,
+    )))
+}
+
+/// What the block's sensors feel: specific force and angular rate, both in the block frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotionState {
+    /// Specific force (non-gravitational acceleration; +g up at rest), block frame, m/s².
+    pub specific_force_block_mps2: Vector3<f64>,
+    /// Angular rate relative to inertial space (Earth rate included), block frame, rad/s.
+    pub angular_rate_block_rad_s: Vector3<f64>,
+}
+
+impl MotionState {
+    /// The block at rest level, Z up, X north at `environment`'s latitude, g = [`G_MPS2`]:
+    /// f = (0, 0, g), ω = (U·cos φ, 0, U·sin φ). This is the state of a block without a rig.
+    pub fn at_rest(environment: &Environment) -> Self {
+        let phi = environment.latitude_deg.to_radians();
+        Self {
+            specific_force_block_mps2: Vector3::new(0.0, 0.0, G_MPS2),
+            angular_rate_block_rad_s: Vector3::new(
+                EARTH_RATE_RAD_S * phi.cos(),
+                0.0,
+                EARTH_RATE_RAD_S * phi.sin(),
+            ),
+        }
+    }
+
+    /// A static block in orientation `c_block_from_ned` (C_b←n) at `site`.
+    pub fn resting(c_block_from_ned: &Rotation3<f64>, site: &MotionSite) -> Self {
+        Self {
+            specific_force_block_mps2: -site.local_g_mps2 * (c_block_from_ned * Vector3::z()),
+            angular_rate_block_rad_s: c_block_from_ned * site.earth_rate_ned_rad_s(),
+        }
+    }
+
+    /// A block on a rate table: orientation `c_block_from_ned` at the start, turning at
+    /// `table_rate_block_rad_s` (block frame, relative to the Earth); the mean over whole
+    /// revolutions (module docs). A zero or non-finite rate gives [`MotionState::resting`].
+    pub fn rotating(
+        c_block_from_ned: &Rotation3<f64>,
+        table_rate_block_rad_s: &Vector3<f64>,
+        site: &MotionSite,
+    ) -> Self {
+        let rest = Self::resting(c_block_from_ned, site);
+        let norm = table_rate_block_rad_s.norm();
+        if !(norm.is_finite() && norm > 0.0) {
+            return rest;
+        }
+        let e = table_rate_block_rad_s / norm;
+        Self {
+            specific_force_block_mps2: e * rest.specific_force_block_mps2.dot(&e),
+            angular_rate_block_rad_s: table_rate_block_rad_s
+                + e * rest.angular_rate_block_rad_s.dot(&e),
+        }
+    }
+}
+
+fn component(v: &Vector3<f64>, axis: Axis) -> f64 {
+    match axis {
+        Axis::X => v.x,
+        Axis::Y => v.y,
+        Axis::Z => v.z,
+    }
+}
+
+/// The output voltage of `spec`'s sensor on `channel` in motion state `state`, before the
+/// ADC path (equations in the module docs); `None` if there is no such channel.
+pub fn sensor_voltage_v(spec: &BlockSpec, channel: usize, state: &MotionState) -> Option<f64> {
+    let f_g = |axis: Axis| component(&state.specific_force_block_mps2, axis) / G_MPS2;
+    let w_rad_s = |axis: Axis| component(&state.angular_rate_block_rad_s, axis);
+    let v = match &spec.channels.get(channel)?.sensor {
+        SensorSpec::Accelerometer {
+            axis,
+            bias_g,
+            scale_error_ppm,
+            v_per_g,
+        } => v_per_g * ((1.0 + scale_error_ppm * 1e-6) * f_g(*axis) + bias_g),
+        SensorSpec::Gyro {
+            axis,
+            bias_deg_h,
+            g_sensitivity_deg_h_per_g,
+            scale_error_ppm,
+            v_per_deg_s,
+        } => {
+            let rate_deg_s = w_rad_s(*axis).to_degrees() * (1.0 + scale_error_ppm * 1e-6);
+            let drift_deg_s = (bias_deg_h + g_sensitivity_deg_h_per_g * f_g(*axis)) / 3600.0;
+            v_per_deg_s * (rate_deg_s + drift_deg_s)
+        }
+        SensorSpec::Temperature { v_per_c, offset_v } => {
+            offset_v + v_per_c * spec.environment.temperature_c
+        }
+    };
+    Some(v)
+}
+
+#[derive(Debug)]
+struct Shared {
+    state: MotionState,
+    version: u64,
+}
+
+/// A motion state shared between a rig (writer) and simulated devices (readers).
+///
+/// Cloning gives another handle to the same state. A device attached with
+/// [`super::SimDevice::attach_motion`] picks up a new state before its next sample.
+#[derive(Debug, Clone)]
+pub struct MotionHandle {
+    shared: Arc<Mutex<Shared>>,
+}
+
+impl MotionHandle {
+    /// A handle holding `initial`.
+    pub fn new(initial: MotionState) -> Self {
+        Self {
+            shared: Arc::new(Mutex::new(Shared {
+                state: initial,
+                version: 1,
+            })),
+        }
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Shared> {
+        // A writer cannot leave the state half-written (it is one assignment), so a poisoned
+        // lock still holds a consistent state.
+        self.shared.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Replaces the state.
+    pub fn set(&self, state: MotionState) {
+        let mut shared = self.lock();
+        shared.state = state;
+        shared.version = shared.version.wrapping_add(1);
+    }
+
+    /// The current state.
+    pub fn get(&self) -> MotionState {
+        self.lock().state
+    }
+
+    /// A reader that reports each new state once.
+    pub fn receiver(&self) -> MotionReceiver {
+        MotionReceiver {
+            handle: self.clone(),
+            seen: 0,
+        }
+    }
+}
+
+/// The device side of a [`MotionHandle`]: [`MotionReceiver::poll`] returns a state only
+/// when it changed since the last poll (the first poll always returns one).
+#[derive(Debug)]
+pub struct MotionReceiver {
+    handle: MotionHandle,
+    seen: u64,
+}
+
+impl MotionReceiver {
+    /// The state, if it changed since the last call.
+    pub fn poll(&mut self) -> Option<MotionState> {
+        let shared = self.handle.lock();
+        if shared.version == self.seen {
+            return None;
+        }
+        self.seen = shared.version;
+        Some(shared.state)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::SerialNumber;
+
+    #[test]
+    fn rest_orientation_gives_the_legacy_state_bit_for_bit() {
+        let env = Environment::default();
+        let site = MotionSite::from_environment(&env);
+        let a = MotionState::resting(&rest_c_block_from_ned(), &site);
+        let b = MotionState::at_rest(&env);
+        for i in 0..3 {
+            assert_eq!(
+                a.specific_force_block_mps2[i],
+                b.specific_force_block_mps2[i]
+            );
+            assert_eq!(a.angular_rate_block_rad_s[i], b.angular_rate_block_rad_s[i]);
+        }
+        let spec = BlockSpec::random(4, SerialNumber::parse("M").unwrap());
+        for ch in 0..spec.channels.len() {
+            assert_eq!(
+                sensor_voltage_v(&spec, ch, &a),
+                Some(spec.sensor_voltage_v(ch))
+            );
+        }
+        assert_eq!(sensor_voltage_v(&spec, 99, &a), None);
+    }
+
+    #[test]
+    fn rotation_about_the_vertical_keeps_only_the_vertical_earth_rate() {
+        let site = MotionSite::from_environment(&Environment::default());
+        let c = rest_c_block_from_ned();
+        let rate = Vector3::new(0.0, 0.0, 0.2);
+        let s = MotionState::rotating(&c, &rate, &site);
+        let up = EARTH_RATE_RAD_S * 55f64.to_radians().sin();
+        assert!((s.angular_rate_block_rad_s - Vector3::new(0.0, 0.0, 0.2 + up)).norm() < 1e-18);
+        assert!((s.specific_force_block_mps2 - Vector3::new(0.0, 0.0, G_MPS2)).norm() < 1e-12);
+        let still = MotionState::rotating(&c, &Vector3::zeros(), &site);
+        assert_eq!(still, MotionState::resting(&c, &site));
+    }
+
+    #[test]
+    fn receiver_reports_each_change_once() {
+        let handle = MotionHandle::new(MotionState::at_rest(&Environment::default()));
+        let mut rx = handle.receiver();
+        assert!(rx.poll().is_some());
+        assert!(rx.poll().is_none());
+        handle.set(MotionState::resting(
+            &Rotation3::identity(),
+            &MotionSite::from_environment(&Environment::default()),
+        ));
+        assert!(rx.poll().is_some());
+        assert!(rx.poll().is_none());
+    }
+}

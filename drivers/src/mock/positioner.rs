@@ -1,0 +1,295 @@
+//! A simulated motorized positioner / rate table speaking the line protocol of `docs/rig.md`,
+//! so [`crate::rig::SerialRig`] can be exercised over a real pseudo-terminal.
+//!
+//! [`SimPositioner`] is the sans-I/O command interpreter; [`serve_lines`] runs it on any byte
+//! stream and [`PtyPositionerServer`] on a pty (like [`super::PtyBoardServer`]). With
+//! [`SimPositioner::drive`] it moves a simulated block through a [`MotionHandle`], so a whole
+//! procedure can run with the board on one pty and the rig on another.
+//!
+//! Motion model: a POS or RATE command starts a move; the positioner reports MOVING to the
+//! first `STATUS?` after it and is settled from then on, or at once on `WAIT` (no wall-clock
+//! timing, so tests never depend on speed). The motion state is applied to the block when
+//! the move settles.
+
+use std::sync::{Arc, Mutex, MutexGuard};
+
+use serialport::{SerialPort, TTYPort};
+use tokio::io::{AsyncBufReadExt, AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt, BufReader};
+use tokio::task::JoinHandle;
+
+use super::motion::{MotionHandle, MotionSite, MotionState};
+use crate::rig::{BlockAxis, Orientation, RateCommand};
+use crate::transport::serial_bridge;
+use crate::{Error, ErrorKind, Result};
+
+/// Faults to inject into the simulated positioner.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PositionerFaults {
+    /// Answer nothing at all.
+    pub silent: bool,
+    /// Answer every command with this line instead of the proper reply.
+    pub reply_with: Option<String>,
+    /// A motor fault with this code: `STATUS ERROR <code>`, and `WAIT` answers `ERR <code>`.
+    pub motor_fault: Option<u16>,
+}
+
+/// The simulated positioner's state and command interpreter.
+#[derive(Debug)]
+pub struct SimPositioner {
+    orientation: Orientation,
+    rate: Option<RateCommand>,
+    moving: bool,
+    max_rate_deg_s: f64,
+    faults: PositionerFaults,
+    block: Option<(MotionHandle, MotionSite)>,
+    log: Vec<String>,
+}
+
+impl Default for SimPositioner {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl SimPositioner {
+    /// A settled positioner holding the block level, Z up, X north; rates up to 500 °/s.
+    pub fn new() -> Self {
+        Self {
+            orientation: Orientation::z_up_x_north(),
+            rate: None,
+            moving: false,
+            max_rate_deg_s: 500.0,
+            faults: PositionerFaults::default(),
+            block: None,
+            log: Vec::new(),
+        }
+    }
+
+    /// With faults injected.
+    pub fn with_faults(mut self, faults: PositionerFaults) -> Self {
+        self.faults = faults;
+        self
+    }
+
+    /// Moves a simulated block: each settled move sets `handle`'s state for `site`.
+    pub fn drive(mut self, handle: MotionHandle, site: MotionSite) -> Self {
+        self.block = Some((handle, site));
+        self
+    }
+
+    /// The orientation last commanded.
+    pub fn orientation(&self) -> Orientation {
+        self.orientation
+    }
+
+    /// The rate being turned at, if any.
+    pub fn rate(&self) -> Option<RateCommand> {
+        self.rate
+    }
+
+    /// Every command line received, in order.
+    pub fn log(&self) -> &[String] {
+        &self.log
+    }
+
+    fn settle(&mut self) {
+        if !self.moving {
+            return;
+        }
+        self.moving = false;
+        if let Some((handle, site)) = &self.block {
+            let c = self.orientation.c_block_from_ned();
+            let state = match self.rate {
+                Some(r) => MotionState::rotating(&c, &r.rate_vector_block_rad_s(), site),
+                None => MotionState::resting(&c, site),
+            };
+            handle.set(state);
+        }
+    }
+
+    /// The reply to one command line (without its line ending), or `None` if silent.
+    pub fn handle_line(&mut self, line: &str) -> Option<String> {
+        let line = line.trim();
+        self.log.push(line.to_owned());
+        if self.faults.silent {
+            return None;
+        }
+        let reply = self.interpret(line);
+        Some(self.faults.reply_with.clone().unwrap_or(reply))
+    }
+
+    fn interpret(&mut self, line: &str) -> String {
+        let words: Vec<&str> = line.split_ascii_whitespace().collect();
+        let num = |s: &str| s.parse::<f64>().ok().filter(|x| x.is_finite());
+        match words.as_slice() {
+            ["ID?"] => "ID strapcal-sim-positioner 1.0".to_owned(),
+            ["POS", r, p, y] => match (num(r), num(p), num(y)) {
+                (Some(r), Some(p), Some(y)) => match Orientation::from_euler_zyx_deg(r, p, y) {
+                    Ok(o) => {
+                        self.orientation = o;
+                        self.rate = None;
+                        self.moving = true;
+                        "OK".to_owned()
+                    }
+                    Err(_) => "ERR 2 bad angles".to_owned(),
+                },
+                _ => "ERR 2 POS takes three finite angles in degrees".to_owned(),
+            },
+            ["RATE", axis, rate] => match (BlockAxis::parse(axis), num(rate)) {
+                (Some(_), Some(r)) if r.abs() > self.max_rate_deg_s => {
+                    format!("ERR 4 rate {r} deg/s beyond {} deg/s", self.max_rate_deg_s)
+                }
+                (Some(axis), Some(r)) => {
+                    self.rate = (r != 0.0).then_some(RateCommand {
+                        axis,
+                        rate_rad_s: r.to_radians(),
+                    });
+                    self.moving = true;
+                    "OK".to_owned()
+                }
+                _ => "ERR 2 RATE takes an axis X|Y|Z and a rate in deg/s".to_owned(),
+            },
+            ["POS", ..] => "ERR 2 POS takes three finite angles in degrees".to_owned(),
+            ["RATE", ..] => "ERR 2 RATE takes an axis X|Y|Z and a rate in deg/s".to_owned(),
+            ["STOP"] => {
+                if self.rate.take().is_some() {
+                    self.moving = true;
+                }
+                "OK".to_owned()
+            }
+            ["STATUS?"] => {
+                if let Some(code) = self.faults.motor_fault {
+                    format!("STATUS ERROR {code}")
+                } else if self.moving {
+                    // MOVING is reported once; the move has completed by the next query.
+                    self.settle();
+                    "STATUS MOVING".to_owned()
+                } else {
+                    "STATUS SETTLED".to_owned()
+                }
+            }
+            ["WAIT", ms] if ms.parse::<u64>().is_ok() => {
+                if let Some(code) = self.faults.motor_fault {
+                    format!("ERR {code} motor fault")
+                } else {
+                    self.settle();
+                    "SETTLED".to_owned()
+                }
+            }
+            ["WAIT", ..] => "ERR 2 WAIT takes a timeout in ms".to_owned(),
+            _ => format!(
+                "ERR 1 unknown command {:?}",
+                line.chars().take(40).collect::<String>()
+            ),
+        }
+    }
+}
+
+/// Runs `positioner` on `stream` until the host closes it: one reply line (CR LF) per
+/// command line; lines over 256 bytes are answered `ERR 2 line too long`.
+pub async fn serve_lines<S>(positioner: Arc<Mutex<SimPositioner>>, stream: S) -> std::io::Result<()>
+where
+    S: AsyncRead + AsyncWrite + Send,
+{
+    let (reader, mut writer) = tokio::io::split(stream);
+    let mut reader = BufReader::new(reader);
+    loop {
+        let mut bytes = Vec::new();
+        let n = (&mut reader)
+            .take(256)
+            .read_until(b'\n', &mut bytes)
+            .await?;
+        if n == 0 {
+            return Ok(());
+        }
+        let reply = if bytes.last() != Some(&b'\n') && n >= 256 {
+            Some("ERR 2 line too long".to_owned())
+        } else {
+            let line = String::from_utf8_lossy(&bytes);
+            lock(&positioner).handle_line(&line)
+        };
+        if let Some(reply) = reply {
+            writer.write_all(format!("{reply}\r\n").as_bytes()).await?;
+            writer.flush().await?;
+        }
+    }
+}
+
+fn lock(positioner: &Mutex<SimPositioner>) -> MutexGuard<'_, SimPositioner> {
+    positioner.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A simulated positioner served on a pseudo-terminal until dropped.
+pub struct PtyPositionerServer {
+    path: String,
+    positioner: Arc<Mutex<SimPositioner>>,
+    task: JoinHandle<std::io::Result<()>>,
+    // Held open so the pty stays up between host connections.
+    _slave: TTYPort,
+}
+
+impl PtyPositionerServer {
+    /// Creates a pty pair and serves `positioner` on it. Must be called inside a tokio
+    /// runtime.
+    pub fn start(positioner: SimPositioner) -> Result<Self> {
+        let (master, slave) = TTYPort::pair().map_err(|e| {
+            Error::new(
+                ErrorKind::Io,
+                format!("creating a pseudo-terminal pair: {e}"),
+            )
+        })?;
+        let path = slave
+            .name()
+            .ok_or_else(|| Error::new(ErrorKind::Io, "the pseudo-terminal has no path"))?;
+        let stream = serial_bridge(Box::new(master), &format!("pty master of {path}"))?;
+        let positioner = Arc::new(Mutex::new(positioner));
+        let task = tokio::spawn(serve_lines(Arc::clone(&positioner), stream));
+        Ok(Self {
+            path,
+            positioner,
+            task,
+            _slave: slave,
+        })
+    }
+
+    /// The path a host opens (`/dev/pts/N`).
+    pub fn path(&self) -> &str {
+        &self.path
+    }
+
+    /// Looks at the positioner's state (commands received, orientation, rate).
+    pub fn with_positioner<T>(&self, f: impl FnOnce(&SimPositioner) -> T) -> T {
+        f(&lock(&self.positioner))
+    }
+}
+
+impl Drop for PtyPositionerServer {
+    fn drop(&mut self) {
+        self.task.abort();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn commands_and_replies() {
+        let mut p = SimPositioner::new();
+        let mut say = |line: &str| p.handle_line(line).unwrap();
+        assert_eq!(say("POS 0 90 0"), "OK");
+        assert_eq!(say("STATUS?"), "STATUS MOVING");
+        assert_eq!(say("STATUS?"), "STATUS SETTLED");
+        assert_eq!(say("RATE Z 10"), "OK");
+        assert_eq!(say("WAIT 1000"), "SETTLED");
+        assert!(say("RATE Z 1000").starts_with("ERR 4 "));
+        assert!(say("RATE W 1").starts_with("ERR 2 "));
+        assert!(say("POS 1 2").starts_with("ERR 2 "));
+        assert!(say("POS nan 0 0").starts_with("ERR 2 "));
+        assert!(say("RATE Z").starts_with("ERR 2 "));
+        assert!(say("JUMP").starts_with("ERR 1 "));
+        assert_eq!(say("STOP"), "OK");
+        assert!(p.rate().is_none());
+        assert_eq!(p.log().len(), 12);
+    }
+}

@@ -1,0 +1,337 @@
+//! [`SerialRig`]: a motorized positioner / rate table on a serial port, speaking the
+//! line-based ASCII protocol of `docs/rig.md`.
+//!
+//! One command line out, one reply line back, CR LF terminated:
+//!
+//! ```text
+//!   host → rig                          rig → host
+//!   ID?                                 ID <text>
+//!   POS <roll_deg> <pitch_deg> <yaw_deg> OK          (intrinsic Z-Y-X, block ← NED)
+//!   RATE <X|Y|Z> <deg_per_s>            OK
+//!   STOP                                OK
+//!   STATUS?                             STATUS MOVING | STATUS SETTLED | STATUS ERROR <code>
+//!   WAIT <timeout_ms>                   SETTLED
+//!   any of them, on failure             ERR <code> <text>
+//! ```
+//!
+//! Errors: no reply within [`SerialRigSettings::answer_timeout`] → Timeout; `ERR 3` (not
+//! settled) → Timeout; any other `ERR` → Nack; a reply that is not the expected one (or not
+//! ASCII, or over 256 bytes) → Protocol; end of stream → Disconnected. Every message names the
+//! command and the port.
+//!
+//! Works over any async byte stream; [`open_serial_rig`] opens a serial port through the
+//! same `serialport` bridge as the board ([`crate::transport::serial_bridge`]).
+
+use std::time::Duration;
+
+use async_trait::async_trait;
+use tokio::io::{
+    AsyncBufReadExt, AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt, BufReader, DuplexStream,
+    ReadHalf, WriteHalf,
+};
+
+use super::{BlockAxis, Orientation, RateCommand, Rig};
+use crate::transport::serial_bridge;
+use crate::{Error, ErrorKind, Result};
+
+/// Longest reply line accepted, bytes (CR LF included).
+pub const MAX_LINE_BYTES: u64 = 256;
+
+/// Error code of `ERR 3`: not settled within the WAIT timeout.
+pub const ERR_NOT_SETTLED: u16 = 3;
+
+/// How to reach and wait for a serial positioner.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SerialRigSettings {
+    /// Baud rate, 8N1, no flow control (default 115200).
+    pub baud: u32,
+    /// How long a reply may take (default 2 s); WAIT gets `settle_timeout` on top.
+    pub answer_timeout: Duration,
+    /// How long a move or rate change may take to settle (default 120 s).
+    pub settle_timeout: Duration,
+}
+
+impl Default for SerialRigSettings {
+    fn default() -> Self {
+        Self {
+            baud: 115_200,
+            answer_timeout: Duration::from_secs(2),
+            settle_timeout: Duration::from_secs(120),
+        }
+    }
+}
+
+/// What `STATUS?` says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RigStatus {
+    /// Moving to a position or accelerating to a rate.
+    Moving,
+    /// At the commanded position, or turning steadily at the commanded rate.
+    Settled,
+    /// Faulted, with the positioner's error code.
+    Error(u16),
+}
+
+/// Opens the serial port at `path` (8N1, no flow control) as a positioner.
+///
+/// Must be called inside a tokio runtime. Does not talk to the device; call
+/// [`SerialRig::identify`] to check that a positioner answers.
+pub fn open_serial_rig(
+    path: &str,
+    settings: &SerialRigSettings,
+) -> Result<SerialRig<DuplexStream>> {
+    let port = serialport::new(path, settings.baud)
+        .data_bits(serialport::DataBits::Eight)
+        .parity(serialport::Parity::None)
+        .stop_bits(serialport::StopBits::One)
+        .flow_control(serialport::FlowControl::None)
+        .timeout(Duration::from_millis(20))
+        .open()
+        .map_err(|e| {
+            Error::new(
+                ErrorKind::Io,
+                format!(
+                    "opening positioner port {path} at {} baud: {e}",
+                    settings.baud
+                ),
+            )
+        })?;
+    let _ = port.clear(serialport::ClearBuffer::All);
+    let stream = serial_bridge(port, path)?;
+    Ok(SerialRig::new(
+        stream,
+        format!("serial:{path}"),
+        settings.clone(),
+    ))
+}
+
+/// A positioner over any byte stream (see the module docs).
+#[derive(Debug)]
+pub struct SerialRig<S> {
+    reader: BufReader<ReadHalf<S>>,
+    writer: WriteHalf<S>,
+    name: String,
+    settings: SerialRigSettings,
+}
+
+impl<S> SerialRig<S>
+where
+    S: AsyncRead + AsyncWrite + Send,
+{
+    /// A positioner on `stream`; `name` for messages (`serial:/dev/ttyUSB1`).
+    pub fn new(stream: S, name: impl Into<String>, settings: SerialRigSettings) -> Self {
+        let (reader, writer) = tokio::io::split(stream);
+        Self {
+            reader: BufReader::new(reader),
+            writer,
+            name: name.into(),
+            settings,
+        }
+    }
+
+    /// `ID?` → the positioner's identification text.
+    pub async fn identify(&mut self) -> Result<String> {
+        let reply = self.transact("ID?", self.settings.answer_timeout).await?;
+        match reply.strip_prefix("ID ") {
+            Some(text) if !text.trim().is_empty() => Ok(text.trim().to_owned()),
+            _ => Err(self.unexpected("ID?", &reply, "ID <text>")),
+        }
+    }
+
+    /// `STATUS?` → moving, settled or faulted.
+    pub async fn status(&mut self) -> Result<RigStatus> {
+        let reply = self
+            .transact("STATUS?", self.settings.answer_timeout)
+            .await?;
+        let words: Vec<&str> = reply.split_ascii_whitespace().collect();
+        match words.as_slice() {
+            ["STATUS", "MOVING"] => Ok(RigStatus::Moving),
+            ["STATUS", "SETTLED"] => Ok(RigStatus::Settled),
+            ["STATUS", "ERROR", code] => match code.parse() {
+                Ok(code) => Ok(RigStatus::Error(code)),
+                Err(_) => Err(self.unexpected("STATUS?", &reply, "STATUS ERROR <code>")),
+            },
+            _ => Err(self.unexpected("STATUS?", &reply, "STATUS MOVING|SETTLED|ERROR <code>")),
+        }
+    }
+
+    fn unexpected(&self, command: &str, reply: &str, expected: &str) -> Error {
+        Error::new(
+            ErrorKind::Protocol,
+            format!(
+                "positioner on {} answered `{command}` with {reply:?}; expected `{expected}` \
+                 or `ERR <code> <text>` (docs/rig.md)",
+                self.name
+            ),
+        )
+    }
+
+    async fn expect_ok(&mut self, command: &str) -> Result<()> {
+        let reply = self.transact(command, self.settings.answer_timeout).await?;
+        if reply == "OK" {
+            Ok(())
+        } else {
+            Err(self.unexpected(command, &reply, "OK"))
+        }
+    }
+
+    /// Sends `command` and returns the first non-empty reply line that is not `ERR`.
+    async fn transact(&mut self, command: &str, timeout: Duration) -> Result<String> {
+        let name = self.name.clone();
+        let io_err = |e: std::io::Error, what: &str| {
+            Error::new(
+                ErrorKind::Disconnected,
+                format!("positioner on {name}: {what} `{command}`: {e}"),
+            )
+        };
+        let line = format!("{command}\r\n");
+        self.writer
+            .write_all(line.as_bytes())
+            .await
+            .map_err(|e| io_err(e, "sending"))?;
+        self.writer
+            .flush()
+            .await
+            .map_err(|e| io_err(e, "sending"))?;
+        let reply = tokio::time::timeout(timeout, read_reply(&mut self.reader)).await;
+        let reply = match reply {
+            Err(_) => {
+                return Err(Error::new(
+                    ErrorKind::Timeout,
+                    format!(
+                        "positioner on {} did not answer `{command}` within {} ms; check that \
+                         it is powered, on this port and at {} baud",
+                        self.name,
+                        timeout.as_millis(),
+                        self.settings.baud
+                    ),
+                ));
+            }
+            Ok(Err(ReplyError::Io(e))) => return Err(io_err(e, "reading the answer to")),
+            Ok(Err(ReplyError::Closed)) => {
+                return Err(Error::new(
+                    ErrorKind::Disconnected,
+                    format!(
+                        "positioner on {} closed the link after `{command}`",
+                        self.name
+                    ),
+                ));
+            }
+            Ok(Err(ReplyError::Garbled(why))) => {
+                return Err(Error::new(
+                    ErrorKind::Protocol,
+                    format!(
+                        "positioner on {} answered `{command}` with a reply that {why}",
+                        self.name
+                    ),
+                ));
+            }
+            Ok(Ok(reply)) => reply,
+        };
+        if reply == "ERR" || reply.starts_with("ERR ") {
+            let mut words = reply.splitn(3, ' ').skip(1);
+            let code = words.next().and_then(|c| c.parse::<u16>().ok());
+            let text = words.next().unwrap_or("").trim();
+            return Err(match code {
+                Some(ERR_NOT_SETTLED) => Error::new(
+                    ErrorKind::Timeout,
+                    format!(
+                        "positioner on {} did not settle after `{command}`: {reply}",
+                        self.name
+                    ),
+                ),
+                Some(code) => Error::new(
+                    ErrorKind::Nack,
+                    format!(
+                        "positioner on {} refused `{command}`: ERR {code} {text}",
+                        self.name
+                    ),
+                ),
+                None => self.unexpected(command, &reply, "ERR <code> <text>"),
+            });
+        }
+        Ok(reply)
+    }
+}
+
+enum ReplyError {
+    Io(std::io::Error),
+    Closed,
+    Garbled(&'static str),
+}
+
+/// The next non-empty line, without its line ending.
+async fn read_reply<R: AsyncRead + Unpin>(reader: &mut BufReader<R>) -> Result<String, ReplyError> {
+    loop {
+        let mut bytes = Vec::new();
+        let n = (&mut *reader)
+            .take(MAX_LINE_BYTES)
+            .read_until(b'\n', &mut bytes)
+            .await
+            .map_err(ReplyError::Io)?;
+        if n == 0 {
+            return Err(ReplyError::Closed);
+        }
+        if bytes.last() != Some(&b'\n') {
+            return Err(if n as u64 >= MAX_LINE_BYTES {
+                ReplyError::Garbled("is longer than 256 bytes")
+            } else {
+                ReplyError::Closed
+            });
+        }
+        if !bytes
+            .iter()
+            .all(|b| b.is_ascii() && (*b >= 0x20 || b"\r\n\t".contains(b)))
+        {
+            return Err(ReplyError::Garbled("is not printable ASCII"));
+        }
+        let text = String::from_utf8_lossy(&bytes).trim().to_owned();
+        if !text.is_empty() {
+            return Ok(text);
+        }
+    }
+}
+
+#[async_trait]
+impl<S> Rig for SerialRig<S>
+where
+    S: AsyncRead + AsyncWrite + Send,
+{
+    async fn move_to(&mut self, orientation: &Orientation) -> Result<()> {
+        let (roll, pitch, yaw) = orientation.euler_zyx_deg();
+        self.expect_ok(&format!("POS {roll:.6} {pitch:.6} {yaw:.6}"))
+            .await
+    }
+
+    async fn set_rate(&mut self, command: &RateCommand) -> Result<()> {
+        let command = RateCommand::new(command.axis, command.rate_rad_s)?;
+        let axis: BlockAxis = command.axis;
+        self.expect_ok(&format!(
+            "RATE {} {:.6}",
+            axis.name(),
+            command.rate_rad_s.to_degrees()
+        ))
+        .await
+    }
+
+    async fn stop(&mut self) -> Result<()> {
+        self.expect_ok("STOP").await
+    }
+
+    async fn wait_settled(&mut self) -> Result<()> {
+        let wait = self.settings.settle_timeout;
+        let command = format!("WAIT {}", wait.as_millis());
+        let reply = self
+            .transact(&command, wait + self.settings.answer_timeout)
+            .await?;
+        if reply == "SETTLED" {
+            Ok(())
+        } else {
+            Err(self.unexpected(&command, &reply, "SETTLED"))
+        }
+    }
+
+    fn describe(&self) -> String {
+        self.name.clone()
+    }
+}
