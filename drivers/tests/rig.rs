@@ -91,7 +91,8 @@ async fn prompt_rig_tells_the_operator_what_to_do_and_waits_for_enter() {
     rig.stop().await.unwrap();
     let transcript = operator.await.unwrap();
     assert!(
-        transcript.contains("Press Enter when the block rests with +X up, Y "),
+        transcript
+            .contains("Press Enter when the block rests with +X up, Y east (a + Enter aborts): "),
         "{transcript}"
     );
     assert!(transcript.contains("pitch 90.000°"), "{transcript}");

@@ -74,7 +74,12 @@ impl Orientation {
     /// pair returned gives the same rotation.
     pub fn euler_zyx_deg(&self) -> (f64, f64, f64) {
         let (r, p, y) = self.c_block_from_ned.transpose().euler_angles();
-        (r.to_degrees(), p.to_degrees(), y.to_degrees())
+        // + 0.0 turns −0 into +0, so prompts and POS lines never show "-0.000".
+        (
+            r.to_degrees() + 0.0,
+            p.to_degrees() + 0.0,
+            y.to_degrees() + 0.0,
+        )
     }
 
     /// The orientation whose gravity direction in the block frame is `gravity_dir_block`

@@ -5,8 +5,8 @@
 //! through a `tokio::io::duplex` pipe; [`PromptRig::stdio`] is the terminal. A dialogue:
 //!
 //! ```text
-//!   rig: Position the block: +X up, Y north (roll 0.000°, pitch 90.000°, yaw 180.000°).
-//!   rig: Press Enter when the block rests with +X up, Y north (a + Enter aborts):
+//!   rig: Position the block: +X up, Y east (roll 0.000°, pitch 90.000°, yaw 0.000°; ...).
+//!   rig: Press Enter when the block rests with +X up, Y east (a + Enter aborts):
 //!   operator: ⏎                        → Ok(())
 //!   operator: a⏎                       → Err(Aborted "operator aborted at: ...")
 //!   (end of input)                     → Err(Disconnected)
