@@ -1,22 +1,19 @@
 //! The three rigs: operator prompts answered through a pipe, the serial positioner against
-//! the simulated positioner (over a real pty and in-process), and the simulated rig moving
-//! the simulated block so its accelerometer and gyro channels read what they should.
+//! the simulated positioner (over a real pty and in-process), and (in `rig/sim_block.rs`)
+//! the simulated rig moving the simulated block so its accelerometer and gyro channels read
+//! what they should. One test binary.
 
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use strapcal_drivers::mock::block::{EARTH_RATE_RAD_S, SensorSpec};
 use strapcal_drivers::mock::positioner::{PositionerFaults, serve_lines};
-use strapcal_drivers::mock::{
-    self, BlockSpec, MotionHandle, MotionSite, MotionState, Pacing, PtyBoardServer,
-    PtyPositionerServer, SimBoard, SimDevice, SimPositioner,
-};
+use strapcal_drivers::mock::{BlockSpec, PtyPositionerServer, SimPositioner};
 use strapcal_drivers::rig::{
     BlockAxis, Orientation, PromptRig, RateCommand, Rig, RigStatus, SerialRig, SerialRigSettings,
-    SimRig, open_serial_rig,
+    open_serial_rig,
 };
-use strapcal_drivers::transport::{LinkSettings, SerialSettings, open_serial};
-use strapcal_drivers::{Board, ErrorKind, SerialNumber};
+use strapcal_drivers::transport::LinkSettings;
+use strapcal_drivers::{ErrorKind, SerialNumber};
 use tokio::io::{AsyncReadExt, AsyncWriteExt, BufReader, DuplexStream};
 
 fn spec(seed: u64) -> BlockSpec {
@@ -36,6 +33,19 @@ fn quick_rig() -> SerialRigSettings {
         baud: 115_200,
         answer_timeout: Duration::from_millis(300),
         settle_timeout: Duration::from_millis(500),
+    }
+}
+
+/// Asserts that `result` failed with `kind` and a message containing each of `words`.
+fn assert_err<T: std::fmt::Debug>(
+    result: strapcal_drivers::Result<T>,
+    kind: ErrorKind,
+    words: &[&str],
+) {
+    let err = result.unwrap_err();
+    assert_eq!(err.kind(), kind, "{err}");
+    for word in words {
+        assert!(err.to_string().contains(word), "{err:?} lacks {word:?}");
     }
 }
 
@@ -90,32 +100,28 @@ async fn prompt_rig_tells_the_operator_what_to_do_and_waits_for_enter() {
     rig.rotate(&rate).await.unwrap();
     rig.stop().await.unwrap();
     let transcript = operator.await.unwrap();
-    assert!(
-        transcript
-            .contains("Press Enter when the block rests with +X up, Y east (a + Enter aborts): "),
-        "{transcript}"
-    );
-    assert!(transcript.contains("pitch 90.000°"), "{transcript}");
-    assert!(
-        transcript.contains("+10.000 °/s about block Z"),
-        "{transcript}"
-    );
-    // The answer "what?" is neither Enter nor abort: asked again.
-    assert!(
-        transcript.contains("Press Enter to confirm, or a + Enter to abort: "),
-        "{transcript}"
-    );
-    assert!(transcript.contains("Stop the table."), "{transcript}");
+    for expected in [
+        "Press Enter when the block rests with +X up, Y east (a + Enter aborts): ",
+        "pitch 90.000°",
+        "+10.000 °/s about block Z",
+        // The answer "what?" is neither Enter nor abort: asked again.
+        "Press Enter to confirm, or a + Enter to abort: ",
+        "Stop the table.",
+    ] {
+        assert!(
+            transcript.contains(expected),
+            "{expected:?} in {transcript}"
+        );
+    }
     assert_eq!(rig.describe(), "prompt:test");
 }
 
 #[tokio::test]
 async fn prompt_rig_abort_and_closed_input_are_clear_errors() {
     let (mut rig, operator) = prompt_rig(vec!["a\n"]);
-    let err = rig.move_to(&Orientation::z_up_x_north()).await.unwrap_err();
-    assert_eq!(err.kind(), ErrorKind::Aborted, "{err}");
-    assert!(err.to_string().contains("aborted by the operator"), "{err}");
-    assert!(err.to_string().contains("+Z up, X north"), "{err}");
+    let aborted = rig.move_to(&Orientation::z_up_x_north()).await;
+    let words = ["aborted by the operator", "+Z up, X north"];
+    assert_err(aborted, ErrorKind::Aborted, &words);
     operator.await.unwrap();
 
     // The operator's side closes (Ctrl-D): Disconnected, naming what was awaited.
@@ -123,9 +129,8 @@ async fn prompt_rig_abort_and_closed_input_are_clear_errors() {
     let (answers_operator, answers_rig) = tokio::io::duplex(64);
     drop(answers_operator);
     let mut rig = PromptRig::new(BufReader::new(answers_rig), prompts_rig, "prompt:test");
-    let err = rig.stop().await.unwrap_err();
-    assert_eq!(err.kind(), ErrorKind::Disconnected, "{err}");
-    assert!(err.to_string().contains("operator input closed"), "{err}");
+    let closed = rig.stop().await;
+    assert_err(closed, ErrorKind::Disconnected, &["operator input closed"]);
 }
 
 // ---------------------------------------------------------------------------------------
@@ -172,285 +177,71 @@ fn piped(positioner: SimPositioner) -> SerialRig<DuplexStream> {
     SerialRig::new(host, "pipe:positioner", quick_rig())
 }
 
+fn faulty(set: impl FnOnce(&mut PositionerFaults)) -> SimPositioner {
+    let mut faults = PositionerFaults::default();
+    set(&mut faults);
+    SimPositioner::new().with_faults(faults)
+}
+
 #[tokio::test]
 async fn malformed_replies_are_protocol_errors_naming_the_command() {
-    let faults = PositionerFaults {
-        reply_with: Some("YES".into()),
-        ..PositionerFaults::default()
-    };
-    let mut rig = piped(SimPositioner::new().with_faults(faults));
-    let err = rig.move_to(&Orientation::z_up_x_north()).await.unwrap_err();
-    assert_eq!(err.kind(), ErrorKind::Protocol, "{err}");
-    assert!(err.to_string().contains("`POS "), "{err}");
-    assert!(err.to_string().contains("\"YES\""), "{err}");
-    let err = rig.status().await.unwrap_err();
-    assert_eq!(err.kind(), ErrorKind::Protocol, "{err}");
-    assert!(err.to_string().contains("STATUS?"), "{err}");
-
-    let faults = PositionerFaults {
-        reply_with: Some("ERR bad".into()),
-        ..PositionerFaults::default()
-    };
-    let err = piped(SimPositioner::new().with_faults(faults))
-        .stop()
-        .await
-        .unwrap_err();
-    assert_eq!(err.kind(), ErrorKind::Protocol, "{err}");
-    assert!(err.to_string().contains("STOP"), "{err}");
+    let mut rig = piped(faulty(|f| f.reply_with = Some("YES".into())));
+    let o = Orientation::z_up_x_north();
+    assert_err(
+        rig.move_to(&o).await,
+        ErrorKind::Protocol,
+        &["`POS 180.000000 ", "\"YES\""],
+    );
+    assert_err(
+        rig.status().await,
+        ErrorKind::Protocol,
+        &["`STATUS?`", "STATUS MOVING"],
+    );
+    let mut rig = piped(faulty(|f| f.reply_with = Some("ERR bad".into())));
+    assert_err(
+        rig.stop().await,
+        ErrorKind::Protocol,
+        &["`STOP`", "ERR <code> <text>"],
+    );
 }
 
 #[tokio::test]
 async fn refusals_and_motor_faults_are_nacks_with_the_code() {
     let mut rig = piped(SimPositioner::new());
-    let err = rig
-        .set_rate(&RateCommand::new(BlockAxis::Z, 100.0).unwrap())
-        .await
-        .unwrap_err();
-    assert_eq!(err.kind(), ErrorKind::Nack, "{err}");
-    assert!(err.to_string().contains("ERR 4"), "{err}");
-    assert!(err.to_string().contains("RATE Z"), "{err}");
-
-    let faults = PositionerFaults {
-        motor_fault: Some(5),
-        ..PositionerFaults::default()
-    };
-    let mut rig = piped(SimPositioner::new().with_faults(faults));
+    let fast = RateCommand::new(BlockAxis::Z, 100.0).unwrap();
+    assert_err(
+        rig.set_rate(&fast).await,
+        ErrorKind::Nack,
+        &["refused `RATE Z", "ERR 4"],
+    );
+    let mut rig = piped(faulty(|f| f.motor_fault = Some(5)));
     assert_eq!(rig.status().await.unwrap(), RigStatus::Error(5));
-    let err = rig
-        .position(&Orientation::z_up_x_north())
-        .await
-        .unwrap_err();
-    assert_eq!(err.kind(), ErrorKind::Nack, "{err}");
-    assert!(
-        err.to_string().contains("WAIT") && err.to_string().contains("ERR 5"),
-        "{err}"
+    let o = Orientation::z_up_x_north();
+    assert_err(
+        rig.position(&o).await,
+        ErrorKind::Nack,
+        &["`WAIT 500`", "ERR 5"],
     );
 }
 
 #[tokio::test]
 async fn a_silent_positioner_times_out_naming_the_command() {
-    let faults = PositionerFaults {
-        silent: true,
-        ..PositionerFaults::default()
-    };
-    let server = PtyPositionerServer::start(SimPositioner::new().with_faults(faults)).unwrap();
+    let server = PtyPositionerServer::start(faulty(|f| f.silent = true)).unwrap();
     let mut rig = open_serial_rig(server.path(), &quick_rig()).unwrap();
-    let err = rig.identify().await.unwrap_err();
-    assert_eq!(err.kind(), ErrorKind::Timeout, "{err}");
-    assert!(err.is_retryable());
-    assert!(err.to_string().contains("did not answer `ID?`"), "{err}");
-    let err = piped(SimPositioner::new().with_faults(PositionerFaults {
-        silent: true,
-        ..PositionerFaults::default()
-    }))
-    .stop()
-    .await
-    .unwrap_err();
-    assert!(err.to_string().contains("`STOP`"), "{err}");
+    let err = rig.identify().await;
+    assert!(err.as_ref().is_err_and(|e| e.is_retryable()));
+    assert_err(
+        err,
+        ErrorKind::Timeout,
+        &["did not answer `ID?` within 300 ms"],
+    );
+    let mut rig = piped(faulty(|f| f.silent = true));
+    assert_err(rig.stop().await, ErrorKind::Timeout, &["`STOP`"]);
 }
 
 // ---------------------------------------------------------------------------------------
-// The simulated rig and the simulated block
+// The simulated rig and the simulated block: tests/rig/sim_block.rs
 
-/// Per-channel mean of the sensor inputs in volts, skipping the settling samples.
-async fn mean_volts(board: &mut dyn Board) -> Vec<f64> {
-    let identity = board.identify().await.unwrap();
-    let channels = identity.channel_names.len();
-    board
-        .configure(1000, identity.all_channels_mask())
-        .await
-        .unwrap();
-    board.start_stream().await.unwrap();
-    let mut samples = Vec::new();
-    while samples.len() < 4200 {
-        let room = 4200 - samples.len();
-        board.read_samples(&mut samples, room).await.unwrap();
-    }
-    board.stop_stream().await.unwrap();
-    let kept = &samples[200..4200];
-    (0..channels)
-        .map(|i| {
-            kept.iter().map(|s| f64::from(s.codes[i])).sum::<f64>() * identity.volts_per_code()
-                / kept.len() as f64
-        })
-        .collect()
-}
-
-/// What channel `i` of `spec` reads (after its ADC path) for a sensor output of `v_sensor`.
-fn through_adc(spec: &BlockSpec, i: usize, v_sensor: f64) -> f64 {
-    let ch = &spec.channels[i];
-    (1.0 + ch.adc_gain_error) * v_sensor + ch.adc_offset_v
-}
-
-/// Accelerometer `i` for a specific force of `f_g` g along its axis.
-fn accel_v(spec: &BlockSpec, i: usize, f_g: f64) -> f64 {
-    let SensorSpec::Accelerometer {
-        bias_g,
-        scale_error_ppm,
-        v_per_g,
-        ..
-    } = spec.channels[i].sensor
-    else {
-        panic!("channel {i} is an accelerometer")
-    };
-    through_adc(
-        spec,
-        i,
-        v_per_g * ((1.0 + scale_error_ppm * 1e-6) * f_g + bias_g),
-    )
-}
-
-/// Gyro `i` for a rate of `w_deg_s` about its axis and `f_g` g along it.
-fn gyro_v(spec: &BlockSpec, i: usize, w_deg_s: f64, f_g: f64) -> f64 {
-    let SensorSpec::Gyro {
-        bias_deg_h,
-        g_sensitivity_deg_h_per_g,
-        scale_error_ppm,
-        v_per_deg_s,
-        ..
-    } = spec.channels[i].sensor
-    else {
-        panic!("channel {i} is a gyro")
-    };
-    let drift_deg_s = (bias_deg_h + g_sensitivity_deg_h_per_g * f_g) / 3600.0;
-    through_adc(
-        spec,
-        i,
-        v_per_deg_s * (w_deg_s * (1.0 + scale_error_ppm * 1e-6) + drift_deg_s),
-    )
-}
-
-/// 5 µV: well above the noise of a 4000-sample mean (≤ 0.5 µV) and quantization.
-const TOL_V: f64 = 5e-6;
-
-fn assert_close(what: &str, got: f64, want: f64) {
-    assert!(
-        (got - want).abs() < TOL_V,
-        "{what}: read {got:.7} V, expected {want:.7} V"
-    );
-}
-
-#[tokio::test]
-async fn simulated_rig_turns_the_block_and_the_channels_follow() {
-    let spec = spec(11);
-    let mut device = SimDevice::new(spec.clone());
-    let mut rig = SimRig::for_device(&mut device);
-    let mut board = SimBoard::new(device);
-    let u_deg_s = EARTH_RATE_RAD_S.to_degrees();
-    let (sin, cos) = 55f64.to_radians().sin_cos();
-
-    // At rest (no command yet): Z up, X north; Earth rate U·cos φ on X, U·sin φ on Z.
-    let v = mean_volts(&mut board).await;
-    assert_close("az at rest", v[2], accel_v(&spec, 2, 1.0));
-    assert_close("gx at rest", v[3], gyro_v(&spec, 3, u_deg_s * cos, 0.0));
-    assert_close("gz at rest", v[5], gyro_v(&spec, 5, u_deg_s * sin, 1.0));
-
-    // +X up: ax reads +1 g, az only its bias.
-    rig.position(&Orientation::face_up(BlockAxis::X, true))
-        .await
-        .unwrap();
-    let v = mean_volts(&mut board).await;
-    assert_close("ax, +X up", v[0], accel_v(&spec, 0, 1.0));
-    assert_close("ay, +X up", v[1], accel_v(&spec, 1, 0.0));
-    assert_close("az, +X up", v[2], accel_v(&spec, 2, 0.0));
-    // X is vertical now: it senses the vertical Earth rate and the g-sensitive drift.
-    assert_close("gx, +X up", v[3], gyro_v(&spec, 3, u_deg_s * sin, 1.0));
-
-    // −Y up.
-    rig.position(&Orientation::face_up(BlockAxis::Y, false))
-        .await
-        .unwrap();
-    let v = mean_volts(&mut board).await;
-    assert_close("ay, −Y up", v[1], accel_v(&spec, 1, -1.0));
-
-    // Back to Z up, then 10 °/s about Z: gz gains 10 °/s on top of the vertical Earth rate;
-    // the horizontal Earth rate averages out over whole revolutions, so gx reads its drift.
-    rig.position(&Orientation::z_up_x_north()).await.unwrap();
-    let still = mean_volts(&mut board).await;
-    rig.rotate(&RateCommand::new(BlockAxis::Z, 10f64.to_radians()).unwrap())
-        .await
-        .unwrap();
-    let v = mean_volts(&mut board).await;
-    assert_close(
-        "gz at +10 °/s",
-        v[5],
-        gyro_v(&spec, 5, 10.0 + u_deg_s * sin, 1.0),
-    );
-    assert_close("gx while turning", v[3], gyro_v(&spec, 3, 0.0, 0.0));
-    assert_close("az while turning", v[2], accel_v(&spec, 2, 1.0));
-    let step_v = gyro_v(&spec, 5, 10.0, 0.0) - gyro_v(&spec, 5, 0.0, 0.0);
-    assert_close("gz step", v[5] - still[5], step_v);
-    // The Earth-rate term is far above the tolerance: a model without it would fail here.
-    assert!(gyro_v(&spec, 5, u_deg_s * sin, 0.0) - gyro_v(&spec, 5, 0.0, 0.0) > 100.0 * TOL_V);
-    rig.stop().await.unwrap();
-    let v = mean_volts(&mut board).await;
-    assert_close("gz stopped", v[5], still[5]);
-}
-
-#[tokio::test]
-async fn an_attached_rig_at_rest_changes_nothing() {
-    let spec = spec(12);
-    let mut moved = SimDevice::new(spec.clone());
-    let mut rig = SimRig::for_device(&mut moved);
-    rig.position(&Orientation::z_up_x_north()).await.unwrap();
-    let mut with_rig = SimBoard::new(moved);
-    let mut without = SimBoard::new(SimDevice::new(spec));
-    for board in [&mut with_rig as &mut dyn Board, &mut without] {
-        board.configure(1000, 0xFF).await.unwrap();
-        board.start_stream().await.unwrap();
-    }
-    let (mut a, mut b) = (Vec::new(), Vec::new());
-    with_rig.read_samples(&mut a, 500).await.unwrap();
-    without.read_samples(&mut b, 500).await.unwrap();
-    assert_eq!(a, b);
-}
-
-#[tokio::test]
-async fn simulated_rig_moves_the_block_behind_the_protocol_path() {
-    let spec = spec(13);
-    let mut device = SimDevice::new(spec.clone());
-    let mut rig = SimRig::for_device(&mut device);
-    let mut board = mock::in_process(device, quick_link());
-    rig.position(&Orientation::face_up(BlockAxis::X, false))
-        .await
-        .unwrap();
-    let v = mean_volts(&mut board).await;
-    assert_close("ax, −X up", v[0], accel_v(&spec, 0, -1.0));
-    assert!(rig.describe().starts_with("sim"));
-}
-
-#[tokio::test]
-async fn block_and_positioner_each_on_a_pty() {
-    let spec = spec(14);
-    let mut device = SimDevice::new(spec.clone());
-    let site = MotionSite::from_environment(&spec.environment);
-    let handle = MotionHandle::new(MotionState::at_rest(&spec.environment));
-    device.attach_motion(&handle);
-    let board_server = PtyBoardServer::start(device, Pacing::Simulated).unwrap();
-    let rig_server = PtyPositionerServer::start(SimPositioner::new().drive(handle, site)).unwrap();
-    let mut board = open_serial(
-        board_server.path(),
-        &SerialSettings::default(),
-        quick_link(),
-    )
-    .unwrap();
-    let mut rig = open_serial_rig(rig_server.path(), &quick_rig()).unwrap();
-
-    rig.position(&Orientation::face_up(BlockAxis::Y, true))
-        .await
-        .unwrap();
-    let v = mean_volts(&mut board).await;
-    assert_close("ay, +Y up", v[1], accel_v(&spec, 1, 1.0));
-    assert_close("az, +Y up", v[2], accel_v(&spec, 2, 0.0));
-    let (sin, _) = 55f64.to_radians().sin_cos();
-    rig.rotate(&RateCommand::new(BlockAxis::Y, -20f64.to_radians()).unwrap())
-        .await
-        .unwrap();
-    let v = mean_volts(&mut board).await;
-    let u_deg_s = EARTH_RATE_RAD_S.to_degrees();
-    assert_close(
-        "gy at −20 °/s",
-        v[4],
-        gyro_v(&spec, 4, -20.0 + u_deg_s * sin, 1.0),
-    );
+mod rig {
+    mod sim_block;
 }

@@ -203,6 +203,17 @@ where
             return Ok(());
         }
         let reply = if bytes.last() != Some(&b'\n') && n >= 256 {
+            // Skip the rest of the over-long line, 256 bytes at a time.
+            loop {
+                bytes.clear();
+                let n = (&mut reader)
+                    .take(256)
+                    .read_until(b'\n', &mut bytes)
+                    .await?;
+                if n == 0 || bytes.last() == Some(&b'\n') {
+                    break;
+                }
+            }
             Some("ERR 2 line too long".to_owned())
         } else {
             let line = String::from_utf8_lossy(&bytes);
@@ -291,5 +302,24 @@ mod tests {
         assert_eq!(say("STOP"), "OK");
         assert!(p.rate().is_none());
         assert_eq!(p.log().len(), 12);
+    }
+
+    #[tokio::test]
+    async fn over_long_lines_are_refused_and_skipped() {
+        let (mut host, device) = tokio::io::duplex(4096);
+        tokio::spawn(serve_lines(
+            Arc::new(Mutex::new(SimPositioner::new())),
+            device,
+        ));
+        let mut line = "X".repeat(600);
+        line.push_str("\r\nID?\r\n");
+        host.write_all(line.as_bytes()).await.unwrap();
+        let mut reader = BufReader::new(host);
+        let mut reply = String::new();
+        reader.read_line(&mut reply).await.unwrap();
+        assert_eq!(reply, "ERR 2 line too long\r\n");
+        reply.clear();
+        reader.read_line(&mut reply).await.unwrap();
+        assert_eq!(reply, "ID strapcal-sim-positioner 1.0\r\n");
     }
 }
