@@ -34,6 +34,7 @@
 //!     gyro i:          v = v_per_deg_s·(ω_i[°/s]·(1 + k_i) + (bias_deg_h + G_i·f_i/G)/3600)
 //! ```
 
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
 use nalgebra::{Rotation3, Vector3};
@@ -170,8 +171,9 @@ pub fn sensor_voltage_v(spec: &BlockSpec, channel: usize, state: &MotionState) -
 
 #[derive(Debug)]
 struct Shared {
-    state: MotionState,
-    version: u64,
+    state: Mutex<MotionState>,
+    // Bumped after every write, so a reader polling once per sample only locks on a change.
+    version: AtomicU64,
 }
 
 /// A motion state shared between a rig (writer) and simulated devices (readers).
@@ -180,36 +182,36 @@ struct Shared {
 /// [`super::SimDevice::attach_motion`] picks up a new state before its next sample.
 #[derive(Debug, Clone)]
 pub struct MotionHandle {
-    shared: Arc<Mutex<Shared>>,
+    shared: Arc<Shared>,
 }
 
 impl MotionHandle {
     /// A handle holding `initial`.
     pub fn new(initial: MotionState) -> Self {
         Self {
-            shared: Arc::new(Mutex::new(Shared {
-                state: initial,
-                version: 1,
-            })),
+            shared: Arc::new(Shared {
+                state: Mutex::new(initial),
+                version: AtomicU64::new(1),
+            }),
         }
     }
 
-    fn lock(&self) -> std::sync::MutexGuard<'_, Shared> {
+    fn lock(&self) -> std::sync::MutexGuard<'_, MotionState> {
         // A writer cannot leave the state half-written (it is one assignment), so a poisoned
         // lock still holds a consistent state.
-        self.shared.lock().unwrap_or_else(|e| e.into_inner())
+        self.shared.state.lock().unwrap_or_else(|e| e.into_inner())
     }
 
     /// Replaces the state.
     pub fn set(&self, state: MotionState) {
-        let mut shared = self.lock();
-        shared.state = state;
-        shared.version = shared.version.wrapping_add(1);
+        let mut guard = self.lock();
+        *guard = state;
+        self.shared.version.fetch_add(1, Ordering::Release);
     }
 
     /// The current state.
     pub fn get(&self) -> MotionState {
-        self.lock().state
+        *self.lock()
     }
 
     /// A reader that reports each new state once.
@@ -232,12 +234,13 @@ pub struct MotionReceiver {
 impl MotionReceiver {
     /// The state, if it changed since the last call.
     pub fn poll(&mut self) -> Option<MotionState> {
-        let shared = self.handle.lock();
-        if shared.version == self.seen {
+        if self.handle.shared.version.load(Ordering::Acquire) == self.seen {
             return None;
         }
-        self.seen = shared.version;
-        Some(shared.state)
+        // Read the version under the lock: it matches the state returned.
+        let state = self.handle.lock();
+        self.seen = self.handle.shared.version.load(Ordering::Acquire);
+        Some(*state)
     }
 }
 

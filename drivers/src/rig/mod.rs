@@ -204,4 +204,25 @@ mod tests {
         assert_eq!(BlockAxis::parse("z"), Some(BlockAxis::Z));
         assert_eq!(BlockAxis::parse("W"), None);
     }
+
+    #[test]
+    fn every_rig_is_usable_as_a_trait_object() {
+        fn boxed<R: Rig + 'static>(rig: R) -> Box<dyn Rig> {
+            Box::new(rig)
+        }
+        let _ = boxed(SimRig::new(crate::mock::MotionSite {
+            latitude_deg: 55.0,
+            local_g_mps2: 9.81,
+        }));
+        let _ = boxed(PromptRig::new(
+            tokio::io::BufReader::new(tokio::io::empty()),
+            tokio::io::sink(),
+            "prompt:test",
+        ));
+        let (stream, _other) = tokio::io::duplex(64);
+        let _ = boxed(SerialRig::new(stream, "pipe", SerialRigSettings::default()));
+        // The stdio prompt rig is Send as well (it lives in a station task).
+        fn is_rig<R: Rig>() {}
+        is_rig::<PromptRig<tokio::io::BufReader<tokio::io::Stdin>, tokio::io::Stdout>>();
+    }
 }
