@@ -185,24 +185,36 @@ fn faulty(set: impl FnOnce(&mut PositionerFaults)) -> SimPositioner {
 
 #[tokio::test]
 async fn malformed_replies_are_protocol_errors_naming_the_command() {
-    let mut rig = piped(faulty(|f| f.reply_with = Some("YES".into())));
+    let yes = || piped(faulty(|f| f.reply_with = Some("YES".into())));
     let o = Orientation::z_up_x_north();
-    assert_err(
-        rig.move_to(&o).await,
-        ErrorKind::Protocol,
-        &["`POS 180.000000 ", "\"YES\""],
-    );
-    assert_err(
-        rig.status().await,
-        ErrorKind::Protocol,
-        &["`STATUS?`", "STATUS MOVING"],
-    );
+    let moved = yes().move_to(&o).await;
+    assert_err(moved, ErrorKind::Protocol, &["`POS 180.000000 ", "\"YES\""]);
+    let mut rig = yes();
+    let status = rig.status().await;
+    assert_err(status, ErrorKind::Protocol, &["`STATUS?`", "STATUS MOVING"]);
+    // It never answers ID? properly either, so the rig cannot resynchronise.
+    assert_err(rig.stop().await, ErrorKind::Timeout, &["resynchronising"]);
     let mut rig = piped(faulty(|f| f.reply_with = Some("ERR bad".into())));
     assert_err(
         rig.stop().await,
         ErrorKind::Protocol,
         &["`STOP`", "ERR <code> <text>"],
     );
+}
+
+#[tokio::test]
+async fn after_a_stray_line_the_rig_resynchronises() {
+    // A spurious OK after the first reply: the next command reads it and fails, the one
+    // after resynchronises (ID? handshake) and gets its own answer.
+    let mut rig = piped(faulty(|f| f.extra_line = Some("OK".into())));
+    rig.move_to(&Orientation::z_up_x_north()).await.unwrap();
+    assert_err(
+        rig.status().await,
+        ErrorKind::Protocol,
+        &["`STATUS?`", "\"OK\""],
+    );
+    assert_eq!(rig.status().await.unwrap(), RigStatus::Settled);
+    rig.stop().await.unwrap();
 }
 
 #[tokio::test]

@@ -31,6 +31,8 @@ pub struct PositionerFaults {
     pub reply_with: Option<String>,
     /// A motor fault with this code: `STATUS ERROR <code>`, and `WAIT` answers `ERR <code>`.
     pub motor_fault: Option<u16>,
+    /// A spurious line sent once, after the next reply (like a late answer).
+    pub extra_line: Option<String>,
 }
 
 /// The simulated positioner's state and command interpreter.
@@ -107,15 +109,18 @@ impl SimPositioner {
         }
     }
 
-    /// The reply to one command line (without its line ending), or `None` if silent.
-    pub fn handle_line(&mut self, line: &str) -> Option<String> {
+    /// The reply lines to one command line (without line endings): usually one, none if
+    /// silent, two with [`PositionerFaults::extra_line`].
+    pub fn handle_line(&mut self, line: &str) -> Vec<String> {
         let line = line.trim();
         self.log.push(line.to_owned());
         if self.faults.silent {
-            return None;
+            return Vec::new();
         }
         let reply = self.interpret(line);
-        Some(self.faults.reply_with.clone().unwrap_or(reply))
+        let mut lines = vec![self.faults.reply_with.clone().unwrap_or(reply)];
+        lines.extend(self.faults.extra_line.take());
+        lines
     }
 
     fn interpret(&mut self, line: &str) -> String {
@@ -214,15 +219,15 @@ where
                     break;
                 }
             }
-            Some("ERR 2 line too long".to_owned())
+            vec!["ERR 2 line too long".to_owned()]
         } else {
             let line = String::from_utf8_lossy(&bytes);
             lock(&positioner).handle_line(&line)
         };
-        if let Some(reply) = reply {
-            writer.write_all(format!("{reply}\r\n").as_bytes()).await?;
-            writer.flush().await?;
+        for line in reply {
+            writer.write_all(format!("{line}\r\n").as_bytes()).await?;
         }
+        writer.flush().await?;
     }
 }
 
@@ -287,7 +292,7 @@ mod tests {
     #[test]
     fn commands_and_replies() {
         let mut p = SimPositioner::new();
-        let mut say = |line: &str| p.handle_line(line).unwrap();
+        let mut say = |line: &str| p.handle_line(line).join("\n");
         assert_eq!(say("POS 0 90 0"), "OK");
         assert_eq!(say("STATUS?"), "STATUS MOVING");
         assert_eq!(say("STATUS?"), "STATUS SETTLED");

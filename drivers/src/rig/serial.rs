@@ -17,7 +17,8 @@
 //! Errors: no reply within [`SerialRigSettings::answer_timeout`] → Timeout; `ERR 3` (not
 //! settled) → Timeout; any other `ERR` → Nack; a reply that is not the expected one (or not
 //! ASCII, or over 256 bytes) → Protocol; end of stream → Disconnected. Every message names the
-//! command and the port.
+//! command and the port. After a timeout or an unexpected reply the next command is preceded
+//! by an `ID?` handshake that skips any late answer.
 //!
 //! Works over any async byte stream; [`open_serial_rig`] opens a serial port through the
 //! same `serialport` bridge as the board ([`crate::transport::serial_bridge`]).
@@ -112,6 +113,8 @@ pub struct SerialRig<S> {
     writer: WriteHalf<S>,
     name: String,
     settings: SerialRigSettings,
+    // Set after a timeout or an unexpected reply: a late answer may still arrive.
+    desynced: bool,
 }
 
 impl<S> SerialRig<S>
@@ -126,6 +129,7 @@ where
             writer,
             name: name.into(),
             settings,
+            desynced: false,
         }
     }
 
@@ -155,7 +159,8 @@ where
         }
     }
 
-    fn unexpected(&self, command: &str, reply: &str, expected: &str) -> Error {
+    fn unexpected(&mut self, command: &str, reply: &str, expected: &str) -> Error {
+        self.desynced = true;
         Error::new(
             ErrorKind::Protocol,
             format!(
@@ -175,8 +180,63 @@ where
         }
     }
 
+    async fn send(&mut self, command: &str) -> Result<()> {
+        let line = format!("{command}\r\n");
+        let sent = async {
+            self.writer.write_all(line.as_bytes()).await?;
+            self.writer.flush().await
+        };
+        sent.await.map_err(|e| {
+            Error::new(
+                ErrorKind::Disconnected,
+                format!("positioner on {}: sending `{command}`: {e}", self.name),
+            )
+        })
+    }
+
+    /// After a timeout or an unexpected reply a late answer may still be on its way: sends
+    /// `ID?` and skips every line up to its `ID` reply, so the next line read answers the
+    /// next command.
+    async fn resync(&mut self) -> Result<()> {
+        self.send("ID?").await?;
+        let skip = async {
+            loop {
+                match read_reply(&mut self.reader).await {
+                    Ok(line) if line.starts_with("ID ") => return Ok(()),
+                    Ok(_) | Err(ReplyError::Garbled(_)) => {}
+                    Err(e) => return Err(e),
+                }
+            }
+        };
+        match tokio::time::timeout(self.settings.answer_timeout, skip).await {
+            Ok(Ok(())) => {
+                self.desynced = false;
+                Ok(())
+            }
+            Err(_) => Err(Error::new(
+                ErrorKind::Timeout,
+                format!(
+                    "positioner on {} did not answer `ID?` (resynchronising after an earlier \
+                     failure) within {} ms",
+                    self.name,
+                    self.settings.answer_timeout.as_millis()
+                ),
+            )),
+            Ok(Err(_)) => Err(Error::new(
+                ErrorKind::Disconnected,
+                format!(
+                    "positioner on {} closed the link while resynchronising",
+                    self.name
+                ),
+            )),
+        }
+    }
+
     /// Sends `command` and returns the first non-empty reply line that is not `ERR`.
     async fn transact(&mut self, command: &str, timeout: Duration) -> Result<String> {
+        if self.desynced {
+            self.resync().await?;
+        }
         let name = self.name.clone();
         let io_err = |e: std::io::Error, what: &str| {
             Error::new(
@@ -184,18 +244,11 @@ where
                 format!("positioner on {name}: {what} `{command}`: {e}"),
             )
         };
-        let line = format!("{command}\r\n");
-        self.writer
-            .write_all(line.as_bytes())
-            .await
-            .map_err(|e| io_err(e, "sending"))?;
-        self.writer
-            .flush()
-            .await
-            .map_err(|e| io_err(e, "sending"))?;
+        self.send(command).await?;
         let reply = tokio::time::timeout(timeout, read_reply(&mut self.reader)).await;
         let reply = match reply {
             Err(_) => {
+                self.desynced = true;
                 return Err(Error::new(
                     ErrorKind::Timeout,
                     format!(
@@ -218,6 +271,7 @@ where
                 ));
             }
             Ok(Err(ReplyError::Garbled(why))) => {
+                self.desynced = true;
                 return Err(Error::new(
                     ErrorKind::Protocol,
                     format!(
