@@ -30,6 +30,7 @@
 //!   (k = 1) unless called expanded.
 //! * [`CycleAccumulator::push`] is on the ingest hot path and does not allocate.
 
+pub mod allan;
 pub mod channel;
 pub mod combine;
 pub mod cycles;

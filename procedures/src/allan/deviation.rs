@@ -1,0 +1,161 @@
+//! Overlapping Allan and Hadamard deviations from cumulative sums, on an octave grid.
+//!
+//! The samples are rate-like values y_i (volts for a channel), one every τ₀ = 1/rate.
+//! One pass builds the prefix sums S_k = Σ_{i<k} (y_i − y₀) (the phase x_k = τ₀·S_k of NIST
+//! SP 1065 §1.6, offset by y₀ so the sums stay small); the samples themselves are not kept,
+//! so a recording is held in memory once, as its sums.
+//!
+//! With n samples and averaging factor m (τ = m·τ₀), the overlapping estimators are
+//!
+//! ```text
+//!     σ²_A(τ) = 1/(2m²(n−2m+1)) · Σ_{j=0}^{n−2m}  (S_{j+2m} − 2S_{j+m} + S_j)²          (SP 1065 eq. 10)
+//!     σ²_H(τ) = 1/(6m²(n−3m+1)) · Σ_{j=0}^{n−3m}  (S_{j+3m} − 3S_{j+2m} + 3S_{j+m} − S_j)²  (SP 1065 eq. 18)
+//! ```
+//!
+//! since m·ȳ_j(m) = S_{j+m} − S_j. The Hadamard variance takes a third difference of the
+//! phase, so a linear frequency drift (a ramp in y) cancels exactly; the Allan variance
+//! shows it as σ_A = R·τ/√2 (IEEE Std 952-1997 C.1.5).
+
+use crate::error::{ProcedureError, Result};
+
+/// Which overlapping two-sample statistic to compute.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DeviationKind {
+    /// Overlapping Allan deviation (SP 1065 eq. 10): second difference of the phase.
+    Allan,
+    /// Overlapping Hadamard deviation (SP 1065 eq. 18): third difference, rejects linear drift.
+    Hadamard,
+}
+
+impl DeviationKind {
+    /// Number of τ-long averages one term spans (2 for Allan, 3 for Hadamard).
+    pub fn span(self) -> usize {
+        match self {
+            Self::Allan => 2,
+            Self::Hadamard => 3,
+        }
+    }
+
+    /// Lowercase name, as serialised.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Allan => "allan",
+            Self::Hadamard => "hadamard",
+        }
+    }
+}
+
+/// The prefix sums of one channel's recording, and its sample rate.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CumulativeSums {
+    sums: Vec<f64>,
+    rate_hz: f64,
+}
+
+impl CumulativeSums {
+    /// Builds the sums in one pass over `samples` (rate-like values, e.g. volts) taken at
+    /// `rate_hz`. Kahan-compensated, so the sums of 10⁷ samples keep full precision.
+    ///
+    /// Errors if the rate is not finite and positive, a sample is not finite (`channel` is
+    /// used in the message), or there are fewer than 2 samples.
+    pub fn from_samples<I>(samples: I, rate_hz: f64, channel: usize) -> Result<Self>
+    where
+        I: IntoIterator<Item = f64>,
+    {
+        if !(rate_hz.is_finite() && rate_hz > 0.0) {
+            return Err(ProcedureError::InvalidArgument {
+                field: "rate_hz",
+                reason: "must be finite and positive",
+            });
+        }
+        let iter = samples.into_iter();
+        let mut sums = Vec::with_capacity(iter.size_hint().0 + 1);
+        sums.push(0.0);
+        let (mut sum, mut carry) = (0.0f64, 0.0f64);
+        let mut origin = None;
+        for (index, y) in iter.enumerate() {
+            if !y.is_finite() {
+                return Err(ProcedureError::NonFinite {
+                    what: "sample",
+                    channel,
+                    index: Some(index),
+                });
+            }
+            let y0 = *origin.get_or_insert(y);
+            // Kahan summation of y − y₀.
+            let term = (y - y0) - carry;
+            let next = sum + term;
+            carry = (next - sum) - term;
+            sum = next;
+            sums.push(sum);
+        }
+        if sums.len() < 3 {
+            return Err(ProcedureError::TooFewCycles {
+                stage: "noise recording",
+                channel,
+                cycles: sums.len() - 1,
+                required: 2,
+            });
+        }
+        Ok(Self { sums, rate_hz })
+    }
+
+    /// Number of samples n.
+    pub fn len(&self) -> usize {
+        self.sums.len() - 1
+    }
+
+    /// Always false: construction needs at least 2 samples.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// Sample rate, Hz.
+    pub fn rate_hz(&self) -> f64 {
+        self.rate_hz
+    }
+
+    /// The octave grid m = 1, 2, 4, … up to the largest m with at least one full term
+    /// (span·m ≤ n).
+    pub fn octave_grid(&self, kind: DeviationKind) -> Vec<usize> {
+        let n = self.len();
+        std::iter::successors(Some(1usize), |m| m.checked_mul(2))
+            .take_while(|m| m.saturating_mul(kind.span()) <= n)
+            .collect()
+    }
+
+    /// The variance σ²(m·τ₀) of `kind` and its number of terms, or `None` if m = 0 or the
+    /// recording is shorter than one term.
+    pub fn variance(&self, kind: DeviationKind, m: usize) -> Option<(f64, usize)> {
+        let n = self.len();
+        if m == 0 || m.checked_mul(kind.span())? > n {
+            return None;
+        }
+        let s = &self.sums;
+        let terms = n - kind.span() * m + 1;
+        let mut acc = 0.0f64;
+        match kind {
+            DeviationKind::Allan => {
+                // SP 1065 eq. 10 with m·ȳ = S_{j+m} − S_j.
+                for j in 0..terms {
+                    let d = s[j + 2 * m] - 2.0 * s[j + m] + s[j];
+                    acc += d * d;
+                }
+            }
+            DeviationKind::Hadamard => {
+                // SP 1065 eq. 18.
+                for j in 0..terms {
+                    let d = s[j + 3 * m] - 3.0 * s[j + 2 * m] + 3.0 * s[j + m] - s[j];
+                    acc += d * d;
+                }
+            }
+        }
+        let mf = m as f64;
+        let norm = match kind {
+            DeviationKind::Allan => 2.0,
+            DeviationKind::Hadamard => 6.0,
+        };
+        Some((acc / (norm * mf * mf * terms as f64), terms))
+    }
+}
