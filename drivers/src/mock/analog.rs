@@ -10,7 +10,10 @@
 //! ```
 //!
 //! with w_i a random walk of `drift_v_per_sqrt_s`, n_i white Gaussian noise of `noise_v` rms
-//! and lsb = full_scale_v / 2^(b−1). A code at either clamp is a saturated sample.
+//! plus the extra processes of [`super::noise`] (bias instability, ramp, channel ripple; all
+//! off by default) and lsb = full_scale_v / 2^(b−1). A code at either clamp is a saturated
+//! sample. The 24-bit quantization of each sample adds white noise of lsb/√12 rms (it shows
+//! on the −½ slope, not as IEEE 952 quantization, which is of the integrated output).
 //!
 //! Noise is drawn per stream segment: START_STREAM number k reseeds the generator from
 //! (noise_seed, k), so the values a host receives do not depend on how many samples a
@@ -22,6 +25,7 @@ use rand::prelude::*;
 use rand_distr::StandardNormal;
 
 use super::block::BlockSpec;
+use super::noise::ExtraNoise;
 use crate::board::InputSource;
 
 /// The running state of a simulated block's channels.
@@ -34,6 +38,7 @@ pub struct AnalogFrontEnd {
     drift_v: Vec<f64>,
     sensor_v: Vec<f64>,
     saturated: Vec<bool>,
+    extra: Vec<ExtraNoise>,
     time_s: f64,
 }
 
@@ -54,6 +59,7 @@ impl AnalogFrontEnd {
             drift_v: vec![0.0; n],
             sensor_v,
             saturated,
+            extra: spec.channels.iter().map(ExtraNoise::new).collect(),
             time_s: 0.0,
             spec,
         }
@@ -112,10 +118,12 @@ impl AnalogFrontEnd {
                 self.drift_v[i] += ch.drift_v_per_sqrt_s * dt_s.sqrt() * step;
             }
             let noise: f64 = self.rng.sample(StandardNormal);
+            let extra_v = self.extra[i].sample(&mut self.rng, dt_s, self.time_s);
             let v_adc = (1.0 + ch.adc_gain_error) * self.settled_v[i]
                 + ch.adc_offset_v
                 + extra_offset_v
                 + self.drift_v[i]
+                + extra_v
                 + ch.noise_v * noise;
             let code = if self.saturated[i] {
                 code_max

@@ -95,6 +95,14 @@ fn default_ripple_hz() -> f64 {
     50.0
 }
 
+fn default_bi_tau_min_s() -> f64 {
+    0.1
+}
+
+fn default_bi_tau_max_s() -> f64 {
+    1000.0
+}
+
 /// Where the block rests.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -178,6 +186,27 @@ pub struct ChannelSpec {
     /// Random-walk drift of the offset, V/√s (0 = none).
     #[serde(default)]
     pub drift_v_per_sqrt_s: f64,
+    /// Bias instability B (IEEE 952 flicker floor σ_A ≈ 0.664·B), V (0 = none). Simulated as
+    /// a sum of first-order Gauss–Markov processes, one per decade of correlation time from
+    /// `bias_instability_tau_min_s` to `bias_instability_tau_max_s`, each of standard
+    /// deviation B·√(ln 10/(2π)), which makes the spectrum ≈ B²/(2πf) in between.
+    #[serde(default)]
+    pub bias_instability_v: f64,
+    /// Shortest Gauss–Markov correlation time of the bias instability, s.
+    #[serde(default = "default_bi_tau_min_s")]
+    pub bias_instability_tau_min_s: f64,
+    /// Longest Gauss–Markov correlation time of the bias instability, s.
+    #[serde(default = "default_bi_tau_max_s")]
+    pub bias_instability_tau_max_s: f64,
+    /// Rate ramp R: the offset grows by R·t, V/s (0 = none; σ_A = R·τ/√2).
+    #[serde(default)]
+    pub ramp_v_per_s: f64,
+    /// Amplitude of a sinusoidal ripple on the channel itself (all inputs), V peak (0 = none).
+    #[serde(default)]
+    pub ripple_amplitude_v: f64,
+    /// Frequency of the channel ripple, Hz.
+    #[serde(default = "default_ripple_hz")]
+    pub ripple_hz: f64,
     /// The sensor on this channel.
     pub sensor: SensorSpec,
 }
@@ -254,6 +283,20 @@ impl BlockSpec {
             if !(ch.noise_v >= 0.0 && ch.drift_v_per_sqrt_s >= 0.0) {
                 return bad(format!("channel {}: noise and drift must be ≥ 0", ch.name));
             }
+            if !(ch.bias_instability_v >= 0.0
+                && ch.bias_instability_tau_min_s > 0.0
+                && ch.bias_instability_tau_max_s >= ch.bias_instability_tau_min_s
+                && ch.bias_instability_tau_max_s.is_finite()
+                && ch.ramp_v_per_s.is_finite()
+                && ch.ripple_amplitude_v >= 0.0
+                && ch.ripple_hz.is_finite())
+            {
+                return bad(format!(
+                    "channel {}: bias instability must be ≥ 0 with 0 < tau_min ≤ tau_max, \
+                     ramp and ripple finite, ripple amplitude ≥ 0",
+                    ch.name
+                ));
+            }
             if !(ch.adc_offset_v.is_finite()
                 && ch.adc_gain_error.is_finite()
                 && ch.adc_gain_error > -0.5)
@@ -315,6 +358,12 @@ impl BlockSpec {
                 adc_gain_error: uni(-2e-3, 2e-3),
                 noise_v: uni(10e-6, 30e-6),
                 drift_v_per_sqrt_s: 0.0,
+                bias_instability_v: 0.0,
+                bias_instability_tau_min_s: default_bi_tau_min_s(),
+                bias_instability_tau_max_s: default_bi_tau_max_s(),
+                ramp_v_per_s: 0.0,
+                ripple_amplitude_v: 0.0,
+                ripple_hz: default_ripple_hz(),
                 sensor,
             })
             .collect();

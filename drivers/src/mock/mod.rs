@@ -11,6 +11,7 @@ pub mod analog;
 pub mod block;
 pub mod device;
 pub mod firmware;
+pub mod noise;
 mod pty;
 mod sim_board;
 
