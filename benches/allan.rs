@@ -34,17 +34,24 @@ fn record(n: usize) -> Vec<f64> {
         .collect()
 }
 
-fn check(y: &[f64], sums: &CumulativeSums, max_m: usize) -> f64 {
+fn check(y: &[f64], sums: &CumulativeSums, kind: DeviationKind, max_m: usize) -> f64 {
     let mut worst = 0.0f64;
     for m in sums
-        .octave_grid(DeviationKind::Allan)
+        .octave_grid(kind)
         .into_iter()
         .take_while(|&m| m <= max_m)
     {
-        let fast = sums.variance(DeviationKind::Allan, m).expect("on the grid").0;
-        let slow = reference::allan_variance(y, m).expect("on the grid");
+        let fast = sums.variance(kind, m).expect("on the grid").0;
+        let slow = match kind {
+            DeviationKind::Allan => reference::allan_variance(y, m),
+            DeviationKind::Hadamard => reference::hadamard_variance(y, m),
+        }
+        .expect("on the grid");
         let rel = ((fast - slow) / slow).abs();
-        assert!(rel < 1e-9, "m {m}: {fast} vs reference {slow} ({rel:e})");
+        assert!(
+            rel < 1e-9,
+            "{kind:?} m {m}: {fast} vs reference {slow} ({rel:e})"
+        );
         worst = worst.max(rel);
     }
     worst
@@ -75,11 +82,13 @@ fn main() {
     );
 
     let sums = CumulativeSums::from_samples(y.iter().copied(), RATE_HZ, 0).expect("finite");
-    let full = check(&y, &sums, 8);
+    let full = check(&y, &sums, DeviationKind::Allan, 8);
     let sub = &y[..1 << 15];
     let sub_sums = CumulativeSums::from_samples(sub.iter().copied(), RATE_HZ, 0).expect("finite");
-    let subsample = check(sub, &sub_sums, usize::MAX);
+    let subsample = check(sub, &sub_sums, DeviationKind::Allan, usize::MAX);
+    let hadamard = check(sub, &sub_sums, DeviationKind::Hadamard, usize::MAX);
     println!(
-        "  reference check: full data m ≤ 8 worst rel {full:.1e}; 2^15 subsample all m worst rel {subsample:.1e} (limit 1e-9)"
+        "  reference check (worst relative difference, limit 1e-9): ADEV full data m ≤ 8 {full:.1e}; \
+         2^15 subsample all m: ADEV {subsample:.1e}, HDEV {hadamard:.1e}"
     );
 }

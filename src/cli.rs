@@ -94,6 +94,31 @@ pub enum Command {
     },
     /// Print the default station configuration as TOML.
     DefaultConfig,
+    /// Allan deviation and IEEE 952 noise terms of a recording (CSV: header row, one
+    /// column per channel, one row per sample).
+    Allan {
+        /// The recording.
+        #[arg(long)]
+        input: PathBuf,
+        /// Sample rate, Hz.
+        #[arg(long, allow_negative_numbers = true)]
+        rate: f64,
+        /// Only this column.
+        #[arg(long)]
+        column: Option<String>,
+        /// Output format.
+        #[arg(long, value_enum, default_value_t = AllanFormat::Csv)]
+        format: AllanFormat,
+    },
+}
+
+/// Output format of `strapcal allan`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum AllanFormat {
+    /// Curve rows then term rows, per column.
+    Csv,
+    /// One object per column.
+    Json,
 }
 
 /// `strapcal calibrate` flags.
@@ -254,6 +279,19 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             tokio::select! {
                 _ = tokio::signal::ctrl_c() => {}
                 result = server.wait() => result.context("simulated block stopped")?,
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Allan {
+            input,
+            rate,
+            column,
+            format,
+        } => {
+            let columns = crate::allan_cli::analyze_csv(&input, rate, column.as_deref())?;
+            match format {
+                AllanFormat::Csv => print!("{}", crate::allan_cli::to_csv(&columns)),
+                AllanFormat::Json => println!("{}", serde_json::to_string_pretty(&columns)?),
             }
             Ok(ExitCode::SUCCESS)
         }

@@ -136,7 +136,10 @@ fn white_noise_curve_ci_covers_the_truth() {
         }
     }
     let frac = inside as f64 / total as f64;
-    assert!(frac > 0.9, "95 % intervals cover {frac:.3} of points (seeds 200..230)");
+    assert!(
+        frac > 0.9,
+        "95 % intervals cover {frac:.3} of points (seeds 200..230)"
+    );
 }
 
 #[test]
@@ -202,16 +205,52 @@ fn hadamard_of_a_ramp_is_flat_where_allan_is_not() {
         let h_ramp = curve(&ramped, DeviationKind::Hadamard);
         let h_noise = curve(&noise_only, DeviationKind::Hadamard);
         for (a, b) in h_ramp.iter().zip(&h_noise) {
-            assert!(rel(a.dev, b.dev) < 1e-6, "seed {seed} m {}: {} vs {}", a.m, a.dev, b.dev);
+            assert!(
+                rel(a.dev, b.dev) < 1e-6,
+                "seed {seed} m {}: {} vs {}",
+                a.m,
+                a.dev,
+                b.dev
+            );
         }
         let a_ramp: Vec<AllanPoint> = curve(&ramped, DeviationKind::Allan);
         let last = a_ramp.last().unwrap();
         // At long τ the Allan deviation is the ramp's R·τ/√2, far above the noise.
-        assert!(rel(last.dev, ramp_v_per_s * last.tau_s / 2f64.sqrt()) < 0.05, "seed {seed}");
+        assert!(
+            rel(last.dev, ramp_v_per_s * last.tau_s / 2f64.sqrt()) < 0.05,
+            "seed {seed}"
+        );
         assert!(last.dev > 100.0 * h_ramp.last().unwrap().dev, "seed {seed}");
-        let terms = analyze(ramped.clone(), RATE_HZ, "V", 0.95, 0).unwrap().terms.unwrap();
+        let terms = analyze(ramped.clone(), RATE_HZ, "V", 0.95, 0)
+            .unwrap()
+            .terms
+            .unwrap();
         let r = terms.rate_ramp.expect("ramp visible");
         assert_eq!(r.unit, "V/s");
-        assert!((r.value - ramp_v_per_s).abs() <= 3.0 * r.u, "seed {seed}: {r:?}");
+        assert!(
+            (r.value - ramp_v_per_s).abs() <= 3.0 * r.u,
+            "seed {seed}: {r:?}"
+        );
     }
+}
+
+#[test]
+fn white_noise_and_a_crossing_show_no_floor() {
+    for seed in 600..620u64 {
+        let y = white_plus_rw(seed, 1 << 15, 1e-4, 0.0, 0.0);
+        let terms = analyze(y, RATE_HZ, "V", 0.95, 0).unwrap().terms.unwrap();
+        assert!(terms.bias_instability.is_none(), "seed {seed}: {terms:?}");
+        assert!(
+            terms
+                .rate_random_walk
+                .as_ref()
+                .is_none_or(|k| !k.significant),
+            "seed {seed}"
+        );
+    }
+    // White noise N = 1e-4 V/√Hz and random walk K = 1e-4 V/√s cross near τ = √3 s; the
+    // curve turns there without a flat stretch, so no floor is reported either.
+    let y = white_plus_rw(640, 1 << 17, 1e-4, 1e-4, 0.0);
+    let terms = analyze(y, RATE_HZ, "V", 0.95, 0).unwrap().terms.unwrap();
+    assert!(terms.bias_instability.is_none(), "seed 640: {terms:?}");
 }

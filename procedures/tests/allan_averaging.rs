@@ -113,7 +113,10 @@ fn white_noise_choice_understates_and_allan_choice_does_not() {
 fn cycles_longer_than_the_allan_minimum_are_shortened() {
     // τ_c = 20 s requested, beyond the minimum: M is cut, and the plan stays honest.
     let (_, z_allan, seeds, shortened) = run(2000);
-    assert!(shortened, "every seed's plan should cut M (seeds {seeds:?})");
+    assert!(
+        shortened,
+        "every seed's plan should cut M (seeds {seeds:?})"
+    );
     let inside = z_allan.iter().filter(|z| z.abs() <= 2.0).count();
     assert!(
         rms(&z_allan) < 1.4 && inside >= 34,

@@ -5,6 +5,7 @@ mod concurrent;
 mod faults;
 mod honesty;
 mod http;
+mod noise;
 mod procedure;
 mod storage;
 mod support;

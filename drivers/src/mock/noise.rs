@@ -31,7 +31,8 @@ impl ExtraNoise {
     pub fn new(ch: &ChannelSpec) -> Self {
         let mut markov = Vec::new();
         if ch.bias_instability_v > 0.0 {
-            let s = ch.bias_instability_v * (std::f64::consts::LN_10 / std::f64::consts::TAU).sqrt();
+            let s =
+                ch.bias_instability_v * (std::f64::consts::LN_10 / std::f64::consts::TAU).sqrt();
             let mut tau = ch.bias_instability_tau_min_s;
             while tau <= ch.bias_instability_tau_max_s * (1.0 + 1e-9) && markov.len() < 16 {
                 markov.push((tau, s, None));

@@ -55,50 +55,21 @@ pub struct CumulativeSums {
 
 impl CumulativeSums {
     /// Builds the sums in one pass over `samples` (rate-like values, e.g. volts) taken at
-    /// `rate_hz`. Kahan-compensated, so the sums of 10⁷ samples keep full precision.
+    /// `rate_hz` (see [`SumsBuilder`]; `channel` names the channel in errors).
     ///
-    /// Errors if the rate is not finite and positive, a sample is not finite (`channel` is
-    /// used in the message), or there are fewer than 2 samples.
+    /// Errors if the rate is not finite and positive, a sample is not finite, or there are
+    /// fewer than 2 samples.
     pub fn from_samples<I>(samples: I, rate_hz: f64, channel: usize) -> Result<Self>
     where
         I: IntoIterator<Item = f64>,
     {
-        if !(rate_hz.is_finite() && rate_hz > 0.0) {
-            return Err(ProcedureError::InvalidArgument {
-                field: "rate_hz",
-                reason: "must be finite and positive",
-            });
-        }
         let iter = samples.into_iter();
-        let mut sums = Vec::with_capacity(iter.size_hint().0 + 1);
-        sums.push(0.0);
-        let (mut sum, mut carry) = (0.0f64, 0.0f64);
-        let mut origin = None;
-        for (index, y) in iter.enumerate() {
-            if !y.is_finite() {
-                return Err(ProcedureError::NonFinite {
-                    what: "sample",
-                    channel,
-                    index: Some(index),
-                });
-            }
-            let y0 = *origin.get_or_insert(y);
-            // Kahan summation of y − y₀.
-            let term = (y - y0) - carry;
-            let next = sum + term;
-            carry = (next - sum) - term;
-            sum = next;
-            sums.push(sum);
+        let mut builder = SumsBuilder::new(rate_hz, channel)?;
+        builder.reserve(iter.size_hint().0);
+        for y in iter {
+            builder.push(y)?;
         }
-        if sums.len() < 3 {
-            return Err(ProcedureError::TooFewCycles {
-                stage: "noise recording",
-                channel,
-                cycles: sums.len() - 1,
-                required: 2,
-            });
-        }
-        Ok(Self { sums, rate_hz })
+        builder.finish()
     }
 
     /// Number of samples n.
@@ -157,5 +128,88 @@ impl CumulativeSums {
             DeviationKind::Hadamard => 6.0,
         };
         Some((acc / (norm * mf * mf * terms as f64), terms))
+    }
+}
+
+/// Builds [`CumulativeSums`] one sample at a time (e.g. while reading a file), so the
+/// samples are never held besides their sums.
+#[derive(Clone, Debug)]
+pub struct SumsBuilder {
+    sums: Vec<f64>,
+    rate_hz: f64,
+    channel: usize,
+    origin: Option<f64>,
+    sum: f64,
+    carry: f64,
+}
+
+impl SumsBuilder {
+    /// A builder for samples at `rate_hz`; `channel` names the channel in errors.
+    /// Errors if the rate is not finite and positive.
+    pub fn new(rate_hz: f64, channel: usize) -> Result<Self> {
+        if !(rate_hz.is_finite() && rate_hz > 0.0) {
+            return Err(ProcedureError::InvalidArgument {
+                field: "rate_hz",
+                reason: "must be finite and positive",
+            });
+        }
+        Ok(Self {
+            sums: vec![0.0],
+            rate_hz,
+            channel,
+            origin: None,
+            sum: 0.0,
+            carry: 0.0,
+        })
+    }
+
+    /// Reserves room for `additional` more samples.
+    pub fn reserve(&mut self, additional: usize) {
+        self.sums.reserve(additional);
+    }
+
+    /// Appends one sample; errors (naming its index) if it is not finite.
+    pub fn push(&mut self, y: f64) -> Result<()> {
+        if !y.is_finite() {
+            return Err(ProcedureError::NonFinite {
+                what: "sample",
+                channel: self.channel,
+                index: Some(self.sums.len() - 1),
+            });
+        }
+        let y0 = *self.origin.get_or_insert(y);
+        // Kahan summation of y − y₀.
+        let term = (y - y0) - self.carry;
+        let next = self.sum + term;
+        self.carry = (next - self.sum) - term;
+        self.sum = next;
+        self.sums.push(next);
+        Ok(())
+    }
+
+    /// Samples pushed so far.
+    pub fn len(&self) -> usize {
+        self.sums.len() - 1
+    }
+
+    /// Whether no sample was pushed.
+    pub fn is_empty(&self) -> bool {
+        self.sums.len() == 1
+    }
+
+    /// The sums; errors if fewer than 2 samples were pushed.
+    pub fn finish(self) -> Result<CumulativeSums> {
+        if self.sums.len() < 3 {
+            return Err(ProcedureError::TooFewCycles {
+                stage: "noise recording",
+                channel: self.channel,
+                cycles: self.sums.len() - 1,
+                required: 2,
+            });
+        }
+        Ok(CumulativeSums {
+            sums: self.sums,
+            rate_hz: self.rate_hz,
+        })
     }
 }

@@ -26,7 +26,7 @@ mod terms;
 use serde::{Deserialize, Serialize};
 
 pub use averaging::{AllanPlan, plan_from_allan};
-pub use deviation::{CumulativeSums, DeviationKind};
+pub use deviation::{CumulativeSums, DeviationKind, SumsBuilder};
 pub use edf::{chi_squared_cdf, chi_squared_quantile_exact, confidence_interval, equivalent_dof};
 pub use terms::{FLICKER_FACTOR, NoiseTerm, NoiseTerms, extract_terms};
 
@@ -126,13 +126,18 @@ where
         });
     }
     let sums = CumulativeSums::from_samples(samples, rate_hz, channel)?;
-    let allan = allan_curve(&sums, DeviationKind::Allan, confidence);
-    let hadamard = allan_curve(&sums, DeviationKind::Hadamard, confidence);
+    Ok(analyze_sums(&sums, unit, confidence))
+}
+
+/// [`analyze`] on sums already built (e.g. with [`SumsBuilder`]); `confidence` ∈ (0, 1).
+pub fn analyze_sums(sums: &CumulativeSums, unit: &str, confidence: f64) -> ChannelNoise {
+    let allan = allan_curve(sums, DeviationKind::Allan, confidence);
+    let hadamard = allan_curve(sums, DeviationKind::Hadamard, confidence);
     let terms = extract_terms(&allan.points, unit);
-    Ok(ChannelNoise {
+    ChannelNoise {
         samples: sums.len(),
         allan,
         hadamard,
         terms,
-    })
+    }
 }

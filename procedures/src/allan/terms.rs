@@ -18,8 +18,11 @@
 //! by weighted non-negative least squares over the curve points (weights ν/(2σ⁴), the
 //! variance of σ̂² being 2σ⁴/ν, re-weighted twice with the fitted model), and each term is
 //! read from its coefficient. That is the least-squares form of Annex C's reading of each
-//! slope at τ = 1 s, 3 s or the minimum. A term whose coefficient the fit sets to zero is
-//! not visible in the recording and reported as `None`. The standard uncertainty of each
+//! slope at τ = 1 s or 3 s. B alone is read, as in Annex C, on the flat part of the curve
+//! (σ/0.664 at its lowest flat point), since a real floor is only flicker-like and the
+//! fitted C₀ then absorbs too little of it.
+//! A term whose coefficient the fit sets to zero is not visible in the recording and
+//! reported as `None`. The standard uncertainty of each
 //! coefficient comes from the fit's covariance (the chi-squared EDF of every point); the
 //! correlation between octave points is ignored there, so it is multiplied by √2.
 
@@ -129,16 +132,44 @@ pub fn extract_terms(points: &[AllanPoint], unit: &str) -> Option<NoiseTerms> {
         .iter()
         .min_by(|a, b| a.dev.total_cmp(&b.dev))
         .expect("at least two points");
+    let bias_instability = read_floor(&pts).map(|p| {
+        let value = p.dev / FLICKER_FACTOR;
+        let u = value / (2.0 * p.edf).sqrt();
+        NoiseTerm {
+            value,
+            u,
+            unit: unit.to_owned(),
+            significant: value > 2.0 * u,
+        }
+    });
     Some(NoiseTerms {
         quantization: term(0, 1.0 / 3f64.sqrt(), format!("{unit}·s")),
         white_density: term(1, 1.0, format!("{unit}/√Hz")),
-        bias_instability: term(2, 1.0 / FLICKER_FACTOR, unit.to_owned()),
+        bias_instability,
         rate_random_walk: term(3, 3f64.sqrt(), format!("{unit}/√s")),
         rate_ramp: term(4, std::f64::consts::SQRT_2, format!("{unit}/s")),
         model_coefficients: c,
         minimum_tau_s: lowest.tau_s,
         minimum_adev: lowest.dev,
     })
+}
+
+/// The flat part of the curve (IEEE 952 C.3): the lowest point whose log-log slopes to
+/// both neighbours are within ±0.25 and each significantly (2u) away from −½ and +½, with
+/// u(slope) = √(1/(2ν_a) + 1/(2ν_b))/ln(τ_b/τ_a) from the EDFs. `None` if the curve never
+/// flattens (e.g. white noise only). Where other terms still contribute there, B = σ/0.664
+/// reads high (an upper bound). The u of B is that point's u(σ̂)/σ ≈ 1/√(2ν).
+fn read_floor<'a>(pts: &[&'a AllanPoint]) -> Option<&'a AllanPoint> {
+    let flat = |a: &AllanPoint, b: &AllanPoint| {
+        let ratio = (b.tau_s / a.tau_s).ln();
+        let slope = (b.dev / a.dev).ln() / ratio;
+        let u = (0.5 / a.edf + 0.5 / b.edf).sqrt() / ratio;
+        slope.abs() <= 0.25 && (slope + 0.5).abs() > 2.0 * u && (slope - 0.5).abs() > 2.0 * u
+    };
+    pts.windows(3)
+        .filter(|w| flat(w[0], w[1]) && flat(w[1], w[2]))
+        .map(|w| w[1])
+        .min_by(|a, b| a.dev.total_cmp(&b.dev))
 }
 
 /// Weighted non-negative least squares of σ̂² = Σ C_k τ^k; `var_i` is the σ² used in the
@@ -172,7 +203,11 @@ fn nnls_fit(pts: &[&AllanPoint], var_i: &[f64]) -> Option<([f64; 5], [f64; 5])> 
 }
 
 /// Unconstrained weighted least squares on the terms `ks`: (coefficients, variances, χ²).
-fn weighted_lsq(pts: &[&AllanPoint], var_i: &[f64], ks: &[usize]) -> Option<(Vec<f64>, Vec<f64>, f64)> {
+fn weighted_lsq(
+    pts: &[&AllanPoint],
+    var_i: &[f64],
+    ks: &[usize],
+) -> Option<(Vec<f64>, Vec<f64>, f64)> {
     let p = ks.len();
     // Rows scaled by √w = √(ν/2)/σ²; columns scaled to unit norm for conditioning.
     let rows: Vec<(Vec<f64>, f64)> = pts
@@ -180,7 +215,10 @@ fn weighted_lsq(pts: &[&AllanPoint], var_i: &[f64], ks: &[usize]) -> Option<(Vec
         .zip(var_i)
         .map(|(pt, v)| {
             let sw = (pt.edf / 2.0).sqrt() / v;
-            let a = ks.iter().map(|&k| sw * pt.tau_s.powi(k as i32 - 2)).collect();
+            let a = ks
+                .iter()
+                .map(|&k| sw * pt.tau_s.powi(k as i32 - 2))
+                .collect();
             (a, sw * pt.dev * pt.dev)
         })
         .collect();

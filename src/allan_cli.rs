@@ -1,0 +1,149 @@
+//! `strapcal allan`: offline noise analysis of a recording (CSV in, Allan curve and IEEE 952
+//! terms out).
+//!
+//! The input is a header row naming the columns and one row per sample, one numeric cell
+//! per column (what `strapcal export RUN_ID --samples FILE.csv` writes). The file is read
+//! row by row into one [`SumsBuilder`] per column, so only the cumulative sums are held.
+
+use std::fmt::Write as _;
+use std::io::BufRead;
+use std::path::Path;
+
+use anyhow::{Context, bail};
+use serde::Serialize;
+use strapcal_procedures::allan::{ChannelNoise, SumsBuilder, analyze_sums};
+
+/// Confidence level of the printed intervals.
+pub const CONFIDENCE: f64 = 0.95;
+
+/// The analysis of one column.
+#[derive(Debug, Clone, Serialize)]
+pub struct ColumnNoise {
+    /// Column name from the header.
+    pub column: String,
+    /// Sample rate, Hz.
+    pub rate_hz: f64,
+    /// Curves and terms.
+    #[serde(flatten)]
+    pub noise: ChannelNoise,
+}
+
+/// Reads `path` and analyses every column (or only `column`) at `rate_hz`.
+///
+/// Errors name the file, and for a bad cell its 1-based row (the header is row 1) and column.
+pub fn analyze_csv(
+    path: &Path,
+    rate_hz: f64,
+    column: Option<&str>,
+) -> anyhow::Result<Vec<ColumnNoise>> {
+    if !(rate_hz.is_finite() && rate_hz > 0.0) {
+        bail!("--rate must be a positive number of samples per second (got {rate_hz})");
+    }
+    let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let mut lines = std::io::BufReader::new(file).lines();
+    let header = match lines.next() {
+        Some(line) => line.with_context(|| format!("reading {}", path.display()))?,
+        None => bail!("{}: empty file (expected a header row)", path.display()),
+    };
+    let names: Vec<String> = header.split(',').map(|c| c.trim().to_owned()).collect();
+    if names.iter().any(String::is_empty) {
+        bail!(
+            "{}: row 1 (header) has an empty column name",
+            path.display()
+        );
+    }
+    let wanted: Vec<usize> = match column {
+        Some(name) => match names.iter().position(|n| n == name) {
+            Some(i) => vec![i],
+            None => bail!(
+                "{}: no column {name:?} (columns: {})",
+                path.display(),
+                names.join(", ")
+            ),
+        },
+        None => (0..names.len()).collect(),
+    };
+    let mut builders: Vec<SumsBuilder> = wanted
+        .iter()
+        .map(|&i| SumsBuilder::new(rate_hz, i))
+        .collect::<Result<_, _>>()?;
+    for (index, line) in lines.enumerate() {
+        let row = index + 2;
+        let line = line.with_context(|| format!("reading {} row {row}", path.display()))?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let cells: Vec<&str> = line.split(',').collect();
+        if cells.len() != names.len() {
+            bail!(
+                "{}: row {row} has {} cells, the header has {}",
+                path.display(),
+                cells.len(),
+                names.len()
+            );
+        }
+        for (builder, &col) in builders.iter_mut().zip(&wanted) {
+            let cell = cells[col].trim();
+            let value: f64 = cell
+                .parse()
+                .ok()
+                .filter(|v: &f64| v.is_finite())
+                .with_context(|| {
+                    format!(
+                        "{}: row {row}, column {:?}: {cell:?} is not a finite number",
+                        path.display(),
+                        names[col]
+                    )
+                })?;
+            builder.push(value)?;
+        }
+    }
+    builders
+        .into_iter()
+        .zip(&wanted)
+        .map(|(builder, &col)| {
+            let n = builder.len();
+            let sums = builder.finish().map_err(|_| {
+                anyhow::anyhow!(
+                    "{}: column {:?} has {n} sample(s), need at least 2",
+                    path.display(),
+                    names[col]
+                )
+            })?;
+            Ok(ColumnNoise {
+                column: names[col].clone(),
+                rate_hz,
+                noise: analyze_sums(&sums, "V", CONFIDENCE),
+            })
+        })
+        .collect()
+}
+
+/// The CSV output: per column, the curve rows `column,tau_s,adev,ci_low,ci_high,n_terms`,
+/// then the term rows `column,term,value,u,unit,significant`.
+pub fn to_csv(columns: &[ColumnNoise]) -> String {
+    let mut out = String::new();
+    for c in columns {
+        out.push_str("column,tau_s,adev,ci_low,ci_high,n_terms\n");
+        for p in &c.noise.allan.points {
+            let _ = writeln!(
+                out,
+                "{},{:e},{:e},{:e},{:e},{}",
+                c.column, p.tau_s, p.dev, p.ci_low, p.ci_high, p.n_terms
+            );
+        }
+        out.push_str("column,term,value,u,unit,significant\n");
+        if let Some(terms) = &c.noise.terms {
+            for (symbol, term) in terms.named() {
+                if let Some(t) = term {
+                    let _ = writeln!(
+                        out,
+                        "{},{symbol},{:e},{:e},{},{}",
+                        c.column, t.value, t.u, t.unit, t.significant
+                    );
+                }
+            }
+        }
+    }
+    out
+}
