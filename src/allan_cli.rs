@@ -13,6 +13,8 @@ use anyhow::{Context, bail};
 use serde::Serialize;
 use strapcal_procedures::allan::{ChannelNoise, SumsBuilder, analyze_sums};
 
+use crate::storage::NoiseRecording;
+
 /// Confidence level of the printed intervals.
 pub const CONFIDENCE: f64 = 0.95;
 
@@ -146,4 +148,30 @@ pub fn to_csv(columns: &[ColumnNoise]) -> String {
         }
     }
     out
+}
+
+/// Writes `recording` as CSV (header row of channel names, one row per sample, volts in
+/// shortest round-trip form) to `path`.
+pub fn write_samples_csv(recording: &NoiseRecording, path: &Path) -> anyhow::Result<()> {
+    use std::io::Write as _;
+    let file =
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut out = std::io::BufWriter::new(file);
+    let write = |out: &mut std::io::BufWriter<std::fs::File>| -> std::io::Result<()> {
+        writeln!(out, "{}", recording.channels.join(","))?;
+        let rows = recording.volts.iter().map(Vec::len).min().unwrap_or(0);
+        let mut line = String::new();
+        for i in 0..rows {
+            line.clear();
+            for (c, column) in recording.volts.iter().enumerate() {
+                if c > 0 {
+                    line.push(',');
+                }
+                let _ = write!(line, "{}", column[i]);
+            }
+            writeln!(out, "{line}")?;
+        }
+        out.flush()
+    };
+    write(&mut out).with_context(|| format!("writing {}", path.display()))
 }

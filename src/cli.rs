@@ -94,6 +94,18 @@ pub enum Command {
     },
     /// Print the default station configuration as TOML.
     DefaultConfig,
+    /// Export a stored run's data.
+    Export {
+        /// The run.
+        run_id: i64,
+        /// Write a noise run's raw recording here as CSV (header row, one column per
+        /// channel, one row per sample, volts).
+        #[arg(long)]
+        samples: PathBuf,
+        /// Database file.
+        #[arg(long, default_value = "strapcal.db")]
+        db: PathBuf,
+    },
     /// Allan deviation and IEEE 952 noise terms of a recording (CSV: header row, one
     /// column per channel, one row per sample).
     Allan {
@@ -121,9 +133,21 @@ pub enum AllanFormat {
     Json,
 }
 
+/// `strapcal calibrate --procedure`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ProcedureArg {
+    /// The two-stage channel calibration.
+    Channels,
+    /// Noise characterization (Allan deviation, IEEE 952 terms; `[noise]` in the config).
+    Noise,
+}
+
 /// `strapcal calibrate` flags.
 #[derive(Debug, clap::Args)]
 pub struct CalibrateArgs {
+    /// What to run.
+    #[arg(long, value_enum, default_value_t = ProcedureArg::Channels)]
+    pub procedure: ProcedureArg,
     /// Calibrate a simulated block.
     #[arg(long, conflicts_with = "port")]
     pub mock: bool,
@@ -282,6 +306,25 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        Command::Export {
+            run_id,
+            samples,
+            db,
+        } => {
+            let store = open_existing(&db).await?;
+            let Some(recording) = store.noise_recording(run_id).await? else {
+                bail!("run {run_id} in {} has no noise recording", db.display());
+            };
+            crate::allan_cli::write_samples_csv(&recording, &samples)?;
+            eprintln!(
+                "strapcal: wrote {} channel(s) × {} samples at {} Hz to {}",
+                recording.channels.len(),
+                recording.volts.first().map_or(0, Vec::len),
+                recording.rate_hz,
+                samples.display()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Allan {
             input,
             rate,
@@ -369,6 +412,10 @@ async fn calibrate(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
             .operator
             .clone()
             .unwrap_or_else(|| config.station.operator.clone()),
+        procedure: match args.procedure {
+            ProcedureArg::Channels => station::Procedure::Channels,
+            ProcedureArg::Noise => station::Procedure::Noise,
+        },
         ..RunContext::default()
     };
     let mut opened = Vec::new();

@@ -32,6 +32,8 @@ pub struct StationConfig {
     pub channels: ChannelConfig,
     /// Acceptance limits of the verification pass.
     pub verification: VerificationConfig,
+    /// The noise characterization procedure (`--procedure noise`).
+    pub noise: NoiseConfig,
     /// Boards to calibrate concurrently, as selectors (`mock:seed=7`, `serial:/dev/ttyUSB0`).
     pub boards: Vec<String>,
 }
@@ -109,6 +111,51 @@ pub struct VerificationConfig {
     pub cycles: usize,
 }
 
+/// What the noise procedure records: the channels' zero input or the resting sensors.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NoiseInput {
+    /// Inputs shorted: the measuring path's own noise.
+    Zero,
+    /// The sensors of a static block: sensor plus path noise.
+    Sensor,
+}
+
+/// The noise characterization procedure: one recording, Allan analysis per channel.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NoiseConfig {
+    /// Recording length, s (simulated time on the mock).
+    pub duration_s: f64,
+    /// Sample rate, Hz.
+    pub sample_rate_hz: u32,
+    /// Input recorded.
+    pub input: NoiseInput,
+    /// Samples discarded after the input switch.
+    pub settle_samples: usize,
+    /// Confidence level of the Allan-deviation intervals, in (0, 1).
+    pub confidence: f64,
+}
+
+impl Default for NoiseConfig {
+    fn default() -> Self {
+        Self {
+            duration_s: 60.0,
+            sample_rate_hz: 1000,
+            input: NoiseInput::Zero,
+            settle_samples: 50,
+            confidence: 0.95,
+        }
+    }
+}
+
+impl NoiseConfig {
+    /// Samples to record: duration × rate.
+    pub fn samples(&self) -> usize {
+        (self.duration_s * f64::from(self.sample_rate_hz)).round() as usize
+    }
+}
+
 impl Default for StationConfig {
     fn default() -> Self {
         Self {
@@ -118,6 +165,7 @@ impl Default for StationConfig {
             link: LinkConfig::default(),
             channels: ChannelConfig::default(),
             verification: VerificationConfig::default(),
+            noise: NoiseConfig::default(),
             boards: Vec::new(),
         }
     }
@@ -260,6 +308,19 @@ impl Config {
         if !(v.zero_limit_v > 0.0 && v.reference_limit_v > 0.0 && v.coverage_k >= 1.0) {
             bail!("verification limits must be > 0 and coverage_k ≥ 1");
         }
+        let n = &station.noise;
+        if !(n.duration_s.is_finite() && n.duration_s > 0.0) || n.sample_rate_hz == 0 {
+            bail!("noise.duration_s and noise.sample_rate_hz must be > 0");
+        }
+        if !(4..=100_000_000).contains(&n.samples()) {
+            bail!(
+                "noise.duration_s × noise.sample_rate_hz = {} samples must be in 4 ..= 10⁸",
+                n.samples()
+            );
+        }
+        if !(n.confidence > 0.0 && n.confidence < 1.0) {
+            bail!("noise.confidence = {} must be in (0, 1)", n.confidence);
+        }
         let boards = station
             .boards
             .iter()
@@ -363,6 +424,8 @@ mod tests {
         assert!(format!("{err:#}").contains("min_cycles"), "{err:#}");
         let err = Config::parse("[reference]\nvalue_v = -1.0\n").unwrap_err();
         assert!(format!("{err:#}").contains("reference.value_v"), "{err:#}");
+        let err = Config::parse("[noise]\nconfidence = 1.5\n").unwrap_err();
+        assert!(format!("{err:#}").contains("noise.confidence"), "{err:#}");
         let err = Config::parse("boards = [\"usb:/dev/x\"]\n").unwrap_err();
         assert!(format!("{err:#}").contains("boards[0]"), "{err:#}");
     }

@@ -96,6 +96,14 @@ pub fn summary(reports: &[(RunReport, Option<BlockSpec>)], db: &Path) -> String 
             }
             let _ = writeln!(out, "  N = {} cycles per stage", output.plan.cycles);
         }
+        for e in r.log.events.iter().filter(|e| e.kind == "noise") {
+            let _ = writeln!(
+                out,
+                "  {:<6} {}",
+                e.channel.as_deref().unwrap_or("-"),
+                e.message
+            );
+        }
         let verdicts = r
             .log
             .measurements

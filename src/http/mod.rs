@@ -8,7 +8,10 @@
 //! - `GET /api/devices` — `Vec<DeviceSummary>`;
 //! - `GET /api/devices/{serial}/coefficients` — `CoefficientsView`;
 //! - `GET /api/devices/{serial}/runs` — `Vec<RunSummary>`, newest first;
-//! - `GET /api/runs/{id}` — `RunDetail`.
+//! - `GET /api/runs/{id}` — `RunDetail`;
+//! - `GET /api/runs/{id}/noise` — `Vec<NoiseChannelView>` of a noise run;
+//! - `GET /runs/{id}/noise` — a noise run's plots and terms (HTML);
+//! - `GET /runs/{id}/allan/{channel}.svg` — one channel's Allan-deviation plot (SVG).
 //!
 //! Errors are JSON `{"error": "..."}` with status 400 (bad serial or run id in the URL),
 //! 404 (unknown device, run or route) or 500 (details only in the log).
@@ -16,7 +19,9 @@
 mod api;
 mod error;
 mod extract;
+mod noise;
 mod page;
+mod plot;
 
 use axum::Router;
 use axum::routing::get;
@@ -43,6 +48,9 @@ pub fn router(state: AppState) -> Router {
         .route("/api/devices/{serial}/coefficients", get(api::coefficients))
         .route("/api/devices/{serial}/runs", get(api::runs))
         .route("/api/runs/{id}", get(api::run))
+        .route("/api/runs/{id}/noise", get(noise::noise_json))
+        .route("/runs/{id}/noise", get(noise::noise_page))
+        .route("/runs/{id}/allan/{file}", get(noise::allan_plot))
         .fallback(api::no_route)
         .with_state(state)
 }

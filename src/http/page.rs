@@ -170,7 +170,11 @@ fn history_table(runs: &[RunSummary]) -> String {
             started = time(&run.started_at),
             ended = run.ended_at.as_deref().map(time).unwrap_or_default(),
             status = run.status.as_str(),
-            procedure = text(&run.procedure),
+            procedure = if run.procedure == "noise" && run.status.as_str() == "passed" {
+                format!("<a href=\"/runs/{}/noise\">noise</a>", run.id)
+            } else {
+                text(&run.procedure).into_owned()
+            },
             operator = text(&run.operator),
             station = text(&run.station_id),
             instrument = text(&run.reference_instrument),

@@ -1,13 +1,15 @@
 //! Orchestration: procedures over boards, one task per board, each with its own stored run.
 //!
 //! [`calibrate`] runs one board end to end: identify, record the device and a `running` run,
-//! run the channel calibration ([`channel_run`]), then store the outcome — the coefficient
-//! set made current only if the run passed.
+//! run the procedure — the channel calibration ([`channel_run`]) or the noise
+//! characterization ([`noise_run`]) — then store the outcome: a calibration's coefficient set
+//! made current only if the run passed, a noise run's recording and analysis.
 
 pub mod acquire;
 pub mod boards;
 pub mod channel_run;
 pub mod error;
+pub mod noise_run;
 pub mod progress;
 
 use std::sync::Arc;
@@ -24,13 +26,35 @@ use channel_run::{ChannelRunOutput, RunLog, run_channel_calibration};
 pub use error::RunError;
 pub use progress::{NoProgress, Progress};
 
-/// Who runs the station, stored with every run.
+/// Which procedure a run carries out.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum Procedure {
+    /// The two-stage channel calibration (makes a coefficient set).
+    #[default]
+    Channels,
+    /// Noise characterization: Allan analysis of one recording (no coefficients).
+    Noise,
+}
+
+impl Procedure {
+    /// The name stored with the run.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Channels => "channels",
+            Self::Noise => "noise",
+        }
+    }
+}
+
+/// Who runs the station and what, stored with every run.
 #[derive(Debug, Clone)]
 pub struct RunContext {
     /// Operator name.
     pub operator: String,
     /// strapcal version.
     pub software_version: String,
+    /// The procedure to run.
+    pub procedure: Procedure,
 }
 
 impl Default for RunContext {
@@ -38,8 +62,15 @@ impl Default for RunContext {
         Self {
             operator: "operator".into(),
             software_version: crate::SOFTWARE_VERSION.into(),
+            procedure: Procedure::Channels,
         }
     }
+}
+
+/// What a procedure produced.
+enum Produced {
+    Channels(ChannelRunOutput),
+    Noise(Vec<crate::storage::NoiseChannelRecord>),
 }
 
 /// What happened on one board.
@@ -155,7 +186,7 @@ pub async fn calibrate(
     let run_id = store
         .begin_run(&NewRun {
             serial: serial.clone(),
-            procedure: "channels".into(),
+            procedure: run.procedure.as_str().into(),
             started_at: chrono::Utc::now(),
             station_id: config.station.station_id.clone(),
             operator: run.operator.clone(),
@@ -175,7 +206,18 @@ pub async fn calibrate(
     let result = match context_for(identity, config) {
         Ok(ctx) => {
             report.channel_names = ctx.names.clone();
-            run_channel_calibration(board, &ctx, config, progress, &mut report.log).await
+            match run.procedure {
+                Procedure::Channels => {
+                    run_channel_calibration(board, &ctx, config, progress, &mut report.log)
+                        .await
+                        .map(Produced::Channels)
+                }
+                Procedure::Noise => {
+                    noise_run::run_noise(board, &ctx, config, progress, &mut report.log)
+                        .await
+                        .map(Produced::Noise)
+                }
+            }
         }
         Err(e) => Err(e),
     };
@@ -196,7 +238,13 @@ pub async fn calibrate(
         store.add_event(run_id, event).await?;
     }
     match result {
-        Ok(output) => {
+        Ok(Produced::Noise(channels)) => {
+            store.add_noise(run_id, &channels).await?;
+            store.finish_run(run_id, RunOutcome::Measured).await?;
+            report.status = RunStatus::Passed;
+            progress.finish(&format!("{serial}: noise recorded (run {run_id})"));
+        }
+        Ok(Produced::Channels(output)) => {
             let set = NewCoefficientSet {
                 kind: "channel".into(),
                 channels: output.coefficients.clone(),

@@ -12,6 +12,7 @@
 
 mod error;
 mod model;
+mod noise;
 mod read;
 mod write;
 
@@ -27,6 +28,7 @@ pub use model::{
     NewCoefficientSet, NewRun, ReferenceRecord, RunDetail, RunEvent, RunOutcome, RunStatus,
     RunSummary, StoredEvent,
 };
+pub use noise::{NoiseChannelRecord, NoiseChannelView, NoiseRecording, NoiseTermView};
 
 /// How long a connection waits for another writer before giving up.
 const BUSY_TIMEOUT: Duration = Duration::from_secs(5);

@@ -65,7 +65,7 @@ pub struct NewRun {
 pub enum RunStatus {
     /// Started and not finished yet (or the station died while it ran).
     Running,
-    /// Finished with a coefficient set.
+    /// Finished: with a coefficient set (calibrations) or with its analysis (noise runs).
     Passed,
     /// Finished without a coefficient set; see the run's reason.
     Failed,
@@ -172,6 +172,9 @@ pub struct NewCoefficientSet {
 pub enum RunOutcome {
     /// Passed: its coefficient set becomes the device's current set of that kind.
     Passed(NewCoefficientSet),
+    /// Passed without producing coefficients (a noise characterization); the current set is
+    /// untouched.
+    Measured,
     /// Failed; the current set is untouched.
     Failed {
         /// Why.

@@ -164,6 +164,7 @@ impl Store {
                 let set_id = insert_coefficient_set(&mut tx, run_id, &serial, set, &now).await?;
                 (RunStatus::Passed, None, Some(set_id))
             }
+            RunOutcome::Measured => (RunStatus::Passed, None, None),
             RunOutcome::Failed { reason } => (RunStatus::Failed, Some(reason.as_str()), None),
             RunOutcome::Aborted { reason } => (RunStatus::Aborted, Some(reason.as_str()), None),
         };
@@ -195,7 +196,7 @@ impl Store {
 }
 
 /// Checks that run `run_id` exists and is running; returns its serial (as stored).
-async fn require_running(
+pub(super) async fn require_running(
     tx: &mut Transaction<'static, Sqlite>,
     run_id: i64,
     action: &'static str,

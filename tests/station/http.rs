@@ -11,7 +11,7 @@ use tokio_util::sync::CancellationToken;
 use crate::fixtures::{coefficient_set, device, measurement, new_run};
 
 /// A running server; cancelled when dropped.
-struct Server {
+pub(crate) struct Server {
     base: String,
     shutdown: CancellationToken,
     task: Option<JoinHandle<std::io::Result<()>>>,
@@ -19,7 +19,7 @@ struct Server {
 }
 
 impl Server {
-    async fn start(store: Store) -> Server {
+    pub(crate) async fn start(store: Store) -> Server {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let base = format!("http://{}", listener.local_addr().unwrap());
         let shutdown = CancellationToken::new();
@@ -32,7 +32,7 @@ impl Server {
         }
     }
 
-    async fn get(&self, path: &str) -> (u16, String) {
+    pub(crate) async fn get(&self, path: &str) -> (u16, String) {
         let response = self
             .client
             .get(format!("{}{path}", self.base))
@@ -43,7 +43,7 @@ impl Server {
         (status, response.text().await.unwrap())
     }
 
-    async fn get_json(&self, path: &str) -> (u16, Value) {
+    pub(crate) async fn get_json(&self, path: &str) -> (u16, Value) {
         let (status, body) = self.get(path).await;
         let json = serde_json::from_str(&body)
             .unwrap_or_else(|e| panic!("GET {path}: body is not JSON ({e}): {body}"));

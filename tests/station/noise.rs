@@ -7,6 +7,10 @@ use std::process::{Command, Output};
 use rand::rngs::SmallRng;
 use rand::{RngExt, SeedableRng};
 use rand_distr::StandardNormal;
+use strapcal::config::Config;
+use strapcal::selector::MockTransport;
+use strapcal::station::{NoProgress, Procedure, RunContext, calibrate};
+use strapcal::storage::{RunStatus, Store};
 use strapcal_drivers::mock::{BlockSpec, SimDevice};
 use strapcal_drivers::protocol::Request;
 use strapcal_drivers::{InputSource, SerialNumber};
@@ -226,5 +230,204 @@ fn simulated_ramp_and_ripple_are_visible() {
         "{} vs {}",
         at(&b, 8),
         at(&a, 8)
+    );
+}
+
+/// A noise run of 20 s at 1000 Hz on block seed 31 (channel `ax` with a random walk), stored
+/// in a file database.
+async fn noise_run() -> (tempfile::TempDir, Store, i64, BlockSpec) {
+    let (dir, store) = crate::support::file_store().await;
+    let mut spec = crate::support::block(31);
+    spec.channels[0].drift_v_per_sqrt_s = 5e-6;
+    let mut station = crate::support::quick_config().station;
+    station.noise.duration_s = 20.0;
+    let config = Config::from_station(station).unwrap();
+    let mut opened = crate::support::open(spec.clone(), MockTransport::Direct, &config);
+    let run = RunContext {
+        procedure: Procedure::Noise,
+        ..RunContext::default()
+    };
+    let report = calibrate(opened.board.as_mut(), &config, &store, &run, &NoProgress)
+        .await
+        .unwrap();
+    assert_eq!(report.status, RunStatus::Passed, "{:?}", report.reason);
+    (dir, store, report.run_id.unwrap(), spec)
+}
+
+#[tokio::test]
+async fn noise_run_is_stored_with_curves_terms_and_recording() {
+    let (_dir, store, run_id, spec) = noise_run().await;
+    let detail = store.run_detail(run_id).await.unwrap().unwrap();
+    assert_eq!(detail.run.procedure, "noise");
+    assert!(
+        store
+            .current_coefficients(&spec.serial)
+            .await
+            .unwrap()
+            .is_none(),
+        "a noise run makes no coefficient set"
+    );
+    let channels = store.noise(run_id).await.unwrap();
+    assert_eq!(channels.len(), 8);
+    for c in &channels {
+        assert_eq!(c.samples, 20_000);
+        // m = 1 … 8192 (2·8192 ≤ 20 000): 14 points.
+        assert_eq!(c.allan.len(), 14, "{}", c.channel);
+        assert_eq!(c.allan[0].n_terms, 19_999);
+        assert!(
+            c.allan
+                .iter()
+                .all(|p| p.ci_low <= p.dev && p.dev <= p.ci_high)
+        );
+    }
+    // White density N = noise_v/√rate on a channel without drift (block seed 31).
+    let ay = &channels[1];
+    let n = ay.terms.iter().find(|t| t.term == "N").expect("N of ay");
+    let truth = spec.channels[1].noise_v / 1000f64.sqrt();
+    assert_eq!(n.unit, "V/√Hz");
+    assert!(
+        (n.value - truth).abs() < 4.0 * n.u,
+        "ay: {n:?} vs {truth:e}"
+    );
+    // The random walk on ax shows as K.
+    let ax = &channels[0];
+    let k = ax.terms.iter().find(|t| t.term == "K").expect("K of ax");
+    assert!((k.value / 5e-6 - 1.0).abs() < 0.5, "ax: {k:?} vs 5e-6");
+    let recording = store.noise_recording(run_id).await.unwrap().unwrap();
+    assert_eq!(recording.channels[0], "ax");
+    assert_eq!(recording.volts[0].len(), 20_000);
+}
+
+#[tokio::test]
+async fn allan_plot_is_served_as_svg_over_http() {
+    let (_dir, store, run_id, _) = noise_run().await;
+    let server = crate::http::Server::start(store).await;
+    let (status, svg) = server.get(&format!("/runs/{run_id}/allan/ax.svg")).await;
+    assert_eq!(status, 200, "{svg}");
+    assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
+    for part in [
+        "class=\"ci-band\"",
+        "class=\"adev\"",
+        "class=\"hdev\"",
+        "slope-N",
+        "slope-K",
+        "V/√Hz",
+    ] {
+        assert!(svg.contains(part), "missing {part}: {svg}");
+    }
+    assert_eq!(svg.matches("<circle").count(), 14);
+    let (status, json) = server.get_json(&format!("/api/runs/{run_id}/noise")).await;
+    assert_eq!(status, 200);
+    assert_eq!(json.as_array().unwrap().len(), 8);
+    assert_eq!(json[0]["channel"], "ax");
+    assert_eq!(json[0]["allan"].as_array().unwrap().len(), 14);
+    let (status, page) = server.get(&format!("/runs/{run_id}/noise")).await;
+    assert_eq!(status, 200);
+    assert!(page.contains(&format!("/runs/{run_id}/allan/gz.svg")));
+    let (status, _) = server.get(&format!("/runs/{run_id}/allan/nope.svg")).await;
+    assert_eq!(status, 404);
+    let (status, _) = server.get(&format!("/runs/{run_id}/allan/ax.png")).await;
+    assert_eq!(status, 404);
+    let (status, _) = server.get("/runs/abc/allan/ax.svg").await;
+    assert_eq!(status, 400);
+}
+
+#[tokio::test]
+async fn exported_recording_reanalyses_to_the_stored_curve() {
+    let (dir, store, run_id, _) = noise_run().await;
+    let stored = store.noise(run_id).await.unwrap();
+    store.close().await;
+    let db = dir.path().join("strapcal.db");
+    let csv = dir.path().join("samples.csv");
+    let out = strapcal()
+        .args(["export", &run_id.to_string(), "--samples"])
+        .arg(&csv)
+        .arg("--db")
+        .arg(&db)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(text.lines().next().unwrap(), "ax,ay,az,gx,gy,gz,t1,t2");
+    assert_eq!(text.lines().count(), 20_001);
+    let out = run(
+        &["--rate", "1000", "--column", "ay", "--format", "json"],
+        &csv,
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let points = json[0]["allan"]["points"].as_array().unwrap();
+    assert_eq!(points.len(), stored[1].allan.len());
+    for (p, s) in points.iter().zip(&stored[1].allan) {
+        let dev = p["dev"].as_f64().unwrap();
+        assert!(((dev - s.dev) / s.dev).abs() < 1e-12, "{dev} vs {}", s.dev);
+    }
+    let out = strapcal()
+        .args(["export", "999", "--samples"])
+        .arg(&csv)
+        .arg("--db")
+        .arg(&db)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("run 999"));
+}
+
+#[test]
+fn calibrate_procedure_noise_through_the_binary() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("station.db");
+    let config = dir.path().join("station.toml");
+    std::fs::write(&config, "[noise]\nduration_s = 5.0\n").unwrap();
+    let out = strapcal()
+        .args(["calibrate", "--mock", "--serial", "SB-NOISE-1", "--quiet"])
+        .args(["--procedure", "noise", "--config"])
+        .arg(&config)
+        .arg("--db")
+        .arg(&db)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("PASSED") && stdout.contains("N = "),
+        "{stdout}"
+    );
+    let out = strapcal()
+        .args(["history", "SB-NOISE-1", "--format", "json", "--db"])
+        .arg(&db)
+        .output()
+        .unwrap();
+    let runs: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(runs[0]["procedure"], "noise");
+    let csv = dir.path().join("rec.csv");
+    let id = runs[0]["id"].as_i64().unwrap().to_string();
+    let out = strapcal()
+        .args(["export", &id, "--samples"])
+        .arg(&csv)
+        .arg("--db")
+        .arg(&db)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(
+        std::fs::read_to_string(&csv).unwrap().lines().count(),
+        5_001
     );
 }

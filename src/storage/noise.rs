@@ -1,0 +1,285 @@
+//! Noise runs in the database: the raw recording, the Allan/Hadamard curves and the IEEE 952
+//! terms of every channel (tables of `migrations/20261212150000_add_noise.sql`).
+
+use serde::{Deserialize, Serialize};
+use strapcal_procedures::allan::{AllanPoint, ChannelNoise, DeviationKind};
+
+use super::write::require_running;
+use super::{StorageError, Store};
+
+/// One channel of a noise run, as written.
+#[derive(Debug, Clone)]
+pub struct NoiseChannelRecord {
+    /// Board channel index.
+    pub channel_index: u32,
+    /// Channel name.
+    pub channel: String,
+    /// `"zero"` or `"sensor"`.
+    pub input: String,
+    /// Volts per ADC code of the recording.
+    pub volts_per_code: f64,
+    /// The raw recording, ADC codes.
+    pub codes: Vec<i32>,
+    /// Its analysis.
+    pub noise: ChannelNoise,
+}
+
+/// One IEEE 952 term as served.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NoiseTermView {
+    /// Q, N, B, K or R.
+    pub term: String,
+    /// Value in `unit`.
+    pub value: f64,
+    /// Standard uncertainty in `unit`.
+    pub u: f64,
+    /// Unit, e.g. "V/√Hz".
+    pub unit: String,
+    /// value > 2u.
+    pub significant: bool,
+}
+
+/// One channel of a noise run as served by `GET /api/runs/{id}/noise`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NoiseChannelView {
+    /// Board channel index.
+    pub channel_index: u32,
+    /// Channel name.
+    pub channel: String,
+    /// `"zero"` or `"sensor"`.
+    pub input: String,
+    /// Sample rate, Hz.
+    pub rate_hz: f64,
+    /// Samples recorded.
+    pub samples: u64,
+    /// Overlapping Allan deviation, V.
+    pub allan: Vec<AllanPoint>,
+    /// Overlapping Hadamard deviation, V.
+    pub hadamard: Vec<AllanPoint>,
+    /// Extracted terms (only the visible ones).
+    pub terms: Vec<NoiseTermView>,
+    /// Fitted σ²(τ) = Σ C_k τ^k, k = −2 … 2 (V²·s^−k), if there was a fit.
+    pub model_coefficients: Option<[f64; 5]>,
+}
+
+/// A noise run's raw recording, in volts.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NoiseRecording {
+    /// Channel names, in channel-index order.
+    pub channels: Vec<String>,
+    /// Sample rate, Hz.
+    pub rate_hz: f64,
+    /// Per channel, the samples in volts.
+    pub volts: Vec<Vec<f64>>,
+}
+
+type ChannelRow = (i64, String, String, f64, i64, Option<String>);
+type PointRow = (String, i64, f64, f64, Option<f64>, Option<f64>, i64, f64);
+
+impl Store {
+    /// Stores the noise analysis and raw recordings of running run `run_id`, all or none.
+    pub async fn add_noise(
+        &self,
+        run_id: i64,
+        channels: &[NoiseChannelRecord],
+    ) -> Result<(), StorageError> {
+        let action = || format!("storing the noise analysis of run {run_id}");
+        let mut tx = self
+            .pool
+            .begin_with("BEGIN IMMEDIATE")
+            .await
+            .map_err(|e| StorageError::query(action(), e))?;
+        require_running(&mut tx, run_id, "adding its noise analysis").await?;
+        for c in channels {
+            let blob: Vec<u8> = c.codes.iter().flat_map(|code| code.to_le_bytes()).collect();
+            let model = c
+                .noise
+                .terms
+                .as_ref()
+                .map(|t| serde_json::to_string(&t.model_coefficients).unwrap_or_default());
+            sqlx::query(
+                "INSERT INTO noise_channels (run_id, channel_index, channel_name, input, rate_hz,
+                                             samples, volts_per_code, codes, model_coefficients)
+                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            )
+            .bind(run_id)
+            .bind(i64::from(c.channel_index))
+            .bind(&c.channel)
+            .bind(&c.input)
+            .bind(c.noise.allan.rate_hz)
+            .bind(c.codes.len() as i64)
+            .bind(c.volts_per_code)
+            .bind(blob)
+            .bind(model)
+            .execute(&mut *tx)
+            .await
+            .map_err(|e| StorageError::query(action(), e))?;
+            for curve in [&c.noise.allan, &c.noise.hadamard] {
+                for p in &curve.points {
+                    sqlx::query(
+                        "INSERT INTO noise_curve_points (run_id, channel_index, kind, m, tau_s,
+                                         dev, ci_low, ci_high, n_terms, edf, confidence)
+                         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    )
+                    .bind(run_id)
+                    .bind(i64::from(c.channel_index))
+                    .bind(curve.kind.as_str())
+                    .bind(p.m as i64)
+                    .bind(p.tau_s)
+                    .bind(p.dev)
+                    .bind(p.ci_low.is_finite().then_some(p.ci_low))
+                    .bind(p.ci_high.is_finite().then_some(p.ci_high))
+                    .bind(p.n_terms as i64)
+                    .bind(p.edf)
+                    .bind(curve.confidence)
+                    .execute(&mut *tx)
+                    .await
+                    .map_err(|e| StorageError::query(action(), e))?;
+                }
+            }
+            if let Some(terms) = &c.noise.terms {
+                for (symbol, term) in terms.named() {
+                    let Some(t) = term else { continue };
+                    sqlx::query(
+                        "INSERT INTO noise_terms (run_id, channel_index, term, value, u, unit,
+                                                  significant)
+                         VALUES (?, ?, ?, ?, ?, ?, ?)",
+                    )
+                    .bind(run_id)
+                    .bind(i64::from(c.channel_index))
+                    .bind(symbol)
+                    .bind(t.value)
+                    .bind(t.u)
+                    .bind(&t.unit)
+                    .bind(i64::from(t.significant))
+                    .execute(&mut *tx)
+                    .await
+                    .map_err(|e| StorageError::query(action(), e))?;
+                }
+            }
+        }
+        tx.commit()
+            .await
+            .map_err(|e| StorageError::query(action(), e))
+    }
+
+    /// The noise analysis of run `run_id`, channel by channel (empty if it has none).
+    pub async fn noise(&self, run_id: i64) -> Result<Vec<NoiseChannelView>, StorageError> {
+        let action = || format!("reading the noise analysis of run {run_id}");
+        let rows: Vec<ChannelRow> = sqlx::query_as(
+            "SELECT channel_index, channel_name, input, rate_hz, samples, model_coefficients
+             FROM noise_channels WHERE run_id = ? ORDER BY channel_index",
+        )
+        .bind(run_id)
+        .fetch_all(&self.pool)
+        .await
+        .map_err(|e| StorageError::query(action(), e))?;
+        let mut out = Vec::with_capacity(rows.len());
+        for (index, channel, input, rate_hz, samples, model) in rows {
+            let points: Vec<PointRow> = sqlx::query_as(
+                "SELECT kind, m, tau_s, dev, ci_low, ci_high, n_terms, edf
+                 FROM noise_curve_points WHERE run_id = ? AND channel_index = ?
+                 ORDER BY kind, m",
+            )
+            .bind(run_id)
+            .bind(index)
+            .fetch_all(&self.pool)
+            .await
+            .map_err(|e| StorageError::query(action(), e))?;
+            let (mut allan, mut hadamard) = (Vec::new(), Vec::new());
+            for (kind, m, tau_s, dev, lo, hi, n_terms, edf) in points {
+                let p = AllanPoint {
+                    m: m as usize,
+                    tau_s,
+                    dev,
+                    ci_low: lo.unwrap_or(f64::NAN),
+                    ci_high: hi.unwrap_or(f64::NAN),
+                    n_terms: n_terms as usize,
+                    edf,
+                };
+                if kind == DeviationKind::Allan.as_str() {
+                    allan.push(p);
+                } else {
+                    hadamard.push(p);
+                }
+            }
+            let terms: Vec<(String, f64, f64, String, i64)> = sqlx::query_as(
+                "SELECT term, value, u, unit, significant FROM noise_terms
+                 WHERE run_id = ? AND channel_index = ?
+                 ORDER BY instr('QNBKR', term)",
+            )
+            .bind(run_id)
+            .bind(index)
+            .fetch_all(&self.pool)
+            .await
+            .map_err(|e| StorageError::query(action(), e))?;
+            let model_coefficients = match model {
+                None => None,
+                Some(text) => {
+                    Some(
+                        serde_json::from_str(&text).map_err(|e| StorageError::Corrupt {
+                            what: format!("noise model of run {run_id} channel {channel}"),
+                            problem: e.to_string(),
+                        })?,
+                    )
+                }
+            };
+            out.push(NoiseChannelView {
+                channel_index: index as u32,
+                channel,
+                input,
+                rate_hz,
+                samples: samples as u64,
+                allan,
+                hadamard,
+                terms: terms
+                    .into_iter()
+                    .map(|(term, value, u, unit, significant)| NoiseTermView {
+                        term,
+                        value,
+                        u,
+                        unit,
+                        significant: significant != 0,
+                    })
+                    .collect(),
+                model_coefficients,
+            });
+        }
+        Ok(out)
+    }
+
+    /// The raw recording of noise run `run_id`, in volts; `None` if it has none.
+    pub async fn noise_recording(
+        &self,
+        run_id: i64,
+    ) -> Result<Option<NoiseRecording>, StorageError> {
+        let action = || format!("reading the noise recording of run {run_id}");
+        let rows: Vec<(String, f64, f64, Vec<u8>)> = sqlx::query_as(
+            "SELECT channel_name, rate_hz, volts_per_code, codes FROM noise_channels
+             WHERE run_id = ? ORDER BY channel_index",
+        )
+        .bind(run_id)
+        .fetch_all(&self.pool)
+        .await
+        .map_err(|e| StorageError::query(action(), e))?;
+        let Some(rate_hz) = rows.first().map(|r| r.1) else {
+            return Ok(None);
+        };
+        let mut recording = NoiseRecording {
+            channels: Vec::with_capacity(rows.len()),
+            rate_hz,
+            volts: Vec::with_capacity(rows.len()),
+        };
+        for (name, _, volts_per_code, blob) in rows {
+            recording.channels.push(name);
+            recording.volts.push(
+                blob.chunks_exact(4)
+                    .map(|b| {
+                        f64::from(i32::from_le_bytes([b[0], b[1], b[2], b[3]])) * volts_per_code
+                    })
+                    .collect(),
+            );
+        }
+        Ok(Some(recording))
+    }
+}
