@@ -95,6 +95,10 @@ pub struct ChannelConfig {
     pub outlier_threshold: f64,
     /// Largest fraction of samples the link may lose in one acquisition before it fails.
     pub max_lost_fraction: f64,
+    /// Length of an Allan pilot on the zero input, s (0 = off). When on, M and N come from
+    /// the Allan deviation (`procedures::allan::plan_from_allan`) instead of the white-noise
+    /// pilot: M is cut to the Allan minimum and N covers the drift.
+    pub allan_pilot_s: f64,
 }
 
 /// Verification limits.
@@ -208,6 +212,7 @@ impl Default for ChannelConfig {
             max_cycles: 200,
             outlier_threshold: 4.0,
             max_lost_fraction: 0.01,
+            allan_pilot_s: 0.0,
         }
     }
 }
@@ -302,6 +307,17 @@ impl Config {
             bail!(
                 "channels.max_lost_fraction = {} must be in [0, 1)",
                 c.max_lost_fraction
+            );
+        }
+        if !(c.allan_pilot_s.is_finite() && c.allan_pilot_s >= 0.0) {
+            bail!("channels.allan_pilot_s = {} must be ≥ 0", c.allan_pilot_s);
+        }
+        if c.allan_pilot_s > 0.0
+            && c.allan_pilot_s * f64::from(c.sample_rate_hz) < 8.0 * c.samples_per_cycle as f64
+        {
+            bail!(
+                "channels.allan_pilot_s = {} must cover at least 8 cycles of samples_per_cycle",
+                c.allan_pilot_s
             );
         }
         let v = &station.verification;

@@ -97,15 +97,26 @@ pub async fn run_channel_calibration(
     )
     .await?;
     let plan = plan_cycles(&pilot, &config.cycle_plan()).map_err(RunError::procedure("pilot"))?;
+    // With an Allan pilot, M and N come from the Allan deviation instead (noise_run).
+    let (plan, samples_per_cycle) = if c.allan_pilot_s > 0.0 {
+        super::noise_run::allan_cycle_plan(board, ctx, config, progress).await?
+    } else {
+        (plan, c.samples_per_cycle)
+    };
+    let acq = |step: &'static str, input, cycles| Acquisition {
+        samples_per_cycle,
+        ..acq(step, input, cycles)
+    };
     log.event(
         "pilot",
         Some(&ctx.names[plan.limiting_channel]),
         "plan",
         format!(
-            "N = {} cycles of {} samples × {} stages; predicted offset u up to {:.3e} V (target {:.3e} V){}",
+            "N = {} cycles of {} samples × {} stages{}; predicted offset u up to {:.3e} V (target {:.3e} V){}",
             plan.cycles,
-            c.samples_per_cycle,
+            samples_per_cycle,
             c.stages,
+            if c.allan_pilot_s > 0.0 { " (from the Allan pilot)" } else { "" },
             plan.predicted_offset_u_v.iter().cloned().fold(0.0, f64::max),
             c.target_offset_u_v,
             if plan.target_reached { "" } else { "; target NOT reachable within max_cycles" }

@@ -5,7 +5,8 @@
 //! kept (4 bytes a sample) only to be stored with the run for `strapcal export --samples`.
 
 use strapcal_drivers::{Board, InputSource, Sample};
-use strapcal_procedures::allan::{SumsBuilder, analyze_sums};
+use strapcal_procedures::allan::{AllanPlan, SumsBuilder, analyze_sums, plan_from_allan};
+use strapcal_procedures::plan::CyclePlan;
 
 use super::acquire::BoardContext;
 use super::channel_run::RunLog;
@@ -15,6 +16,51 @@ use crate::config::{Config, NoiseInput};
 use crate::storage::{NoiseChannelRecord, RunEvent};
 
 const STEP: &str = "noise";
+
+/// One raw recording: which input, how long, what to keep.
+#[derive(Debug, Clone)]
+pub struct Recording<'a> {
+    /// Step name for messages and progress.
+    pub step: &'a str,
+    /// Input to switch to.
+    pub input: InputSource,
+    /// Sample rate the board is configured at, Hz.
+    pub rate_hz: f64,
+    /// Samples discarded after the switch.
+    pub settle: usize,
+    /// Samples recorded.
+    pub samples: usize,
+    /// Keep the raw codes (for storage) besides the cumulative sums.
+    pub keep_codes: bool,
+    /// Largest tolerated fraction of lost samples.
+    pub max_lost_fraction: f64,
+}
+
+/// Records `what` on an already configured board: per channel the cumulative sums of the
+/// volts and, if asked, the raw codes. The stream is stopped again on every path.
+pub async fn record(
+    board: &mut dyn Board,
+    ctx: &BoardContext,
+    what: &Recording<'_>,
+    progress: &dyn Progress,
+) -> Result<(Vec<SumsBuilder>, Vec<Vec<i32>>), RunError> {
+    board
+        .set_input(ctx.mask, what.input)
+        .await
+        .map_err(RunError::board(what.step))?;
+    board
+        .start_stream()
+        .await
+        .map_err(RunError::board(what.step))?;
+    let recorded = collect(board, ctx, what, progress).await;
+    let stopped = board
+        .stop_stream()
+        .await
+        .map_err(RunError::board(what.step));
+    let out = recorded?;
+    stopped?;
+    Ok(out)
+}
 
 /// Records and analyses the noise of `board`'s channels; `log` collects what happened.
 pub async fn run_noise(
@@ -33,15 +79,16 @@ pub async fn run_noise(
         .configure(n.sample_rate_hz, ctx.mask)
         .await
         .map_err(RunError::board(STEP))?;
-    board
-        .set_input(ctx.mask, input)
-        .await
-        .map_err(RunError::board(STEP))?;
-    board.start_stream().await.map_err(RunError::board(STEP))?;
-    let recorded = record(board, ctx, config, progress).await;
-    let stopped = board.stop_stream().await.map_err(RunError::board(STEP));
-    let (builders, codes) = recorded?;
-    stopped?;
+    let what = Recording {
+        step: STEP,
+        input,
+        rate_hz: f64::from(n.sample_rate_hz),
+        settle: n.settle_samples,
+        samples: n.samples(),
+        keep_codes: true,
+        max_lost_fraction: config.station.channels.max_lost_fraction,
+    };
+    let (builders, codes) = record(board, ctx, &what, progress).await?;
 
     let volts_per_code = ctx.identity.volts_per_code();
     let mut out = Vec::with_capacity(ctx.channels.len());
@@ -81,26 +128,107 @@ pub async fn run_noise(
     Ok(out)
 }
 
-async fn record(
+/// The Allan pilot of the channel calibration (`channels.allan_pilot_s` > 0): records the
+/// zero input, fits the IEEE 952 model per channel and plans with
+/// [`plan_from_allan`]. M is the smallest of the channels' cut cycle lengths; N the
+/// largest count any channel needs at that M. Returns the plan and M.
+pub async fn allan_cycle_plan(
     board: &mut dyn Board,
     ctx: &BoardContext,
     config: &Config,
     progress: &dyn Progress,
+) -> Result<(CyclePlan, usize), RunError> {
+    const PILOT: &str = "allan pilot";
+    let c = &config.station.channels;
+    let rate_hz = f64::from(c.sample_rate_hz);
+    let what = Recording {
+        step: PILOT,
+        input: InputSource::Zero,
+        rate_hz,
+        settle: c.settle_samples,
+        samples: (c.allan_pilot_s * rate_hz).round() as usize,
+        keep_codes: false,
+        max_lost_fraction: c.max_lost_fraction,
+    };
+    let (builders, _) = record(board, ctx, &what, progress).await?;
+    let cfg = config.cycle_plan();
+    let mut terms = Vec::with_capacity(builders.len());
+    for (i, b) in builders.into_iter().enumerate() {
+        let sums = b.finish().map_err(RunError::procedure(PILOT))?;
+        terms.push(
+            analyze_sums(&sums, "V", 0.95)
+                .terms
+                .ok_or_else(|| RunError::BadData {
+                    step: PILOT.into(),
+                    message: format!(
+                        "channel {}: recording too short for an Allan fit",
+                        ctx.names[i]
+                    ),
+                })?,
+        );
+    }
+    let plans = |m: usize| -> Result<Vec<AllanPlan>, RunError> {
+        terms
+            .iter()
+            .map(|t| plan_from_allan(t, rate_hz, m, &cfg).map_err(RunError::procedure(PILOT)))
+            .collect()
+    };
+    let m = plans(c.samples_per_cycle)?
+        .iter()
+        .map(|p| p.samples_per_cycle)
+        .min()
+        .unwrap_or(c.samples_per_cycle);
+    let at_m = plans(m)?;
+    let (limiting_channel, cycles) = at_m
+        .iter()
+        .enumerate()
+        .map(|(i, p)| (i, p.cycles))
+        .max_by_key(|&(i, n)| (n, std::cmp::Reverse(i)))
+        .unwrap_or((0, cfg.min_cycles));
+    // Everyone runs N = max; recompute each channel's prediction at that N.
+    let predicted: Vec<AllanPlan> = terms
+        .iter()
+        .map(|t| {
+            let fixed = strapcal_procedures::CyclePlanConfig {
+                min_cycles: cycles,
+                max_cycles: cycles,
+                ..cfg
+            };
+            plan_from_allan(t, rate_hz, m, &fixed).map_err(RunError::procedure(PILOT))
+        })
+        .collect::<Result<_, _>>()?;
+    Ok((
+        CyclePlan {
+            cycles,
+            cycle_sd_v: predicted.iter().map(|p| p.cycle_adev).collect(),
+            predicted_offset_u_v: predicted.iter().map(|p| p.predicted_u).collect(),
+            limiting_channel,
+            target_reached: predicted.iter().all(|p| p.target_reached),
+        },
+        m,
+    ))
+}
+
+async fn collect(
+    board: &mut dyn Board,
+    ctx: &BoardContext,
+    what: &Recording<'_>,
+    progress: &dyn Progress,
 ) -> Result<(Vec<SumsBuilder>, Vec<Vec<i32>>), RunError> {
-    let n = &config.station.noise;
+    let step = what.step;
     let width = ctx.channels.len();
-    let wanted = n.samples();
-    let total = n.settle_samples + wanted;
-    progress.begin(STEP, total as u64);
+    let wanted = what.samples;
+    let total = what.settle + wanted;
+    progress.begin(step, total as u64);
     let volts_per_code = ctx.identity.volts_per_code();
     let code_max = ctx.identity.code_max();
-    let rate_hz = f64::from(n.sample_rate_hz);
     let mut builders = (0..width)
-        .map(|i| SumsBuilder::new(rate_hz, i))
+        .map(|i| SumsBuilder::new(what.rate_hz, i))
         .collect::<Result<Vec<_>, _>>()
-        .map_err(RunError::procedure(STEP))?;
+        .map_err(RunError::procedure(step))?;
     builders.iter_mut().for_each(|b| b.reserve(wanted));
-    let mut codes: Vec<Vec<i32>> = (0..width).map(|_| Vec::with_capacity(wanted)).collect();
+    let keep = if what.keep_codes { wanted } else { 0 };
+    let mut codes: Vec<Vec<i32>> = (0..width).map(|_| Vec::with_capacity(keep)).collect();
     let lost_before = board.link_stats().lost_samples;
     let mut batch: Vec<Sample> = Vec::with_capacity(256);
     let mut seen = 0usize;
@@ -109,11 +237,11 @@ async fn record(
         board
             .read_samples(&mut batch, (total - seen).min(256))
             .await
-            .map_err(RunError::board(STEP))?;
+            .map_err(RunError::board(step))?;
         for sample in &batch {
             if sample.codes.len() != width {
                 return Err(RunError::BadData {
-                    step: STEP.into(),
+                    step: step.into(),
                     message: format!(
                         "a sample carries {} codes but {width} channels are enabled",
                         sample.codes.len()
@@ -121,30 +249,32 @@ async fn record(
                 });
             }
             seen += 1;
-            if seen <= n.settle_samples {
+            if seen <= what.settle {
                 continue;
             }
             for (i, &code) in sample.codes.iter().enumerate() {
                 if code >= code_max || code < -code_max {
                     return Err(RunError::Saturated {
-                        step: STEP.into(),
+                        step: step.into(),
                         channel: ctx.names[i].clone(),
                         count: 1,
                     });
                 }
                 builders[i]
                     .push(f64::from(code) * volts_per_code)
-                    .map_err(RunError::procedure(STEP))?;
-                codes[i].push(code);
+                    .map_err(RunError::procedure(step))?;
+                if what.keep_codes {
+                    codes[i].push(code);
+                }
             }
         }
         progress.advance(batch.len() as u64);
     }
     let lost = board.link_stats().lost_samples - lost_before;
-    let max_fraction = config.station.channels.max_lost_fraction;
+    let max_fraction = what.max_lost_fraction;
     if lost as f64 > max_fraction * total as f64 {
         return Err(RunError::LinkLoss {
-            step: STEP.into(),
+            step: step.into(),
             lost,
             expected: total as u64,
             max_fraction,

@@ -431,3 +431,63 @@ fn calibrate_procedure_noise_through_the_binary() {
         5_001
     );
 }
+
+/// Runs the channel calibration of block seed 41 with a random walk on every channel and
+/// returns the plan event's message.
+async fn plan_message(allan_pilot_s: f64) -> String {
+    let store = Store::open_in_memory().await.unwrap();
+    let mut spec = crate::support::block(41);
+    for ch in &mut spec.channels {
+        ch.drift_v_per_sqrt_s = 1e-6;
+    }
+    let mut station = crate::support::quick_config().station;
+    station.channels.allan_pilot_s = allan_pilot_s;
+    station.channels.samples_per_cycle = 2000;
+    station.channels.max_cycles = 400;
+    let config = Config::from_station(station).unwrap();
+    let mut opened = crate::support::open(spec, MockTransport::Direct, &config);
+    let report = calibrate(
+        opened.board.as_mut(),
+        &config,
+        &store,
+        &RunContext::default(),
+        &NoProgress,
+    )
+    .await
+    .unwrap();
+    report
+        .log
+        .events
+        .iter()
+        .find(|e| e.kind == "plan")
+        .map(|e| e.message.clone())
+        .unwrap_or_else(|| panic!("no plan event (block seed 41): {:?}", report.reason))
+}
+
+fn numbers_after<'a>(message: &'a str, key: &str) -> &'a str {
+    message
+        .split(key)
+        .nth(1)
+        .and_then(|rest| rest.split_whitespace().next())
+        .unwrap_or_else(|| panic!("{key:?} not in {message:?}"))
+}
+
+#[tokio::test]
+async fn allan_pilot_cuts_the_cycle_and_predicts_the_drift() {
+    let white = plan_message(0.0).await;
+    let allan = plan_message(60.0).await;
+    eprintln!("white plan: {white}\nAllan plan: {allan}");
+    assert!(
+        !white.contains("Allan") && allan.contains("from the Allan pilot"),
+        "{allan}"
+    );
+    let m_white: usize = numbers_after(&white, "cycles of ").parse().unwrap();
+    let m_allan: usize = numbers_after(&allan, "cycles of ").parse().unwrap();
+    assert_eq!(m_white, 2000);
+    assert!(m_allan < m_white, "M {m_allan} vs {m_white}: {allan}");
+    let u = |m: &str| -> f64 { numbers_after(m, "up to ").parse().unwrap() };
+    assert!(
+        u(&allan) > u(&white),
+        "the Allan prediction includes the drift: {allan} / {white}"
+    );
+}
