@@ -13,7 +13,45 @@ use anyhow::{Context, bail};
 use serde::Serialize;
 use strapcal_procedures::allan::{ChannelNoise, SumsBuilder, analyze_sums};
 
-use crate::storage::NoiseRecording;
+use crate::storage::{NoiseRecording, Store};
+
+/// `strapcal allan`: analyses `input` and prints CSV (or JSON if `json`).
+pub fn run(
+    input: &Path,
+    rate_hz: f64,
+    column: Option<&str>,
+    json: bool,
+) -> anyhow::Result<std::process::ExitCode> {
+    let columns = analyze_csv(input, rate_hz, column)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&columns)?);
+    } else {
+        print!("{}", to_csv(&columns));
+    }
+    Ok(std::process::ExitCode::SUCCESS)
+}
+
+/// `strapcal export RUN_ID --samples FILE`: writes noise run `run_id`'s recording from
+/// `store` (the database at `db`) to `path`.
+pub async fn export_samples(
+    store: &Store,
+    run_id: i64,
+    path: &Path,
+    db: &Path,
+) -> anyhow::Result<std::process::ExitCode> {
+    let Some(recording) = store.noise_recording(run_id).await? else {
+        bail!("run {run_id} in {} has no noise recording", db.display());
+    };
+    write_samples_csv(&recording, path)?;
+    eprintln!(
+        "strapcal: wrote {} channel(s) × {} samples at {} Hz to {}",
+        recording.channels.len(),
+        recording.volts.first().map_or(0, Vec::len),
+        recording.rate_hz,
+        path.display()
+    );
+    Ok(std::process::ExitCode::SUCCESS)
+}
 
 /// Confidence level of the printed intervals.
 pub const CONFIDENCE: f64 = 0.95;

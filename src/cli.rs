@@ -312,32 +312,14 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             db,
         } => {
             let store = open_existing(&db).await?;
-            let Some(recording) = store.noise_recording(run_id).await? else {
-                bail!("run {run_id} in {} has no noise recording", db.display());
-            };
-            crate::allan_cli::write_samples_csv(&recording, &samples)?;
-            eprintln!(
-                "strapcal: wrote {} channel(s) × {} samples at {} Hz to {}",
-                recording.channels.len(),
-                recording.volts.first().map_or(0, Vec::len),
-                recording.rate_hz,
-                samples.display()
-            );
-            Ok(ExitCode::SUCCESS)
+            crate::allan_cli::export_samples(&store, run_id, &samples, &db).await
         }
         Command::Allan {
             input,
             rate,
             column,
             format,
-        } => {
-            let columns = crate::allan_cli::analyze_csv(&input, rate, column.as_deref())?;
-            match format {
-                AllanFormat::Csv => print!("{}", crate::allan_cli::to_csv(&columns)),
-                AllanFormat::Json => println!("{}", serde_json::to_string_pretty(&columns)?),
-            }
-            Ok(ExitCode::SUCCESS)
-        }
+        } => crate::allan_cli::run(&input, rate, column.as_deref(), format == AllanFormat::Json),
         Command::DefaultConfig => {
             print!("{}", Config::default().toml);
             Ok(ExitCode::SUCCESS)

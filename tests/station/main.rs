@@ -1,5 +1,6 @@
 //! Whole-station integration tests on the simulated block: one test binary, shared helpers.
 
+mod allan_cli;
 mod cli;
 mod concurrent;
 mod faults;
