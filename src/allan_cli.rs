@@ -20,9 +20,10 @@ pub fn run(
     input: &Path,
     rate_hz: f64,
     column: Option<&str>,
+    unit: &str,
     json: bool,
 ) -> anyhow::Result<std::process::ExitCode> {
-    let columns = analyze_csv(input, rate_hz, column)?;
+    let columns = analyze_csv(input, rate_hz, column, unit)?;
     if json {
         println!("{}", serde_json::to_string_pretty(&columns)?);
     } else {
@@ -68,13 +69,15 @@ pub struct ColumnNoise {
     pub noise: ChannelNoise,
 }
 
-/// Reads `path` and analyses every column (or only `column`) at `rate_hz`.
+/// Reads `path` and analyses every column (or only `column`) at `rate_hz`; the samples are
+/// in `unit` (which names the terms' units).
 ///
 /// Errors name the file, and for a bad cell its 1-based row (the header is row 1) and column.
 pub fn analyze_csv(
     path: &Path,
     rate_hz: f64,
     column: Option<&str>,
+    unit: &str,
 ) -> anyhow::Result<Vec<ColumnNoise>> {
     if !(rate_hz.is_finite() && rate_hz > 0.0) {
         bail!("--rate must be a positive number of samples per second (got {rate_hz})");
@@ -153,7 +156,7 @@ pub fn analyze_csv(
             Ok(ColumnNoise {
                 column: names[col].clone(),
                 rate_hz,
-                noise: analyze_sums(&sums, "V", CONFIDENCE),
+                noise: analyze_sums(&sums, unit, CONFIDENCE),
             })
         })
         .collect()

@@ -118,6 +118,9 @@ pub enum Command {
         /// Only this column.
         #[arg(long)]
         column: Option<String>,
+        /// Unit of the samples, used in the terms' units (N in UNIT/√Hz, …).
+        #[arg(long, default_value = "V")]
+        unit: String,
         /// Output format.
         #[arg(long, value_enum, default_value_t = AllanFormat::Csv)]
         format: AllanFormat,
@@ -318,8 +321,15 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             input,
             rate,
             column,
+            unit,
             format,
-        } => crate::allan_cli::run(&input, rate, column.as_deref(), format == AllanFormat::Json),
+        } => crate::allan_cli::run(
+            &input,
+            rate,
+            column.as_deref(),
+            &unit,
+            format == AllanFormat::Json,
+        ),
         Command::DefaultConfig => {
             print!("{}", Config::default().toml);
             Ok(ExitCode::SUCCESS)

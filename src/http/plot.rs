@@ -1,5 +1,6 @@
 //! Server-side SVG of an Allan-deviation curve: log-log axes, the confidence band, the
-//! measured points, the Hadamard deviation, and the fitted IEEE 952 slope lines.
+//! measured points, the Hadamard deviation, and the fitted IEEE 952 slope lines (drawn for
+//! the significant terms, value > 2u; the others are listed as "n.s.").
 //!
 //! Plain SVG 1.1, no script; every label is a number or a fixed string, names are escaped.
 
@@ -134,7 +135,12 @@ pub fn allan_svg(serial: &str, run_id: i64, view: &NoiseChannelView) -> String {
     // Fitted slope lines over the whole τ range.
     if let Some(c) = view.model_coefficients {
         for (i, (symbol, k, colour, _)) in SLOPES.iter().enumerate() {
-            if c[i] > 0.0 && view.terms.iter().any(|t| t.term == *symbol) {
+            if c[i] > 0.0
+                && view
+                    .terms
+                    .iter()
+                    .any(|t| t.term == *symbol && t.significant)
+            {
                 let s = |tau: f64| (c[i] * tau.powi(*k)).sqrt();
                 let (ta, tb) = (10f64.powf(x0), 10f64.powf(x1));
                 let _ = writeln!(

@@ -101,7 +101,10 @@ pub async fn run_noise(
                 t.named()
                     .iter()
                     .filter_map(|(s, term)| {
-                        term.map(|x| format!("{s} = {:.3e} ± {:.1e} {}", x.value, x.u, x.unit))
+                        term.map(|x| {
+                            let ns = if x.significant { "" } else { " (n.s.)" };
+                            format!("{s} = {:.3e} ± {:.1e} {}{ns}", x.value, x.u, x.unit)
+                        })
                     })
                     .collect::<Vec<_>>()
                     .join(", ")

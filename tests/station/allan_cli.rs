@@ -69,7 +69,9 @@ fn allan_cli_prints_the_octave_grid_and_terms() {
     );
 
     let out = run(
-        &["--rate", "100", "--column", "ax", "--format", "json"],
+        &[
+            "--rate", "100", "--column", "ax", "--unit", "mV", "--format", "json",
+        ],
         &csv,
     );
     assert!(out.status.success());
@@ -78,7 +80,7 @@ fn allan_cli_prints_the_octave_grid_and_terms() {
     assert_eq!(cols.len(), 1);
     assert_eq!(cols[0]["column"], "ax");
     assert_eq!(cols[0]["allan"]["points"].as_array().unwrap().len(), 12);
-    assert_eq!(cols[0]["terms"]["white_density"]["unit"], "V/√Hz");
+    assert_eq!(cols[0]["terms"]["white_density"]["unit"], "mV/√Hz");
 }
 
 #[test]

@@ -1,6 +1,7 @@
 //! Noise characterization on the simulated block (its noise types, the `noise` procedure,
 //! storage, HTTP plot, export) and the Allan pilot of the channel procedure. Seeds are fixed
 //! and named in failure messages.
+
 use std::path::Path;
 use std::process::{Command, Output};
 
