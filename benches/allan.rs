@@ -21,7 +21,9 @@ const SAMPLES: usize = 10_000_000;
 const RATE_HZ: f64 = 1000.0;
 const REPEATS: usize = 5;
 
-/// White noise of 20 µV plus a random walk of 1 µV/√s on a 1.5 V offset, seed 5.
+/// White noise of 20 µV plus a random walk of 1 µV/√s around 0 V, seed 5. (On a large offset
+/// every y − y₀ would be an exact multiple of one ulp and the sums exact, which would make
+/// the reference check trivially exact.)
 fn record(n: usize) -> Vec<f64> {
     let mut rng = SmallRng::seed_from_u64(5);
     let mut walk = 0.0;
@@ -29,7 +31,7 @@ fn record(n: usize) -> Vec<f64> {
     (0..n)
         .map(|_| {
             walk += step * rng.sample::<f64, _>(StandardNormal);
-            1.5 + walk + 20e-6 * rng.sample::<f64, _>(StandardNormal)
+            walk + 20e-6 * rng.sample::<f64, _>(StandardNormal)
         })
         .collect()
 }
