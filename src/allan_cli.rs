@@ -32,6 +32,40 @@ pub fn run(
     Ok(std::process::ExitCode::SUCCESS)
 }
 
+/// `strapcal export RUN_ID --curve FILE`: writes noise run `run_id`'s stored curves and terms
+/// in the CSV format of [`to_csv`] (Allan rows, then the terms, per channel).
+pub async fn export_curve(
+    store: &Store,
+    run_id: i64,
+    path: &Path,
+    db: &Path,
+) -> anyhow::Result<()> {
+    let channels = store.noise(run_id).await?;
+    if channels.is_empty() {
+        bail!("run {run_id} in {} has no noise analysis", db.display());
+    }
+    let mut out = String::new();
+    for c in &channels {
+        out.push_str("column,tau_s,adev,ci_low,ci_high,n_terms\n");
+        for p in &c.allan {
+            let _ = writeln!(
+                out,
+                "{},{:e},{:e},{:e},{:e},{}",
+                c.channel, p.tau_s, p.dev, p.ci_low, p.ci_high, p.n_terms
+            );
+        }
+        out.push_str("column,term,value,u,unit,significant\n");
+        for t in &c.terms {
+            let _ = writeln!(
+                out,
+                "{},{},{:e},{:e},{},{}",
+                c.channel, t.term, t.value, t.u, t.unit, t.significant
+            );
+        }
+    }
+    std::fs::write(path, out).with_context(|| format!("writing {}", path.display()))
+}
+
 /// `strapcal export RUN_ID --samples FILE`: writes noise run `run_id`'s recording from
 /// `store` (the database at `db`) to `path`.
 pub async fn export_samples(

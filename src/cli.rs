@@ -100,8 +100,12 @@ pub enum Command {
         run_id: i64,
         /// Write a noise run's raw recording here as CSV (header row, one column per
         /// channel, one row per sample, volts).
+        #[arg(long, required_unless_present = "curve")]
+        samples: Option<PathBuf>,
+        /// Write a noise run's stored Allan curves and terms here as CSV (the format of
+        /// `strapcal allan`).
         #[arg(long)]
-        samples: PathBuf,
+        curve: Option<PathBuf>,
         /// Database file.
         #[arg(long, default_value = "strapcal.db")]
         db: PathBuf,
@@ -312,10 +316,17 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
         Command::Export {
             run_id,
             samples,
+            curve,
             db,
         } => {
             let store = open_existing(&db).await?;
-            crate::allan_cli::export_samples(&store, run_id, &samples, &db).await
+            if let Some(path) = &curve {
+                crate::allan_cli::export_curve(&store, run_id, path, &db).await?;
+            }
+            match &samples {
+                Some(path) => crate::allan_cli::export_samples(&store, run_id, path, &db).await,
+                None => Ok(ExitCode::SUCCESS),
+            }
         }
         Command::Allan {
             input,

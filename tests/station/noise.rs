@@ -242,6 +242,23 @@ async fn exported_recording_reanalyses_to_the_stored_curve() {
     );
     let text = std::fs::read_to_string(&csv).unwrap();
     assert_eq!(text.lines().next().unwrap(), "ax,ay,az,gx,gy,gz,t1,t2");
+    // The stored curve exports in the format `strapcal allan` prints.
+    let curve = dir.path().join("curve.csv");
+    let out = strapcal()
+        .args(["export", &run_id.to_string(), "--curve"])
+        .arg(&curve)
+        .arg("--db")
+        .arg(&db)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let curve_text = std::fs::read_to_string(&curve).unwrap();
+    let allan = run(&["--rate", "1000"], &csv);
+    assert_eq!(curve_text, String::from_utf8_lossy(&allan.stdout));
     assert_eq!(text.lines().count(), 20_001);
     let out = run(
         &["--rate", "1000", "--column", "ay", "--format", "json"],
