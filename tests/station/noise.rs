@@ -397,3 +397,27 @@ async fn allan_pilot_cuts_the_cycle_and_predicts_the_drift() {
         "the Allan prediction includes the drift: {allan} / {white}"
     );
 }
+
+#[tokio::test]
+async fn a_saturated_channel_fails_the_noise_run_and_stores_no_analysis() {
+    let store = Store::open_in_memory().await.unwrap();
+    let mut spec = crate::support::block(32);
+    spec.faults.saturate_channel = Some("az".into());
+    let mut station = crate::support::quick_config().station;
+    station.noise.duration_s = 2.0;
+    let config = Config::from_station(station).unwrap();
+    let mut opened = crate::support::open(spec, MockTransport::Direct, &config);
+    let run = RunContext {
+        procedure: Procedure::Noise,
+        ..RunContext::default()
+    };
+    let report = calibrate(opened.board.as_mut(), &config, &store, &run, &NoProgress)
+        .await
+        .unwrap();
+    assert_eq!(report.status, RunStatus::Failed);
+    let reason = report.reason.unwrap();
+    assert!(reason.contains("az"), "block seed 32: {reason}");
+    let run_id = report.run_id.unwrap();
+    assert!(store.noise(run_id).await.unwrap().is_empty());
+    assert!(store.noise_recording(run_id).await.unwrap().is_none());
+}
