@@ -2,6 +2,7 @@
 //!
 //! - [`block`]: what a block is (TOML description or seeded draw within datasheet ranges);
 //! - [`analog`]: its analog front end and 24-bit ADC, sample by sample;
+//! - [`noise`]: extra noise processes (bias instability, rate ramp, channel ripple);
 //! - [`device`]: its firmware logic, sans-I/O;
 //! - three ways to reach it: [`SimBoard`] (a [`crate::Board`] without bytes, fastest),
 //!   [`in_process`] (protocol v1 over an in-process pipe) and [`PtyBoardServer`] (protocol v1
