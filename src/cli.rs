@@ -94,11 +94,67 @@ pub enum Command {
     },
     /// Print the default station configuration as TOML.
     DefaultConfig,
+    /// Export a stored run's data.
+    Export {
+        /// The run.
+        run_id: i64,
+        /// Write a noise run's raw recording here as CSV (header row, one column per
+        /// channel, one row per sample, volts).
+        #[arg(long, required_unless_present = "curve")]
+        samples: Option<PathBuf>,
+        /// Write a noise run's stored Allan curves and terms here as CSV (the format of
+        /// `strapcal allan`).
+        #[arg(long)]
+        curve: Option<PathBuf>,
+        /// Database file.
+        #[arg(long, default_value = "strapcal.db")]
+        db: PathBuf,
+    },
+    /// Allan deviation and IEEE 952 noise terms of a recording (CSV: header row, one
+    /// column per channel, one row per sample).
+    Allan {
+        /// The recording.
+        #[arg(long)]
+        input: PathBuf,
+        /// Sample rate, Hz.
+        #[arg(long, allow_negative_numbers = true)]
+        rate: f64,
+        /// Only this column.
+        #[arg(long)]
+        column: Option<String>,
+        /// Unit of the samples, used in the terms' units (N in UNIT/√Hz, …).
+        #[arg(long, default_value = "V")]
+        unit: String,
+        /// Output format.
+        #[arg(long, value_enum, default_value_t = AllanFormat::Csv)]
+        format: AllanFormat,
+    },
+}
+
+/// Output format of `strapcal allan`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum AllanFormat {
+    /// Curve rows then term rows, per column.
+    Csv,
+    /// One object per column.
+    Json,
+}
+
+/// `strapcal calibrate --procedure`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ProcedureArg {
+    /// The two-stage channel calibration.
+    Channels,
+    /// Noise characterization (Allan deviation, IEEE 952 terms; `[noise]` in the config).
+    Noise,
 }
 
 /// `strapcal calibrate` flags.
 #[derive(Debug, clap::Args)]
 pub struct CalibrateArgs {
+    /// What to run.
+    #[arg(long, value_enum, default_value_t = ProcedureArg::Channels)]
+    pub procedure: ProcedureArg,
     /// Calibrate a simulated block.
     #[arg(long, conflicts_with = "port")]
     pub mock: bool,
@@ -257,6 +313,34 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        Command::Export {
+            run_id,
+            samples,
+            curve,
+            db,
+        } => {
+            let store = open_existing(&db).await?;
+            if let Some(path) = &curve {
+                crate::allan_cli::export_curve(&store, run_id, path, &db).await?;
+            }
+            match &samples {
+                Some(path) => crate::allan_cli::export_samples(&store, run_id, path, &db).await,
+                None => Ok(ExitCode::SUCCESS),
+            }
+        }
+        Command::Allan {
+            input,
+            rate,
+            column,
+            unit,
+            format,
+        } => crate::allan_cli::run(
+            &input,
+            rate,
+            column.as_deref(),
+            &unit,
+            format == AllanFormat::Json,
+        ),
         Command::DefaultConfig => {
             print!("{}", Config::default().toml);
             Ok(ExitCode::SUCCESS)
@@ -331,6 +415,10 @@ async fn calibrate(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
             .operator
             .clone()
             .unwrap_or_else(|| config.station.operator.clone()),
+        procedure: match args.procedure {
+            ProcedureArg::Channels => station::Procedure::Channels,
+            ProcedureArg::Noise => station::Procedure::Noise,
+        },
         ..RunContext::default()
     };
     let mut opened = Vec::new();

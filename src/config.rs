@@ -16,6 +16,10 @@ use strapcal_procedures::{OutlierRule, Reference};
 
 use crate::selector::BoardSelector;
 
+mod noise;
+
+pub use noise::{NoiseConfig, NoiseInput};
+
 /// The station configuration as written in TOML.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -32,6 +36,8 @@ pub struct StationConfig {
     pub channels: ChannelConfig,
     /// Acceptance limits of the verification pass.
     pub verification: VerificationConfig,
+    /// The noise characterization procedure (`--procedure noise`).
+    pub noise: NoiseConfig,
     /// Boards to calibrate concurrently, as selectors (`mock:seed=7`, `serial:/dev/ttyUSB0`).
     pub boards: Vec<String>,
 }
@@ -93,6 +99,10 @@ pub struct ChannelConfig {
     pub outlier_threshold: f64,
     /// Largest fraction of samples the link may lose in one acquisition before it fails.
     pub max_lost_fraction: f64,
+    /// Length of an Allan pilot on the zero input, s (0 = off). When on, M and N come from
+    /// the Allan deviation (`procedures::allan::plan_from_allan`) instead of the white-noise
+    /// pilot: M is cut to the Allan minimum and N covers the drift.
+    pub allan_pilot_s: f64,
 }
 
 /// Verification limits.
@@ -118,6 +128,7 @@ impl Default for StationConfig {
             link: LinkConfig::default(),
             channels: ChannelConfig::default(),
             verification: VerificationConfig::default(),
+            noise: NoiseConfig::default(),
             boards: Vec::new(),
         }
     }
@@ -160,6 +171,7 @@ impl Default for ChannelConfig {
             max_cycles: 200,
             outlier_threshold: 4.0,
             max_lost_fraction: 0.01,
+            allan_pilot_s: 0.0,
         }
     }
 }
@@ -256,9 +268,33 @@ impl Config {
                 c.max_lost_fraction
             );
         }
+        if !(c.allan_pilot_s.is_finite() && c.allan_pilot_s >= 0.0) {
+            bail!("channels.allan_pilot_s = {} must be ≥ 0", c.allan_pilot_s);
+        }
+        if c.allan_pilot_s > 0.0
+            && c.allan_pilot_s * f64::from(c.sample_rate_hz) < 8.0 * c.samples_per_cycle as f64
+        {
+            bail!(
+                "channels.allan_pilot_s = {} must cover at least 8 cycles of samples_per_cycle",
+                c.allan_pilot_s
+            );
+        }
         let v = &station.verification;
         if !(v.zero_limit_v > 0.0 && v.reference_limit_v > 0.0 && v.coverage_k >= 1.0) {
             bail!("verification limits must be > 0 and coverage_k ≥ 1");
+        }
+        let n = &station.noise;
+        if !(n.duration_s.is_finite() && n.duration_s > 0.0) || n.sample_rate_hz == 0 {
+            bail!("noise.duration_s and noise.sample_rate_hz must be > 0");
+        }
+        if !(4..=10_000_000).contains(&n.samples()) {
+            bail!(
+                "noise.duration_s × noise.sample_rate_hz = {} samples must be in 4 ..= 10⁷",
+                n.samples()
+            );
+        }
+        if !(n.confidence > 0.0 && n.confidence < 1.0) {
+            bail!("noise.confidence = {} must be in (0, 1)", n.confidence);
         }
         let boards = station
             .boards
@@ -363,6 +399,8 @@ mod tests {
         assert!(format!("{err:#}").contains("min_cycles"), "{err:#}");
         let err = Config::parse("[reference]\nvalue_v = -1.0\n").unwrap_err();
         assert!(format!("{err:#}").contains("reference.value_v"), "{err:#}");
+        let err = Config::parse("[noise]\nconfidence = 1.5\n").unwrap_err();
+        assert!(format!("{err:#}").contains("noise.confidence"), "{err:#}");
         let err = Config::parse("boards = [\"usb:/dev/x\"]\n").unwrap_err();
         assert!(format!("{err:#}").contains("boards[0]"), "{err:#}");
     }

@@ -1,10 +1,12 @@
 //! Whole-station integration tests on the simulated block: one test binary, shared helpers.
 
+mod allan_cli;
 mod cli;
 mod concurrent;
 mod faults;
 mod honesty;
 mod http;
+mod noise;
 mod procedure;
 mod storage;
 mod support;

@@ -2,6 +2,7 @@
 //!
 //! - [`block`]: what a block is (TOML description or seeded draw within datasheet ranges);
 //! - [`analog`]: its analog front end and 24-bit ADC, sample by sample;
+//! - [`noise`]: extra noise processes (bias instability, rate ramp, channel ripple);
 //! - [`device`]: its firmware logic, sans-I/O;
 //! - [`motion`]: how it moves (orientation and table rate → what its sensors feel);
 //! - [`positioner`]: a simulated motorized positioner / rate table (docs/rig.md protocol);
@@ -14,6 +15,7 @@ pub mod block;
 pub mod device;
 pub mod firmware;
 pub mod motion;
+pub mod noise;
 pub mod positioner;
 mod pty;
 mod sim_board;
