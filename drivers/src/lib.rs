@@ -11,6 +11,7 @@
 
 mod answer;
 pub mod board;
+pub mod can;
 pub mod error;
 pub mod mock;
 pub mod protocol;

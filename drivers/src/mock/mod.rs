@@ -5,7 +5,9 @@
 //! - [`device`]: its firmware logic, sans-I/O;
 //! - three ways to reach it: [`SimBoard`] (a [`crate::Board`] without bytes, fastest),
 //!   [`in_process`] (protocol v1 over an in-process pipe) and [`PtyBoardServer`] (protocol v1
-//!   on a pseudo-terminal, through the real `serialport` path).
+//!   on a pseudo-terminal, through the real `serialport` path);
+//! - [`slcan_adapter`]: a simulated slcan USB-CAN adapter bridging a byte stream or a pty to
+//!   a [`crate::can::SimBus`].
 
 pub mod analog;
 pub mod block;
@@ -13,12 +15,14 @@ pub mod device;
 pub mod firmware;
 mod pty;
 mod sim_board;
+pub mod slcan_adapter;
 
 pub use block::BlockSpec;
 pub use device::SimDevice;
 pub use firmware::Pacing;
 pub use pty::PtyBoardServer;
 pub use sim_board::SimBoard;
+pub use slcan_adapter::SlcanPtyAdapter;
 
 use crate::transport::{LinkSettings, StreamBoard};
 

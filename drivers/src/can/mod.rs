@@ -1,0 +1,14 @@
+//! CAN: frames, the bus trait and its adapters, and CANopen on top.
+//!
+//! - [`frame`]: CAN frames (11/29-bit ids, 0–8 bytes, RTR) and bus errors;
+//! - [`bus`]: the [`CanBus`] trait and the in-process [`SimBus`];
+//! - [`slcan`]: the slcan (Lawicel) ASCII protocol of USB-serial CAN adapters, host side.
+//! - [`canopen`]: a CiA 301 subset (NMT, heartbeat, SYNC, SDO, TPDO) written for strapcal.
+
+pub mod bus;
+pub mod canopen;
+pub mod frame;
+pub mod slcan;
+
+pub use bus::{CanBus, SimBus, SimBusNode, SimFault};
+pub use frame::{BusError, CanEvent, CanFrame, CanId};

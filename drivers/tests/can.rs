@@ -1,0 +1,122 @@
+//! CAN transports end to end: the slcan host against the simulated slcan adapter, over an
+//! in-process pipe and over a real pseudo-terminal, with the simulated bus behind it.
+
+use std::time::Duration;
+
+use strapcal_drivers::ErrorKind;
+use strapcal_drivers::can::slcan::{SlcanBitrate, SlcanBus, open_slcan};
+use strapcal_drivers::can::{CanBus, CanEvent, CanFrame, CanId, SimBus};
+use strapcal_drivers::mock::SlcanPtyAdapter;
+use strapcal_drivers::mock::slcan_adapter::serve_slcan;
+
+const T: Duration = Duration::from_secs(2);
+
+fn frames() -> Vec<CanFrame> {
+    let mut frames = Vec::new();
+    for i in 0..50u32 {
+        let data: Vec<u8> = (0..(i % 9)).map(|k| (i * 7 + k) as u8).collect();
+        let frame = match i % 4 {
+            0 => CanFrame::new(CanId::Standard((0x100 + i) as u16), &data),
+            1 => CanFrame::new(CanId::Extended(0x1ABC_0000 + i), &data),
+            2 => CanFrame::remote(CanId::Standard(0x700 + i as u16), (i % 9) as u8),
+            _ => CanFrame::remote(CanId::Extended(i), 0),
+        };
+        frames.push(frame.unwrap());
+    }
+    frames
+}
+
+/// Frames pass both ways between `host` and a node on `bus`, in order, bit for bit.
+async fn both_ways(host: &mut dyn CanBus, bus: &SimBus) {
+    let mut peer = bus.node("peer");
+    for frame in frames() {
+        host.send(&frame).await.unwrap();
+        assert_eq!(peer.recv(T).await.unwrap(), Some(CanEvent::Frame(frame)));
+    }
+    for frame in frames() {
+        peer.send(&frame).await.unwrap();
+    }
+    for frame in frames() {
+        assert_eq!(host.recv(T).await.unwrap(), Some(CanEvent::Frame(frame)));
+    }
+}
+
+#[tokio::test]
+async fn slcan_over_an_in_process_pipe() {
+    let bus = SimBus::new();
+    let (host_end, adapter_end) = tokio::io::duplex(4096);
+    tokio::spawn(serve_slcan(adapter_end, bus.node("adapter")));
+    let mut host = SlcanBus::open(host_end, SlcanBitrate::MBIT_1, "pipe")
+        .await
+        .unwrap();
+    both_ways(&mut host, &bus).await;
+    assert_eq!(host.malformed_lines(), 0);
+    host.close().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn slcan_over_a_pty_through_the_serial_stack() {
+    let bus = SimBus::new();
+    let adapter = SlcanPtyAdapter::start(bus.node("adapter")).unwrap();
+    let mut host = open_slcan(adapter.path(), SlcanBitrate::KBIT_500)
+        .await
+        .unwrap();
+    assert!(
+        host.describe().starts_with("slcan:/dev/"),
+        "{}",
+        host.describe()
+    );
+    both_ways(&mut host, &bus).await;
+}
+
+#[tokio::test]
+async fn an_adapter_that_refuses_or_says_nothing_is_a_clear_error() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    // Answers every command with BEL.
+    let (host_end, mut adapter_end) = tokio::io::duplex(4096);
+    tokio::spawn(async move {
+        let mut buf = [0u8; 64];
+        while let Ok(n @ 1..) = adapter_end.read(&mut buf).await {
+            let bells = vec![0x07; buf[..n].iter().filter(|&&b| b == b'\r').count()];
+            if adapter_end.write_all(&bells).await.is_err() {
+                break;
+            }
+        }
+    });
+    let err = SlcanBus::open(host_end, SlcanBitrate::MBIT_1, "bell")
+        .await
+        .err()
+        .unwrap();
+    assert_eq!(err.kind(), ErrorKind::Nack, "{err}");
+    assert!(err.to_string().contains("S8"), "{err}");
+
+    // Says nothing: a timeout naming the adapter (tokio's paused clock, no wall time).
+    tokio::time::pause();
+    let (host_end, _silent) = tokio::io::duplex(4096);
+    let err = SlcanBus::open(host_end, SlcanBitrate::MBIT_1, "quiet")
+        .await
+        .err()
+        .unwrap();
+    assert_eq!(err.kind(), ErrorKind::Timeout, "{err}");
+    assert!(err.to_string().contains("quiet"), "{err}");
+}
+
+#[tokio::test]
+async fn garbage_from_the_adapter_is_counted_and_skipped() {
+    use tokio::io::AsyncWriteExt;
+    let (host_end, mut adapter_end) = tokio::io::duplex(4096);
+    // Answers to C, S8, O, then garbage, then a frame.
+    adapter_end
+        .write_all(b"\r\r\rt12\rXYZ\r\x00\x01\xFF\rt1232AABB\r")
+        .await
+        .unwrap();
+    let mut host = SlcanBus::open(host_end, SlcanBitrate::MBIT_1, "noisy")
+        .await
+        .unwrap();
+    let frame = CanFrame::standard(0x123, &[0xAA, 0xBB]).unwrap();
+    assert_eq!(host.recv(T).await.unwrap(), Some(CanEvent::Frame(frame)));
+    assert_eq!(host.malformed_lines(), 3);
+    drop(adapter_end);
+    let err = host.recv(T).await.unwrap_err();
+    assert_eq!(err.kind(), ErrorKind::Disconnected, "{err}");
+}
