@@ -1,9 +1,13 @@
 //! CANopen (CiA 301) subset: what strapcal needs to reach a sensor block on a CAN bus.
 //!
+//! - [`nmt`]: NMT commands and states, heartbeat consumer, SYNC;
 //! - [`sdo`]: SDO server and abort codes; [`sdo_client`]: the client transfer, sans-I/O;
+//! - [`pdo`]: the block's TPDOs (raw codes with a sample-set counter).
 //!
 //! Written here, not taken from a crate: the subset is small and the tests decide.
 
+pub mod nmt;
+pub mod pdo;
 pub mod sdo;
 pub mod sdo_client;
 
