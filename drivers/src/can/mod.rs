@@ -3,12 +3,15 @@
 //! - [`frame`]: CAN frames (11/29-bit ids, 0–8 bytes, RTR) and bus errors;
 //! - [`bus`]: the [`CanBus`] trait and the in-process [`SimBus`];
 //! - [`slcan`]: the slcan (Lawicel) ASCII protocol of USB-serial CAN adapters, host side.
+//! - [`CanBoard`]: the [`crate::Board`] trait over CANopen;
 //! - [`canopen`]: a CiA 301 subset (NMT, heartbeat, SYNC, SDO, TPDO) written for strapcal.
 
+pub mod board;
 pub mod bus;
 pub mod canopen;
 pub mod frame;
 pub mod slcan;
 
+pub use board::{CanBoard, CanSettings};
 pub use bus::{CanBus, SimBus, SimBusNode, SimFault};
 pub use frame::{BusError, CanEvent, CanFrame, CanId};

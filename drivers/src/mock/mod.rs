@@ -6,11 +6,13 @@
 //! - three ways to reach it: [`SimBoard`] (a [`crate::Board`] without bytes, fastest),
 //!   [`in_process`] (protocol v1 over an in-process pipe) and [`PtyBoardServer`] (protocol v1
 //!   on a pseudo-terminal, through the real `serialport` path);
+//! - [`canopen_node`]: the block as a CANopen node on a CAN bus;
 //! - [`slcan_adapter`]: a simulated slcan USB-CAN adapter bridging a byte stream or a pty to
 //!   a [`crate::can::SimBus`].
 
 pub mod analog;
 pub mod block;
+pub mod canopen_node;
 pub mod device;
 pub mod firmware;
 mod pty;

@@ -1,0 +1,225 @@
+//! The station's `Board` over CANopen: the simulated block as a CANopen node on the simulated
+//! bus and behind the simulated slcan adapter on a pty, against `mock::in_process`; and every
+//! bus fault giving its error.
+
+use std::time::Duration;
+
+use strapcal_drivers::can::canopen::sdo::SdoAbort;
+use strapcal_drivers::can::slcan::{SlcanBitrate, open_slcan};
+use strapcal_drivers::can::{CanBoard, CanBus, CanSettings, SimBus, SimFault};
+use strapcal_drivers::mock::canopen_node::serve_canopen;
+use strapcal_drivers::mock::{self, BlockSpec, SimDevice, SlcanPtyAdapter};
+use strapcal_drivers::transport::LinkSettings;
+use strapcal_drivers::{Board, ChannelCoefficients, ErrorKind, InputSource, SerialNumber};
+
+const NODE: u8 = 5;
+
+fn spec(seed: u64) -> BlockSpec {
+    BlockSpec::random(seed, SerialNumber::parse(&format!("CAN-{seed}")).unwrap())
+}
+
+fn settings() -> CanSettings {
+    CanSettings {
+        sdo_timeout: Duration::from_millis(300),
+        sample_timeout: Duration::from_millis(1000),
+        heartbeat_consumer_time: Duration::from_millis(400),
+    }
+}
+
+/// The node on a fresh simulated bus, and the station's board on the same bus.
+async fn on_sim_bus(spec: BlockSpec) -> (CanBoard<impl CanBus>, SimBus) {
+    let bus = SimBus::new();
+    tokio::spawn(serve_canopen(SimDevice::new(spec), NODE, bus.node("block")));
+    let board = CanBoard::connect(bus.node("station"), NODE, settings())
+        .await
+        .unwrap();
+    (board, bus)
+}
+
+/// Two stream segments of `n` samples each, all 8 channels, zero then sensor input.
+async fn record(board: &mut dyn Board, n: usize) -> Vec<Vec<i32>> {
+    board.configure(2000, 0xFF).await.unwrap();
+    let mut codes = Vec::new();
+    for input in [InputSource::Zero, InputSource::Sensor] {
+        board.set_input(0xFF, input).await.unwrap();
+        board.start_stream().await.unwrap();
+        let mut samples = Vec::new();
+        while samples.len() < n {
+            let room = n - samples.len();
+            board.read_samples(&mut samples, room).await.unwrap();
+        }
+        board.stop_stream().await.unwrap();
+        for (i, s) in samples.iter().enumerate() {
+            assert_eq!(s.sequence, i as u32, "{}", board.describe());
+        }
+        codes.extend(samples.into_iter().map(|s| s.codes));
+    }
+    codes
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn same_seed_same_samples_over_the_simulated_bus_as_in_process() {
+    for seed in [3, 11] {
+        let mut serial = mock::in_process(SimDevice::new(spec(seed)), LinkSettings::default());
+        let expected = record(&mut serial, 1500).await;
+        let (mut can, _bus) = on_sim_bus(spec(seed)).await;
+        assert_eq!(record(&mut can, 1500).await, expected, "seed {seed}");
+        assert!(!can.link_stats().has_errors());
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn same_samples_through_the_slcan_adapter_on_a_pty() {
+    let seed = 7;
+    let mut serial = mock::in_process(SimDevice::new(spec(seed)), LinkSettings::default());
+    let expected = record(&mut serial, 500).await;
+    let bus = SimBus::new();
+    tokio::spawn(serve_canopen(
+        SimDevice::new(spec(seed)),
+        NODE,
+        bus.node("block"),
+    ));
+    let adapter = SlcanPtyAdapter::start(bus.node("adapter")).unwrap();
+    let slcan = open_slcan(adapter.path(), SlcanBitrate::MBIT_1)
+        .await
+        .unwrap();
+    let mut can = CanBoard::connect(slcan, NODE, settings()).await.unwrap();
+    assert!(
+        can.describe().starts_with("slcan:/dev/"),
+        "{}",
+        can.describe()
+    );
+    assert_eq!(can.identify().await.unwrap().serial.as_str(), "CAN-7");
+    assert_eq!(record(&mut can, 500).await, expected);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn identity_refusals_and_coefficients_over_canopen() {
+    let spec = spec(21);
+    let (mut board, _bus) = on_sim_bus(spec.clone()).await;
+    let identity = board.identify().await.unwrap();
+    assert_eq!(identity.serial, spec.serial);
+    assert_eq!((identity.adc_bits, identity.channel_count), (24, 8));
+    assert_eq!(
+        identity.channel_names,
+        ["ax", "ay", "az", "gx", "gy", "gz", "t1", "t2"]
+    );
+
+    let err = board.start_stream().await.unwrap_err();
+    assert_eq!(err.kind(), ErrorKind::Nack, "{err}");
+    assert!(
+        err.to_string().contains("0x2102:00 (stream control)"),
+        "{err}"
+    );
+    assert!(
+        err.to_string()
+            .contains(&SdoAbort::DEVICE_STATE.to_string()),
+        "{err}"
+    );
+    let err = board.configure(1_000_000, 0xFF).await.unwrap_err();
+    assert_eq!(err.kind(), ErrorKind::Nack, "{err}");
+    assert!(err.to_string().contains("0x06090030"), "{err}");
+
+    assert!(board.read_coefficients().await.unwrap().is_empty());
+    let coefficients: Vec<_> = (0..8)
+        .map(|i| ChannelCoefficients {
+            offset_v: 1e-4 * f64::from(i) - 3.3e-4,
+            gain: 1.0 + 1e-5 * f64::from(i),
+        })
+        .collect();
+    board.write_coefficients(&coefficients).await.unwrap();
+    assert_eq!(
+        board.read_coefficients().await.unwrap(),
+        coefficients,
+        "bit for bit"
+    );
+    let err = board
+        .write_coefficients(&coefficients[..3])
+        .await
+        .unwrap_err();
+    assert_eq!(
+        err.kind(),
+        ErrorKind::Nack,
+        "a partial table is refused: {err}"
+    );
+    assert_eq!(
+        board.read_coefficients().await.unwrap(),
+        coefficients,
+        "nothing half-stored"
+    );
+}
+
+/// Streams until an error; the error.
+async fn stream_until_error(board: &mut dyn Board) -> strapcal_drivers::Error {
+    board.configure(2000, 0xFF).await.unwrap();
+    board.start_stream().await.unwrap();
+    let mut samples = Vec::new();
+    loop {
+        if let Err(e) = board.read_samples(&mut samples, 256).await {
+            return e;
+        }
+        assert!(
+            samples.len() < 1_000_000,
+            "no fault within a million samples"
+        );
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bus_faults_each_give_their_error() {
+    // A TPDO lost on the bus: a counter gap or an incomplete set, named as lost frames.
+    let (mut board, bus) = on_sim_bus(spec(1)).await;
+    bus.inject(SimFault::Drop {
+        id: 0x285,
+        nth: 100,
+    });
+    let err = stream_until_error(&mut board).await;
+    assert_eq!(err.kind(), ErrorKind::Protocol, "{err}");
+    assert!(err.to_string().contains("lost frames"), "{err}");
+    assert!(board.link_stats().lost_samples > 0);
+
+    // An error frame.
+    let (mut board, bus) = on_sim_bus(spec(1)).await;
+    bus.inject(SimFault::ErrorFrame {
+        after_frames: bus.frames_sent() + 500,
+    });
+    let err = stream_until_error(&mut board).await;
+    assert_eq!(err.kind(), ErrorKind::Protocol, "{err}");
+    assert!(err.to_string().contains("error frame"), "{err}");
+
+    // Bus-off.
+    let (mut board, bus) = on_sim_bus(spec(1)).await;
+    bus.inject(SimFault::BusOff {
+        after_frames: bus.frames_sent() + 500,
+    });
+    let err = stream_until_error(&mut board).await;
+    assert_eq!(err.kind(), ErrorKind::Disconnected, "{err}");
+    assert!(err.to_string().contains("bus-off"), "{err}");
+
+    // A node that goes silent: its heartbeat stops too.
+    let mut silent = spec(1);
+    silent.faults.silent_after_samples = Some(300);
+    let (mut board, _bus) = on_sim_bus(silent).await;
+    let err = stream_until_error(&mut board).await;
+    assert_eq!(err.kind(), ErrorKind::Disconnected, "{err}");
+    assert!(err.to_string().contains("no heartbeat"), "{err}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn no_node_at_the_id_is_an_sdo_timeout() {
+    let (board, bus) = on_sim_bus(spec(2)).await;
+    drop(board);
+    let mut other = CanBoard::connect(
+        bus.node("station"),
+        NODE + 1,
+        CanSettings {
+            heartbeat_consumer_time: Duration::from_secs(30),
+            ..settings()
+        },
+    )
+    .await
+    .unwrap();
+    let err = other.identify().await.unwrap_err();
+    assert_eq!(err.kind(), ErrorKind::Timeout, "{err}");
+    assert!(err.to_string().contains("0x05040000"), "{err}");
+}
