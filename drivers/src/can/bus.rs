@@ -184,6 +184,13 @@ impl CanBus for SimBusNode {
     }
 
     async fn recv(&mut self, timeout: Duration) -> Result<Option<CanEvent>> {
+        // Without a timer when an event is queued or no wait is wanted: tokio's timer has a
+        // 1 ms resolution, which would cap a polling node at 1000 frames per second.
+        match self.rx.try_recv() {
+            Ok(event) => return Ok(Some(event)),
+            Err(mpsc::error::TryRecvError::Empty) if timeout.is_zero() => return Ok(None),
+            Err(_) => {}
+        }
         match tokio::time::timeout(timeout, self.rx.recv()).await {
             Err(_) => Ok(None),
             Ok(Some(event)) => Ok(Some(event)),
