@@ -1,0 +1,240 @@
+//! [`CanBoard`]: the [`Board`] trait over a CAN bus, through the block's CANopen mapping.
+//!
+//! Every board request becomes SDO transfers to the objects of [`canopen::objects`];
+//! samples arrive as TPDOs. While it waits for anything, the board watches the bus:
+//!
+//! | event | error |
+//! |---|---|
+//! | SDO abort from the node | [`ErrorKind::Nack`], naming the object and the abort code |
+//! | no SDO answer within [`CanSettings::sdo_timeout`] | [`ErrorKind::Timeout`] (the client sends abort 0x05040000) |
+//! | error frame, receive overrun, adapter refusal | [`ErrorKind::Protocol`] |
+//! | bus-off | [`ErrorKind::Disconnected`] |
+//! | no heartbeat for [`CanSettings::heartbeat_consumer_time`] | [`ErrorKind::Disconnected`] |
+//! | TPDO counter gap or incomplete sample set | [`ErrorKind::Protocol`] (counted in `lost_samples`) |
+//!
+//! Sample timestamps are reconstructed: `timestamp_us = sequence · 10⁶ / sample_rate_hz`,
+//! from stream start (CANopen TPDOs here carry no board time).
+
+mod link;
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use async_trait::async_trait;
+use tokio::time::Instant;
+
+use super::bus::CanBus;
+use super::canopen::nmt::{HeartbeatConsumer, NMT_COB_ID, NmtCommand};
+use super::canopen::objects::*;
+use super::canopen::pdo::{MAX_CHANNELS, TpdoAssembler};
+use super::frame::CanFrame;
+use crate::board::{Board, ChannelCoefficients, Identity, InputSource, LinkStats, Sample};
+use crate::{Error, ErrorKind, Result, SerialNumber};
+
+/// Timing of the CANopen host side.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CanSettings {
+    /// How long one SDO response may take.
+    pub sdo_timeout: Duration,
+    /// How long to wait for the next sample set while streaming.
+    pub sample_timeout: Duration,
+    /// Longest silence between two heartbeats before the node counts as gone.
+    pub heartbeat_consumer_time: Duration,
+}
+
+impl Default for CanSettings {
+    fn default() -> Self {
+        Self {
+            sdo_timeout: Duration::from_millis(500),
+            sample_timeout: Duration::from_millis(2000),
+            heartbeat_consumer_time: Duration::from_millis(500),
+        }
+    }
+}
+
+/// A block reached as CANopen node `node_id` on a CAN bus.
+pub struct CanBoard<B> {
+    bus: B,
+    node_id: u8,
+    settings: CanSettings,
+    heartbeat: HeartbeatConsumer,
+    assembler: Option<TpdoAssembler>,
+    samples: VecDeque<Sample>,
+    sequence: u32,
+    sample_rate_hz: u32,
+    channel_mask: u32,
+    stats: LinkStats,
+    name: String,
+}
+
+impl<B: CanBus> CanBoard<B> {
+    /// Starts node `node_id` (1–127) on `bus` (NMT start) and watches its heartbeat.
+    pub async fn connect(bus: B, node_id: u8, settings: CanSettings) -> Result<Self> {
+        if !(1..=127).contains(&node_id) {
+            return Err(Error::new(
+                ErrorKind::InvalidInput,
+                format!("CANopen node id {node_id} is outside 1-127"),
+            ));
+        }
+        let name = format!("{} node {node_id}", bus.describe());
+        let mut board = Self {
+            heartbeat: HeartbeatConsumer::new(node_id, settings.heartbeat_consumer_time),
+            bus,
+            node_id,
+            settings,
+            assembler: None,
+            samples: VecDeque::new(),
+            sequence: 0,
+            sample_rate_hz: 1000,
+            channel_mask: 0,
+            stats: LinkStats::default(),
+            name,
+        };
+        board.nmt(NmtCommand::Start).await?;
+        Ok(board)
+    }
+
+    /// Sends an NMT command to the node.
+    pub async fn nmt(&mut self, command: NmtCommand) -> Result<()> {
+        let frame = CanFrame::standard(NMT_COB_ID, &command.frame_data(self.node_id))?;
+        self.bus.send(&frame).await
+    }
+
+    /// The bus the board talks over.
+    pub fn bus(&self) -> &B {
+        &self.bus
+    }
+}
+
+#[async_trait]
+impl<B: CanBus> Board for CanBoard<B> {
+    async fn identify(&mut self) -> Result<Identity> {
+        let serial_text = self.read_text(SERIAL_TEXT, 0).await?;
+        let serial = SerialNumber::parse(&serial_text).map_err(|e| {
+            Error::new(
+                ErrorKind::Protocol,
+                format!("{}: serial number object 0x2000: {e}", self.name),
+            )
+        })?;
+        let [protocol_version] = self.read_fixed(BOARD_INFO, 1).await?;
+        let [channel_count] = self.read_fixed(BOARD_INFO, 2).await?;
+        let [adc_bits] = self.read_fixed(BOARD_INFO, 3).await?;
+        let full_scale = self.read_fixed(BOARD_INFO, 4).await?;
+        let max_rate = self.read_fixed(BOARD_INFO, 5).await?;
+        let mut channel_names = Vec::with_capacity(usize::from(channel_count));
+        for sub in 1..=channel_count {
+            channel_names.push(self.read_text(CHANNEL_NAMES, sub).await?);
+        }
+        Ok(Identity {
+            protocol_version,
+            serial,
+            firmware_version: self.read_text(SOFTWARE_VERSION, 0).await?,
+            channel_count,
+            adc_bits,
+            adc_full_scale_v: f64::from_le_bytes(full_scale),
+            max_sample_rate_hz: u32::from_le_bytes(max_rate),
+            channel_names,
+        })
+    }
+
+    async fn configure(&mut self, sample_rate_hz: u32, channel_mask: u32) -> Result<()> {
+        self.write(CONFIGURATION, 1, &sample_rate_hz.to_le_bytes())
+            .await?;
+        self.write(CONFIGURATION, 2, &channel_mask.to_le_bytes())
+            .await?;
+        self.sample_rate_hz = sample_rate_hz;
+        self.channel_mask = channel_mask;
+        Ok(())
+    }
+
+    async fn set_input(&mut self, channel_mask: u32, input: InputSource) -> Result<()> {
+        self.write(INPUT_SELECTION, 1, &channel_mask.to_le_bytes())
+            .await?;
+        self.write(INPUT_SELECTION, 2, &[input.code()]).await
+    }
+
+    async fn start_stream(&mut self) -> Result<()> {
+        self.samples.clear();
+        self.sequence = 0;
+        let channels = (self.channel_mask.count_ones() as usize).min(MAX_CHANNELS);
+        self.assembler = Some(TpdoAssembler::new(channels));
+        let started = self.write(STREAM_CONTROL, 0, &[1]).await;
+        if started.is_err() {
+            self.assembler = None;
+        }
+        started
+    }
+
+    async fn stop_stream(&mut self) -> Result<()> {
+        // TPDOs still in flight are not assembled (and cannot count as lost).
+        self.assembler = None;
+        let stopped = self.write(STREAM_CONTROL, 0, &[0]).await;
+        self.samples.clear();
+        stopped
+    }
+
+    async fn read_samples(&mut self, out: &mut Vec<Sample>, max: usize) -> Result<()> {
+        let deadline = Instant::now() + self.settings.sample_timeout;
+        while self.samples.is_empty() {
+            if !self.pump(deadline, "TPDO sample sets").await? {
+                return Err(Error::new(
+                    ErrorKind::Timeout,
+                    format!(
+                        "{} sent no sample set within {} ms",
+                        self.name,
+                        self.settings.sample_timeout.as_millis()
+                    ),
+                ));
+            }
+        }
+        let n = self.samples.len().min(max.max(1));
+        out.extend(self.samples.drain(..n));
+        Ok(())
+    }
+
+    async fn write_coefficients(&mut self, coefficients: &[ChannelCoefficients]) -> Result<()> {
+        for (i, c) in coefficients.iter().enumerate() {
+            let sub = u8::try_from(i + 1).map_err(|_| {
+                Error::new(
+                    ErrorKind::InvalidInput,
+                    format!(
+                        "{} coefficient entries do not fit 0x2200",
+                        coefficients.len()
+                    ),
+                )
+            })?;
+            self.write(COEFFICIENTS, sub, &encode_coefficients(c))
+                .await?;
+        }
+        self.write(STORE_COEFFICIENTS, 0, &SAVE_SIGNATURE.to_le_bytes())
+            .await
+    }
+
+    async fn read_coefficients(&mut self) -> Result<Vec<ChannelCoefficients>> {
+        let [count] = self.read_fixed(COEFFICIENTS, 0).await?;
+        let mut out = Vec::with_capacity(usize::from(count));
+        for sub in 1..=count {
+            let data = self.read(COEFFICIENTS, sub).await?;
+            out.push(decode_coefficients(&data).ok_or_else(|| {
+                Error::new(
+                    ErrorKind::Protocol,
+                    format!(
+                        "{}: {} has {} bytes, expected 16",
+                        self.name,
+                        object_name(COEFFICIENTS, sub),
+                        data.len()
+                    ),
+                )
+            })?);
+        }
+        Ok(out)
+    }
+
+    fn link_stats(&self) -> LinkStats {
+        self.stats
+    }
+
+    fn describe(&self) -> String {
+        self.name.clone()
+    }
+}
