@@ -281,6 +281,10 @@ pub async fn serve_canopen<B: CanBus>(device: SimDevice, node_id: u8, mut bus: B
             }
             next_heartbeat = Instant::now() + Duration::from_millis(u64::from(period_ms.max(10)));
         }
+        if streaming {
+            // Sends to a roomy queue never wait; let the host and other nodes run.
+            tokio::task::yield_now().await;
+        }
         if streaming && let Some(frames) = block.next_tpdos() {
             for (k, data) in frames {
                 bus.send(&CanFrame::standard(tpdo_cob_id(k, node_id), &data)?)
