@@ -19,7 +19,7 @@ use crate::can::bus::CanBus;
 use crate::can::canopen::nmt::{HEARTBEAT_BASE, NMT_COB_ID, NmtCommand, NmtState};
 use crate::can::canopen::objects::*;
 use crate::can::canopen::od::{Access, ObjectDictionary};
-use crate::can::canopen::pdo::{encode_set, tpdo_cob_id};
+use crate::can::canopen::pdo::{MAX_CHANNELS, MAX_TPDOS, encode_set, tpdo_cob_id};
 use crate::can::canopen::sdo::{
     ObjectAccess, SDO_REQUEST_BASE, SDO_RESPONSE_BASE, SdoAbort, SdoServer,
 };
@@ -47,8 +47,8 @@ fn u32_of(bytes: &[u8]) -> u32 {
 }
 
 impl CanopenBlock {
-    /// The node for `device`, in boot-up.
-    pub fn new(device: SimDevice) -> Self {
+    /// Node `node_id` for `device`, in boot-up.
+    pub fn new(device: SimDevice, node_id: u8) -> Self {
         let identity = device.identity();
         let channels = identity.channel_count;
         let mut od = ObjectDictionary::new();
@@ -94,6 +94,29 @@ impl CanopenBlock {
             od.insert(COEFFICIENTS, sub, Rw, [0u8; 16]);
         }
         od.insert(STORE_COEFFICIENTS, 0, Wo, 0u32.to_le_bytes());
+        for k in 0..MAX_TPDOS {
+            let index = TPDO_COMMUNICATION + k as u16;
+            od.insert(index, 0, Ro, [5u8]);
+            od.insert(
+                index,
+                1,
+                Ro,
+                u32::from(tpdo_cob_id(k, node_id)).to_le_bytes(),
+            );
+            od.insert(index, 2, Ro, [0xFEu8]);
+            od.insert(index, 3, Ro, 0u16.to_le_bytes());
+            od.insert(index, 5, Ro, 0u16.to_le_bytes());
+            let index = TPDO_MAPPING + k as u16;
+            od.insert(index, 0, Ro, [3u8]);
+            for (sub, entry) in tpdo_mapping(k).into_iter().enumerate() {
+                od.insert(index, sub as u8 + 1, Ro, entry.to_le_bytes());
+            }
+        }
+        od.insert(SAMPLE_COUNTER, 0, Ro, [0u8]);
+        od.insert(CHANNEL_CODES, 0, Ro, [MAX_CHANNELS as u8]);
+        for sub in 1..=MAX_CHANNELS as u8 {
+            od.insert(CHANNEL_CODES, sub, Ro, [0u8; 3]);
+        }
         Self {
             device,
             od,
@@ -106,6 +129,11 @@ impl CanopenBlock {
     /// The device behind the node (truth, NVM).
     pub fn device(&self) -> &SimDevice {
         &self.device
+    }
+
+    /// The object dictionary's static part (what `docs/strapcal-block.eds` describes).
+    pub fn dictionary(&self) -> &ObjectDictionary {
+        &self.od
     }
 
     /// The node's NMT state.
@@ -223,7 +251,7 @@ impl ObjectAccess for CanopenBlock {
 
 /// Runs the node with id `node_id` on `bus` until the bus goes away or a fault unplugs it.
 pub async fn serve_canopen<B: CanBus>(device: SimDevice, node_id: u8, mut bus: B) -> Result<()> {
-    let mut block = CanopenBlock::new(device);
+    let mut block = CanopenBlock::new(device, node_id);
     let mut sdo = SdoServer::new();
     let heartbeat_id = HEARTBEAT_BASE + u16::from(node_id);
     bus.send(&CanFrame::standard(

@@ -18,6 +18,8 @@
 //! | 0x2101:1, 2 | channel mask, input 0/1/2 (writing sub 2 applies) | U32, U8 | rw | SET_INPUT |
 //! | 0x2102:0 | stream control: 1 start, 0 stop (node must be operational) | UNSIGNED8 | rw | START/STOP_STREAM |
 //! | 0x2200:1–n | coefficients: offset_v REAL64 ‖ gain REAL64, LE (16 bytes, segmented) | DOMAIN | rw | READ_COEFFICIENTS |
+//! | 0x1800–0x1803, 0x1A00–0x1A03 | TPDO communication and mapping parameters | records | ro | SAMPLES |
+//! | 0x2300:0, 0x2301:1–8 | sample-set counter U8, channel codes INTEGER24 (PDO-mapped) | | ro | SAMPLES |
 //! | 0x2201:0 | store coefficients: write "save" (0x65766173) to commit all staged subs | UNSIGNED32 | wo | WRITE_COEFFICIENTS |
 
 use crate::board::ChannelCoefficients;
@@ -50,6 +52,24 @@ pub const STREAM_CONTROL: u16 = 0x2102;
 pub const COEFFICIENTS: u16 = 0x2200;
 /// 0x2201 store coefficients.
 pub const STORE_COEFFICIENTS: u16 = 0x2201;
+/// 0x1800 + k: TPDO k+1 communication parameters (COB-ID, transmission type 0xFE).
+pub const TPDO_COMMUNICATION: u16 = 0x1800;
+/// 0x1A00 + k: TPDO k+1 mapping parameters.
+pub const TPDO_MAPPING: u16 = 0x1A00;
+/// 0x2300 sample-set counter (PDO-mapped; reads 0 over SDO).
+pub const SAMPLE_COUNTER: u16 = 0x2300;
+/// 0x2301:1–8 channel codes, INTEGER24 (PDO-mapped; read 0 over SDO).
+pub const CHANNEL_CODES: u16 = 0x2301;
+
+/// The mapping entries (index << 16 | sub << 8 | bits) of TPDO `k` (0-based), all channels on.
+pub fn tpdo_mapping(k: usize) -> [u32; 3] {
+    let code = |channel: usize| u32::from(CHANNEL_CODES) << 16 | (channel as u32 + 1) << 8 | 24;
+    [
+        u32::from(SAMPLE_COUNTER) << 16 | 8,
+        code(2 * k),
+        code(2 * k + 1),
+    ]
+}
 
 /// The "save" signature (CiA 301 0x1010 convention) that commits staged coefficients.
 pub const SAVE_SIGNATURE: u32 = 0x6576_6173;

@@ -81,6 +81,11 @@ impl ObjectDictionary {
         }
     }
 
+    /// Every entry, in (index, sub-index) order.
+    pub fn entries(&self) -> impl Iterator<Item = ((u16, u8), &Entry)> {
+        self.entries.iter().map(|(k, e)| (*k, e))
+    }
+
     /// Whether any sub-index of `index` exists.
     pub fn has_index(&self, index: u16) -> bool {
         self.entries
