@@ -120,3 +120,50 @@ async fn garbage_from_the_adapter_is_counted_and_skipped() {
     let err = host.recv(T).await.unwrap_err();
     assert_eq!(err.kind(), ErrorKind::Disconnected, "{err}");
 }
+
+/// Ingest throughput of the CAN host path, printed, not asserted (run with
+/// `cargo test --release -p strapcal-drivers --test can -- --ignored --nocapture`).
+#[test]
+#[ignore = "benchmark: prints frames/s"]
+fn ingest_throughput() {
+    use strapcal_drivers::can::canopen::pdo::{TpdoAssembler, encode_set, tpdo_cob_id};
+    use strapcal_drivers::can::slcan::{SlcanDecoder, SlcanLine};
+    const SETS: usize = 200_000;
+    let mut wire = Vec::new();
+    let mut frames = 0usize;
+    for set in 0..SETS {
+        let codes: Vec<i32> = (0..8)
+            .map(|c| (set as i32 * 31 + c * 7919) % 8_000_000 - 4_000_000)
+            .collect();
+        for (k, data) in encode_set(set as u8, &codes) {
+            let frame = CanFrame::standard(tpdo_cob_id(k, 5), &data).unwrap();
+            SlcanLine::Frame(frame).encode(&mut wire);
+            frames += 1;
+        }
+    }
+    let start = std::time::Instant::now();
+    let mut decoder = SlcanDecoder::new();
+    let mut assembler = TpdoAssembler::new(8);
+    let mut lines = Vec::with_capacity(1024);
+    let (mut sets, mut sum) = (0usize, 0i64);
+    for chunk in wire.chunks(4096) {
+        decoder.push(chunk, &mut lines);
+        for line in lines.drain(..) {
+            if let Ok(SlcanLine::Frame(frame)) = line {
+                let k = (frame.id().raw() as usize - 0x185) / 0x100;
+                if let Some(codes) = assembler.push(k, frame.data()).unwrap() {
+                    sets += 1;
+                    sum += codes.iter().map(|&c| i64::from(c)).sum::<i64>();
+                }
+            }
+        }
+    }
+    let s = start.elapsed().as_secs_f64();
+    assert_eq!(sets, SETS);
+    println!(
+        "slcan text → frames → sample sets: {frames} frames in {s:.3} s = {:.0} frames/s ({:.0} sets/s, checksum {sum}); \
+         1 Mbit/s carries at most ~9700 7-byte frames/s",
+        frames as f64 / s,
+        sets as f64 / s
+    );
+}

@@ -223,3 +223,28 @@ async fn no_node_at_the_id_is_an_sdo_timeout() {
     assert_eq!(err.kind(), ErrorKind::Timeout, "{err}");
     assert!(err.to_string().contains("0x05040000"), "{err}");
 }
+
+/// End-to-end throughput, simulated node → simulated bus → `CanBoard`, printed, not asserted
+/// (`cargo test --release -p strapcal-drivers --test canopen -- --ignored --nocapture`).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "benchmark: prints sample sets/s"]
+async fn end_to_end_throughput() {
+    let (mut board, _bus) = on_sim_bus(spec(4)).await;
+    board.configure(4000, 0xFF).await.unwrap();
+    board.start_stream().await.unwrap();
+    let start = std::time::Instant::now();
+    let mut samples = Vec::with_capacity(1 << 16);
+    let mut total = 0usize;
+    while total < 200_000 {
+        samples.clear();
+        board.read_samples(&mut samples, 4096).await.unwrap();
+        total += samples.len();
+    }
+    let s = start.elapsed().as_secs_f64();
+    board.stop_stream().await.unwrap();
+    println!(
+        "node → SimBus → CanBoard: {total} sample sets (4 TPDOs each) in {s:.3} s = {:.0} sets/s, {:.0} frames/s",
+        total as f64 / s,
+        4.0 * total as f64 / s
+    );
+}
