@@ -228,4 +228,23 @@ mod tests {
         ));
         assert_eq!(encode_set(0, &[I24_MAX + 5])[0].1, [0, 0xFF, 0xFF, 0x7F]);
     }
+
+    #[test]
+    fn random_tpdos_never_panic() {
+        let mut state = 0x1234_5678_9ABC_DEF1u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for channels in 0..=9 {
+            let mut assembler = TpdoAssembler::new(channels);
+            for _ in 0..5000 {
+                let k = (next() % 6) as usize;
+                let data: Vec<u8> = (0..next() % 9).map(|_| next() as u8).collect();
+                let _ = assembler.push(k, &data);
+            }
+        }
+    }
 }
