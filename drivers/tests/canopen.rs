@@ -248,3 +248,23 @@ async fn end_to_end_throughput() {
         4.0 * total as f64 / s
     );
 }
+
+/// The same samples over a Linux vcan interface (node and station on two SocketCAN sockets).
+/// Needs `vcan0` up: `ip link add vcan0 type vcan && ip link set vcan0 up`.
+#[cfg(target_os = "linux")]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs a vcan0 interface (this machine's kernel has no CAN)"]
+async fn same_samples_over_socketcan_vcan0() {
+    use strapcal_drivers::can::socketcan::SocketCanBus;
+    let seed = 9;
+    let mut serial = mock::in_process(SimDevice::new(spec(seed)), LinkSettings::default());
+    let expected = record(&mut serial, 500).await;
+    let node_bus = SocketCanBus::open("vcan0").unwrap();
+    let node = tokio::spawn(serve_canopen(SimDevice::new(spec(seed)), NODE, node_bus));
+    let mut can = CanBoard::connect(SocketCanBus::open("vcan0").unwrap(), NODE, settings())
+        .await
+        .unwrap();
+    assert_eq!(can.describe(), "socketcan:vcan0 node 5");
+    assert_eq!(record(&mut can, 500).await, expected);
+    node.abort();
+}

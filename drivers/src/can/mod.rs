@@ -2,6 +2,7 @@
 //!
 //! - [`frame`]: CAN frames (11/29-bit ids, 0–8 bytes, RTR) and bus errors;
 //! - [`bus`]: the [`CanBus`] trait and the in-process [`SimBus`];
+//! - `socketcan` (Linux only): a kernel CAN interface through the `socketcan` crate;
 //! - [`slcan`]: the slcan (Lawicel) ASCII protocol of USB-serial CAN adapters, host side.
 //! - [`CanBoard`]: the [`crate::Board`] trait over CANopen;
 //! - [`canopen`]: a CiA 301 subset (NMT, heartbeat, SYNC, SDO, TPDO) written for strapcal.
@@ -11,6 +12,8 @@ pub mod bus;
 pub mod canopen;
 pub mod frame;
 pub mod slcan;
+#[cfg(target_os = "linux")]
+pub mod socketcan;
 
 pub use board::{CanBoard, CanSettings};
 pub use bus::{CanBus, SimBus, SimBusNode, SimFault};
