@@ -149,6 +149,35 @@ async fn identity_refusals_and_coefficients_over_canopen() {
     );
 }
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_node_reset_over_nmt_keeps_its_nvm_and_streams_again() {
+    use strapcal_drivers::can::canopen::nmt::NmtCommand;
+    let (mut board, _bus) = on_sim_bus(spec(5)).await;
+    let coefficients = vec![
+        ChannelCoefficients {
+            offset_v: 1e-3,
+            gain: 0.999
+        };
+        8
+    ];
+    board.write_coefficients(&coefficients).await.unwrap();
+    let before = record(&mut board, 200).await;
+    board.nmt(NmtCommand::ResetNode).await.unwrap();
+    assert_eq!(board.read_coefficients().await.unwrap(), coefficients);
+    let after = record(&mut board, 200).await;
+    assert_eq!(after.len(), before.len());
+    board.nmt(NmtCommand::EnterPreOperational).await.unwrap();
+    board.configure(2000, 0b11).await.unwrap();
+    board.start_stream().await.unwrap();
+    let mut samples = Vec::new();
+    board.read_samples(&mut samples, 10).await.unwrap();
+    assert_eq!(
+        samples[0].codes.len(),
+        2,
+        "started again from pre-operational"
+    );
+}
+
 /// Streams until an error; the error.
 async fn stream_until_error(board: &mut dyn Board) -> strapcal_drivers::Error {
     board.configure(2000, 0xFF).await.unwrap();

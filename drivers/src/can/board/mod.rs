@@ -158,6 +158,9 @@ impl<B: CanBus> Board for CanBoard<B> {
         self.sequence = 0;
         let channels = (self.channel_mask.count_ones() as usize).min(MAX_CHANNELS);
         self.assembler = Some(TpdoAssembler::new(channels));
+        // A node that rebooted since connect is pre-operational again; NMT start is
+        // idempotent and reaches the node before the SDO that follows it (frames stay in order).
+        self.nmt(NmtCommand::Start).await?;
         let started = self.write(STREAM_CONTROL, 0, &[1]).await;
         if started.is_err() {
             self.assembler = None;
