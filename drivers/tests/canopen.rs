@@ -297,3 +297,26 @@ async fn same_samples_over_socketcan_vcan0() {
     assert_eq!(record(&mut can, 500).await, expected);
     node.abort();
 }
+
+/// What the station's selector path does: `open_bus("slcan:…")` to the served block, and the
+/// in-process CAN block, both giving the in-process serial samples.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn selector_and_ready_made_servers_give_the_same_samples() {
+    use strapcal_drivers::can::open_bus;
+    use strapcal_drivers::mock::{SlcanBlockServer, can_in_process};
+    let seed = 13;
+    let mut serial = mock::in_process(SimDevice::new(spec(seed)), LinkSettings::default());
+    let expected = record(&mut serial, 300).await;
+
+    let server = SlcanBlockServer::start(SimDevice::new(spec(seed)), NODE).unwrap();
+    let bus = open_bus(&format!("slcan:{}@500000", server.path()))
+        .await
+        .unwrap();
+    let mut over_pty = CanBoard::connect(bus, NODE, settings()).await.unwrap();
+    assert_eq!(record(&mut over_pty, 300).await, expected);
+
+    let mut direct = can_in_process(SimDevice::new(spec(seed)), NODE, settings())
+        .await
+        .unwrap();
+    assert_eq!(record(&mut direct, 300).await, expected);
+}

@@ -6,12 +6,14 @@
 //! - three ways to reach it: [`SimBoard`] (a [`crate::Board`] without bytes, fastest),
 //!   [`in_process`] (protocol v1 over an in-process pipe) and [`PtyBoardServer`] (protocol v1
 //!   on a pseudo-terminal, through the real `serialport` path);
-//! - [`canopen_node`]: the block as a CANopen node on a CAN bus;
+//! - [`canopen_node`]: the block as a CANopen node on a CAN bus; [`can_in_process`] and
+//!   [`SlcanBlockServer`] put it on a simulated bus, in-process or behind slcan on a pty;
 //! - [`slcan_adapter`]: a simulated slcan USB-CAN adapter bridging a byte stream or a pty to
 //!   a [`crate::can::SimBus`].
 
 pub mod analog;
 pub mod block;
+mod can_block;
 pub mod canopen_node;
 pub mod device;
 pub mod firmware;
@@ -20,6 +22,7 @@ mod sim_board;
 pub mod slcan_adapter;
 
 pub use block::BlockSpec;
+pub use can_block::{SlcanBlockServer, can_in_process};
 pub use device::SimDevice;
 pub use firmware::Pacing;
 pub use pty::PtyBoardServer;
