@@ -1,5 +1,5 @@
 //! A simulated slcan (Lawicel) USB-CAN adapter: slcan lines on a byte stream, frames on a
-//! [`SimBus`].
+//! [`crate::can::SimBus`].
 //!
 //! It answers like a Lawicel CANUSB: `Sn` CR while closed (BEL while open), `O`/`C` CR, a
 //! frame `z`/`Z` while open (BEL while closed), BEL for anything it cannot parse. Frames from

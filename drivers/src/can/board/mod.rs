@@ -1,6 +1,6 @@
 //! [`CanBoard`]: the [`Board`] trait over a CAN bus, through the block's CANopen mapping.
 //!
-//! Every board request becomes SDO transfers to the objects of [`canopen::objects`];
+//! Every board request becomes SDO transfers to the objects of [`crate::can::canopen::objects`];
 //! samples arrive as TPDOs. While it waits for anything, the board watches the bus:
 //!
 //! | event | error |
