@@ -225,6 +225,18 @@ async fn bus_faults_each_give_their_error() {
     assert_eq!(err.kind(), ErrorKind::Disconnected, "{err}");
     assert!(err.to_string().contains("bus-off"), "{err}");
 
+    // A lost SDO response: a timeout naming the object, the client's abort, then recovery.
+    let (mut board, bus) = on_sim_bus(spec(1)).await;
+    bus.inject(SimFault::Drop { id: 0x585, nth: 0 });
+    let err = board.identify().await.unwrap_err();
+    assert_eq!(err.kind(), ErrorKind::Timeout, "{err}");
+    assert!(
+        err.to_string().contains("0x2000:00 (serial number)"),
+        "{err}"
+    );
+    assert!(err.to_string().contains("0x05040000"), "{err}");
+    assert_eq!(board.identify().await.unwrap().serial.as_str(), "CAN-1");
+
     // A node that goes silent: its heartbeat stops too.
     let mut silent = spec(1);
     silent.faults.silent_after_samples = Some(300);
