@@ -26,14 +26,38 @@ fn settings() -> CanSettings {
     }
 }
 
+/// A simulated bus whose node tasks stop when it is dropped (a node streams until stopped).
+struct TestBus {
+    bus: SimBus,
+    nodes: Vec<tokio::task::JoinHandle<strapcal_drivers::Result<()>>>,
+}
+
+impl std::ops::Deref for TestBus {
+    type Target = SimBus;
+    fn deref(&self) -> &SimBus {
+        &self.bus
+    }
+}
+
+impl Drop for TestBus {
+    fn drop(&mut self) {
+        self.nodes.iter().for_each(|n| n.abort());
+    }
+}
+
 /// The node on a fresh simulated bus, and the station's board on the same bus.
-async fn on_sim_bus(spec: BlockSpec) -> (CanBoard<impl CanBus>, SimBus) {
+async fn on_sim_bus(spec: BlockSpec) -> (CanBoard<impl CanBus>, TestBus) {
     let bus = SimBus::new();
-    tokio::spawn(serve_canopen(SimDevice::new(spec), NODE, bus.node("block")));
-    let board = CanBoard::connect(bus.node("station"), NODE, settings())
-        .await
-        .unwrap();
-    (board, bus)
+    let station = bus.node("station");
+    let node = tokio::spawn(serve_canopen(SimDevice::new(spec), NODE, bus.node("block")));
+    let board = CanBoard::connect(station, NODE, settings()).await.unwrap();
+    (
+        board,
+        TestBus {
+            bus,
+            nodes: vec![node],
+        },
+    )
 }
 
 /// Two stream segments of `n` samples each, all 8 channels, zero then sensor input.
@@ -74,12 +98,16 @@ async fn same_samples_through_the_slcan_adapter_on_a_pty() {
     let mut serial = mock::in_process(SimDevice::new(spec(seed)), LinkSettings::default());
     let expected = record(&mut serial, 500).await;
     let bus = SimBus::new();
-    tokio::spawn(serve_canopen(
+    let adapter = SlcanPtyAdapter::start(bus.node("adapter")).unwrap();
+    let node = tokio::spawn(serve_canopen(
         SimDevice::new(spec(seed)),
         NODE,
         bus.node("block"),
     ));
-    let adapter = SlcanPtyAdapter::start(bus.node("adapter")).unwrap();
+    let _bus = TestBus {
+        bus,
+        nodes: vec![node],
+    };
     let slcan = open_slcan(adapter.path(), SlcanBitrate::MBIT_1)
         .await
         .unwrap();
@@ -331,4 +359,63 @@ async fn selector_and_ready_made_servers_give_the_same_samples() {
         .await
         .unwrap();
     assert_eq!(record(&mut direct, 300).await, expected);
+}
+
+/// Random frames on the node's COB-IDs (SDO response, TPDOs, heartbeat) while the station
+/// works: every call ends in a result or an error, never a panic or a hang. Seeded.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn random_frames_on_the_bus_never_panic_the_station() {
+    use strapcal_drivers::can::CanFrame;
+    let mut state = 0xDEAD_BEEF_1234_5678u64;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    let quick = CanSettings {
+        sdo_timeout: Duration::from_millis(50),
+        sample_timeout: Duration::from_millis(100),
+        heartbeat_consumer_time: Duration::from_millis(400),
+    };
+    for round in 0..12 {
+        let bus = SimBus::new();
+        let station = bus.node("station");
+        let node = tokio::spawn(serve_canopen(
+            SimDevice::new(spec(round)),
+            NODE,
+            bus.node("block"),
+        ));
+        let bus = TestBus {
+            bus,
+            nodes: vec![node],
+        };
+        let mut board = CanBoard::connect(station, NODE, quick).await.unwrap();
+        let mut noise = bus.node("noise");
+        let ids = [0x585u16, 0x185, 0x285, 0x385, 0x485, 0x705, 0x000, 0x080];
+        for _ in 0..50 {
+            let id = ids[(next() % ids.len() as u64) as usize];
+            let data: Vec<u8> = (0..next() % 9).map(|_| next() as u8).collect();
+            noise
+                .send(&CanFrame::standard(id, &data).unwrap())
+                .await
+                .unwrap();
+        }
+        let _ = board.identify().await;
+        let _ = board.configure(2000, (next() as u32) & 0xFF | 1).await;
+        let _ = board.start_stream().await;
+        let mut samples = Vec::new();
+        for _ in 0..20 {
+            if board.read_samples(&mut samples, 64).await.is_err() {
+                break;
+            }
+            let id = ids[(next() % ids.len() as u64) as usize];
+            let data: Vec<u8> = (0..next() % 9).map(|_| next() as u8).collect();
+            noise
+                .send(&CanFrame::standard(id, &data).unwrap())
+                .await
+                .unwrap();
+        }
+        let _ = board.stop_stream().await;
+    }
 }
