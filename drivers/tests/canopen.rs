@@ -23,6 +23,7 @@ fn settings() -> CanSettings {
         sdo_timeout: Duration::from_millis(300),
         sample_timeout: Duration::from_millis(1000),
         heartbeat_consumer_time: Duration::from_millis(400),
+        sdo_retries: 2,
     }
 }
 
@@ -253,17 +254,24 @@ async fn bus_faults_each_give_their_error() {
     assert_eq!(err.kind(), ErrorKind::Disconnected, "{err}");
     assert!(err.to_string().contains("bus-off"), "{err}");
 
-    // A lost SDO response: a timeout naming the object, the client's abort, then recovery.
+    // Lost SDO responses: the transfer is started again; a lost answer to stream start is
+    // recovered with stop, then start (responses 0 and 1 answer CONFIGURE, 2 is the start).
     let (mut board, bus) = on_sim_bus(spec(1)).await;
-    bus.inject(SimFault::Drop { id: 0x585, nth: 0 });
-    let err = board.identify().await.unwrap_err();
-    assert_eq!(err.kind(), ErrorKind::Timeout, "{err}");
-    assert!(
-        err.to_string().contains("0x2000:00 (serial number)"),
-        "{err}"
-    );
-    assert!(err.to_string().contains("0x05040000"), "{err}");
+    bus.inject(SimFault::Drop { id: 0x585, nth: 2 });
+    board.configure(2000, 0xFF).await.unwrap();
+    board.start_stream().await.unwrap();
+    let mut samples = Vec::new();
+    board.read_samples(&mut samples, 10).await.unwrap();
+    assert_eq!(samples[0].sequence, 0);
+    board.stop_stream().await.unwrap();
+    // Responses 3 and 4 answered the recovery, 5 the stop: 6 is the first of IDENTIFY.
+    bus.inject(SimFault::Drop { id: 0x585, nth: 6 });
     assert_eq!(board.identify().await.unwrap().serial.as_str(), "CAN-1");
+    assert_eq!(
+        bus.frames_dropped(),
+        2,
+        "both responses were lost and recovered"
+    );
 
     // A node that goes silent: its heartbeat stops too.
     let mut silent = spec(1);
@@ -377,6 +385,7 @@ async fn random_frames_on_the_bus_never_panic_the_station() {
         sdo_timeout: Duration::from_millis(50),
         sample_timeout: Duration::from_millis(100),
         heartbeat_consumer_time: Duration::from_millis(400),
+        sdo_retries: 0,
     };
     for round in 0..12 {
         let bus = SimBus::new();

@@ -59,6 +59,7 @@ struct Shared {
     frames: u64,
     per_id: std::collections::HashMap<u32, u64>,
     faults: Vec<SimFault>,
+    dropped: u64,
     bus_off: bool,
 }
 
@@ -102,6 +103,11 @@ impl SimBus {
         self.lock().frames
     }
 
+    /// Frames dropped by planned [`SimFault::Drop`] faults so far.
+    pub fn frames_dropped(&self) -> u64 {
+        self.lock().dropped
+    }
+
     fn lock(&self) -> std::sync::MutexGuard<'_, Shared> {
         // A panicking test thread must not wedge the other nodes: take the data anyway.
         self.shared.lock().unwrap_or_else(|e| e.into_inner())
@@ -140,7 +146,9 @@ impl SimBusNode {
         };
         let mut events = Vec::with_capacity(2);
         let dropped = shared.faults.contains(&SimFault::Drop { id: raw, nth });
-        if !dropped {
+        if dropped {
+            shared.dropped += 1;
+        } else {
             events.push(CanEvent::Frame(*frame));
         }
         for fault in &shared.faults {

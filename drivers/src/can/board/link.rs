@@ -114,7 +114,32 @@ impl<B: CanBus> CanBoard<B> {
     }
 
     /// Runs one SDO transfer to the end.
-    async fn sdo(
+    async fn sdo(&mut self, start: (SdoTransfer, [u8; 8]), verb: &str) -> Result<Vec<u8>> {
+        self.sdo_attempts(start, verb, self.settings.sdo_retries + 1)
+            .await
+    }
+
+    /// Runs one SDO transfer, started again up to `attempts` times in all while unanswered.
+    pub(super) async fn sdo_attempts(
+        &mut self,
+        start: (SdoTransfer, [u8; 8]),
+        verb: &str,
+        attempts: u32,
+    ) -> Result<Vec<u8>> {
+        let mut attempt = 1;
+        loop {
+            match self.sdo_once(start.clone(), verb).await {
+                Err(e) if e.kind() == ErrorKind::Timeout && attempt < attempts => {
+                    tracing::warn!(board = %self.name, attempt, error = %e, "SDO unanswered, retrying");
+                    attempt += 1;
+                }
+                other => return other,
+            }
+        }
+    }
+
+    /// Runs one SDO transfer to the end, without retrying.
+    async fn sdo_once(
         &mut self,
         (mut transfer, first): (SdoTransfer, [u8; 8]),
         verb: &str,

@@ -27,6 +27,7 @@ use super::bus::CanBus;
 use super::canopen::nmt::{HeartbeatConsumer, NMT_COB_ID, NmtCommand};
 use super::canopen::objects::*;
 use super::canopen::pdo::{MAX_CHANNELS, TpdoAssembler};
+use super::canopen::sdo_client::SdoTransfer;
 use super::frame::CanFrame;
 use crate::board::{Board, ChannelCoefficients, Identity, InputSource, LinkStats, Sample};
 use crate::{Error, ErrorKind, Result, SerialNumber};
@@ -40,6 +41,10 @@ pub struct CanSettings {
     pub sample_timeout: Duration,
     /// Longest silence between two heartbeats before the node counts as gone.
     pub heartbeat_consumer_time: Duration,
+    /// How many times an SDO transfer without a response is started again (after the
+    /// client's abort). Every transfer of the mapping is idempotent except stream start,
+    /// which is recovered with a stop first.
+    pub sdo_retries: u32,
 }
 
 impl Default for CanSettings {
@@ -48,6 +53,7 @@ impl Default for CanSettings {
             sdo_timeout: Duration::from_millis(500),
             sample_timeout: Duration::from_millis(2000),
             heartbeat_consumer_time: Duration::from_millis(500),
+            sdo_retries: 2,
         }
     }
 }
@@ -161,11 +167,28 @@ impl<B: CanBus> Board for CanBoard<B> {
         // A node that rebooted since connect is pre-operational again; NMT start is
         // idempotent and reaches the node before the SDO that follows it (frames stay in order).
         self.nmt(NmtCommand::Start).await?;
-        let started = self.write(STREAM_CONTROL, 0, &[1]).await;
-        if started.is_err() {
-            self.assembler = None;
+        let mut attempt = 0;
+        loop {
+            let start = SdoTransfer::download(STREAM_CONTROL, 0, &[1]);
+            match self.sdo_attempts(start, "download", 1).await {
+                Ok(_) => return Ok(()),
+                // The node may have started and its answer got lost: a second start would be
+                // refused as busy, so stop first (as docs/protocol.md 6.3 does for serial).
+                Err(e) if e.kind() == ErrorKind::Timeout && attempt < self.settings.sdo_retries => {
+                    attempt += 1;
+                    tracing::warn!(board = %self.name, attempt, "stream start unanswered; stopping, then starting again");
+                    self.assembler = None;
+                    self.write(STREAM_CONTROL, 0, &[0]).await?;
+                    self.samples.clear();
+                    self.sequence = 0;
+                    self.assembler = Some(TpdoAssembler::new(channels));
+                }
+                Err(e) => {
+                    self.assembler = None;
+                    return Err(e);
+                }
+            }
         }
-        started
     }
 
     async fn stop_stream(&mut self) -> Result<()> {
