@@ -9,7 +9,7 @@ use std::sync::Arc;
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use strapcal_drivers::SerialNumber;
-use strapcal_drivers::mock::{Pacing, PtyBoardServer, SimDevice};
+use strapcal_drivers::mock::{Pacing, PtyBoardServer, SimDevice, SlcanBlockServer};
 
 use crate::config::Config;
 use crate::report;
@@ -76,9 +76,20 @@ pub enum Command {
     },
     /// Serve a simulated block on a pseudo-terminal until stopped (Ctrl-C).
     MockBoard {
-        /// Serve on a pseudo-terminal (the only transport for now).
-        #[arg(long, required = true)]
+        /// Serve protocol v1 on a pseudo-terminal (as a serial port).
+        #[arg(
+            long,
+            required_unless_present = "can_slcan_pty",
+            conflicts_with = "can_slcan_pty"
+        )]
         pty: bool,
+        /// Serve the CANopen mapping behind a simulated slcan USB-CAN adapter on a
+        /// pseudo-terminal (reach it with `calibrate --can slcan:PATH`).
+        #[arg(long)]
+        can_slcan_pty: bool,
+        /// CANopen node id of the simulated block (with --can-slcan-pty).
+        #[arg(long, default_value_t = 1, requires = "can_slcan_pty")]
+        node_id: u8,
         /// Serial number of the simulated block (its parameters are drawn from it).
         #[arg(long)]
         serial: Option<String>,
@@ -174,8 +185,15 @@ pub struct CalibrateArgs {
     #[arg(long, requires = "mock", conflicts_with_all = ["serial", "seed"])]
     pub block: Option<PathBuf>,
     /// A block on this serial port.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "can")]
     pub port: Option<String>,
+    /// A block on a CAN bus, through CANopen: `slcan:/dev/ttyACM0[@BITRATE]` or
+    /// `socketcan:can0`.
+    #[arg(long, conflicts_with = "mock")]
+    pub can: Option<String>,
+    /// CANopen node id of the block on --can (default from the configuration: 1).
+    #[arg(long, requires = "can")]
+    pub node_id: Option<u8>,
     /// Baud rate of --port (default from the configuration: 921600).
     #[arg(long, requires = "port")]
     pub baud: Option<u32>,
@@ -279,6 +297,8 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
         }
         Command::MockBoard {
             pty: _,
+            can_slcan_pty,
+            node_id,
             serial,
             block,
             seed,
@@ -301,6 +321,16 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             } else {
                 Pacing::Simulated
             };
+            if can_slcan_pty {
+                let server = SlcanBlockServer::start(SimDevice::new(spec), node_id)?;
+                println!("{}", server.path());
+                eprintln!(
+                    "strapcal: simulated block {serial} as CANopen node {node_id} behind an slcan adapter on {} (Ctrl-C to stop)",
+                    server.path()
+                );
+                let _ = tokio::signal::ctrl_c().await;
+                return Ok(ExitCode::SUCCESS);
+            }
             let server = PtyBoardServer::start(SimDevice::new(spec), pacing)?;
             println!("{}", server.path());
             eprintln!(
@@ -397,8 +427,19 @@ fn selectors(args: &CalibrateArgs, config: &Config) -> anyhow::Result<Vec<BoardS
             baud: args.baud,
         }]);
     }
+    if let Some(bus) = &args.can {
+        let selector = match args.node_id {
+            Some(node) => format!("can:{bus},node={node}"),
+            None => format!("can:{bus}"),
+        };
+        return Ok(vec![
+            BoardSelector::parse(&selector).with_context(|| format!("--can {bus}"))?,
+        ]);
+    }
     if config.boards.is_empty() {
-        bail!("no board to calibrate: give --mock, --port PATH, or boards in the --config file");
+        bail!(
+            "no board to calibrate: give --mock, --port PATH, --can BUS, or boards in the --config file"
+        );
     }
     Ok(config.boards.clone())
 }
@@ -428,7 +469,7 @@ async fn calibrate(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
         Pacing::Simulated
     };
     for selector in &selectors {
-        let board = boards::open(selector, &config, pacing);
+        let board = boards::open(selector, &config, pacing).await;
         opened.push(board.with_context(|| format!("opening board {selector}"))?);
     }
     let bars = (!args.quiet).then(report::Bars::new);

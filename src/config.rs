@@ -16,8 +16,10 @@ use strapcal_procedures::{OutlierRule, Reference};
 
 use crate::selector::BoardSelector;
 
+mod can;
 mod noise;
 
+pub use can::CanConfig;
 pub use noise::{NoiseConfig, NoiseInput};
 
 /// The station configuration as written in TOML.
@@ -38,6 +40,8 @@ pub struct StationConfig {
     pub verification: VerificationConfig,
     /// The noise characterization procedure (`--procedure noise`).
     pub noise: NoiseConfig,
+    /// CANopen settings for blocks on a CAN bus.
+    pub can: CanConfig,
     /// Boards to calibrate concurrently, as selectors (`mock:seed=7`, `serial:/dev/ttyUSB0`).
     pub boards: Vec<String>,
 }
@@ -129,6 +133,7 @@ impl Default for StationConfig {
             channels: ChannelConfig::default(),
             verification: VerificationConfig::default(),
             noise: NoiseConfig::default(),
+            can: CanConfig::default(),
             boards: Vec::new(),
         }
     }
@@ -296,6 +301,7 @@ impl Config {
         if !(n.confidence > 0.0 && n.confidence < 1.0) {
             bail!("noise.confidence = {} must be in (0, 1)", n.confidence);
         }
+        station.can.validate()?;
         let boards = station
             .boards
             .iter()
@@ -317,6 +323,17 @@ impl Config {
             answer_timeout: Duration::from_millis(l.answer_timeout_ms),
             sample_timeout: Duration::from_millis(l.sample_timeout_ms),
             retries: l.retries,
+        }
+    }
+
+    /// CANopen timing for [`strapcal_drivers::can::CanBoard`].
+    pub fn can_settings(&self) -> strapcal_drivers::can::CanSettings {
+        let c = &self.station.can;
+        strapcal_drivers::can::CanSettings {
+            sdo_timeout: c.sdo_timeout(),
+            sample_timeout: Duration::from_millis(self.station.link.sample_timeout_ms),
+            heartbeat_consumer_time: c.heartbeat_timeout(),
+            sdo_retries: self.station.link.retries,
         }
     }
 

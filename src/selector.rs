@@ -3,7 +3,9 @@
 //! - `serial:/dev/ttyUSB0` or `serial:/dev/ttyUSB0@115200`: a block on a serial port;
 //! - `mock:seed=7[,serial=SB-7][,transport=pty|in-process|direct]`: a simulated block drawn
 //!   from a seed (the serial number defaults to `SIM-<seed>`);
-//! - `mock:block=path/to/block.toml[,transport=...]`: a simulated block from its description.
+//! - `mock:block=path/to/block.toml[,transport=...]`: a simulated block from its description;
+//! - `can:slcan:/dev/ttyACM0[@500000][,node=N]` or `can:socketcan:can0[,node=N]`: a block on a
+//!   CAN bus, spoken to through the CANopen mapping (docs/protocol.md §9).
 //!
 //! The default mock transport is `pty`: the simulated block is served on a pseudo-terminal
 //! and reached through the same `serialport` code as real hardware.
@@ -24,6 +26,10 @@ pub enum MockTransport {
     InProcess,
     /// The simulated device as a `Board`, without bytes (fastest).
     Direct,
+    /// The CANopen mapping on an in-process simulated CAN bus.
+    CanSim,
+    /// The CANopen mapping behind a simulated slcan USB-CAN adapter on a pseudo-terminal.
+    CanSlcan,
 }
 
 /// Where a simulated block's description comes from.
@@ -49,6 +55,14 @@ pub enum BoardSelector {
         path: String,
         /// Baud rate, if not the configured one.
         baud: Option<u32>,
+    },
+    /// A CANopen block on a CAN bus (`can:slcan:/dev/ttyACM0@500000[,node=N]`,
+    /// `can:socketcan:can0[,node=N]`).
+    Can {
+        /// The bus selector (`slcan:PATH[@BITRATE]` or `socketcan:IFACE`).
+        bus: String,
+        /// The CANopen node id, if not the configured one.
+        node_id: Option<u8>,
     },
     /// A simulated block.
     Mock {
@@ -93,6 +107,27 @@ impl BoardSelector {
                         baud: None,
                     }),
                 }
+            }
+            "can" => {
+                let (bus, node_id) = match rest.rsplit_once(",node=") {
+                    Some((bus, node)) => {
+                        let node: u8 = node
+                            .parse()
+                            .with_context(|| format!("node id {node:?} is not a number"))?;
+                        if !(1..=127).contains(&node) {
+                            bail!("CANopen node id {node} is outside 1-127");
+                        }
+                        (bus, Some(node))
+                    }
+                    None => (rest, None),
+                };
+                if !(bus.starts_with("slcan:") || bus.starts_with("socketcan:")) {
+                    bail!("CAN bus {bus:?} (expected slcan:PATH[@BITRATE] or socketcan:IFACE)");
+                }
+                Ok(Self::Can {
+                    bus: bus.to_owned(),
+                    node_id,
+                })
             }
             "mock" => {
                 let (mut seed, mut serial, mut block, mut transport) =
@@ -150,7 +185,9 @@ impl BoardSelector {
                 };
                 Ok(Self::Mock { source, transport })
             }
-            other => bail!("unknown board kind {other:?} (expected serial:PATH or mock:...)"),
+            other => {
+                bail!("unknown board kind {other:?} (expected serial:PATH, can:BUS or mock:...)")
+            }
         }
     }
 }
@@ -163,6 +200,11 @@ impl fmt::Display for BoardSelector {
                 baud: Some(b),
             } => write!(f, "serial:{path}@{b}"),
             Self::Serial { path, baud: None } => write!(f, "serial:{path}"),
+            Self::Can {
+                bus,
+                node_id: Some(n),
+            } => write!(f, "can:{bus},node={n}"),
+            Self::Can { bus, node_id: None } => write!(f, "can:{bus}"),
             Self::Mock {
                 source: MockSource::Seed { seed, serial },
                 transport,

@@ -3,11 +3,17 @@
 
 use anyhow::Context;
 use strapcal_drivers::Board;
-use strapcal_drivers::mock::{self, BlockSpec, PtyBoardServer, SimBoard, SimDevice};
+use strapcal_drivers::can::{CanBoard, open_bus};
+use strapcal_drivers::mock::{
+    self, BlockSpec, PtyBoardServer, SimBoard, SimDevice, SlcanBlockServer,
+};
 use strapcal_drivers::transport::open_serial;
 
 use crate::config::Config;
 use crate::selector::{BoardSelector, MockSource, MockTransport};
+
+/// Whatever serves a simulated block (a pty server, an slcan adapter); dropping it stops it.
+pub type KeepAlive = Box<dyn Send>;
 
 /// An open board, and what keeps a simulated one alive.
 pub struct OpenedBoard {
@@ -15,8 +21,8 @@ pub struct OpenedBoard {
     pub board: Box<dyn Board>,
     /// For a simulated block, its description (the truth behind the estimates).
     pub truth: Option<BlockSpec>,
-    /// For a simulated block on a pty, the server (stops when dropped).
-    pub server: Option<PtyBoardServer>,
+    /// For a simulated block on a pty, its server (stops when dropped).
+    pub server: Option<KeepAlive>,
 }
 
 /// The block description a mock selector names.
@@ -33,12 +39,22 @@ pub fn mock_spec(source: &MockSource) -> anyhow::Result<BlockSpec> {
 }
 
 /// Opens the board `selector` names.
-pub fn open(
+pub async fn open(
     selector: &BoardSelector,
     config: &Config,
     pacing: mock::Pacing,
 ) -> anyhow::Result<OpenedBoard> {
     match selector {
+        BoardSelector::Can { bus, node_id } => {
+            let node_id = node_id.unwrap_or(config.station.can.node_id);
+            let link = open_bus(bus).await?;
+            let board = CanBoard::connect(link, node_id, config.can_settings()).await?;
+            Ok(OpenedBoard {
+                board: Box::new(board),
+                truth: None,
+                server: None,
+            })
+        }
         BoardSelector::Serial { path, baud } => {
             let mut serial = config.serial_settings();
             if let Some(baud) = baud {
@@ -53,14 +69,14 @@ pub fn open(
         }
         BoardSelector::Mock { source, transport } => {
             let spec = mock_spec(source)?;
-            open_mock(spec, *transport, config, pacing)
+            open_mock(spec, *transport, config, pacing).await
         }
     }
 }
 
 /// Serves `spec` as a simulated block on `transport` and opens it. `pacing` applies to the
 /// pty transport (the others always run on simulated time).
-pub fn open_mock(
+pub async fn open_mock(
     spec: BlockSpec,
     transport: MockTransport,
     config: &Config,
@@ -80,7 +96,19 @@ pub fn open_mock(
                 &config.serial_settings(),
                 config.link_settings(),
             )?;
-            (Box::new(board), Some(server))
+            (Box::new(board), Some(Box::new(server) as KeepAlive))
+        }
+        MockTransport::CanSim => {
+            let node_id = config.station.can.node_id;
+            let board = mock::can_in_process(device, node_id, config.can_settings()).await?;
+            (Box::new(board), None)
+        }
+        MockTransport::CanSlcan => {
+            let c = &config.station.can;
+            let server = SlcanBlockServer::start(device, c.node_id)?;
+            let link = open_bus(&format!("slcan:{}@{}", server.path(), c.bitrate)).await?;
+            let board = CanBoard::connect(link, c.node_id, config.can_settings()).await?;
+            (Box::new(board), Some(Box::new(server) as KeepAlive))
         }
     };
     Ok(OpenedBoard {

@@ -233,3 +233,87 @@ fn mock_board_on_a_pty_is_calibrated_from_another_process() {
     assert_eq!(runs[0]["board"], format!("serial:{path}"));
     assert_eq!(runs[0]["status"], "passed");
 }
+
+#[test]
+fn can_slcan_mock_board_is_calibrated_from_another_process() {
+    use std::io::{BufRead, BufReader};
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("station.db");
+    let mut server = strapcal()
+        .args([
+            "mock-board",
+            "--can-slcan-pty",
+            "--node-id",
+            "5",
+            "--serial",
+            "SB-CAN-5",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut path = String::new();
+    BufReader::new(server.stdout.take().unwrap())
+        .read_line(&mut path)
+        .unwrap();
+    let path = path.trim().to_owned();
+    assert!(path.starts_with("/dev/pts/"), "mock-board printed {path:?}");
+    let out = strapcal()
+        .args([
+            "calibrate",
+            "--quiet",
+            "--can",
+            &format!("slcan:{path}@500000"),
+            "--node-id",
+            "5",
+            "--db",
+        ])
+        .arg(&db)
+        .output()
+        .unwrap();
+    let _ = server.kill();
+    let _ = server.wait();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("SB-CAN-5") && stdout.contains("PASSED"),
+        "{stdout}"
+    );
+    // A wrong node id is a clear error, not a hang.
+    let mut server = strapcal()
+        .args(["mock-board", "--can-slcan-pty", "--node-id", "5"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut path = String::new();
+    BufReader::new(server.stdout.take().unwrap())
+        .read_line(&mut path)
+        .unwrap();
+    let out = strapcal()
+        .args([
+            "calibrate",
+            "--quiet",
+            "--can",
+            &format!("slcan:{}", path.trim()),
+            "--node-id",
+            "9",
+            "--db",
+        ])
+        .arg(&db)
+        .output()
+        .unwrap();
+    let _ = server.kill();
+    let _ = server.wait();
+    assert_eq!(out.status.code(), Some(1));
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("node 9"), "{text}");
+}

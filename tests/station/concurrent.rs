@@ -12,14 +12,20 @@ use crate::support::{block, file_store, open, quick_config};
 async fn six_blocks_calibrate_concurrently_each_with_its_own_run() {
     let config = quick_config();
     let (_dir, store) = file_store().await;
+    // Every way of reaching a block at once: serial over a pty, in-process protocol v1,
+    // direct, CANopen on a simulated bus, CANopen behind an slcan adapter on a pty.
     let transports = [
         MockTransport::Pty,
         MockTransport::InProcess,
         MockTransport::Direct,
+        MockTransport::CanSim,
+        MockTransport::CanSlcan,
+        MockTransport::Pty,
     ];
-    let boards = (0..6u64)
-        .map(|i| open(block(100 + i), transports[i as usize % 3], &config))
-        .collect();
+    let mut boards = Vec::new();
+    for (i, transport) in transports.into_iter().enumerate() {
+        boards.push(open(block(100 + i as u64), transport, &config).await);
+    }
     let reports = calibrate_all(
         boards,
         &config,

@@ -10,7 +10,7 @@ use crate::support::{block, file_store, open, quick_config};
 
 async fn run(spec: BlockSpec, transport: MockTransport, store: &Store) -> RunReport {
     let config = quick_config();
-    let mut opened = open(spec, transport, &config);
+    let mut opened = open(spec, transport, &config).await;
     calibrate(
         opened.board.as_mut(),
         &config,

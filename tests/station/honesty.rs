@@ -23,7 +23,7 @@ async fn z_scores_of_offsets_and_gains_are_standard_normal() {
     for seed in 0..SEEDS {
         let spec = block(10_000 + seed);
         let truth = spec.true_channel_coefficients();
-        let mut opened = open(spec, MockTransport::Direct, &config);
+        let mut opened = open(spec, MockTransport::Direct, &config).await;
         let report = calibrate(
             opened.board.as_mut(),
             &config,

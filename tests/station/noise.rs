@@ -131,7 +131,7 @@ async fn noise_run() -> (tempfile::TempDir, Store, i64, BlockSpec) {
     let mut station = crate::support::quick_config().station;
     station.noise.duration_s = 20.0;
     let config = Config::from_station(station).unwrap();
-    let mut opened = crate::support::open(spec.clone(), MockTransport::Direct, &config);
+    let mut opened = crate::support::open(spec.clone(), MockTransport::Direct, &config).await;
     let run = RunContext {
         procedure: Procedure::Noise,
         ..RunContext::default()
@@ -351,7 +351,7 @@ async fn plan_message(allan_pilot_s: f64) -> String {
     station.channels.samples_per_cycle = 2000;
     station.channels.max_cycles = 400;
     let config = Config::from_station(station).unwrap();
-    let mut opened = crate::support::open(spec, MockTransport::Direct, &config);
+    let mut opened = crate::support::open(spec, MockTransport::Direct, &config).await;
     let report = calibrate(
         opened.board.as_mut(),
         &config,
@@ -406,7 +406,7 @@ async fn a_saturated_channel_fails_the_noise_run_and_stores_no_analysis() {
     let mut station = crate::support::quick_config().station;
     station.noise.duration_s = 2.0;
     let config = Config::from_station(station).unwrap();
-    let mut opened = crate::support::open(spec, MockTransport::Direct, &config);
+    let mut opened = crate::support::open(spec, MockTransport::Direct, &config).await;
     let run = RunContext {
         procedure: Procedure::Noise,
         ..RunContext::default()

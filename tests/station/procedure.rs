@@ -12,7 +12,7 @@ async fn passes_and_recovers_truth(transport: MockTransport, seed: u64) {
     let (_dir, store) = file_store().await;
     let spec = block(seed);
     let truth = spec.true_channel_coefficients();
-    let mut opened = open(spec.clone(), transport, &config);
+    let mut opened = open(spec.clone(), transport, &config).await;
     let report = calibrate(
         opened.board.as_mut(),
         &config,
@@ -93,13 +93,22 @@ async fn calibrates_over_a_real_pty_through_serialport() {
     passes_and_recovers_truth(MockTransport::Pty, 5).await;
 }
 
-#[tokio::test]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn same_seed_gives_same_coefficients_on_every_transport() {
+    // Serial over a pty, protocol v1 in-process, direct, CANopen on the simulated bus and
+    // CANopen through a simulated slcan adapter on a pty: one block, one set of numbers.
     let config = quick_config();
+    let transports = [
+        MockTransport::Pty,
+        MockTransport::Direct,
+        MockTransport::InProcess,
+        MockTransport::CanSim,
+        MockTransport::CanSlcan,
+    ];
     let mut results = Vec::new();
-    for transport in [MockTransport::Direct, MockTransport::InProcess] {
+    for transport in transports {
         let (_dir, store) = file_store().await;
-        let mut opened = open(block(9), transport, &config);
+        let mut opened = open(block(9), transport, &config).await;
         let report = calibrate(
             opened.board.as_mut(),
             &config,
@@ -109,9 +118,18 @@ async fn same_seed_gives_same_coefficients_on_every_transport() {
         )
         .await
         .unwrap();
-        results.push(report.output.expect("passed").coefficients);
+        let output = report
+            .output
+            .unwrap_or_else(|| panic!("{transport:?}: {:?}", report.reason));
+        results.push((transport, output.coefficients));
     }
-    assert_eq!(results[0], results[1]);
+    for (transport, coefficients) in &results[1..] {
+        assert_eq!(
+            coefficients, &results[0].1,
+            "{transport:?} differs from {:?}",
+            results[0].0
+        );
+    }
 }
 
 #[tokio::test]

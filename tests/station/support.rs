@@ -30,8 +30,10 @@ pub fn block(seed: u64) -> BlockSpec {
 }
 
 /// Opens `spec` on `transport`.
-pub fn open(spec: BlockSpec, transport: MockTransport, config: &Config) -> OpenedBoard {
-    open_mock(spec, transport, config, Pacing::Simulated).expect("mock board opens")
+pub async fn open(spec: BlockSpec, transport: MockTransport, config: &Config) -> OpenedBoard {
+    open_mock(spec, transport, config, Pacing::Simulated)
+        .await
+        .expect("mock board opens")
 }
 
 /// A store on a fresh SQLite file; keep the directory alive as long as the store.

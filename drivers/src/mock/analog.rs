@@ -40,6 +40,7 @@ pub struct AnalogFrontEnd {
     saturated: Vec<bool>,
     extra: Vec<ExtraNoise>,
     time_s: f64,
+    ripple_time_s: f64,
 }
 
 impl AnalogFrontEnd {
@@ -61,6 +62,7 @@ impl AnalogFrontEnd {
             saturated,
             extra: spec.channels.iter().map(ExtraNoise::new).collect(),
             time_s: 0.0,
+            ripple_time_s: 0.0,
             spec,
         }
     }
@@ -70,10 +72,13 @@ impl AnalogFrontEnd {
         &self.spec
     }
 
-    /// Starts stream segment `k` (one per START_STREAM): reseeds the noise generator.
+    /// Starts stream segment `k` (one per START_STREAM): reseeds the noise generator and
+    /// draws the mains phase at the start of the stream (the ripple clock restarts at a random
+    /// point of a 1 s window, so ripple does not depend on samples generated ahead either).
     pub fn start_segment(&mut self, k: u64) {
         let key = self.spec.noise_seed ^ k.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
         self.rng = StdRng::seed_from_u64(key);
+        self.ripple_time_s = self.rng.random_range(0.0..1.0);
     }
 
     /// Switches the channels in `mask` to `input`.
@@ -101,6 +106,7 @@ impl AnalogFrontEnd {
     /// `extra_offset_v` is added to every channel (injected offset step).
     pub fn sample(&mut self, dt_s: f64, mask: u32, extra_offset_v: f64, out: &mut Vec<i32>) {
         self.time_s += dt_s;
+        self.ripple_time_s += dt_s;
         let adc = &self.spec.adc;
         let half = f64::from(1u32 << (adc.bits - 1).min(31));
         let lsb_v = adc.full_scale_v / half;
@@ -109,7 +115,7 @@ impl AnalogFrontEnd {
         let reference = &self.spec.reference;
         let ref_v = reference.true_v
             + reference.ripple_amplitude_v
-                * (std::f64::consts::TAU * reference.ripple_hz * self.time_s).sin();
+                * (std::f64::consts::TAU * reference.ripple_hz * self.ripple_time_s).sin();
         for (i, ch) in self.spec.channels.iter().enumerate() {
             if mask & (1 << i) == 0 {
                 continue;
@@ -125,7 +131,8 @@ impl AnalogFrontEnd {
                 self.drift_v[i] += ch.drift_v_per_sqrt_s * dt_s.sqrt() * step;
             }
             let noise: f64 = self.rng.sample(StandardNormal);
-            let extra_v = self.extra[i].sample(&mut self.rng, dt_s, self.time_s);
+            let extra_v =
+                self.extra[i].sample(&mut self.rng, dt_s, self.time_s, self.ripple_time_s);
             let v_adc = (1.0 + ch.adc_gain_error) * self.settled_v[i]
                 + ch.adc_offset_v
                 + extra_offset_v

@@ -47,8 +47,9 @@ impl ExtraNoise {
         }
     }
 
-    /// The extra offset at simulated time `time_s`, after a step of `dt_s`, V.
-    pub fn sample(&mut self, rng: &mut StdRng, dt_s: f64, time_s: f64) -> f64 {
+    /// The extra offset at simulated time `time_s` (ramp) and ripple clock `ripple_time_s`,
+    /// after a step of `dt_s`, V.
+    pub fn sample(&mut self, rng: &mut StdRng, dt_s: f64, time_s: f64, ripple_time_s: f64) -> f64 {
         let mut v = 0.0;
         for (tau, s, state) in &mut self.markov {
             let w: f64 = rng.sample(StandardNormal);
@@ -66,7 +67,8 @@ impl ExtraNoise {
             v += self.ramp_v_per_s * time_s;
         }
         if self.ripple_amplitude_v != 0.0 {
-            v += self.ripple_amplitude_v * (std::f64::consts::TAU * self.ripple_hz * time_s).sin();
+            v += self.ripple_amplitude_v
+                * (std::f64::consts::TAU * self.ripple_hz * ripple_time_s).sin();
         }
         v
     }
