@@ -166,7 +166,10 @@ say "modules in load order: ${load_order[*]}"
 
 # Statically linked, in its own target dir so the workspace's normal build cache stays valid.
 say "building socketcan-check (static, release)"
-RUSTFLAGS="-C target-feature=+crt-static" cargo build --quiet --locked --release \
+# Symbols and line tables stripped (the workspace's release profile keeps line tables): a
+# smaller initramfs loads and unpacks faster under emulation.
+RUSTFLAGS="-C target-feature=+crt-static" CARGO_PROFILE_RELEASE_DEBUG=false \
+    CARGO_PROFILE_RELEASE_STRIP=symbols cargo build --quiet --locked --release \
     --target x86_64-unknown-linux-gnu -p socketcan-check --target-dir "$work/build"
 check_bin="$work/build/x86_64-unknown-linux-gnu/release/socketcan-check"
 if command -v readelf >/dev/null && readelf -l "$check_bin" | grep -q 'program interpreter'; then
