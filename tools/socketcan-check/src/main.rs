@@ -11,11 +11,14 @@
 //!    (`socketcan::CanInterface::create_vcan`) unless it exists, and brings it up;
 //! 2. opens two raw CAN sockets on it (tokio, through `socketcan::tokio`) — vcan loops every
 //!    frame back locally, so a frame written on one socket is read on the other;
-//! 3. runs the checks below, printing one `CHECK name ... ok` / `... FAILED: why` line each,
-//!    and a closing `socketcan-check: N passed, N failed` line.
+//! 3. runs the checks below, printing one `CHECK name ... ok` / `... FAILED: why` line each;
+//! 4. runs strapcal's own SocketCAN transport against the simulated CANopen block on the same
+//!    interface ([`strapcal_path`]) and prints the closing `socketcan-check: N passed, N failed`.
 //!
 //! Exit code: 0 only if every check passed, 1 if any failed, 2 if the setup (interface or
 //! sockets) failed before any check could run.
+
+mod strapcal_path;
 
 use std::future::Future;
 use std::pin::Pin;
@@ -53,7 +56,7 @@ struct Pair {
     rx: CanSocket,
 }
 
-#[tokio::main(flavor = "current_thread")]
+#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() -> ExitCode {
     let ifname = std::env::args()
         .nth(1)
@@ -67,10 +70,7 @@ async fn main() -> ExitCode {
         }
     };
 
-    // The kernel path with the socketcan crate alone. When strapcal's own SocketCAN transport
-    // (drivers/src/can/, issue 3) lands, add its checks to this list: open the transport on
-    // `ifname`, serve the simulated block on a second socket of the same interface, and run
-    // the CANopen exchanges (NMT, SDO identity upload, TPDO stream) end to end.
+    // First the kernel path with the socketcan crate alone, then strapcal's transport.
     let checks: &[(&str, Check)] = &[
         ("standard frames, 0-8 byte payloads", |p| {
             Box::pin(check_standard(p))
@@ -98,6 +98,18 @@ async fn main() -> ExitCode {
                 failed += 1;
                 println!("CHECK {name} ... FAILED: {why}");
             }
+        }
+    }
+    // strapcal's own SocketCAN transport against the simulated block (strapcal_path.rs).
+    let name = "strapcal SocketCAN transport vs the simulated CANopen block";
+    match strapcal_path::check(&ifname).await {
+        Ok(()) => {
+            passed += 1;
+            println!("CHECK {name} ... ok");
+        }
+        Err(why) => {
+            failed += 1;
+            println!("CHECK {name} ... FAILED: {why}");
         }
     }
     println!("socketcan-check: {passed} passed, {failed} failed");
