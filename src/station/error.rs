@@ -1,6 +1,5 @@
 //! Why a run did not pass, naming the step and the channel.
 
-use strapcal_drivers::ErrorKind;
 use strapcal_procedures::ProcedureError;
 
 use crate::storage::RunStatus;
@@ -116,14 +115,12 @@ impl RunError {
         move |source| Self::Procedure { step, source }
     }
 
-    /// How the run ends: aborted when the board went away or fell silent, failed otherwise.
+    /// How the run ends: aborted when the board or its link failed (gone, silent, refused a
+    /// request, broke the protocol, lost samples: the measurement could not be completed),
+    /// failed when the measurement completed and its result is not acceptable.
     pub fn status(&self) -> RunStatus {
         match self {
-            Self::Board { source, .. }
-                if matches!(source.kind(), ErrorKind::Disconnected | ErrorKind::Timeout) =>
-            {
-                RunStatus::Aborted
-            }
+            Self::Board { .. } | Self::LinkLoss { .. } => RunStatus::Aborted,
             _ => RunStatus::Failed,
         }
     }

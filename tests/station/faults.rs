@@ -184,3 +184,89 @@ async fn a_disturbed_stage_is_rejected_and_recorded() {
         8
     );
 }
+
+/// Runs a seeded block as CANopen node 1 on a simulated bus with `fault` injected.
+async fn run_on_faulty_can_bus(
+    seed: u64,
+    fault: strapcal_drivers::can::SimFault,
+) -> (RunReport, Store, tempfile::TempDir) {
+    use strapcal_drivers::can::{CanBoard, SimBus};
+    use strapcal_drivers::mock::{SimDevice, canopen_node::serve_canopen};
+    let config = quick_config();
+    let (dir, store) = file_store().await;
+    let bus = SimBus::new();
+    tokio::spawn(serve_canopen(
+        SimDevice::new(block(seed)),
+        1,
+        bus.node("block"),
+    ));
+    let mut board = CanBoard::connect(bus.node("station"), 1, config.can_settings())
+        .await
+        .expect("node answers");
+    bus.inject(fault);
+    let report = calibrate(
+        &mut board,
+        &config,
+        &store,
+        &RunContext::default(),
+        &NoProgress,
+    )
+    .await
+    .expect("storage works");
+    (report, store, dir)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn can_bus_faults_abort_the_run_with_nothing_current() {
+    use strapcal_drivers::can::SimFault;
+    // Bus-off mid-run, an error frame, and a lost TPDO (raw id 0x180 + node 1 = TPDO1).
+    let faults = [
+        (
+            SimFault::BusOff {
+                after_frames: 20_000,
+            },
+            "bus-off",
+        ),
+        (
+            SimFault::ErrorFrame {
+                after_frames: 20_000,
+            },
+            "error frame",
+        ),
+        (
+            SimFault::Drop {
+                id: 0x181,
+                nth: 3_000,
+            },
+            "lost",
+        ),
+    ];
+    for (i, (fault, needle)) in faults.into_iter().enumerate() {
+        let (report, store, _dir) = run_on_faulty_can_bus(40 + i as u64, fault).await;
+        assert_eq!(
+            report.status,
+            RunStatus::Aborted,
+            "{fault:?}: {:?}",
+            report.reason
+        );
+        let reason = report.reason.clone().unwrap();
+        assert!(
+            reason.starts_with("step ") && reason.to_lowercase().contains(needle),
+            "{fault:?}: {reason}"
+        );
+        let serial = report.serial.clone().unwrap();
+        assert!(
+            store.current_coefficients(&serial).await.unwrap().is_none(),
+            "{fault:?}"
+        );
+        let history = store.history(&serial).await.unwrap();
+        assert_eq!(
+            (
+                history.len(),
+                history[0].status,
+                history[0].coefficient_set_id
+            ),
+            (1, RunStatus::Aborted, None)
+        );
+    }
+}
