@@ -6,6 +6,7 @@ mod concurrent;
 mod faults;
 mod honesty;
 mod http;
+mod interop;
 mod noise;
 mod procedure;
 mod storage;
