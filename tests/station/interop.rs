@@ -150,6 +150,15 @@ fn hex(text: &serde_json::Value) -> Vec<u8> {
         .collect()
 }
 
+/// Host timing with room for a loaded CI machine: these tests are about framing, not time.
+fn patient_settings() -> CanSettings {
+    CanSettings {
+        sdo_timeout: Duration::from_secs(3),
+        heartbeat_consumer_time: Duration::from_secs(5),
+        ..CanSettings::default()
+    }
+}
+
 const SETS: usize = 64;
 const RATE_HZ: u32 = 2000;
 
@@ -282,7 +291,7 @@ fn python_canopen_remote_node_reads_the_simulated_block_as_strapcal_describes_it
         let bus = open_bus(&format!("slcan:{}@500000", board.path))
             .await
             .expect("slcan bus opens");
-        let mut can_board = CanBoard::connect(bus, 5, CanSettings::default())
+        let mut can_board = CanBoard::connect(bus, 5, patient_settings())
             .await
             .expect("CanBoard connects");
         let identity = can_board.identify().await.expect("identify");
@@ -350,7 +359,7 @@ fn strapcal_reaches_a_python_canopen_local_node_built_from_the_eds() {
             serial_number_u32(serial)
         );
         // The same node as a board: NMT start, heartbeat consumer, IDENTIFY over SDO.
-        let mut board = CanBoard::connect(bus, 7, CanSettings::default())
+        let mut board = CanBoard::connect(bus, 7, patient_settings())
             .await
             .expect("CanBoard connects");
         let identity = board.identify().await.expect("identify");
