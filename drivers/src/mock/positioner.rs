@@ -13,14 +13,14 @@
 
 use std::sync::{Arc, Mutex, MutexGuard};
 
-use serialport::{SerialPort, TTYPort};
+use serialport::TTYPort;
 use tokio::io::{AsyncBufReadExt, AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt, BufReader};
 use tokio::task::JoinHandle;
 
 use super::motion::{MotionHandle, MotionSite, MotionState};
+use super::pty::{PtyEnd, open_pty};
+use crate::Result;
 use crate::rig::{BlockAxis, Orientation, RateCommand};
-use crate::transport::serial_bridge;
-use crate::{Error, ErrorKind, Result};
 
 /// Faults to inject into the simulated positioner.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -248,16 +248,11 @@ impl PtyPositionerServer {
     /// Creates a pty pair and serves `positioner` on it. Must be called inside a tokio
     /// runtime.
     pub fn start(positioner: SimPositioner) -> Result<Self> {
-        let (master, slave) = TTYPort::pair().map_err(|e| {
-            Error::new(
-                ErrorKind::Io,
-                format!("creating a pseudo-terminal pair: {e}"),
-            )
-        })?;
-        let path = slave
-            .name()
-            .ok_or_else(|| Error::new(ErrorKind::Io, "the pseudo-terminal has no path"))?;
-        let stream = serial_bridge(Box::new(master), &format!("pty master of {path}"))?;
+        let PtyEnd {
+            stream,
+            path,
+            slave,
+        } = open_pty("positioner pty")?;
         let positioner = Arc::new(Mutex::new(positioner));
         let task = tokio::spawn(serve_lines(Arc::clone(&positioner), stream));
         Ok(Self {

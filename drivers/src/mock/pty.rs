@@ -20,21 +20,47 @@ pub struct PtyBoardServer {
     _slave: TTYPort,
 }
 
+/// The device side of a fresh pseudo-terminal: the master bridged to an async byte stream,
+/// the slave's path (what a host opens), and the slave handle that keeps the pty up between
+/// host connections.
+pub(crate) struct PtyEnd {
+    /// The master side as an async byte stream.
+    pub stream: tokio::io::DuplexStream,
+    /// The slave's path, `/dev/pts/N`.
+    pub path: String,
+    /// Held open by the server.
+    pub slave: TTYPort,
+}
+
+/// Creates a pty pair and bridges its master; `what` names the bridge in logs.
+pub(crate) fn open_pty(what: &str) -> Result<PtyEnd> {
+    // `pair()` takes no flock on the slave, so the host's exclusive open succeeds while the
+    // server keeps its own slave handle open.
+    let (master, slave) = TTYPort::pair().map_err(|e| {
+        Error::new(
+            ErrorKind::Io,
+            format!("creating a pseudo-terminal pair: {e}"),
+        )
+    })?;
+    let path = slave
+        .name()
+        .ok_or_else(|| Error::new(ErrorKind::Io, "the pseudo-terminal has no path"))?;
+    let stream = serial_bridge(Box::new(master), &format!("{what} {path}"))?;
+    Ok(PtyEnd {
+        stream,
+        path,
+        slave,
+    })
+}
+
 impl PtyBoardServer {
     /// Creates a pty pair and serves `device` on it. Must be called inside a tokio runtime.
     pub fn start(device: SimDevice, pacing: Pacing) -> Result<Self> {
-        // `pair()` takes no flock on the slave, so the host's exclusive open succeeds while
-        // the server keeps its own slave handle open.
-        let (master, slave) = TTYPort::pair().map_err(|e| {
-            Error::new(
-                ErrorKind::Io,
-                format!("creating a pseudo-terminal pair: {e}"),
-            )
-        })?;
-        let path = slave
-            .name()
-            .ok_or_else(|| Error::new(ErrorKind::Io, "the pseudo-terminal has no path"))?;
-        let stream = serial_bridge(Box::new(master), &format!("pty master of {path}"))?;
+        let PtyEnd {
+            stream,
+            path,
+            slave,
+        } = open_pty("pty master")?;
         let task = tokio::spawn(serve(device, stream, pacing));
         Ok(Self {
             path,

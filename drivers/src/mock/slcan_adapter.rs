@@ -9,15 +9,15 @@
 
 use std::time::Duration;
 
-use serialport::{SerialPort, TTYPort};
+use serialport::TTYPort;
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::task::JoinHandle;
 
+use super::pty::{PtyEnd, open_pty};
+use crate::Result;
 use crate::can::bus::{CanBus, SimBusNode};
 use crate::can::frame::{CanEvent, CanId};
 use crate::can::slcan::{SlcanDecoder, SlcanLine};
-use crate::transport::serial_bridge;
-use crate::{Error, ErrorKind, Result};
 
 /// Runs the adapter between `stream` (host side) and `node` until the host closes the stream.
 pub async fn serve_slcan<S>(stream: S, mut node: SimBusNode) -> std::io::Result<()>
@@ -93,16 +93,11 @@ pub struct SlcanPtyAdapter {
 impl SlcanPtyAdapter {
     /// Creates a pty pair and bridges it to `node`. Must be called inside a tokio runtime.
     pub fn start(node: SimBusNode) -> Result<Self> {
-        let (master, slave) = TTYPort::pair().map_err(|e| {
-            Error::new(
-                ErrorKind::Io,
-                format!("creating a pseudo-terminal pair: {e}"),
-            )
-        })?;
-        let path = slave
-            .name()
-            .ok_or_else(|| Error::new(ErrorKind::Io, "the pseudo-terminal has no path"))?;
-        let stream = serial_bridge(Box::new(master), &format!("slcan adapter pty {path}"))?;
+        let PtyEnd {
+            stream,
+            path,
+            slave,
+        } = open_pty("slcan adapter pty")?;
         let task = tokio::spawn(serve_slcan(stream, node));
         Ok(Self {
             path,
