@@ -6,6 +6,40 @@ fn strapcal() -> Command {
     Command::new(env!("CARGO_BIN_EXE_strapcal"))
 }
 
+/// A `strapcal mock-board` process and the pty path it printed; killed when dropped.
+struct MockBoardProcess {
+    child: std::process::Child,
+    path: String,
+}
+
+impl MockBoardProcess {
+    /// Starts `strapcal mock-board ARGS` and reads the pty path from its first stdout line.
+    fn spawn(args: &[&str]) -> Self {
+        use std::io::{BufRead, BufReader};
+        let mut child = strapcal()
+            .arg("mock-board")
+            .args(args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let mut path = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut path)
+            .unwrap();
+        let path = path.trim().to_owned();
+        assert!(path.starts_with("/dev/pts/"), "mock-board printed {path:?}");
+        Self { child, path }
+    }
+}
+
+impl Drop for MockBoardProcess {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
 #[test]
 fn calibrate_mock_then_coefficients_and_history() {
     let dir = tempfile::tempdir().unwrap();
@@ -184,21 +218,10 @@ fn failed_run_exits_non_zero() {
 
 #[test]
 fn mock_board_on_a_pty_is_calibrated_from_another_process() {
-    use std::io::{BufRead, BufReader};
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("station.db");
-    let mut server = strapcal()
-        .args(["mock-board", "--pty", "--serial", "SB-PTY-7"])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut path = String::new();
-    BufReader::new(server.stdout.take().unwrap())
-        .read_line(&mut path)
-        .unwrap();
-    let path = path.trim().to_owned();
-    assert!(path.starts_with("/dev/pts/"), "mock-board printed {path:?}");
+    let server = MockBoardProcess::spawn(&["--pty", "--serial", "SB-PTY-7"]);
+    let path = server.path.clone();
     let out = strapcal()
         .args([
             "calibrate",
@@ -212,8 +235,7 @@ fn mock_board_on_a_pty_is_calibrated_from_another_process() {
         .arg(&db)
         .output()
         .unwrap();
-    let _ = server.kill();
-    let _ = server.wait();
+    drop(server);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
@@ -236,28 +258,11 @@ fn mock_board_on_a_pty_is_calibrated_from_another_process() {
 
 #[test]
 fn can_slcan_mock_board_is_calibrated_from_another_process() {
-    use std::io::{BufRead, BufReader};
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("station.db");
-    let mut server = strapcal()
-        .args([
-            "mock-board",
-            "--can-slcan-pty",
-            "--node-id",
-            "5",
-            "--serial",
-            "SB-CAN-5",
-        ])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut path = String::new();
-    BufReader::new(server.stdout.take().unwrap())
-        .read_line(&mut path)
-        .unwrap();
-    let path = path.trim().to_owned();
-    assert!(path.starts_with("/dev/pts/"), "mock-board printed {path:?}");
+    let server =
+        MockBoardProcess::spawn(&["--can-slcan-pty", "--node-id", "5", "--serial", "SB-CAN-5"]);
+    let path = server.path.clone();
     let out = strapcal()
         .args([
             "calibrate",
@@ -271,8 +276,7 @@ fn can_slcan_mock_board_is_calibrated_from_another_process() {
         .arg(&db)
         .output()
         .unwrap();
-    let _ = server.kill();
-    let _ = server.wait();
+    drop(server);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
@@ -284,22 +288,14 @@ fn can_slcan_mock_board_is_calibrated_from_another_process() {
         "{stdout}"
     );
     // A wrong node id is a clear error, not a hang.
-    let mut server = strapcal()
-        .args(["mock-board", "--can-slcan-pty", "--node-id", "5"])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut path = String::new();
-    BufReader::new(server.stdout.take().unwrap())
-        .read_line(&mut path)
-        .unwrap();
+    let server = MockBoardProcess::spawn(&["--can-slcan-pty", "--node-id", "5"]);
+    let path = server.path.clone();
     let out = strapcal()
         .args([
             "calibrate",
             "--quiet",
             "--can",
-            &format!("slcan:{}", path.trim()),
+            &format!("slcan:{path}"),
             "--node-id",
             "9",
             "--db",
@@ -307,8 +303,7 @@ fn can_slcan_mock_board_is_calibrated_from_another_process() {
         .arg(&db)
         .output()
         .unwrap();
-    let _ = server.kill();
-    let _ = server.wait();
+    drop(server);
     assert_eq!(out.status.code(), Some(1));
     let text = format!(
         "{}{}",
