@@ -39,7 +39,49 @@ pub struct Acquisition<'a> {
     pub max_lost_fraction: f64,
 }
 
-/// Runs one acquisition; the stream is stopped again on every path.
+/// Receives every kept sample of a [`stream`]: raw codes and nominal volts per channel.
+pub type SampleSink<'a> = dyn FnMut(&[i32], &[f64]) -> Result<(), RunError> + Send + 'a;
+
+/// One stream: what to switch to, how much to drop and keep, how much loss to tolerate.
+#[derive(Debug, Clone, Copy)]
+pub struct Stream<'a> {
+    /// Step name for messages and progress.
+    pub step: &'a str,
+    /// Input to switch to.
+    pub input: InputSource,
+    /// Samples discarded after the switch.
+    pub settle: usize,
+    /// Samples handed on after the settling ones.
+    pub samples: usize,
+    /// Largest tolerated fraction of lost samples.
+    pub max_lost_fraction: f64,
+}
+
+/// Switches the inputs, streams, drops the settling samples and hands every further sample
+/// to `each` as raw codes and nominal volts, then stops the stream (on every path).
+///
+/// Samples of the wrong width, saturated codes (first saturated channel named, with its
+/// count) and link loss beyond `max_lost_fraction` end the step with an error.
+pub async fn stream(
+    board: &mut dyn Board,
+    ctx: &BoardContext,
+    what: &Stream<'_>,
+    progress: &dyn Progress,
+    each: &mut SampleSink<'_>,
+) -> Result<(), RunError> {
+    let step = what.step;
+    board
+        .set_input(ctx.mask, what.input)
+        .await
+        .map_err(RunError::board(step))?;
+    board.start_stream().await.map_err(RunError::board(step))?;
+    let result = collect(board, ctx, what, progress, each).await;
+    let stopped = board.stop_stream().await.map_err(RunError::board(step));
+    result?;
+    stopped
+}
+
+/// Runs one acquisition of N cycles of M samples into cycle statistics.
 pub async fn acquire(
     board: &mut dyn Board,
     ctx: &BoardContext,
@@ -47,45 +89,46 @@ pub async fn acquire(
     progress: &dyn Progress,
 ) -> Result<StageData, RunError> {
     let step = what.step;
-    board
-        .set_input(ctx.mask, what.input)
-        .await
-        .map_err(RunError::board(step))?;
-    board.start_stream().await.map_err(RunError::board(step))?;
-    let result = collect(board, ctx, what, progress).await;
-    let stopped = board.stop_stream().await.map_err(RunError::board(step));
-    let data = result?;
-    stopped?;
-    Ok(data)
+    let mut acc = CycleAccumulator::new(ctx.channels.len(), what.samples_per_cycle)
+        .map_err(RunError::procedure(step))?;
+    let spec = Stream {
+        step,
+        input: what.input,
+        settle: what.settle,
+        samples: what.cycles * what.samples_per_cycle,
+        max_lost_fraction: what.max_lost_fraction,
+    };
+    stream(board, ctx, &spec, progress, &mut |_, volts| {
+        acc.push(volts).map_err(RunError::procedure(step))
+    })
+    .await?;
+    Ok(acc.finish())
 }
 
 async fn collect(
     board: &mut dyn Board,
     ctx: &BoardContext,
-    what: &Acquisition<'_>,
+    what: &Stream<'_>,
     progress: &dyn Progress,
-) -> Result<StageData, RunError> {
+    each: &mut SampleSink<'_>,
+) -> Result<(), RunError> {
     let step = what.step;
     let volts_per_code = ctx.identity.volts_per_code();
     let code_max = ctx.identity.code_max();
     let code_min = -code_max - 1;
     let width = ctx.channels.len();
-    let wanted = what.cycles * what.samples_per_cycle;
-    let total = (what.settle + wanted) as u64;
-    progress.begin(step, total);
+    let total = what.settle + what.samples;
+    progress.begin(step, total as u64);
 
     let lost_before = board.link_stats().lost_samples;
-    let mut acc =
-        CycleAccumulator::new(width, what.samples_per_cycle).map_err(RunError::procedure(step))?;
     let mut batch: Vec<Sample> = Vec::with_capacity(256);
     let mut volts = vec![0.0; width];
     let mut saturated = vec![0u64; width];
     let mut seen = 0usize;
-    while seen < what.settle + wanted {
+    while seen < total {
         batch.clear();
-        let room = what.settle + wanted - seen;
         board
-            .read_samples(&mut batch, room.min(256))
+            .read_samples(&mut batch, (total - seen).min(256))
             .await
             .map_err(RunError::board(step))?;
         for sample in &batch {
@@ -109,7 +152,7 @@ async fn collect(
                 }
                 volts[i] = f64::from(code) * volts_per_code;
             }
-            acc.push(&volts).map_err(RunError::procedure(step))?;
+            each(&sample.codes, &volts)?;
         }
         progress.advance(batch.len() as u64);
     }
@@ -125,9 +168,9 @@ async fn collect(
         return Err(RunError::LinkLoss {
             step: step.to_owned(),
             lost,
-            expected: total,
+            expected: total as u64,
             max_fraction: what.max_lost_fraction,
         });
     }
-    Ok(acc.finish())
+    Ok(())
 }

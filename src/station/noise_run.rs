@@ -4,11 +4,11 @@
 //! The samples go straight into one cumulative-sum builder per channel; the raw codes are
 //! kept (4 bytes a sample) only to be stored with the run for `strapcal export --samples`.
 
-use strapcal_drivers::{Board, InputSource, Sample};
+use strapcal_drivers::{Board, InputSource};
 use strapcal_procedures::allan::{AllanPlan, SumsBuilder, analyze_sums, plan_from_allan};
 use strapcal_procedures::plan::CyclePlan;
 
-use super::acquire::BoardContext;
+use super::acquire::{BoardContext, Stream, stream};
 use super::channel_run::RunLog;
 use super::error::RunError;
 use super::progress::Progress;
@@ -44,22 +44,33 @@ pub async fn record(
     what: &Recording<'_>,
     progress: &dyn Progress,
 ) -> Result<(Vec<SumsBuilder>, Vec<Vec<i32>>), RunError> {
-    board
-        .set_input(ctx.mask, what.input)
-        .await
-        .map_err(RunError::board(what.step))?;
-    board
-        .start_stream()
-        .await
-        .map_err(RunError::board(what.step))?;
-    let recorded = collect(board, ctx, what, progress).await;
-    let stopped = board
-        .stop_stream()
-        .await
-        .map_err(RunError::board(what.step));
-    let out = recorded?;
-    stopped?;
-    Ok(out)
+    let step = what.step;
+    let width = ctx.channels.len();
+    let mut builders = (0..width)
+        .map(|i| SumsBuilder::new(what.rate_hz, i))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(RunError::procedure(step))?;
+    builders.iter_mut().for_each(|b| b.reserve(what.samples));
+    let keep = if what.keep_codes { what.samples } else { 0 };
+    let mut codes: Vec<Vec<i32>> = (0..width).map(|_| Vec::with_capacity(keep)).collect();
+    let spec = Stream {
+        step,
+        input: what.input,
+        settle: what.settle,
+        samples: what.samples,
+        max_lost_fraction: what.max_lost_fraction,
+    };
+    stream(board, ctx, &spec, progress, &mut |raw, volts| {
+        for (i, (&code, &v)) in raw.iter().zip(volts).enumerate() {
+            builders[i].push(v).map_err(RunError::procedure(step))?;
+            if what.keep_codes {
+                codes[i].push(code);
+            }
+        }
+        Ok(())
+    })
+    .await?;
+    Ok((builders, codes))
 }
 
 /// Records and analyses the noise of `board`'s channels; `log` collects what happened.
@@ -210,78 +221,4 @@ pub async fn allan_cycle_plan(
         },
         m,
     ))
-}
-
-async fn collect(
-    board: &mut dyn Board,
-    ctx: &BoardContext,
-    what: &Recording<'_>,
-    progress: &dyn Progress,
-) -> Result<(Vec<SumsBuilder>, Vec<Vec<i32>>), RunError> {
-    let step = what.step;
-    let width = ctx.channels.len();
-    let wanted = what.samples;
-    let total = what.settle + wanted;
-    progress.begin(step, total as u64);
-    let volts_per_code = ctx.identity.volts_per_code();
-    let code_max = ctx.identity.code_max();
-    let mut builders = (0..width)
-        .map(|i| SumsBuilder::new(what.rate_hz, i))
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(RunError::procedure(step))?;
-    builders.iter_mut().for_each(|b| b.reserve(wanted));
-    let keep = if what.keep_codes { wanted } else { 0 };
-    let mut codes: Vec<Vec<i32>> = (0..width).map(|_| Vec::with_capacity(keep)).collect();
-    let lost_before = board.link_stats().lost_samples;
-    let mut batch: Vec<Sample> = Vec::with_capacity(256);
-    let mut seen = 0usize;
-    while seen < total {
-        batch.clear();
-        board
-            .read_samples(&mut batch, (total - seen).min(256))
-            .await
-            .map_err(RunError::board(step))?;
-        for sample in &batch {
-            if sample.codes.len() != width {
-                return Err(RunError::BadData {
-                    step: step.into(),
-                    message: format!(
-                        "a sample carries {} codes but {width} channels are enabled",
-                        sample.codes.len()
-                    ),
-                });
-            }
-            seen += 1;
-            if seen <= what.settle {
-                continue;
-            }
-            for (i, &code) in sample.codes.iter().enumerate() {
-                if code >= code_max || code < -code_max {
-                    return Err(RunError::Saturated {
-                        step: step.into(),
-                        channel: ctx.names[i].clone(),
-                        count: 1,
-                    });
-                }
-                builders[i]
-                    .push(f64::from(code) * volts_per_code)
-                    .map_err(RunError::procedure(step))?;
-                if what.keep_codes {
-                    codes[i].push(code);
-                }
-            }
-        }
-        progress.advance(batch.len() as u64);
-    }
-    let lost = board.link_stats().lost_samples - lost_before;
-    let max_fraction = what.max_lost_fraction;
-    if lost as f64 > max_fraction * total as f64 {
-        return Err(RunError::LinkLoss {
-            step: step.into(),
-            lost,
-            expected: total as u64,
-            max_fraction,
-        });
-    }
-    Ok((builders, codes))
 }
