@@ -14,6 +14,7 @@ mod error;
 mod model;
 mod noise;
 mod read;
+mod sensor_model;
 mod write;
 
 use std::path::Path;
@@ -27,6 +28,10 @@ pub use model::{
     ChannelCoefficientRecord, CoefficientsView, DeviceInfo, DeviceSummary, MeasurementRecord,
     NewCoefficientSet, NewRun, ReferenceRecord, RunDetail, RunEvent, RunOutcome, RunStatus,
     RunSummary, StoredEvent,
+};
+pub use sensor_model::{
+    AccelerometerEstimateView, GyroEstimateView, NewSensorSet, ParameterView, ResidualView,
+    SENSOR_SET_VERSION, SensorSetView, accel_model_name,
 };
 pub use noise::{NoiseChannelRecord, NoiseChannelView, NoiseRecording, NoiseTermView};
 

@@ -33,6 +33,7 @@
 //! | [`accel`] | f = S·a + b (+ χ·A·A⊥): 12 or 15 parameters from static positions |
 //! | [`gyro`] | ω_meas = M·ω + b + G·a: bias, scale/misalignment, g-sensitivity |
 //! | [`limits`] | datasheet limits per block model and the pass/fail/marginal records |
+//! | [`segments`] | recorded segments → averaged observations; verification residuals |
 //! | [`stillness`] | static detection (motion test on the noise) and the wrong-face-up check |
 
 pub mod accel;
@@ -41,6 +42,7 @@ pub mod gyro;
 pub mod limits;
 mod lsq;
 pub mod positions;
+pub mod segments;
 pub mod stillness;
 
 pub use accel::{AccelEstimate, AccelFitConfig, AccelModel, AccelObservation, fit_accelerometers};
