@@ -18,9 +18,11 @@ use crate::selector::BoardSelector;
 
 mod can;
 mod noise;
+mod sensors;
 
 pub use can::CanConfig;
 pub use noise::{NoiseConfig, NoiseInput};
+pub use sensors::{AccelModelChoice, GSensitivityChoice, SensorLimitsConfig, SensorsConfig};
 
 /// The station configuration as written in TOML.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -42,6 +44,8 @@ pub struct StationConfig {
     pub noise: NoiseConfig,
     /// CANopen settings for blocks on a CAN bus.
     pub can: CanConfig,
+    /// The sensor-level procedures (`--procedure accel|gyro|full`).
+    pub sensors: SensorsConfig,
     /// Boards to calibrate concurrently, as selectors (`mock:seed=7`, `serial:/dev/ttyUSB0`).
     pub boards: Vec<String>,
 }
@@ -134,6 +138,7 @@ impl Default for StationConfig {
             verification: VerificationConfig::default(),
             noise: NoiseConfig::default(),
             can: CanConfig::default(),
+            sensors: SensorsConfig::default(),
             boards: Vec::new(),
         }
     }
@@ -302,6 +307,7 @@ impl Config {
             bail!("noise.confidence = {} must be in (0, 1)", n.confidence);
         }
         station.can.validate()?;
+        station.sensors.validate()?;
         let boards = station
             .boards
             .iter()
@@ -418,6 +424,10 @@ mod tests {
         assert!(format!("{err:#}").contains("reference.value_v"), "{err:#}");
         let err = Config::parse("[noise]\nconfidence = 1.5\n").unwrap_err();
         assert!(format!("{err:#}").contains("noise.confidence"), "{err:#}");
+        let err = Config::parse("[sensors]\npositions = 7\n").unwrap_err();
+        assert!(format!("{err:#}").contains("sensors.positions"), "{err:#}");
+        let err = Config::parse("[sensors.limits]\ngyro_bias_deg_h = -1\n").unwrap_err();
+        assert!(format!("{err:#}").contains("gyro_bias_deg_h"), "{err:#}");
         let err = Config::parse("boards = [\"usb:/dev/x\"]\n").unwrap_err();
         assert!(format!("{err:#}").contains("boards[0]"), "{err:#}");
     }

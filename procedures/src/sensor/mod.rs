@@ -28,6 +28,7 @@
 //!
 //! | file | what |
 //! |---|---|
+//! | [`channel_errors`] | the ADC channel calibration's uncertainty added to the fits |
 //! | [`earth`] | WGS-84 normal gravity, Earth rate, its projection into the block frame |
 //! | [`positions`] | the 6-, 12- and 24-position sets and rate-table segment plans |
 //! | [`accel`] | f = S·a + b (+ χ·A·A⊥): 12 or 15 parameters from static positions |
@@ -37,6 +38,7 @@
 //! | [`stillness`] | static detection (motion test on the noise) and the wrong-face-up check |
 
 pub mod accel;
+pub mod channel_errors;
 pub mod earth;
 pub mod gyro;
 pub mod limits;
