@@ -9,6 +9,14 @@
 //!     code(t)   = clamp(round(v_adc / lsb), −2^(b−1), 2^(b−1) − 1)
 //! ```
 //!
+//! On the sensor input, a motion state with vibration ([`super::motion::MotionState`]) adds
+//! white Gaussian noise to v_in: v_per_g·vib_mps2/G rms on an accelerometer,
+//! v_per_deg_s·vib_rad_s[°/s] rms on a gyro, drawn (before the channel's own noise) only
+//! when that rms is > 0, so samples without vibration are unchanged. It passes through the
+//! input settling like the sensor voltage, a first-order low-pass: after it the rms is
+//! √(α/(2 − α)) times that on v_in, α = 1 − e^(−dt/τ) (×0.49 at 1 kHz with τ = 2 ms, ×0.99
+//! at 100 Hz).
+//!
 //! with w_i a random walk of `drift_v_per_sqrt_s`, n_i white Gaussian noise of `noise_v` rms
 //! plus the extra processes of [`super::noise`] (bias instability, ramp, channel ripple; all
 //! off by default) and lsb = full_scale_v / 2^(b−1). A code at either clamp is a saturated
@@ -37,6 +45,7 @@ pub struct AnalogFrontEnd {
     settled_v: Vec<f64>,
     drift_v: Vec<f64>,
     sensor_v: Vec<f64>,
+    vibration_v: Vec<f64>,
     saturated: Vec<bool>,
     extra: Vec<ExtraNoise>,
     time_s: f64,
@@ -58,6 +67,7 @@ impl AnalogFrontEnd {
             inputs: vec![InputSource::Sensor; n],
             settled_v: sensor_v.clone(),
             drift_v: vec![0.0; n],
+            vibration_v: vec![0.0; n],
             sensor_v,
             saturated,
             extra: spec.channels.iter().map(ExtraNoise::new).collect(),
@@ -90,10 +100,20 @@ impl AnalogFrontEnd {
         }
     }
 
-    /// Moves the block: recomputes every sensor input for motion state `state`.
+    /// Moves the block: recomputes every sensor input for motion state `state`, and the
+    /// rms of the vibration each sensor input carries from then on
+    /// ([`super::motion::vibration_rms_v`]).
     pub fn set_motion(&mut self, state: &super::motion::MotionState) {
         for (i, v) in self.sensor_v.iter_mut().enumerate() {
             *v = super::motion::sensor_voltage_v(&self.spec, i, state).unwrap_or(*v);
+        }
+        for (i, v) in self.vibration_v.iter_mut().enumerate() {
+            let rms_v = super::motion::vibration_rms_v(&self.spec, i, state);
+            *v = if rms_v.is_finite() {
+                rms_v.max(0.0)
+            } else {
+                0.0
+            };
         }
     }
 
@@ -123,6 +143,11 @@ impl AnalogFrontEnd {
             let target_v = match self.inputs[i] {
                 InputSource::Zero => 0.0,
                 InputSource::Reference => ref_v,
+                InputSource::Sensor if self.vibration_v[i] > 0.0 => {
+                    // Drawn only with vibration, so samples without it stay bit-identical.
+                    let n: f64 = self.rng.sample(StandardNormal);
+                    self.sensor_v[i] + self.vibration_v[i] * n
+                }
                 InputSource::Sensor => self.sensor_v[i],
             };
             self.settled_v[i] += (target_v - self.settled_v[i]) * alpha;
@@ -146,5 +171,85 @@ impl AnalogFrontEnd {
             };
             out.push(code as i32);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::SerialNumber;
+    use crate::mock::block::{G_MPS2, SensorSpec};
+    use crate::mock::motion::MotionState;
+
+    /// Sample standard deviation per channel, V, of `n` samples at 1 kHz.
+    fn spread_v(fe: &mut AnalogFrontEnd, n: usize) -> Vec<f64> {
+        let channels = fe.spec().channels.len();
+        let lsb_v = fe.spec().adc.full_scale_v / f64::from(1u32 << (fe.spec().adc.bits - 1));
+        let mut rows = Vec::with_capacity(n);
+        for _ in 0..n {
+            let mut out = Vec::new();
+            fe.sample(1e-3, u32::MAX >> (32 - channels), 0.0, &mut out);
+            rows.push(out);
+        }
+        (0..channels)
+            .map(|i| {
+                let v: Vec<f64> = rows.iter().map(|r| f64::from(r[i]) * lsb_v).collect();
+                let mean = v.iter().sum::<f64>() / n as f64;
+                (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn vibration_shows_on_the_sensor_inputs_only() {
+        let mut spec = BlockSpec::random(21, SerialNumber::parse("VIB").unwrap());
+        // No input low-pass, so the vibration reaches the ADC at its full rms.
+        spec.adc.settling_tau_s = 1e-12;
+        let (vib_mps2, vib_rad_s) = (0.05, 1e-3);
+        let state = MotionState::at_rest(&spec.environment).with_vibration(vib_mps2, vib_rad_s);
+        let mut fe = AnalogFrontEnd::new(spec.clone());
+        fe.set_motion(&state);
+        let spread = spread_v(&mut fe, 20_000);
+        for (i, ch) in spec.channels.iter().enumerate() {
+            let vib_v = match ch.sensor {
+                SensorSpec::Accelerometer { v_per_g, .. } => v_per_g * vib_mps2 / G_MPS2,
+                SensorSpec::Gyro { v_per_deg_s, .. } => v_per_deg_s * vib_rad_s.to_degrees(),
+                SensorSpec::Temperature { .. } => 0.0,
+            };
+            let want = ((1.0 + ch.adc_gain_error) * vib_v).hypot(ch.noise_v);
+            assert!(
+                (spread[i] / want - 1.0).abs() < 0.05,
+                "{}: spread {:e} V, expected {want:e} V",
+                ch.name,
+                spread[i]
+            );
+        }
+        // On the zero input the vibration is gone.
+        fe.set_input(u32::MAX, InputSource::Zero);
+        let zero = spread_v(&mut fe, 20_000);
+        for (i, ch) in spec.channels.iter().enumerate() {
+            assert!(zero[i] < 2.0 * ch.noise_v, "{}: {:e}", ch.name, zero[i]);
+        }
+        // Back to a state without vibration: only the channel noise is left.
+        fe.set_input(u32::MAX, InputSource::Sensor);
+        fe.set_motion(&MotionState::at_rest(&spec.environment));
+        let calm = spread_v(&mut fe, 20_000);
+        for (i, ch) in spec.channels.iter().enumerate() {
+            assert!(calm[i] < 2.0 * ch.noise_v, "{}: {:e}", ch.name, calm[i]);
+        }
+    }
+
+    #[test]
+    fn a_state_without_vibration_draws_nothing_extra() {
+        let spec = BlockSpec::random(22, SerialNumber::parse("VIB").unwrap());
+        let mut a = AnalogFrontEnd::new(spec.clone());
+        let mut b = AnalogFrontEnd::new(spec.clone());
+        b.set_motion(&MotionState::at_rest(&spec.environment).with_vibration(0.0, 0.0));
+        let (mut out_a, mut out_b) = (Vec::new(), Vec::new());
+        for _ in 0..500 {
+            a.sample(1e-3, 0xFF, 0.0, &mut out_a);
+            b.sample(1e-3, 0xFF, 0.0, &mut out_b);
+        }
+        assert_eq!(out_a, out_b);
     }
 }

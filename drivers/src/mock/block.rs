@@ -134,6 +134,20 @@ pub enum Axis {
     Z,
 }
 
+impl Axis {
+    /// The axes in order X, Y, Z.
+    pub const ALL: [Axis; 3] = [Axis::X, Axis::Y, Axis::Z];
+
+    /// 0, 1, 2 for X, Y, Z (the component index in block-frame vectors).
+    pub fn index(self) -> usize {
+        match self {
+            Axis::X => 0,
+            Axis::Y => 1,
+            Axis::Z => 2,
+        }
+    }
+}
+
 /// What feeds a channel when its input is switched to the sensor.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "lowercase", deny_unknown_fields)]
@@ -148,6 +162,12 @@ pub enum SensorSpec {
         scale_error_ppm: f64,
         /// Output scale, V/g (A-30: 10 V / 30 g).
         v_per_g: f64,
+        /// Cross-axis sensitivity (misalignment), dimensionless: the sensitivity of this
+        /// sensor to the specific force along block X, Y, Z relative to its own axis'
+        /// nominal 1. The entry of the sensor's own axis must be 0 (its scale error is
+        /// `scale_error_ppm`). Default `[0, 0, 0]`; seeded draw U(−1, 1)·10⁻³ (1 mrad).
+        #[serde(default)]
+        cross_axis: [f64; 3],
     },
     /// DNG-15 dynamically tuned gyro used as a rate sensor.
     Gyro {
@@ -161,6 +181,12 @@ pub enum SensorSpec {
         scale_error_ppm: f64,
         /// Output scale, V/(°/s) (60 °/s over 10 V).
         v_per_deg_s: f64,
+        /// Cross-axis sensitivity (misalignment), dimensionless: the sensitivity of this
+        /// sensor to the angular rate about block X, Y, Z relative to its own axis' nominal 1.
+        /// The entry of the sensor's own axis must be 0. The g-sensitive drift stays on the
+        /// own axis only. Default `[0, 0, 0]`; seeded draw U(−2, 2)·10⁻³.
+        #[serde(default)]
+        cross_axis: [f64; 3],
     },
     /// Temperature sensor.
     Temperature {
@@ -297,6 +323,27 @@ impl BlockSpec {
                     ch.name
                 ));
             }
+            if let SensorSpec::Accelerometer {
+                axis, cross_axis, ..
+            }
+            | SensorSpec::Gyro {
+                axis, cross_axis, ..
+            } = &ch.sensor
+            {
+                if !cross_axis.iter().all(|c| c.is_finite()) {
+                    return bad(format!(
+                        "channel {}: sensor.cross_axis must be finite",
+                        ch.name
+                    ));
+                }
+                if cross_axis[axis.index()] != 0.0 {
+                    return bad(format!(
+                        "channel {}: sensor.cross_axis entry of its own axis {axis:?} must be 0 \
+                         (the own-axis scale is scale_error_ppm)",
+                        ch.name
+                    ));
+                }
+            }
             if !(ch.adc_offset_v.is_finite()
                 && ch.adc_gain_error.is_finite()
                 && ch.adc_gain_error > -0.5)
@@ -321,6 +368,18 @@ impl BlockSpec {
     pub fn random(seed: u64, serial: SerialNumber) -> Self {
         let mut rng = StdRng::seed_from_u64(seed ^ 0x5EED_B10C);
         let mut uni = |lo: f64, hi: f64| rng.random_range(lo..hi);
+        // The cross-axis terms come from a stream of their own, so every value drawn above
+        // (and the block's other parameters) stays what it was before they were added.
+        let mut cross_rng = StdRng::seed_from_u64(seed ^ 0xC0DE_A715);
+        let mut cross = |own: Axis, half_width: f64| {
+            let mut c = [0.0; 3];
+            for axis in Axis::ALL {
+                if axis != own {
+                    c[axis.index()] = cross_rng.random_range(-half_width..half_width);
+                }
+            }
+            c
+        };
         let mut channels = Vec::with_capacity(8);
         for (name, axis) in [("ax", Axis::X), ("ay", Axis::Y), ("az", Axis::Z)] {
             let sensor = SensorSpec::Accelerometer {
@@ -328,6 +387,7 @@ impl BlockSpec {
                 bias_g: uni(-10e-3, 10e-3),
                 scale_error_ppm: uni(-100.0, 100.0),
                 v_per_g: 10.0 / 30.0,
+                cross_axis: cross(axis, 1e-3),
             };
             channels.push((name, sensor));
         }
@@ -338,6 +398,7 @@ impl BlockSpec {
                 g_sensitivity_deg_h_per_g: uni(-5.0, 5.0),
                 scale_error_ppm: uni(-72_000.0, 72_000.0),
                 v_per_deg_s: 10.0 / 60.0,
+                cross_axis: cross(axis, 2e-3),
             };
             channels.push((name, sensor));
         }
@@ -434,18 +495,28 @@ mod tests {
                 assert!(ch.adc_offset_v.abs() <= 1e-3 && ch.adc_gain_error.abs() <= 2e-3);
                 match ch.sensor {
                     SensorSpec::Accelerometer {
+                        axis,
                         bias_g,
                         scale_error_ppm,
+                        cross_axis,
                         ..
                     } => {
                         assert!(bias_g.abs() <= 10e-3 && scale_error_ppm.abs() <= 100.0);
+                        assert_eq!(cross_axis[axis.index()], 0.0);
+                        assert!(cross_axis.iter().all(|c| c.abs() <= 1e-3));
+                        assert!(cross_axis.iter().filter(|&&c| c != 0.0).count() == 2);
                     }
                     SensorSpec::Gyro {
+                        axis,
                         bias_deg_h,
                         g_sensitivity_deg_h_per_g,
+                        cross_axis,
                         ..
                     } => {
                         assert!(bias_deg_h.abs() <= 45.0 && g_sensitivity_deg_h_per_g.abs() <= 5.0);
+                        assert_eq!(cross_axis[axis.index()], 0.0);
+                        assert!(cross_axis.iter().all(|c| c.abs() <= 2e-3));
+                        assert!(cross_axis.iter().filter(|&&c| c != 0.0).count() == 2);
                     }
                     SensorSpec::Temperature { .. } => {}
                 }
@@ -478,6 +549,31 @@ mod tests {
     }
 
     #[test]
+    fn cross_axis_defaults_to_zero_and_must_be_zero_on_the_own_axis() {
+        let base = include_str!("../../../examples/block.toml");
+        let spec = BlockSpec::from_toml(base).unwrap();
+        let SensorSpec::Accelerometer { cross_axis, .. } = spec.channels[1].sensor else {
+            panic!("ay is an accelerometer")
+        };
+        assert_eq!(cross_axis, [0.0, 0.0, 0.0]);
+        let gz = "axis = \"z\", bias_deg_h = 7.4";
+        assert!(base.contains(gz));
+        let ok = base.replace(gz, &format!("cross_axis = [1e-3, -2e-3, 0.0], {gz}"));
+        let SensorSpec::Gyro { cross_axis, .. } =
+            BlockSpec::from_toml(&ok).unwrap().channels[5].sensor
+        else {
+            panic!("gz is a gyro")
+        };
+        assert_eq!(cross_axis, [1e-3, -2e-3, 0.0]);
+        let bad = base.replace(gz, &format!("cross_axis = [1e-3, 0.0, 5e-4], {gz}"));
+        let err = BlockSpec::from_toml(&bad).unwrap_err();
+        assert!(
+            err.to_string().contains("channel gz") && err.to_string().contains("cross_axis"),
+            "{err}"
+        );
+    }
+
+    #[test]
     fn resting_block_sees_one_g_on_z_and_earth_rate() {
         let spec = BlockSpec::random(3, sn("S"));
         let SensorSpec::Accelerometer {
@@ -495,14 +591,21 @@ mod tests {
             v_per_deg_s,
             bias_deg_h,
             scale_error_ppm,
+            cross_axis,
             ..
         } = spec.channels[4].sensor
         else {
             panic!("gy is a gyro")
         };
-        // Y points west: no Earth rate, no g; only the drift.
+        // Y points west: no Earth rate along it, no g; the drift, and the Earth rate on X
+        // (north) and Z (up) through the cross-axis sensitivity.
+        let (sin, cos) = spec.environment.latitude_deg.to_radians().sin_cos();
+        let cross_deg_s =
+            (cross_axis[0] * cos + cross_axis[2] * sin) * EARTH_RATE_RAD_S.to_degrees();
+        let expected = v_per_deg_s * (cross_deg_s + bias_deg_h / 3600.0);
+        assert!(cross_deg_s != 0.0);
         assert!(
-            (spec.sensor_voltage_v(4) - v_per_deg_s * bias_deg_h / 3600.0).abs() < 1e-12,
+            (spec.sensor_voltage_v(4) - expected).abs() < 1e-12,
             "{scale_error_ppm}"
         );
     }

@@ -5,6 +5,7 @@
 //! - [`noise`]: extra noise processes (bias instability, rate ramp, channel ripple);
 //! - [`device`]: its firmware logic, sans-I/O;
 //! - [`motion`]: how it moves (orientation and table rate → what its sensors feel);
+//! - [`truth`]: the sensor triads' true coefficients, what a sensor calibration should find;
 //! - [`positioner`]: a simulated motorized positioner / rate table (docs/rig.md protocol);
 //! - three ways to reach it: [`SimBoard`] (a [`crate::Board`] without bytes, fastest),
 //!   [`in_process`] (protocol v1 over an in-process pipe) and [`PtyBoardServer`] (protocol v1
@@ -26,6 +27,7 @@ pub mod positioner;
 mod pty;
 mod sim_board;
 pub mod slcan_adapter;
+pub mod truth;
 
 pub use block::BlockSpec;
 pub use can_block::{SlcanBlockServer, can_in_process};
@@ -36,6 +38,7 @@ pub use positioner::{PtyPositionerServer, SimPositioner};
 pub use pty::PtyBoardServer;
 pub use sim_board::SimBoard;
 pub use slcan_adapter::SlcanPtyAdapter;
+pub use truth::SensorTruth;
 
 use crate::transport::{LinkSettings, StreamBoard};
 

@@ -30,9 +30,19 @@
 //! Sensor outputs (before the ADC path), with "g" = [`G_MPS2`] the accelerometers' unit:
 //!
 //! ```text
-//!     accelerometer i: v = v_per_g·((1 + k_i)·f_i/G + bias_g)
-//!     gyro i:          v = v_per_deg_s·(ω_i[°/s]·(1 + k_i) + (bias_deg_h + G_i·f_i/G)/3600)
+//!     accelerometer i: v = v_per_g·(((1 + k_i)·f_i + Σ_j≠i c_ij·f_j)/G + bias_g)
+//!     gyro i:          v = v_per_deg_s·(ω_i[°/s]·(1 + k_i) + Σ_j≠i c_ij·ω_j[°/s]
+//!                                       + (bias_deg_h + G_i·f_i/G)/3600)
 //! ```
+//!
+//! with k_i = `scale_error_ppm`·10⁻⁶, c_ij = the sensor's `cross_axis[j]` (misalignment; 0 on
+//! its own axis) and G_i = `g_sensitivity_deg_h_per_g` (own axis only). What a station
+//! should estimate from these outputs: [`super::truth::SensorTruth`].
+//!
+//! Vibration ([`MotionState::vibration_rms_mps2`], [`MotionState::vibration_rms_rad_s`]) is
+//! not part of these means: the analog front end ([`super::analog`]) adds it per sample as
+//! white Gaussian noise of that rms on every accelerometer (per axis, v_per_g·vib/G) and gyro
+//! (v_per_deg_s·vib[°/s]) input.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -84,6 +94,13 @@ pub struct MotionState {
     pub specific_force_block_mps2: Vector3<f64>,
     /// Angular rate relative to inertial space (Earth rate included), block frame, rad/s.
     pub angular_rate_block_rad_s: Vector3<f64>,
+    /// Vibration of the specific force, m/s² rms, per axis: white, zero-mean, independent
+    /// from sample to sample and channel to channel, added on each accelerometer's input by
+    /// the analog front end (not part of [`sensor_voltage_v`]). 0 = none (every constructor).
+    pub vibration_rms_mps2: f64,
+    /// Vibration of the angular rate, rad/s rms, per axis: like
+    /// [`MotionState::vibration_rms_mps2`], on each gyro's input. 0 = none (every constructor).
+    pub vibration_rms_rad_s: f64,
 }
 
 impl MotionState {
@@ -98,6 +115,8 @@ impl MotionState {
                 0.0,
                 EARTH_RATE_RAD_S * phi.sin(),
             ),
+            vibration_rms_mps2: 0.0,
+            vibration_rms_rad_s: 0.0,
         }
     }
 
@@ -106,6 +125,8 @@ impl MotionState {
         Self {
             specific_force_block_mps2: -site.local_g_mps2 * (c_block_from_ned * Vector3::z()),
             angular_rate_block_rad_s: c_block_from_ned * site.earth_rate_ned_rad_s(),
+            vibration_rms_mps2: 0.0,
+            vibration_rms_rad_s: 0.0,
         }
     }
 
@@ -127,39 +148,62 @@ impl MotionState {
             specific_force_block_mps2: e * rest.specific_force_block_mps2.dot(&e),
             angular_rate_block_rad_s: table_rate_block_rad_s
                 + e * rest.angular_rate_block_rad_s.dot(&e),
+            vibration_rms_mps2: 0.0,
+            vibration_rms_rad_s: 0.0,
         }
+    }
+
+    /// The same state with vibration of `rms_mps2` (specific force) and `rms_rad_s` (rate)
+    /// per axis (see the fields).
+    pub fn with_vibration(mut self, rms_mps2: f64, rms_rad_s: f64) -> Self {
+        self.vibration_rms_mps2 = rms_mps2;
+        self.vibration_rms_rad_s = rms_rad_s;
+        self
     }
 }
 
 fn component(v: &Vector3<f64>, axis: Axis) -> f64 {
-    match axis {
-        Axis::X => v.x,
-        Axis::Y => v.y,
-        Axis::Z => v.z,
-    }
+    v[axis.index()]
+}
+
+/// Σ_j c_j·v_j (the cross-axis term; the own-axis entry of `cross_axis` is 0).
+fn cross_term(cross_axis: &[f64; 3], v: &Vector3<f64>) -> f64 {
+    cross_axis[0] * v.x + cross_axis[1] * v.y + cross_axis[2] * v.z
 }
 
 /// The output voltage of `spec`'s sensor on `channel` in motion state `state`, before the
-/// ADC path (equations in the module docs); `None` if there is no such channel.
+/// ADC path (equations in the module docs); `None` if there is no such channel. Vibration
+/// is not included (it is noise the analog front end adds per sample).
 pub fn sensor_voltage_v(spec: &BlockSpec, channel: usize, state: &MotionState) -> Option<f64> {
-    let f_g = |axis: Axis| component(&state.specific_force_block_mps2, axis) / G_MPS2;
-    let w_rad_s = |axis: Axis| component(&state.angular_rate_block_rad_s, axis);
+    let f = &state.specific_force_block_mps2;
+    let w = &state.angular_rate_block_rad_s;
     let v = match &spec.channels.get(channel)?.sensor {
         SensorSpec::Accelerometer {
             axis,
             bias_g,
             scale_error_ppm,
             v_per_g,
-        } => v_per_g * ((1.0 + scale_error_ppm * 1e-6) * f_g(*axis) + bias_g),
+            cross_axis,
+        } => {
+            // Written so that a zero cross_axis adds exactly 0: bit-for-bit the model
+            // before the cross-axis terms existed.
+            let f_g = (1.0 + scale_error_ppm * 1e-6) * (component(f, *axis) / G_MPS2)
+                + cross_term(cross_axis, f) / G_MPS2;
+            v_per_g * (f_g + bias_g)
+        }
         SensorSpec::Gyro {
             axis,
             bias_deg_h,
             g_sensitivity_deg_h_per_g,
             scale_error_ppm,
             v_per_deg_s,
+            cross_axis,
         } => {
-            let rate_deg_s = w_rad_s(*axis).to_degrees() * (1.0 + scale_error_ppm * 1e-6);
-            let drift_deg_s = (bias_deg_h + g_sensitivity_deg_h_per_g * f_g(*axis)) / 3600.0;
+            // A zero cross_axis adds exactly 0 (bit-for-bit the model before it existed).
+            let rate_deg_s = component(w, *axis).to_degrees() * (1.0 + scale_error_ppm * 1e-6)
+                + cross_term(cross_axis, w).to_degrees();
+            let f_g = component(f, *axis) / G_MPS2;
+            let drift_deg_s = (bias_deg_h + g_sensitivity_deg_h_per_g * f_g) / 3600.0;
             v_per_deg_s * (rate_deg_s + drift_deg_s)
         }
         SensorSpec::Temperature { v_per_c, offset_v } => {
@@ -167,6 +211,21 @@ pub fn sensor_voltage_v(spec: &BlockSpec, channel: usize, state: &MotionState) -
         }
     };
     Some(v)
+}
+
+/// The rms, V, that vibration in `state` adds to the input of `spec`'s sensor on `channel`:
+/// v_per_g·vib_mps2/G for an accelerometer, v_per_deg_s·vib_rad_s[°/s] for a gyro, 0 for
+/// other sensors or a missing channel.
+pub fn vibration_rms_v(spec: &BlockSpec, channel: usize, state: &MotionState) -> f64 {
+    match spec.channels.get(channel).map(|c| &c.sensor) {
+        Some(SensorSpec::Accelerometer { v_per_g, .. }) => {
+            v_per_g * state.vibration_rms_mps2 / G_MPS2
+        }
+        Some(SensorSpec::Gyro { v_per_deg_s, .. }) => {
+            v_per_deg_s * state.vibration_rms_rad_s.to_degrees()
+        }
+        _ => 0.0,
+    }
 }
 
 #[derive(Debug)]

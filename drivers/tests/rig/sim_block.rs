@@ -2,7 +2,7 @@
 //! accelerometer and gyro channels read what the motion model says, Earth rate included.
 
 use strapcal_drivers::Board;
-use strapcal_drivers::mock::block::{EARTH_RATE_RAD_S, SensorSpec};
+use strapcal_drivers::mock::block::{EARTH_RATE_RAD_S, G_MPS2, SensorSpec};
 use strapcal_drivers::mock::{
     self, BlockSpec, MotionHandle, MotionSite, MotionState, Pacing, PtyBoardServer,
     PtyPositionerServer, SimBoard, SimDevice, SimPositioner,
@@ -42,42 +42,71 @@ fn through_adc(spec: &BlockSpec, i: usize, v_sensor: f64) -> f64 {
     (1.0 + ch.adc_gain_error) * v_sensor + ch.adc_offset_v
 }
 
-/// Accelerometer `i` for a specific force of `f_g` g along its axis.
-fn accel_v(spec: &BlockSpec, i: usize, f_g: f64) -> f64 {
+/// Accelerometer `i` for a specific force of `f_g` g along its axis and `cross_g` (g, block
+/// X, Y, Z) for its cross-axis sensitivity (the own-axis entry does not matter).
+fn accel_v(spec: &BlockSpec, i: usize, f_g: f64, cross_g: [f64; 3]) -> f64 {
     let SensorSpec::Accelerometer {
         bias_g,
         scale_error_ppm,
         v_per_g,
+        cross_axis,
         ..
     } = spec.channels[i].sensor
     else {
         panic!("channel {i} is an accelerometer")
     };
+    let cross: f64 = (0..3).map(|j| cross_axis[j] * cross_g[j]).sum();
     through_adc(
         spec,
         i,
-        v_per_g * ((1.0 + scale_error_ppm * 1e-6) * f_g + bias_g),
+        v_per_g * ((1.0 + scale_error_ppm * 1e-6) * f_g + cross + bias_g),
     )
 }
 
-/// Gyro `i` for a rate of `w_deg_s` about its axis and `f_g` g along it.
-fn gyro_v(spec: &BlockSpec, i: usize, w_deg_s: f64, f_g: f64) -> f64 {
+/// Gyro `i` for a rate of `w_deg_s` about its axis, `f_g` g along it and the rate `cross_deg_s`
+/// (°/s, block X, Y, Z) for its cross-axis sensitivity (the own-axis entry does not matter).
+fn gyro_v(spec: &BlockSpec, i: usize, w_deg_s: f64, f_g: f64, cross_deg_s: [f64; 3]) -> f64 {
     let SensorSpec::Gyro {
         bias_deg_h,
         g_sensitivity_deg_h_per_g,
         scale_error_ppm,
         v_per_deg_s,
+        cross_axis,
         ..
     } = spec.channels[i].sensor
     else {
         panic!("channel {i} is a gyro")
     };
+    let cross: f64 = (0..3).map(|j| cross_axis[j] * cross_deg_s[j]).sum();
     let drift_deg_s = (bias_deg_h + g_sensitivity_deg_h_per_g * f_g) / 3600.0;
     through_adc(
         spec,
         i,
-        v_per_deg_s * (w_deg_s * (1.0 + scale_error_ppm * 1e-6) + drift_deg_s),
+        v_per_deg_s * (w_deg_s * (1.0 + scale_error_ppm * 1e-6) + cross + drift_deg_s),
     )
+}
+
+/// What the block feels in `state`: specific force in g and rate in °/s, block X, Y, Z (the
+/// inputs of the cross-axis terms, which are far too small to hide a wrong main term).
+fn felt(state: &MotionState) -> ([f64; 3], [f64; 3]) {
+    let f = state.specific_force_block_mps2 / G_MPS2;
+    let w = state.angular_rate_block_rad_s;
+    (
+        [f.x, f.y, f.z],
+        [w.x.to_degrees(), w.y.to_degrees(), w.z.to_degrees()],
+    )
+}
+
+fn felt_resting(o: &Orientation, site: &MotionSite) -> ([f64; 3], [f64; 3]) {
+    felt(&MotionState::resting(&o.c_block_from_ned(), site))
+}
+
+fn felt_rotating(o: &Orientation, rate: &RateCommand, site: &MotionSite) -> ([f64; 3], [f64; 3]) {
+    felt(&MotionState::rotating(
+        &o.c_block_from_ned(),
+        &rate.rate_vector_block_rad_s(),
+        site,
+    ))
 }
 
 /// 5 µV: well above the noise of a 4000-sample mean (≤ 0.5 µV) and quantization.
@@ -95,53 +124,61 @@ async fn simulated_rig_turns_the_block_and_the_channels_follow() {
     let spec = spec(11);
     let mut device = SimDevice::new(spec.clone());
     let mut rig = SimRig::for_device(&mut device);
+    let site = rig.site();
     let mut board = SimBoard::new(device);
     let u_deg_s = EARTH_RATE_RAD_S.to_degrees();
     let (sin, cos) = 55f64.to_radians().sin_cos();
 
     // At rest (no command yet): Z up, X north; Earth rate U·cos φ on X, U·sin φ on Z.
+    let (f, w) = felt_resting(&Orientation::z_up_x_north(), &site);
     let v = mean_volts(&mut board).await;
-    assert_close("az at rest", v[2], accel_v(&spec, 2, 1.0));
-    assert_close("gx at rest", v[3], gyro_v(&spec, 3, u_deg_s * cos, 0.0));
-    assert_close("gz at rest", v[5], gyro_v(&spec, 5, u_deg_s * sin, 1.0));
+    assert_close("az at rest", v[2], accel_v(&spec, 2, 1.0, f));
+    assert_close("gx at rest", v[3], gyro_v(&spec, 3, u_deg_s * cos, 0.0, w));
+    assert_close("gz at rest", v[5], gyro_v(&spec, 5, u_deg_s * sin, 1.0, w));
 
-    // +X up: ax reads +1 g, az only its bias.
-    rig.position(&Orientation::face_up(BlockAxis::X, true))
-        .await
-        .unwrap();
+    // +X up: ax reads +1 g, az only its bias (and its cross-axis sensitivity to X).
+    let x_up = Orientation::face_up(BlockAxis::X, true);
+    rig.position(&x_up).await.unwrap();
+    let (f, w) = felt_resting(&x_up, &site);
     let v = mean_volts(&mut board).await;
-    assert_close("ax, +X up", v[0], accel_v(&spec, 0, 1.0));
-    assert_close("ay, +X up", v[1], accel_v(&spec, 1, 0.0));
-    assert_close("az, +X up", v[2], accel_v(&spec, 2, 0.0));
+    assert_close("ax, +X up", v[0], accel_v(&spec, 0, 1.0, f));
+    assert_close("ay, +X up", v[1], accel_v(&spec, 1, 0.0, f));
+    assert_close("az, +X up", v[2], accel_v(&spec, 2, 0.0, f));
     // X is vertical now: it senses the vertical Earth rate and the g-sensitive drift.
-    assert_close("gx, +X up", v[3], gyro_v(&spec, 3, u_deg_s * sin, 1.0));
+    assert_close("gx, +X up", v[3], gyro_v(&spec, 3, u_deg_s * sin, 1.0, w));
 
     // −Y up.
-    rig.position(&Orientation::face_up(BlockAxis::Y, false))
-        .await
-        .unwrap();
+    let y_down = Orientation::face_up(BlockAxis::Y, false);
+    rig.position(&y_down).await.unwrap();
+    let (f, _) = felt_resting(&y_down, &site);
     let v = mean_volts(&mut board).await;
-    assert_close("ay, −Y up", v[1], accel_v(&spec, 1, -1.0));
+    assert_close("ay, −Y up", v[1], accel_v(&spec, 1, -1.0, f));
 
     // Back to Z up, then 10 °/s about Z: gz gains 10 °/s on top of the vertical Earth rate;
-    // the horizontal Earth rate averages out over whole revolutions, so gx reads its drift.
-    rig.position(&Orientation::z_up_x_north()).await.unwrap();
+    // the horizontal Earth rate averages out over whole revolutions, so gx reads its drift
+    // (and, through its cross-axis sensitivity, part of the Z rate).
+    let z_up = Orientation::z_up_x_north();
+    rig.position(&z_up).await.unwrap();
     let still = mean_volts(&mut board).await;
-    rig.rotate(&RateCommand::new(BlockAxis::Z, 10f64.to_radians()).unwrap())
-        .await
-        .unwrap();
+    let turn = RateCommand::new(BlockAxis::Z, 10f64.to_radians()).unwrap();
+    rig.rotate(&turn).await.unwrap();
+    let (f, w) = felt_rotating(&z_up, &turn, &site);
     let v = mean_volts(&mut board).await;
     assert_close(
         "gz at +10 °/s",
         v[5],
-        gyro_v(&spec, 5, 10.0 + u_deg_s * sin, 1.0),
+        gyro_v(&spec, 5, 10.0 + u_deg_s * sin, 1.0, w),
     );
-    assert_close("gx while turning", v[3], gyro_v(&spec, 3, 0.0, 0.0));
-    assert_close("az while turning", v[2], accel_v(&spec, 2, 1.0));
-    let step_v = gyro_v(&spec, 5, 10.0, 0.0) - gyro_v(&spec, 5, 0.0, 0.0);
+    assert_close("gx while turning", v[3], gyro_v(&spec, 3, 0.0, 0.0, w));
+    assert_close("az while turning", v[2], accel_v(&spec, 2, 1.0, f));
+    let none = [0.0; 3];
+    let step_v = gyro_v(&spec, 5, 10.0, 0.0, none) - gyro_v(&spec, 5, 0.0, 0.0, none);
     assert_close("gz step", v[5] - still[5], step_v);
     // The Earth-rate term is far above the tolerance: a model without it would fail here.
-    assert!(gyro_v(&spec, 5, u_deg_s * sin, 0.0) - gyro_v(&spec, 5, 0.0, 0.0) > 100.0 * TOL_V);
+    assert!(
+        gyro_v(&spec, 5, u_deg_s * sin, 0.0, none) - gyro_v(&spec, 5, 0.0, 0.0, none)
+            > 100.0 * TOL_V
+    );
     rig.stop().await.unwrap();
     let v = mean_volts(&mut board).await;
     assert_close("gz stopped", v[5], still[5]);
@@ -171,11 +208,11 @@ async fn simulated_rig_moves_the_block_behind_the_protocol_path() {
     let mut device = SimDevice::new(spec.clone());
     let mut rig = SimRig::for_device(&mut device);
     let mut board = mock::in_process(device, quick_link());
-    rig.position(&Orientation::face_up(BlockAxis::X, false))
-        .await
-        .unwrap();
+    let x_down = Orientation::face_up(BlockAxis::X, false);
+    rig.position(&x_down).await.unwrap();
+    let (f, _) = felt_resting(&x_down, &rig.site());
     let v = mean_volts(&mut board).await;
-    assert_close("ax, −X up", v[0], accel_v(&spec, 0, -1.0));
+    assert_close("ax, −X up", v[0], accel_v(&spec, 0, -1.0, f));
     assert!(rig.describe().starts_with("sim"));
 }
 
@@ -196,21 +233,21 @@ async fn block_and_positioner_each_on_a_pty() {
     .unwrap();
     let mut rig = open_serial_rig(rig_server.path(), &quick_rig()).unwrap();
 
-    rig.position(&Orientation::face_up(BlockAxis::Y, true))
-        .await
-        .unwrap();
+    let y_up = Orientation::face_up(BlockAxis::Y, true);
+    rig.position(&y_up).await.unwrap();
+    let (f, _) = felt_resting(&y_up, &site);
     let v = mean_volts(&mut board).await;
-    assert_close("ay, +Y up", v[1], accel_v(&spec, 1, 1.0));
-    assert_close("az, +Y up", v[2], accel_v(&spec, 2, 0.0));
+    assert_close("ay, +Y up", v[1], accel_v(&spec, 1, 1.0, f));
+    assert_close("az, +Y up", v[2], accel_v(&spec, 2, 0.0, f));
     let (sin, _) = 55f64.to_radians().sin_cos();
-    rig.rotate(&RateCommand::new(BlockAxis::Y, -20f64.to_radians()).unwrap())
-        .await
-        .unwrap();
+    let turn = RateCommand::new(BlockAxis::Y, -20f64.to_radians()).unwrap();
+    rig.rotate(&turn).await.unwrap();
+    let (_, w) = felt_rotating(&y_up, &turn, &site);
     let v = mean_volts(&mut board).await;
     let u_deg_s = EARTH_RATE_RAD_S.to_degrees();
     assert_close(
         "gy at −20 °/s",
         v[4],
-        gyro_v(&spec, 4, -20.0 + u_deg_s * sin, 1.0),
+        gyro_v(&spec, 4, -20.0 + u_deg_s * sin, 1.0, w),
     );
 }
