@@ -10,6 +10,9 @@
 //! first `STATUS?` after it and is settled from then on, or at once on `WAIT` (no wall-clock
 //! timing, so tests never depend on speed). The motion state is applied to the block when
 //! the move settles.
+//!
+//! Disturbances: [`SimPositioner::with_vibration_on_moves`] makes chosen POS moves vibrate,
+//! like [`crate::rig::SimRig::with_vibration_on_moves`].
 
 use std::sync::{Arc, Mutex, MutexGuard};
 
@@ -45,6 +48,11 @@ pub struct SimPositioner {
     faults: PositionerFaults,
     block: Option<(MotionHandle, MotionSite)>,
     log: Vec<String>,
+    moves_made: usize,
+    // Which accepted POS commands vibrate (0-based), rms m/s², rms rad/s.
+    vibration: Option<(Vec<usize>, f64, f64)>,
+    // Vibration of the current command (rms m/s², rms rad/s).
+    current_vibration: (f64, f64),
 }
 
 impl Default for SimPositioner {
@@ -64,7 +72,29 @@ impl SimPositioner {
             faults: PositionerFaults::default(),
             block: None,
             log: Vec::new(),
+            moves_made: 0,
+            vibration: None,
+            current_vibration: (0.0, 0.0),
         }
+    }
+
+    /// With a disturbance: the k-th accepted POS command (counted from 0, see
+    /// [`SimPositioner::moves_made`]) with k in `moves` settles into a static state with
+    /// vibration of `vibration_rms_mps2` and `vibration_rms_rad_s` rms per axis
+    /// ([`MotionState::vibration_rms_mps2`]), until the next POS, RATE or STOP.
+    pub fn with_vibration_on_moves(
+        mut self,
+        moves: Vec<usize>,
+        vibration_rms_mps2: f64,
+        vibration_rms_rad_s: f64,
+    ) -> Self {
+        self.vibration = Some((moves, vibration_rms_mps2, vibration_rms_rad_s));
+        self
+    }
+
+    /// How many POS commands have been accepted.
+    pub fn moves_made(&self) -> usize {
+        self.moves_made
     }
 
     /// With faults injected.
@@ -105,7 +135,8 @@ impl SimPositioner {
                 Some(r) => MotionState::rotating(&c, &r.rate_vector_block_rad_s(), site),
                 None => MotionState::resting(&c, site),
             };
-            handle.set(state);
+            let (rms_mps2, rms_rad_s) = self.current_vibration;
+            handle.set(state.with_vibration(rms_mps2, rms_rad_s));
         }
     }
 
@@ -134,6 +165,12 @@ impl SimPositioner {
                         self.orientation = o;
                         self.rate = None;
                         self.moving = true;
+                        let k = self.moves_made;
+                        self.moves_made += 1;
+                        self.current_vibration = match &self.vibration {
+                            Some((moves, mps2, rad_s)) if moves.contains(&k) => (*mps2, *rad_s),
+                            _ => (0.0, 0.0),
+                        };
                         "OK".to_owned()
                     }
                     Err(_) => "ERR 2 bad angles".to_owned(),
@@ -150,6 +187,7 @@ impl SimPositioner {
                         rate_rad_s: r.to_radians(),
                     });
                     self.moving = true;
+                    self.current_vibration = (0.0, 0.0);
                     "OK".to_owned()
                 }
                 _ => "ERR 2 RATE takes an axis X|Y|Z and a rate in deg/s".to_owned(),
@@ -157,7 +195,9 @@ impl SimPositioner {
             ["POS", ..] => "ERR 2 POS takes three finite angles in degrees".to_owned(),
             ["RATE", ..] => "ERR 2 RATE takes an axis X|Y|Z and a rate in deg/s".to_owned(),
             ["STOP"] => {
-                if self.rate.take().is_some() {
+                let vibrating = self.current_vibration != (0.0, 0.0);
+                self.current_vibration = (0.0, 0.0);
+                if self.rate.take().is_some() || vibrating {
                     self.moving = true;
                 }
                 "OK".to_owned()
@@ -302,6 +342,43 @@ mod tests {
         assert_eq!(say("STOP"), "OK");
         assert!(p.rate().is_none());
         assert_eq!(p.log().len(), 12);
+    }
+
+    #[test]
+    fn chosen_moves_settle_vibrating_until_the_next_command() {
+        let site = MotionSite {
+            latitude_deg: 55.0,
+            local_g_mps2: 9.81,
+        };
+        let handle = MotionHandle::new(MotionState::resting(
+            &Orientation::z_up_x_north().c_block_from_ned(),
+            &site,
+        ));
+        let mut p = SimPositioner::new()
+            .drive(handle.clone(), site)
+            .with_vibration_on_moves(vec![1], 0.3, 0.02);
+        let vib = || {
+            let s = handle.get();
+            (s.vibration_rms_mps2, s.vibration_rms_rad_s)
+        };
+        let mut say = |line: &str| p.handle_line(line).join("\n");
+        assert_eq!(say("POS 0 90 0"), "OK");
+        assert_eq!(say("WAIT 1000"), "SETTLED");
+        assert_eq!(vib(), (0.0, 0.0));
+        assert!(
+            say("POS 1 2").starts_with("ERR 2 "),
+            "a refused POS is not a move"
+        );
+        assert_eq!(say("POS 0 -90 0"), "OK");
+        assert_eq!(say("WAIT 1000"), "SETTLED");
+        assert_eq!(vib(), (0.3, 0.02));
+        assert_eq!(say("STOP"), "OK");
+        assert_eq!(say("WAIT 1000"), "SETTLED");
+        assert_eq!(vib(), (0.0, 0.0));
+        assert_eq!(say("POS 0 0 0"), "OK");
+        assert_eq!(say("WAIT 1000"), "SETTLED");
+        assert_eq!(vib(), (0.0, 0.0));
+        assert_eq!(p.moves_made(), 3);
     }
 
     #[tokio::test]
