@@ -3,10 +3,12 @@
 //!
 //! Routes:
 //! - `GET /` — devices with their current coefficients and recent runs (HTML);
-//! - `GET /devices/{serial}` — one device with its whole run history (HTML);
+//! - `GET /devices/{serial}` — one device with its whole run history and its current
+//!   accelerometer and gyro sets (HTML);
 //! - `GET /static/style.css` — the page's style sheet;
 //! - `GET /api/devices` — `Vec<DeviceSummary>`;
-//! - `GET /api/devices/{serial}/coefficients` — `CoefficientsView`;
+//! - `GET /api/devices/{serial}/coefficients` — `CoefficientsView` (channel, accelerometer
+//!   and gyro sets);
 //! - `GET /api/devices/{serial}/runs` — `Vec<RunSummary>`, newest first;
 //! - `GET /api/runs/{id}` — `RunDetail`;
 //! - `GET /api/runs/{id}/noise` — `Vec<NoiseChannelView>` of a noise run;
@@ -22,6 +24,7 @@ mod extract;
 mod noise;
 mod page;
 mod plot;
+mod sensors;
 
 use axum::Router;
 use axum::routing::get;

@@ -1,4 +1,5 @@
-//! The server-rendered pages: the station overview and one device's page.
+//! The server-rendered pages: the station overview and one device's page (which adds the
+//! accelerometer and gyro tables of [`super::sensors`]).
 //!
 //! Everything that comes from the database is HTML-escaped. No JavaScript.
 
@@ -8,6 +9,7 @@ use axum::response::{Html, IntoResponse};
 use html_escape::{encode_double_quoted_attribute as attr, encode_text as text};
 
 use super::extract::SerialParam;
+use super::sensors::{sensor_summary, sensor_tables};
 use super::{AppError, AppState, api::unknown_device};
 use crate::storage::{CoefficientsView, DeviceSummary, RunSummary, StorageError, Store};
 
@@ -72,7 +74,7 @@ impl DeviceSection {
         })
     }
 
-    /// The section, showing at most `max_runs` runs (all if `None`).
+    /// The section, showing at most `max_runs` runs (all, and the sensor tables, if `None`).
     fn render(&self, max_runs: Option<usize>) -> String {
         let d = &self.device;
         let serial = d.serial.as_str();
@@ -86,8 +88,18 @@ impl DeviceSection {
             runs = d.runs,
         );
         match &self.coefficients {
-            Some(view) => out.push_str(&coefficients_table(view)),
-            None => out.push_str("<p class=\"empty\">No current coefficients.</p>\n"),
+            Some(view) if !view.channels.is_empty() => out.push_str(&coefficients_table(view)),
+            _ => out.push_str("<p class=\"empty\">No current channel coefficients.</p>\n"),
+        }
+        let accelerometer = self
+            .coefficients
+            .as_ref()
+            .and_then(|v| v.accelerometer.as_ref());
+        let gyro = self.coefficients.as_ref().and_then(|v| v.gyro.as_ref());
+        if max_runs.is_none() {
+            out.push_str(&sensor_tables(accelerometer, gyro));
+        } else {
+            out.push_str(&sensor_summary(accelerometer, gyro));
         }
         let shown = max_runs.unwrap_or(usize::MAX).min(self.history.len());
         out.push_str(&history_table(&self.history[..shown]));
@@ -196,7 +208,7 @@ fn history_table(runs: &[RunSummary]) -> String {
 }
 
 /// An RFC 3339 timestamp shown to the second, in a `<time>` element.
-fn time(rfc3339: &str) -> String {
+pub(super) fn time(rfc3339: &str) -> String {
     let shown = match rfc3339.get(..19) {
         Some(seconds) => format!("{} UTC", seconds.replacen('T', " ", 1)),
         None => rfc3339.to_owned(),

@@ -1,10 +1,16 @@
 //! The station database: devices, calibration runs, their measurements and events, and the
 //! coefficient sets passed runs produced, in SQLite through sqlx.
 //!
-//! History is append-only. Coefficient sets, coefficients and measurements are never updated
-//! or deleted (triggers in `migrations/` refuse it); a run changes only its status, end time
-//! and reason, and only while it is running; each device has one *current* coefficient set per
-//! kind, moved by [`Store::finish_run`] when a run passes.
+//! Two kinds of sets: the channel set (`coefficient_sets` / `coefficients`, at most one per
+//! run) and the sensor sets (`sensor_sets` / `sensor_parameters`, at most one accelerometer
+//! and one gyro set per run, the estimate as the versioned JSON of [`AccelerometerEstimateView`] /
+//! [`GyroEstimateView`]).
+//!
+//! History is append-only. Coefficient sets, sensor sets, coefficients and measurements are
+//! never updated or deleted (triggers in `migrations/` refuse it); a run changes only its
+//! status, end time and reason, and only while it is running; each device has one *current*
+//! set per kind (channel, accelerometer, gyro), moved by [`Store::finish_run`] when a run
+//! passes.
 //!
 //! Every write that touches more than one row runs in one `BEGIN IMMEDIATE` transaction, so
 //! several boards can be calibrated concurrently against one database file (WAL journal, 5 s
@@ -29,11 +35,12 @@ pub use model::{
     NewCoefficientSet, NewRun, ReferenceRecord, RunDetail, RunEvent, RunOutcome, RunStatus,
     RunSummary, StoredEvent,
 };
+pub use noise::{NoiseChannelRecord, NoiseChannelView, NoiseRecording, NoiseTermView};
+pub use read::SensorSetPair;
 pub use sensor_model::{
     AccelerometerEstimateView, GyroEstimateView, NewSensorSet, ParameterView, ResidualView,
     SENSOR_SET_VERSION, SensorSetView, accel_model_name,
 };
-pub use noise::{NoiseChannelRecord, NoiseChannelView, NoiseRecording, NoiseTermView};
 
 /// How long a connection waits for another writer before giving up.
 const BUSY_TIMEOUT: Duration = Duration::from_secs(5);

@@ -7,6 +7,8 @@
 use serde::{Deserialize, Serialize};
 use strapcal_drivers::SerialNumber;
 
+use super::{AccelerometerEstimateView, GyroEstimateView, NewSensorSet, SensorSetView};
+
 /// A device as identified by the station when it connects to a board.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DeviceInfo {
@@ -172,6 +174,15 @@ pub struct NewCoefficientSet {
 pub enum RunOutcome {
     /// Passed: its coefficient set becomes the device's current set of that kind.
     Passed(NewCoefficientSet),
+    /// Passed with sensor-level coefficients (procedure `full`): the optional channel set and
+    /// every sensor set (at most one per kind) are stored and each becomes the device's current
+    /// set of its kind, in the one transaction that ends the run.
+    PassedSensors {
+        /// The channel coefficient set, if the run produced one.
+        channel: Option<NewCoefficientSet>,
+        /// The accelerometer and/or gyro sets.
+        sensors: Vec<NewSensorSet>,
+    },
     /// Passed without producing coefficients (a noise characterization); the current set is
     /// untouched.
     Measured,
@@ -187,19 +198,31 @@ pub enum RunOutcome {
     },
 }
 
-/// A device's channel coefficient set as served to the CLI and the HTTP API.
+/// A device's current coefficients as served to the CLI and the HTTP API: the channel set and
+/// the accelerometer and gyro sets.
 ///
-/// A corrected reading is `(v_nominal - offset_v) / gain` for each channel.
+/// A corrected reading is `(v_nominal - offset_v) / gain` for each channel; the sensor
+/// corrections are in [`AccelerometerEstimateView`] and [`GyroEstimateView`].
+///
+/// `run_id` and `calibrated_at` are those of the channel set. A device with current sensor
+/// sets but no current channel set has empty `channels`, and `run_id` / `calibrated_at` of its
+/// newest current sensor set. Each sensor set carries its own `run_id` and `calibrated_at`
+/// (normally the same run: procedure `full` produces all three). `accelerometer` and `gyro`
+/// are always serialized, `null` when the device has no such set.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CoefficientsView {
     /// The block's serial number.
     pub serial: SerialNumber,
-    /// The run that produced the set.
+    /// The run that produced the channel set (see above when there is none).
     pub run_id: i64,
     /// When that run ended (RFC 3339 UTC).
     pub calibrated_at: String,
-    /// Per-channel coefficients, by channel index.
+    /// Per-channel coefficients, by channel index (empty without a channel set).
     pub channels: Vec<ChannelCoefficientRecord>,
+    /// The current accelerometer set, if any.
+    pub accelerometer: Option<SensorSetView<AccelerometerEstimateView>>,
+    /// The current gyro set, if any.
+    pub gyro: Option<SensorSetView<GyroEstimateView>>,
 }
 
 /// One run, as listed in a device's history.
@@ -239,6 +262,8 @@ pub struct RunSummary {
     pub coefficient_set_id: Option<i64>,
     /// Whether that set is the device's current set of its kind.
     pub is_current: bool,
+    /// Kinds of the sensor sets it produced (`"accelerometer"`, `"gyro"`), sorted.
+    pub sensor_sets: Vec<String>,
     /// Number of measurements recorded.
     pub measurements: i64,
     /// Number of measurements with verdict `"fail"`.
@@ -256,8 +281,13 @@ pub struct RunDetail {
     pub measurements: Vec<MeasurementRecord>,
     /// Events, in recording order.
     pub events: Vec<StoredEvent>,
-    /// The coefficient set it produced, if it passed.
+    /// The channel coefficient set it produced, if any; its `accelerometer` and `gyro` are
+    /// those of this run too.
     pub coefficients: Option<CoefficientsView>,
+    /// The accelerometer set it produced, if any.
+    pub accelerometer: Option<SensorSetView<AccelerometerEstimateView>>,
+    /// The gyro set it produced, if any.
+    pub gyro: Option<SensorSetView<GyroEstimateView>>,
 }
 
 /// One device, as listed on the station overview.
@@ -273,7 +303,8 @@ pub struct DeviceSummary {
     pub last_run_at: Option<String>,
     /// Status of its latest run.
     pub last_status: Option<RunStatus>,
-    /// The run that produced its current channel coefficient set.
+    /// The run of its current coefficients, as [`CoefficientsView::run_id`]: the run of the
+    /// current channel set, else of the newest current sensor set.
     pub current_run_id: Option<i64>,
     /// Number of runs.
     pub runs: i64,

@@ -1,11 +1,20 @@
 //! Reads: current coefficients, run history and detail, and the device list.
 
+use serde::de::DeserializeOwned;
+use sqlx::SqliteConnection;
 use strapcal_drivers::SerialNumber;
 
 use super::{
-    ChannelCoefficientRecord, CoefficientsView, DeviceSummary, MeasurementRecord, RunDetail,
-    RunStatus, RunSummary, StorageError, Store, StoredEvent,
+    AccelerometerEstimateView, ChannelCoefficientRecord, CoefficientsView, DeviceSummary,
+    GyroEstimateView, MeasurementRecord, RunDetail, RunStatus, RunSummary, SensorSetView,
+    StorageError, Store, StoredEvent,
 };
+
+/// The accelerometer and gyro sets of a device or a run.
+pub type SensorSetPair = (
+    Option<SensorSetView<AccelerometerEstimateView>>,
+    Option<SensorSetView<GyroEstimateView>>,
+);
 
 /// Kind of the coefficient set served as a device's "current coefficients".
 const CHANNEL_KIND: &str = "channel";
@@ -19,7 +28,10 @@ const SUMMARY_SELECT: &str = "
            EXISTS (SELECT 1 FROM current_coefficients cc WHERE cc.set_id = cs.id) AS is_current,
            (SELECT COUNT(*) FROM measurements m WHERE m.run_id = r.id) AS measurements,
            (SELECT COUNT(*) FROM measurements m WHERE m.run_id = r.id AND m.verdict = 'fail')
-               AS failed_measurements
+               AS failed_measurements,
+           (SELECT json_group_array(kind) FROM
+               (SELECT ss.kind FROM sensor_sets ss WHERE ss.run_id = r.id ORDER BY ss.kind))
+               AS sensor_sets
     FROM runs r LEFT JOIN coefficient_sets cs ON cs.run_id = r.id";
 
 #[derive(sqlx::FromRow)]
@@ -43,6 +55,7 @@ struct SummaryRow {
     is_current: bool,
     measurements: i64,
     failed_measurements: i64,
+    sensor_sets: String,
 }
 
 impl SummaryRow {
@@ -66,6 +79,12 @@ impl SummaryRow {
             board: self.board,
             coefficient_set_id: self.coefficient_set_id,
             is_current: self.is_current,
+            sensor_sets: serde_json::from_str(&self.sensor_sets).map_err(|e| {
+                StorageError::Corrupt {
+                    what: format!("sensor set kinds of run {id}"),
+                    problem: e.to_string(),
+                }
+            })?,
             measurements: self.measurements,
             failed_measurements: self.failed_measurements,
         })
@@ -81,6 +100,37 @@ struct SetRow {
 }
 
 #[derive(sqlx::FromRow)]
+struct SensorRow {
+    set_id: i64,
+    kind: String,
+    run_id: i64,
+    calibrated_at: Option<String>,
+    estimate: String,
+}
+
+impl SensorRow {
+    fn into_view<T: DeserializeOwned>(self) -> Result<SensorSetView<T>, StorageError> {
+        let set_id = self.set_id;
+        Ok(SensorSetView {
+            run_id: self.run_id,
+            calibrated_at: self.calibrated_at.ok_or_else(|| StorageError::Corrupt {
+                what: format!("{} set {set_id}", self.kind),
+                problem: format!("its run {} has no end time", self.run_id),
+            })?,
+            estimate: serde_json::from_str(&self.estimate).map_err(|e| StorageError::Corrupt {
+                what: format!("estimate of {} set {set_id}", self.kind),
+                problem: e.to_string(),
+            })?,
+        })
+    }
+}
+
+/// Columns of [`SensorRow`], selected from `sensor_sets s` joined with `runs r`.
+const SENSOR_SELECT: &str = "
+    SELECT s.id AS set_id, s.kind, s.run_id, r.ended_at AS calibrated_at, s.estimate
+    FROM sensor_sets s JOIN runs r ON r.id = s.run_id";
+
+#[derive(sqlx::FromRow)]
 struct DeviceRow {
     serial: String,
     firmware_version: String,
@@ -92,11 +142,19 @@ struct DeviceRow {
 }
 
 impl Store {
-    /// The current channel coefficient set of `serial`, if it has one.
+    /// The current coefficients of `serial`: its channel set and its accelerometer and gyro
+    /// sets. `None` if it has none of them (see [`CoefficientsView`] for `run_id` without a
+    /// channel set).
     pub async fn current_coefficients(
         &self,
         serial: &SerialNumber,
     ) -> Result<Option<CoefficientsView>, StorageError> {
+        let action = || format!("reading current coefficients of {serial}");
+        let mut tx = self
+            .pool
+            .begin()
+            .await
+            .map_err(|e| StorageError::query(action(), e))?;
         let row: Option<SetRow> = sqlx::query_as(
             "SELECT cs.id AS set_id, cs.serial, cs.run_id, r.ended_at AS calibrated_at
              FROM current_coefficients cc
@@ -106,13 +164,38 @@ impl Store {
         )
         .bind(serial.as_str())
         .bind(CHANNEL_KIND)
-        .fetch_optional(&self.pool)
+        .fetch_optional(&mut *tx)
         .await
-        .map_err(|e| StorageError::query(format!("reading current coefficients of {serial}"), e))?;
-        match row {
-            Some(row) => self.coefficients_view(row).await.map(Some),
-            None => Ok(None),
-        }
+        .map_err(|e| StorageError::query(action(), e))?;
+        let sensors = current_sensor_rows(&mut tx, serial).await?;
+        let view = match row {
+            Some(row) => Some(channel_view(&mut tx, row).await?),
+            None => None,
+        };
+        tx.commit()
+            .await
+            .map_err(|e| StorageError::query(action(), e))?;
+        combine(serial, view, sensors)
+    }
+
+    /// The current accelerometer and gyro sets of `serial` (each `None` if it has none).
+    pub async fn current_sensor_sets(
+        &self,
+        serial: &SerialNumber,
+    ) -> Result<SensorSetPair, StorageError> {
+        let mut conn = self.pool.acquire().await.map_err(|e| {
+            StorageError::query(format!("reading current sensor sets of {serial}"), e)
+        })?;
+        sensor_pair(current_sensor_rows(&mut conn, serial).await?)
+    }
+
+    /// The accelerometer and gyro sets run `run_id` produced (each `None` if it produced none;
+    /// both `None` for an unknown run).
+    pub async fn run_sensor_sets(&self, run_id: i64) -> Result<SensorSetPair, StorageError> {
+        let mut conn = self.pool.acquire().await.map_err(|e| {
+            StorageError::query(format!("reading the sensor sets of run {run_id}"), e)
+        })?;
+        sensor_pair(run_sensor_rows(&mut conn, run_id).await?)
     }
 
     /// Every run of `serial`, newest first (empty for an unknown serial).
@@ -174,19 +257,27 @@ impl Store {
         .fetch_optional(&mut *conn)
         .await
         .map_err(|e| StorageError::query(action(), e))?;
+        let coefficients = match set {
+            Some(set) => Some(channel_view(&mut conn, set).await?),
+            None => None,
+        };
+        let (accelerometer, gyro) = sensor_pair(run_sensor_rows(&mut conn, run_id).await?)?;
         conn.commit()
             .await
             .map_err(|e| StorageError::query(action(), e))?;
-        let coefficients = match set {
-            Some(set) => Some(self.coefficients_view(set).await?),
-            None => None,
-        };
+        let coefficients = coefficients.map(|view| CoefficientsView {
+            accelerometer: accelerometer.clone(),
+            gyro: gyro.clone(),
+            ..view
+        });
         Ok(Some(RunDetail {
             run: row.into_summary()?,
             config_toml,
             measurements,
             events,
             coefficients,
+            accelerometer,
+            gyro,
         }))
     }
 
@@ -195,9 +286,15 @@ impl Store {
         let rows: Vec<DeviceRow> = sqlx::query_as(
             "SELECT d.serial, d.firmware_version, d.first_seen,
                     latest.started_at AS last_run_at, latest.status AS last_status,
-                    (SELECT cs.run_id FROM current_coefficients cc
-                     JOIN coefficient_sets cs ON cs.id = cc.set_id
-                     WHERE cc.serial = d.serial AND cc.kind = ?) AS current_run_id,
+                    COALESCE(
+                        (SELECT cs.run_id FROM current_coefficients cc
+                         JOIN coefficient_sets cs ON cs.id = cc.set_id
+                         WHERE cc.serial = d.serial AND cc.kind = ?),
+                        (SELECT ss.run_id FROM current_sensor_sets cur
+                         JOIN sensor_sets ss ON ss.id = cur.set_id
+                         JOIN runs sr ON sr.id = ss.run_id
+                         WHERE cur.serial = d.serial
+                         ORDER BY sr.ended_at DESC, ss.run_id DESC LIMIT 1)) AS current_run_id,
                     (SELECT COUNT(*) FROM runs r WHERE r.serial = d.serial) AS runs
              FROM devices d
              LEFT JOIN runs latest ON latest.id = (
@@ -232,34 +329,123 @@ impl Store {
             .await
             .map_err(|e| StorageError::query(format!("looking up device {serial}"), e))
     }
+}
 
-    async fn coefficients_view(&self, set: SetRow) -> Result<CoefficientsView, StorageError> {
-        let set_id = set.set_id;
-        let channels: Vec<ChannelCoefficientRecord> = sqlx::query_as(
-            "SELECT o.channel_index AS \"index\", o.channel_name AS name,
-                    o.value AS offset_v, o.u AS offset_u_v, g.value AS gain, g.u AS gain_u
-             FROM coefficients o
-             JOIN coefficients g ON g.set_id = o.set_id AND g.channel_index = o.channel_index
-                                AND g.coefficient = 'gain'
-             WHERE o.set_id = ? AND o.coefficient = 'offset'
-             ORDER BY o.channel_index",
-        )
-        .bind(set_id)
-        .fetch_all(&self.pool)
-        .await
-        .map_err(|e| StorageError::query(format!("reading coefficient set {set_id}"), e))?;
-        Ok(CoefficientsView {
-            serial: stored_serial(&set.serial, || {
-                format!("serial of coefficient set {set_id}")
-            })?,
-            run_id: set.run_id,
-            calibrated_at: set.calibrated_at.ok_or_else(|| StorageError::Corrupt {
-                what: format!("coefficient set {set_id}"),
-                problem: format!("its run {} has no end time", set.run_id),
-            })?,
-            channels,
-        })
+/// The channel set `set` with its coefficients (no sensor sets yet).
+async fn channel_view(
+    conn: &mut SqliteConnection,
+    set: SetRow,
+) -> Result<CoefficientsView, StorageError> {
+    let set_id = set.set_id;
+    let channels: Vec<ChannelCoefficientRecord> = sqlx::query_as(
+        "SELECT o.channel_index AS \"index\", o.channel_name AS name,
+                o.value AS offset_v, o.u AS offset_u_v, g.value AS gain, g.u AS gain_u
+         FROM coefficients o
+         JOIN coefficients g ON g.set_id = o.set_id AND g.channel_index = o.channel_index
+                            AND g.coefficient = 'gain'
+         WHERE o.set_id = ? AND o.coefficient = 'offset'
+         ORDER BY o.channel_index",
+    )
+    .bind(set_id)
+    .fetch_all(&mut *conn)
+    .await
+    .map_err(|e| StorageError::query(format!("reading coefficient set {set_id}"), e))?;
+    Ok(CoefficientsView {
+        serial: stored_serial(&set.serial, || {
+            format!("serial of coefficient set {set_id}")
+        })?,
+        run_id: set.run_id,
+        calibrated_at: set.calibrated_at.ok_or_else(|| StorageError::Corrupt {
+            what: format!("coefficient set {set_id}"),
+            problem: format!("its run {} has no end time", set.run_id),
+        })?,
+        channels,
+        accelerometer: None,
+        gyro: None,
+    })
+}
+
+/// The current sensor sets of `serial`, as stored.
+async fn current_sensor_rows(
+    conn: &mut SqliteConnection,
+    serial: &SerialNumber,
+) -> Result<Vec<SensorRow>, StorageError> {
+    sqlx::query_as(sqlx::AssertSqlSafe(format!(
+        "{SENSOR_SELECT} JOIN current_sensor_sets c ON c.set_id = s.id
+         WHERE c.serial = ? ORDER BY s.kind"
+    )))
+    .bind(serial.as_str())
+    .fetch_all(&mut *conn)
+    .await
+    .map_err(|e| StorageError::query(format!("reading current sensor sets of {serial}"), e))
+}
+
+/// The sensor sets run `run_id` produced, as stored.
+async fn run_sensor_rows(
+    conn: &mut SqliteConnection,
+    run_id: i64,
+) -> Result<Vec<SensorRow>, StorageError> {
+    sqlx::query_as(sqlx::AssertSqlSafe(format!(
+        "{SENSOR_SELECT} WHERE s.run_id = ? ORDER BY s.kind"
+    )))
+    .bind(run_id)
+    .fetch_all(&mut *conn)
+    .await
+    .map_err(|e| StorageError::query(format!("reading the sensor sets of run {run_id}"), e))
+}
+
+/// Decodes at most one accelerometer and one gyro row.
+fn sensor_pair(rows: Vec<SensorRow>) -> Result<SensorSetPair, StorageError> {
+    let (mut accelerometer, mut gyro) = (None, None);
+    for row in rows {
+        match row.kind.as_str() {
+            "accelerometer" => accelerometer = Some(row.into_view()?),
+            "gyro" => gyro = Some(row.into_view()?),
+            other => {
+                return Err(StorageError::Corrupt {
+                    what: format!("sensor set {}", row.set_id),
+                    problem: format!("unknown kind {other:?}"),
+                });
+            }
+        }
     }
+    Ok((accelerometer, gyro))
+}
+
+/// The current coefficients from the channel set (if any) and the current sensor rows; `run_id`
+/// and `calibrated_at` fall back to the newest sensor set's.
+fn combine(
+    serial: &SerialNumber,
+    channel: Option<CoefficientsView>,
+    sensors: Vec<SensorRow>,
+) -> Result<Option<CoefficientsView>, StorageError> {
+    let newest = sensors
+        .iter()
+        .max_by(|a, b| {
+            (a.calibrated_at.as_deref(), a.run_id).cmp(&(b.calibrated_at.as_deref(), b.run_id))
+        })
+        .map(|row| (row.run_id, row.calibrated_at.clone()));
+    let (accelerometer, gyro) = sensor_pair(sensors)?;
+    let view = match (channel, newest) {
+        (Some(view), _) => view,
+        (None, Some((run_id, calibrated_at))) => CoefficientsView {
+            serial: serial.clone(),
+            run_id,
+            calibrated_at: calibrated_at.ok_or_else(|| StorageError::Corrupt {
+                what: format!("sensor sets of {serial}"),
+                problem: format!("run {run_id} has no end time"),
+            })?,
+            channels: Vec::new(),
+            accelerometer: None,
+            gyro: None,
+        },
+        (None, None) => return Ok(None),
+    };
+    Ok(Some(CoefficientsView {
+        accelerometer,
+        gyro,
+        ..view
+    }))
 }
 
 /// Parses a serial as stored; the API only stores valid ones, so failure means corruption.

@@ -292,3 +292,204 @@ fn rows(m: &nalgebra::DMatrix<f64>) -> Vec<Vec<f64>> {
         .map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect())
         .collect()
 }
+
+impl NewSensorSet {
+    /// The estimate's parameter list, in covariance order.
+    pub fn parameters(&self) -> &[ParameterView] {
+        match self {
+            Self::Accelerometer(view) => &view.parameters,
+            Self::Gyro(view) => &view.parameters,
+        }
+    }
+
+    /// Checks that the estimate can be stored and read back: every number finite, the
+    /// covariance square with one row per parameter, the parameter count the model's, the
+    /// version known. The error names the offending field.
+    pub(crate) fn check(&self) -> Result<(), String> {
+        let mut numbers = Numbers::default();
+        let (version, parameters, covariance, residuals, expected) = match self {
+            Self::Accelerometer(v) => {
+                numbers.scalar("gravity_mps2", v.gravity_mps2);
+                numbers.vector("bias_mps2", &v.bias_mps2);
+                numbers.vector("bias_u_mps2", &v.bias_u_mps2);
+                numbers.matrix("scale_misalignment", &v.scale_misalignment);
+                numbers.matrix("scale_misalignment_u", &v.scale_misalignment_u);
+                if let Some(chi) = &v.pendulosity_s2_per_m {
+                    numbers.vector("pendulosity_s2_per_m", chi);
+                }
+                if let Some(chi) = &v.pendulosity_u_s2_per_m {
+                    numbers.vector("pendulosity_u_s2_per_m", chi);
+                }
+                numbers.vector("chi_squared", &v.chi_squared);
+                let expected = match v.model.as_str() {
+                    "linear" => 12,
+                    "pendulosity" => 15,
+                    other => {
+                        return Err(format!("model {other:?} is not linear or pendulosity"));
+                    }
+                };
+                if (expected == 15) != v.pendulosity_s2_per_m.is_some() {
+                    return Err(format!(
+                        "pendulosity_s2_per_m does not match model {:?}",
+                        v.model
+                    ));
+                }
+                (
+                    v.version,
+                    &v.parameters,
+                    &v.covariance,
+                    &v.residuals,
+                    expected,
+                )
+            }
+            Self::Gyro(v) => {
+                numbers.scalar("latitude_deg", v.latitude_deg);
+                numbers.scalar("height_m", v.height_m);
+                numbers.vector("bias_rad_s", &v.bias_rad_s);
+                numbers.vector("bias_u_rad_s", &v.bias_u_rad_s);
+                numbers.matrix("scale_misalignment", &v.scale_misalignment);
+                numbers.matrix("scale_misalignment_u", &v.scale_misalignment_u);
+                numbers.matrix(
+                    "g_sensitivity_rad_s_per_mps2",
+                    &v.g_sensitivity_rad_s_per_mps2,
+                );
+                numbers.matrix(
+                    "g_sensitivity_u_rad_s_per_mps2",
+                    &v.g_sensitivity_u_rad_s_per_mps2,
+                );
+                numbers.vector("chi_squared", &v.chi_squared);
+                let expected = match v.g_sensitivity_model.as_str() {
+                    "full" => 21,
+                    "per_axis" => 15,
+                    other => {
+                        return Err(format!(
+                            "g_sensitivity_model {other:?} is not full or per_axis"
+                        ));
+                    }
+                };
+                (
+                    v.version,
+                    &v.parameters,
+                    &v.covariance,
+                    &v.residuals,
+                    expected,
+                )
+            }
+        };
+        let noise = match self {
+            Self::Accelerometer(v) => &v.noise,
+            Self::Gyro(v) => &v.noise,
+        };
+        if !matches!(noise.as_str(), "given" | "residuals") {
+            return Err(format!("noise {noise:?} is not given or residuals"));
+        }
+        if version != SENSOR_SET_VERSION {
+            return Err(format!(
+                "version {version} is not the supported {SENSOR_SET_VERSION}"
+            ));
+        }
+        for (i, p) in parameters.iter().enumerate() {
+            numbers.scalar_at("parameters", i, "value", p.value);
+            numbers.scalar_at("parameters", i, "u", p.u);
+        }
+        for (i, row) in covariance.iter().enumerate() {
+            if let Some(j) = row.iter().position(|x| !x.is_finite()) {
+                numbers.scalar(&format!("covariance[{i}][{j}]"), row[j]);
+            }
+        }
+        for (i, r) in residuals.iter().enumerate() {
+            for (field, v) in [("value", &r.value), ("u", &r.u)] {
+                if let Some(k) = v.iter().position(|x| !x.is_finite()) {
+                    numbers.scalar(&format!("residuals[{i}].{field}[{k}]"), v[k]);
+                }
+            }
+        }
+        if let Some(field) = numbers.first_bad {
+            return Err(format!("{field} is not finite"));
+        }
+        if parameters.len() != expected {
+            return Err(format!(
+                "parameters has {} entries, the model has {expected}",
+                parameters.len()
+            ));
+        }
+        let mut names: Vec<&str> = parameters.iter().map(|p| p.name.as_str()).collect();
+        names.sort_unstable();
+        if let Some(pair) = names.windows(2).find(|pair| pair[0] == pair[1]) {
+            return Err(format!("parameters: name {:?} appears twice", pair[0]));
+        }
+        if let Some(p) = parameters.iter().find(|p| p.name.is_empty()) {
+            return Err(format!("parameters: an empty name (unit {:?})", p.unit));
+        }
+        if covariance.len() != parameters.len() {
+            return Err(format!(
+                "covariance has {} rows, expected {} (one per parameter)",
+                covariance.len(),
+                parameters.len()
+            ));
+        }
+        if let Some((i, row)) = covariance
+            .iter()
+            .enumerate()
+            .find(|(_, row)| row.len() != parameters.len())
+        {
+            return Err(format!(
+                "covariance row {i} has {} entries, expected {} (square)",
+                row.len(),
+                parameters.len()
+            ));
+        }
+        if let Some(r) = residuals
+            .iter()
+            .find(|r| SegmentUse::parse(&r.use_).is_none())
+        {
+            return Err(format!(
+                "residuals: segment {} has use {:?}, not fit or verify",
+                r.segment, r.use_
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Remembers the first non-finite number met, by field name.
+#[derive(Default)]
+struct Numbers {
+    first_bad: Option<String>,
+}
+
+impl Numbers {
+    fn scalar(&mut self, field: &str, x: f64) {
+        if self.first_bad.is_none() && !x.is_finite() {
+            self.first_bad = Some(field.to_owned());
+        }
+    }
+
+    fn scalar_at(&mut self, list: &str, index: usize, field: &str, x: f64) {
+        if self.first_bad.is_none() && !x.is_finite() {
+            self.first_bad = Some(format!("{list}[{index}].{field}"));
+        }
+    }
+
+    fn vector(&mut self, field: &str, v: &[f64; 3]) {
+        for (i, x) in v.iter().enumerate() {
+            self.scalar_at_index(field, i, *x);
+        }
+    }
+
+    fn matrix(&mut self, field: &str, m: &[[f64; 3]; 3]) {
+        for (i, row) in m.iter().enumerate() {
+            for (j, x) in row.iter().enumerate() {
+                if self.first_bad.is_none() && !x.is_finite() {
+                    self.first_bad = Some(format!("{field}[{i}][{j}]"));
+                }
+            }
+        }
+    }
+
+    fn scalar_at_index(&mut self, field: &str, index: usize, x: f64) {
+        if self.first_bad.is_none() && !x.is_finite() {
+            self.first_bad = Some(format!("{field}[{index}]"));
+        }
+    }
+}

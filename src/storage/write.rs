@@ -3,8 +3,8 @@
 use sqlx::{Sqlite, Transaction};
 
 use super::{
-    DeviceInfo, MeasurementRecord, NewCoefficientSet, NewRun, RunEvent, RunOutcome, RunStatus,
-    StorageError, Store, now_text, timestamp_text,
+    DeviceInfo, MeasurementRecord, NewCoefficientSet, NewRun, NewSensorSet, RunEvent, RunOutcome,
+    RunStatus, StorageError, Store, now_text, timestamp_text,
 };
 
 impl Store {
@@ -145,15 +145,26 @@ impl Store {
     /// Ends running run `run_id` with `outcome`, in one transaction.
     ///
     /// `Passed` stores its coefficient set and makes it the device's current set of that kind,
-    /// returning the set id; `Failed` and `Aborted` record the reason and leave the current
-    /// set alone. A run that is not running is refused with [`StorageError::RunNotRunning`].
+    /// returning the set id; `PassedSensors` stores its optional channel set and every sensor
+    /// set, makes each current for its kind and returns the channel set's id (if any);
+    /// `Failed` and `Aborted` record the reason and leave the current sets alone. Every set
+    /// is checked before anything is written ([`StorageError::InvalidRecord`] naming the run,
+    /// the kind and the field). A run that is not running is refused with
+    /// [`StorageError::RunNotRunning`].
     pub async fn finish_run(
         &self,
         run_id: i64,
         outcome: RunOutcome,
     ) -> Result<Option<i64>, StorageError> {
-        if let RunOutcome::Passed(set) = &outcome {
-            check_coefficient_set(run_id, set)?;
+        match &outcome {
+            RunOutcome::Passed(set) => check_coefficient_set(run_id, set)?,
+            RunOutcome::PassedSensors { channel, sensors } => {
+                if let Some(set) = channel {
+                    check_coefficient_set(run_id, set)?;
+                }
+                check_sensor_sets(run_id, channel.is_some(), sensors)?;
+            }
+            _ => {}
         }
         let action = || format!("finishing run {run_id}");
         let mut tx = self.begin_write(&action).await?;
@@ -163,6 +174,18 @@ impl Store {
             RunOutcome::Passed(set) => {
                 let set_id = insert_coefficient_set(&mut tx, run_id, &serial, set, &now).await?;
                 (RunStatus::Passed, None, Some(set_id))
+            }
+            RunOutcome::PassedSensors { channel, sensors } => {
+                let set_id = match channel {
+                    Some(set) => {
+                        Some(insert_coefficient_set(&mut tx, run_id, &serial, set, &now).await?)
+                    }
+                    None => None,
+                };
+                for set in sensors {
+                    insert_sensor_set(&mut tx, run_id, &serial, set, &now).await?;
+                }
+                (RunStatus::Passed, None, set_id)
             }
             RunOutcome::Measured => (RunStatus::Passed, None, None),
             RunOutcome::Failed { reason } => (RunStatus::Failed, Some(reason.as_str()), None),
@@ -272,6 +295,95 @@ async fn insert_coefficient_set(
     .await
     .map_err(|e| StorageError::query(action(), e))?;
     Ok(set_id)
+}
+
+/// Inserts sensor set `set` as produced by run `run_id`, with its parameter rows, and makes it
+/// current for its kind; returns its id.
+async fn insert_sensor_set(
+    tx: &mut Transaction<'static, Sqlite>,
+    run_id: i64,
+    serial: &str,
+    set: &NewSensorSet,
+    now: &str,
+) -> Result<i64, StorageError> {
+    let kind = set.kind();
+    let action = || format!("storing the {kind} set of run {run_id}");
+    let estimate = match set {
+        NewSensorSet::Accelerometer(view) => serde_json::to_string(view),
+        NewSensorSet::Gyro(view) => serde_json::to_string(view),
+    }
+    .map_err(|e| StorageError::InvalidRecord {
+        what: format!("{kind} set of run {run_id}"),
+        problem: e.to_string(),
+    })?;
+    let set_id = sqlx::query_scalar::<_, i64>(
+        "INSERT INTO sensor_sets (run_id, serial, kind, created_at, estimate)
+         VALUES (?, ?, ?, ?, ?) RETURNING id",
+    )
+    .bind(run_id)
+    .bind(serial)
+    .bind(kind)
+    .bind(now)
+    .bind(estimate)
+    .fetch_one(&mut **tx)
+    .await
+    .map_err(|e| StorageError::query(action(), e))?;
+    for (idx, p) in set.parameters().iter().enumerate() {
+        sqlx::query(
+            "INSERT INTO sensor_parameters (set_id, idx, name, unit, value, u)
+             VALUES (?, ?, ?, ?, ?, ?)",
+        )
+        .bind(set_id)
+        .bind(idx as i64)
+        .bind(&p.name)
+        .bind(&p.unit)
+        .bind(p.value)
+        .bind(p.u)
+        .execute(&mut **tx)
+        .await
+        .map_err(|e| StorageError::query(action(), e))?;
+    }
+    sqlx::query(
+        "INSERT INTO current_sensor_sets (serial, kind, set_id) VALUES (?, ?, ?)
+         ON CONFLICT (serial, kind) DO UPDATE SET set_id = excluded.set_id",
+    )
+    .bind(serial)
+    .bind(kind)
+    .bind(set_id)
+    .execute(&mut **tx)
+    .await
+    .map_err(|e| StorageError::query(action(), e))?;
+    Ok(set_id)
+}
+
+/// Checks the sensor sets of a passing run: at most one per kind, at least one set in all
+/// (else the outcome is [`RunOutcome::Measured`]), each estimate storable.
+fn check_sensor_sets(
+    run_id: i64,
+    has_channel: bool,
+    sensors: &[NewSensorSet],
+) -> Result<(), StorageError> {
+    if sensors.is_empty() && !has_channel {
+        return Err(StorageError::InvalidRecord {
+            what: format!("outcome of run {run_id}"),
+            problem: "PassedSensors without any set (a run without coefficients is Measured)"
+                .into(),
+        });
+    }
+    for (i, set) in sensors.iter().enumerate() {
+        let what = || format!("{} set of run {run_id}", set.kind());
+        if sensors[..i].iter().any(|other| other.kind() == set.kind()) {
+            return Err(StorageError::InvalidRecord {
+                what: what(),
+                problem: "given twice (one set per kind and run)".into(),
+            });
+        }
+        set.check().map_err(|problem| StorageError::InvalidRecord {
+            what: what(),
+            problem,
+        })?;
+    }
+    Ok(())
 }
 
 /// SQLite stores NaN as NULL and JSON has no infinities: refuse non-finite numbers up front.

@@ -101,8 +101,17 @@ async fn coefficients_json_has_exactly_the_contract_keys() {
     assert_eq!(status, 200);
     assert_eq!(
         keys(&json),
-        ["calibrated_at", "channels", "run_id", "serial"]
+        [
+            "accelerometer",
+            "calibrated_at",
+            "channels",
+            "gyro",
+            "run_id",
+            "serial"
+        ]
     );
+    assert_eq!(json["accelerometer"], Value::Null);
+    assert_eq!(json["gyro"], Value::Null);
     assert_eq!(json["serial"], "SB-001");
     assert_eq!(json["run_id"], passed);
     let channels = json["channels"].as_array().unwrap();
@@ -184,6 +193,7 @@ async fn runs_endpoint_lists_history_newest_first() {
             "reference_instrument",
             "reference_u_v",
             "reference_value_v",
+            "sensor_sets",
             "serial",
             "software_version",
             "started_at",
@@ -197,6 +207,7 @@ async fn runs_endpoint_lists_history_newest_first() {
     assert_eq!(runs[1]["status"], "passed");
     assert_eq!(runs[1]["is_current"], true);
     assert_eq!(runs[1]["measurements"], 1);
+    assert_eq!(runs[1]["sensor_sets"], Value::Array(vec![]));
     let (status, json) = server.get_json("/api/devices/SB-002/runs").await;
     assert_eq!((status, json), (200, Value::Array(vec![])));
 }
@@ -211,9 +222,11 @@ async fn run_detail_endpoint_and_its_errors() {
     assert_eq!(
         keys(&json),
         [
+            "accelerometer",
             "coefficients",
             "config_toml",
             "events",
+            "gyro",
             "measurements",
             "run"
         ]

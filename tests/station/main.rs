@@ -9,6 +9,7 @@ mod http;
 mod interop;
 mod noise;
 mod procedure;
+mod sensor_sets;
 mod storage;
 mod support;
 
