@@ -13,7 +13,7 @@ use strapcal_drivers::mock::{Pacing, PtyBoardServer, SimDevice, SlcanBlockServer
 
 use crate::config::Config;
 use crate::report;
-use crate::selector::{BoardSelector, MockSource, MockTransport, seed_for_serial};
+use crate::selector::{BoardSelector, MockSource, MockTransport, RigChoice, seed_for_serial};
 use crate::station::{self, NoProgress, Progress, RunContext, boards};
 use crate::storage::{RunStatus, Store};
 
@@ -158,6 +158,13 @@ pub enum ProcedureArg {
     Channels,
     /// Noise characterization (Allan deviation, IEEE 952 terms; `[noise]` in the config).
     Noise,
+    /// Accelerometer calibration from static positions (`[sensors]`; needs a rig and a
+    /// current channel set).
+    Accel,
+    /// Gyro calibration from static positions and table rates (`[sensors]`).
+    Gyro,
+    /// Channels, then accelerometers and gyros.
+    Full,
 }
 
 /// `strapcal calibrate` flags.
@@ -166,6 +173,11 @@ pub struct CalibrateArgs {
     /// What to run.
     #[arg(long, value_enum, default_value_t = ProcedureArg::Channels)]
     pub procedure: ProcedureArg,
+    /// What moves the block for accel/gyro/full: auto (a simulated block's simulated rig),
+    /// sim, sim-positioner (the simulated positioner over a pty), prompt (operator prompts on
+    /// the terminal), serial:PATH[@BAUD] (a motorized positioner, docs/rig.md).
+    #[arg(long, default_value = "auto", value_parser = parse_rig)]
+    pub rig: RigChoice,
     /// Calibrate a simulated block.
     #[arg(long, conflicts_with = "port")]
     pub mock: bool,
@@ -444,6 +456,10 @@ fn selectors(args: &CalibrateArgs, config: &Config) -> anyhow::Result<Vec<BoardS
     Ok(config.boards.clone())
 }
 
+fn parse_rig(text: &str) -> Result<RigChoice, String> {
+    RigChoice::parse(text).map_err(|e| format!("{e:#}"))
+}
+
 async fn calibrate(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     let config = match &args.config {
         Some(path) => Config::load(path)?,
@@ -459,6 +475,9 @@ async fn calibrate(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
         procedure: match args.procedure {
             ProcedureArg::Channels => station::Procedure::Channels,
             ProcedureArg::Noise => station::Procedure::Noise,
+            ProcedureArg::Accel => station::Procedure::Accel,
+            ProcedureArg::Gyro => station::Procedure::Gyro,
+            ProcedureArg::Full => station::Procedure::Full,
         },
         ..RunContext::default()
     };
@@ -468,8 +487,12 @@ async fn calibrate(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     } else {
         Pacing::Simulated
     };
+    let real_rig = matches!(args.rig, RigChoice::Prompt | RigChoice::Serial { .. });
+    if real_rig && selectors.len() > 1 {
+        bail!("--rig {:?} moves one block: calibrate one board at a time with it", args.rig);
+    }
     for selector in &selectors {
-        let board = boards::open(selector, &config, pacing).await;
+        let board = boards::open_with_rig(selector, &config, pacing, &args.rig).await;
         opened.push(board.with_context(|| format!("opening board {selector}"))?);
     }
     let bars = (!args.quiet).then(report::Bars::new);
@@ -482,7 +505,7 @@ async fn calibrate(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     .await?;
     print!("{}", report::summary(&reports, &args.db));
     if let Some(path) = &args.truth_out {
-        let rows = report::truth_rows(&reports);
+        let rows = report::truth_rows(&reports, config.station.sensors.g_unit_mps2);
         std::fs::write(path, serde_json::to_string_pretty(&rows)?)
             .with_context(|| format!("writing {}", path.display()))?;
     }

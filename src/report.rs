@@ -96,6 +96,9 @@ pub fn summary(reports: &[(RunReport, Option<BlockSpec>)], db: &Path) -> String 
             }
             let _ = writeln!(out, "  N = {} cycles per stage", output.plan.cycles);
         }
+        if let Some(sensors) = &r.sensors {
+            sensor_summary(&mut out, sensors);
+        }
         for e in r.log.events.iter().filter(|e| e.kind == "noise") {
             let _ = writeln!(
                 out,
@@ -147,6 +150,54 @@ pub fn summary(reports: &[(RunReport, Option<BlockSpec>)], db: &Path) -> String 
         db.display()
     );
     out
+}
+
+/// °/h per rad/s.
+const DEG_H_PER_RAD_S: f64 = 180.0 / std::f64::consts::PI * 3600.0;
+/// mg per m/s².
+const MG_PER_MPS2: f64 = 1e3 / strapcal_procedures::sensor::STANDARD_GRAVITY_M_PER_S2;
+
+fn sensor_summary(out: &mut String, s: &crate::station::sensor_run::SensorRunOutput) {
+    if let Some(a) = &s.accel {
+        let u = a.u_bias_m_per_s2();
+        let us = a.u_scale_misalignment();
+        let _ = writeln!(
+            out,
+            "  {:<6} {:>14} {:>10} {:>16} {:>10}",
+            "accel", "bias [mg]", "u [mg]", "scale err [ppm]", "u [ppm]"
+        );
+        for (i, axis) in ["x", "y", "z"].iter().enumerate() {
+            let _ = writeln!(
+                out,
+                "  {:<6} {:>14.4} {:>10.4} {:>16.2} {:>10.2}",
+                axis,
+                a.bias_m_per_s2[i] * MG_PER_MPS2,
+                u[i] * MG_PER_MPS2,
+                (a.scale_misalignment[(i, i)] - 1.0) * 1e6,
+                us[(i, i)] * 1e6
+            );
+        }
+    }
+    if let Some(g) = &s.gyro {
+        let u = g.u_bias_rad_per_s();
+        let um = g.u_scale_misalignment();
+        let _ = writeln!(
+            out,
+            "  {:<6} {:>14} {:>10} {:>16} {:>10}",
+            "gyro", "bias [°/h]", "u [°/h]", "scale err [%]", "u [%]"
+        );
+        for (i, axis) in ["x", "y", "z"].iter().enumerate() {
+            let _ = writeln!(
+                out,
+                "  {:<6} {:>14.4} {:>10.4} {:>16.4} {:>10.5}",
+                axis,
+                g.bias_rad_per_s[i] * DEG_H_PER_RAD_S,
+                u[i] * DEG_H_PER_RAD_S,
+                (g.scale_misalignment[(i, i)] - 1.0) * 100.0,
+                um[(i, i)] * 100.0
+            );
+        }
+    }
 }
 
 /// The current coefficients as a table.
@@ -204,23 +255,68 @@ pub struct TruthRow {
     pub u: f64,
 }
 
-/// Estimate vs truth for every estimated coefficient of every passed simulated block.
-pub fn truth_rows(reports: &[(RunReport, Option<BlockSpec>)]) -> Vec<TruthRow> {
+/// Estimate vs truth for every estimated coefficient of every passed simulated block:
+/// channel offsets and gains, and the accelerometer / gyro parameters
+/// (`accelerometer.S_xy`, `gyro.b_z`, ...) for a station converting with `g_unit_mps2`.
+pub fn truth_rows(
+    reports: &[(RunReport, Option<BlockSpec>)],
+    g_unit_mps2: f64,
+) -> Vec<TruthRow> {
     let several = reports.len() > 1;
     let mut rows = Vec::new();
     for (r, spec) in reports {
-        let (Some(output), Some(spec)) = (&r.output, spec) else {
+        let Some(spec) = spec else {
+            continue;
+        };
+        let prefix = if several {
+            format!("{}/", spec.serial)
+        } else {
+            String::new()
+        };
+        if let (Some(sensors), Some(t)) = (&r.sensors, spec.sensor_truth(g_unit_mps2)) {
+            if let Some(a) = &sensors.accel {
+                let truth = (0..9)
+                    .map(|k| t.accel_scale_misalignment[(k / 3, k % 3)])
+                    .chain(t.accel_bias_mps2.iter().copied());
+                for (p, truth) in a.parameters.iter().zip(truth) {
+                    rows.push(TruthRow {
+                        coefficient: format!("{prefix}accelerometer.{}", p.name),
+                        estimate: p.value,
+                        truth,
+                        u: p.u,
+                    });
+                }
+            }
+            if let Some(g) = &sensors.gyro {
+                let g_truth: Vec<f64> = match g.g_sensitivity_model {
+                    strapcal_procedures::sensor::GSensitivityModel::Full => (0..9)
+                        .map(|k| t.gyro_g_sensitivity_rad_s_per_mps2[(k / 3, k % 3)])
+                        .collect(),
+                    strapcal_procedures::sensor::GSensitivityModel::PerAxis => (0..3)
+                        .map(|i| t.gyro_g_sensitivity_rad_s_per_mps2[(i, i)])
+                        .collect(),
+                };
+                let truth = (0..9)
+                    .map(|k| t.gyro_scale_misalignment[(k / 3, k % 3)])
+                    .chain(t.gyro_bias_rad_s.iter().copied())
+                    .chain(g_truth);
+                for (p, truth) in g.parameters.iter().zip(truth) {
+                    rows.push(TruthRow {
+                        coefficient: format!("{prefix}gyro.{}", p.name),
+                        estimate: p.value,
+                        truth,
+                        u: p.u,
+                    });
+                }
+            }
+        }
+        let Some(output) = &r.output else {
             continue;
         };
         let truth = spec.true_channel_coefficients();
         for c in &output.coefficients {
             let Some(t) = truth.get(c.index as usize) else {
                 continue;
-            };
-            let prefix = if several {
-                format!("{}/", spec.serial)
-            } else {
-                String::new()
             };
             rows.push(TruthRow {
                 coefficient: format!("{prefix}{}.offset_v", c.name),

@@ -32,6 +32,72 @@ pub enum MockTransport {
     CanSlcan,
 }
 
+/// What moves the block for the sensor procedures (`--rig`).
+///
+/// - `auto` (default): a simulated block brings its simulated rig; a real board has none;
+/// - `sim`: the simulated rig (simulated blocks only);
+/// - `sim-positioner`: the simulated motorized positioner on a pseudo-terminal, spoken to
+///   by the serial rig driver (`docs/rig.md`) — simulated blocks only;
+/// - `prompt`: operator prompts on the terminal (with a simulated block, the simulated block
+///   follows what the operator confirms);
+/// - `serial:/dev/ttyUSB1[@115200]`: a motorized positioner / rate table.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum RigChoice {
+    /// The simulated rig for simulated blocks, none otherwise.
+    #[default]
+    Auto,
+    /// The simulated rig.
+    Sim,
+    /// The simulated positioner over a pty and the serial rig driver.
+    SimPositioner,
+    /// Operator prompts on stdin/stdout.
+    Prompt,
+    /// A positioner on a serial port.
+    Serial {
+        /// Port path.
+        path: String,
+        /// Baud rate, if not 115200.
+        baud: Option<u32>,
+    },
+}
+
+impl RigChoice {
+    /// Parses `auto`, `sim`, `sim-positioner`, `prompt` or `serial:PATH[@BAUD]`.
+    pub fn parse(text: &str) -> anyhow::Result<Self> {
+        Ok(match text {
+            "auto" => Self::Auto,
+            "sim" => Self::Sim,
+            "sim-positioner" => Self::SimPositioner,
+            "prompt" => Self::Prompt,
+            _ => {
+                let Some(rest) = text.strip_prefix("serial:") else {
+                    bail!(
+                        "unknown rig {text:?}: expected auto, sim, sim-positioner, prompt or \
+                         serial:PATH[@BAUD]"
+                    );
+                };
+                let (path, baud) = match rest.rsplit_once('@') {
+                    Some((p, b)) => (
+                        p,
+                        Some(
+                            b.parse::<u32>()
+                                .with_context(|| format!("rig {text:?}: baud rate {b:?}"))?,
+                        ),
+                    ),
+                    None => (rest, None),
+                };
+                if path.is_empty() {
+                    bail!("rig {text:?}: empty port path");
+                }
+                Self::Serial {
+                    path: path.to_owned(),
+                    baud,
+                }
+            }
+        })
+    }
+}
+
 /// Where a simulated block's description comes from.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum MockSource {
@@ -260,6 +326,22 @@ mod tests {
             ("serial:", "port path"),
         ] {
             let err = format!("{:#}", BoardSelector::parse(text).unwrap_err());
+            assert!(err.contains(needle), "{text}: {err}");
+        }
+    }
+
+    #[test]
+    fn parses_rig_choices() {
+        assert_eq!(RigChoice::parse("prompt").unwrap(), RigChoice::Prompt);
+        assert_eq!(
+            RigChoice::parse("serial:/dev/ttyUSB1@9600").unwrap(),
+            RigChoice::Serial {
+                path: "/dev/ttyUSB1".into(),
+                baud: Some(9600)
+            }
+        );
+        for (text, needle) in [("table", "unknown rig"), ("serial:x@fast", "baud"), ("serial:", "empty")] {
+            let err = format!("{:#}", RigChoice::parse(text).unwrap_err());
             assert!(err.contains(needle), "{text}: {err}");
         }
     }

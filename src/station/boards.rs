@@ -1,5 +1,5 @@
-//! Opening the board a [`BoardSelector`] names: a serial port, or a simulated block on the
-//! transport it asks for.
+//! Opening the board a [`BoardSelector`] names — a serial port, a CAN bus, or a simulated
+//! block on the transport it asks for — and the rig a [`RigChoice`] names.
 
 use anyhow::Context;
 use strapcal_drivers::Board;
@@ -9,8 +9,11 @@ use strapcal_drivers::mock::{
 };
 use strapcal_drivers::transport::open_serial;
 
+use strapcal_drivers::mock::{MotionSite, PtyPositionerServer, SimPositioner};
+use strapcal_drivers::rig::{PromptRig, Rig, SerialRigSettings, SimRig, Tandem, open_serial_rig};
+
 use crate::config::Config;
-use crate::selector::{BoardSelector, MockSource, MockTransport};
+use crate::selector::{BoardSelector, MockSource, MockTransport, RigChoice};
 
 /// Whatever serves a simulated block (a pty server, an slcan adapter); dropping it stops it.
 pub type KeepAlive = Box<dyn Send>;
@@ -19,10 +22,66 @@ pub type KeepAlive = Box<dyn Send>;
 pub struct OpenedBoard {
     /// The board.
     pub board: Box<dyn Board>,
+    /// What moves the block for the sensor procedures, if anything.
+    pub rig: Option<Box<dyn Rig>>,
     /// For a simulated block, its description (the truth behind the estimates).
     pub truth: Option<BlockSpec>,
-    /// For a simulated block on a pty, its server (stops when dropped).
+    /// For a simulated block on a pty, its servers (stop when dropped).
     pub server: Option<KeepAlive>,
+}
+
+/// The rig `choice` names for a real board (`None`: no rig).
+pub fn open_rig(choice: &RigChoice) -> anyhow::Result<Option<Box<dyn Rig>>> {
+    Ok(match choice {
+        RigChoice::Auto => None,
+        RigChoice::Prompt => Some(Box::new(PromptRig::stdio())),
+        RigChoice::Serial { path, baud } => {
+            let mut settings = SerialRigSettings::default();
+            if let Some(baud) = baud {
+                settings.baud = *baud;
+            }
+            Some(Box::new(open_serial_rig(path, &settings).with_context(
+                || format!("opening the rig on {path}"),
+            )?))
+        }
+        RigChoice::Sim | RigChoice::SimPositioner => {
+            anyhow::bail!("rig {choice:?} moves only a simulated block (mock:...)")
+        }
+    })
+}
+
+/// The world a simulated block is in: the station's latitude and local gravity, so that the
+/// fits' reference gravity is the gravity the simulated sensors feel.
+pub fn mock_site(config: &Config) -> MotionSite {
+    let s = &config.station.sensors;
+    MotionSite {
+        latitude_deg: s.latitude_deg,
+        local_g_mps2: s.gravity(),
+    }
+}
+
+/// Attaches the rig `choice` names to the simulated `device`; a pty server it needs is
+/// returned to be kept alive.
+fn mock_rig(
+    choice: &RigChoice,
+    device: &mut SimDevice,
+    config: &Config,
+) -> anyhow::Result<(Box<dyn Rig>, Option<KeepAlive>)> {
+    let sim = SimRig::new(mock_site(config));
+    sim.attach(device);
+    Ok(match choice {
+        RigChoice::Auto | RigChoice::Sim => (Box::new(sim), None),
+        RigChoice::Prompt => (Box::new(Tandem::new(PromptRig::stdio(), sim)), None),
+        RigChoice::SimPositioner => {
+            let positioner = SimPositioner::new().drive(sim.handle().clone(), sim.site());
+            let server = PtyPositionerServer::start(positioner)?;
+            let rig = open_serial_rig(server.path(), &SerialRigSettings::default())?;
+            (Box::new(rig), Some(Box::new(server) as KeepAlive))
+        }
+        RigChoice::Serial { .. } => {
+            anyhow::bail!("a simulated block cannot be moved by a real positioner ({choice:?})")
+        }
+    })
 }
 
 /// The block description a mock selector names.
@@ -38,12 +97,32 @@ pub fn mock_spec(source: &MockSource) -> anyhow::Result<BlockSpec> {
     }
 }
 
-/// Opens the board `selector` names.
+/// Opens the board `selector` names, with the simulated rig for a simulated block.
 pub async fn open(
     selector: &BoardSelector,
     config: &Config,
     pacing: mock::Pacing,
 ) -> anyhow::Result<OpenedBoard> {
+    open_with_rig(selector, config, pacing, &RigChoice::Auto).await
+}
+
+/// Opens the board `selector` names and the rig `rig` names.
+pub async fn open_with_rig(
+    selector: &BoardSelector,
+    config: &Config,
+    pacing: mock::Pacing,
+    rig: &RigChoice,
+) -> anyhow::Result<OpenedBoard> {
+    if let BoardSelector::Mock { source, transport } = selector {
+        let spec = mock_spec(source)?;
+        return open_mock_with_rig(spec, *transport, config, pacing, rig).await;
+    }
+    let mut opened = open_real(selector, config).await?;
+    opened.rig = open_rig(rig)?;
+    Ok(opened)
+}
+
+async fn open_real(selector: &BoardSelector, config: &Config) -> anyhow::Result<OpenedBoard> {
     match selector {
         BoardSelector::Can { bus, node_id } => {
             let node_id = node_id.unwrap_or(config.station.can.node_id);
@@ -51,6 +130,7 @@ pub async fn open(
             let board = CanBoard::connect(link, node_id, config.can_settings()).await?;
             Ok(OpenedBoard {
                 board: Box::new(board),
+                rig: None,
                 truth: None,
                 server: None,
             })
@@ -63,26 +143,36 @@ pub async fn open(
             let board = open_serial(path, &serial, config.link_settings())?;
             Ok(OpenedBoard {
                 board: Box::new(board),
+                rig: None,
                 truth: None,
                 server: None,
             })
         }
-        BoardSelector::Mock { source, transport } => {
-            let spec = mock_spec(source)?;
-            open_mock(spec, *transport, config, pacing).await
-        }
+        BoardSelector::Mock { .. } => anyhow::bail!("a simulated block is not a real board"),
     }
 }
 
-/// Serves `spec` as a simulated block on `transport` and opens it. `pacing` applies to the
-/// pty transport (the others always run on simulated time).
+/// Serves `spec` as a simulated block on `transport` and opens it, with the simulated rig.
+/// `pacing` applies to the pty transport (the others always run on simulated time).
 pub async fn open_mock(
     spec: BlockSpec,
     transport: MockTransport,
     config: &Config,
     pacing: mock::Pacing,
 ) -> anyhow::Result<OpenedBoard> {
-    let device = SimDevice::new(spec.clone());
+    open_mock_with_rig(spec, transport, config, pacing, &RigChoice::Auto).await
+}
+
+/// [`open_mock`] with the rig `rig` names moving the simulated block.
+pub async fn open_mock_with_rig(
+    spec: BlockSpec,
+    transport: MockTransport,
+    config: &Config,
+    pacing: mock::Pacing,
+    rig: &RigChoice,
+) -> anyhow::Result<OpenedBoard> {
+    let mut device = SimDevice::new(spec.clone());
+    let (rig, rig_server) = mock_rig(rig, &mut device, config)?;
     let (board, server): (Box<dyn Board>, _) = match transport {
         MockTransport::Direct => (Box::new(SimBoard::new(device)), None),
         MockTransport::InProcess => (
@@ -111,8 +201,13 @@ pub async fn open_mock(
             (Box::new(board), Some(Box::new(server) as KeepAlive))
         }
     };
+    let server: Option<KeepAlive> = match (server, rig_server) {
+        (Some(a), Some(b)) => Some(Box::new((a, b))),
+        (a, b) => a.or(b),
+    };
     Ok(OpenedBoard {
         board,
+        rig: Some(rig),
         truth: Some(spec),
         server,
     })

@@ -26,10 +26,12 @@ pub struct RunLog {
     pub measurements: Vec<MeasurementRecord>,
     /// Events (plan, rejected stages, link statistics).
     pub events: Vec<RunEvent>,
+    /// Recorded sensor segments (sensor procedures), stored for `strapcal export`.
+    pub segments: Vec<super::sensor_run::RecordedSegment>,
 }
 
 impl RunLog {
-    fn event(&mut self, step: &str, channel: Option<&str>, kind: &str, message: String) {
+    pub(crate) fn event(&mut self, step: &str, channel: Option<&str>, kind: &str, message: String) {
         tracing::info!(step, channel, kind, "{message}");
         self.events.push(RunEvent {
             step: step.to_owned(),
@@ -39,7 +41,7 @@ impl RunLog {
         });
     }
 
-    fn measurement(&mut self, m: &Measurement, names: &[String]) {
+    pub(crate) fn measurement(&mut self, m: &Measurement, names: &[String]) {
         self.measurements.push(MeasurementRecord {
             step: m.step.clone(),
             channel: m.channel.map(|i| names[i].clone()),
@@ -66,12 +68,18 @@ pub struct ChannelRunOutput {
 }
 
 /// Runs the channel calibration on `board`; `log` collects what happened either way.
+///
+/// With `write_nvm` the coefficients are written into the block's NVM and read back before
+/// returning; without it the caller does that with [`write_and_read_back`] once the rest of
+/// its procedure has passed (the `full` procedure), so a failed run never leaves NVM ahead
+/// of the database.
 pub async fn run_channel_calibration(
     board: &mut dyn Board,
     ctx: &BoardContext,
     config: &Config,
     progress: &dyn Progress,
     log: &mut RunLog,
+    write_nvm: bool,
 ) -> Result<ChannelRunOutput, RunError> {
     let c = &config.station.channels;
     let reference = config.reference();
@@ -252,7 +260,9 @@ pub async fn run_channel_calibration(
         )));
     }
 
-    write_and_read_back(board, ctx, &combined.channels).await?;
+    if write_nvm {
+        write_and_read_back(board, ctx, &combined.channels).await?;
+    }
     let coefficients = combined
         .channels
         .iter()
@@ -275,7 +285,7 @@ pub async fn run_channel_calibration(
 
 /// Writes the coefficients into NVM (keeping what NVM holds for channels not calibrated)
 /// and reads them back; any difference fails the run.
-async fn write_and_read_back(
+pub async fn write_and_read_back(
     board: &mut dyn Board,
     ctx: &BoardContext,
     estimates: &[ChannelEstimate],

@@ -73,6 +73,43 @@ pub enum RunError {
         #[source]
         source: ProcedureError,
     },
+    /// The rig failed, refused, timed out or the operator aborted.
+    #[error("step {step}: rig {rig}: {source}")]
+    Rig {
+        /// Procedure step.
+        step: String,
+        /// Which rig.
+        rig: String,
+        /// Driver error.
+        #[source]
+        source: strapcal_drivers::Error,
+    },
+    /// A step that should be static (or turning steadily) kept moving.
+    #[error("step {step}: {message}")]
+    Moving {
+        /// Procedure step.
+        step: String,
+        /// What moved and how much.
+        message: String,
+    },
+    /// The block rests with another face up than the step expects.
+    #[error("step {step}: {source}")]
+    WrongOrientation {
+        /// Procedure step.
+        step: String,
+        /// Expected and measured faces.
+        #[source]
+        source: strapcal_procedures::sensor::stillness::OrientationMismatch,
+    },
+    /// A sensor-level fit refused the data.
+    #[error("step {step}: {source}")]
+    Sensor {
+        /// Procedure step.
+        step: String,
+        /// Why.
+        #[source]
+        source: strapcal_procedures::sensor::SensorError,
+    },
     /// Verification failed.
     #[error("step verification: {0}")]
     VerificationFailed(String),
@@ -120,7 +157,7 @@ impl RunError {
     /// failed when the measurement completed and its result is not acceptable.
     pub fn status(&self) -> RunStatus {
         match self {
-            Self::Board { .. } | Self::LinkLoss { .. } => RunStatus::Aborted,
+            Self::Board { .. } | Self::LinkLoss { .. } | Self::Rig { .. } => RunStatus::Aborted,
             _ => RunStatus::Failed,
         }
     }

@@ -1,9 +1,11 @@
 //! Orchestration: procedures over boards, one task per board, each with its own stored run.
 //!
 //! [`calibrate`] runs one board end to end: identify, record the device and a `running` run,
-//! run the procedure — the channel calibration ([`channel_run`]) or the noise
-//! characterization ([`noise_run`]) — then store the outcome: a calibration's coefficient set
-//! made current only if the run passed, a noise run's recording and analysis.
+//! run the procedure — the channel calibration ([`channel_run`]), the noise
+//! characterization ([`noise_run`]) or the sensor-level calibration ([`sensor_run`]: `accel`,
+//! `gyro`, or `full` = channels then both triads) — then store the outcome: the coefficient
+//! sets made current only if the run passed, a noise run's recording and analysis, a sensor
+//! run's recorded segments (always, for `strapcal export`).
 
 pub mod acquire;
 pub mod boards;
@@ -11,6 +13,7 @@ pub mod channel_run;
 pub mod error;
 pub mod noise_run;
 pub mod progress;
+pub mod sensor_run;
 
 use std::sync::Arc;
 
@@ -18,11 +21,13 @@ use strapcal_drivers::{Board, SerialNumber};
 
 use crate::config::Config;
 use crate::storage::{
-    DeviceInfo, NewCoefficientSet, NewRun, ReferenceRecord, RunOutcome, RunStatus, Store,
+    DeviceInfo, NewCoefficientSet, NewRun, NewSensorSet, ReferenceRecord, RunOutcome, RunStatus, Store,
 };
 use acquire::BoardContext;
 use boards::OpenedBoard;
-use channel_run::{ChannelRunOutput, RunLog, run_channel_calibration};
+use channel_run::{ChannelRunOutput, RunLog, run_channel_calibration, write_and_read_back};
+use sensor_run::{SensorRunOutput, SensorScope, run_sensors};
+use strapcal_drivers::rig::Rig;
 pub use error::RunError;
 pub use progress::{NoProgress, Progress};
 
@@ -34,6 +39,12 @@ pub enum Procedure {
     Channels,
     /// Noise characterization: Allan analysis of one recording (no coefficients).
     Noise,
+    /// Accelerometer calibration (static positions; needs a current channel set).
+    Accel,
+    /// Gyro calibration (static positions and table rates; needs a current channel set).
+    Gyro,
+    /// Channels, then accelerometers and gyros from one set of steps.
+    Full,
 }
 
 impl Procedure {
@@ -42,6 +53,31 @@ impl Procedure {
         match self {
             Self::Channels => "channels",
             Self::Noise => "noise",
+            Self::Accel => "accel",
+            Self::Gyro => "gyro",
+            Self::Full => "full",
+        }
+    }
+
+    /// Parses a procedure name (`channels`, `noise`, `accel`, `gyro`, `full`).
+    pub fn parse(text: &str) -> Option<Self> {
+        [
+            Self::Channels,
+            Self::Noise,
+            Self::Accel,
+            Self::Gyro,
+            Self::Full,
+        ]
+        .into_iter()
+        .find(|p| p.as_str() == text)
+    }
+
+    fn sensor_scope(self) -> Option<SensorScope> {
+        match self {
+            Self::Accel => Some(SensorScope::Accelerometers),
+            Self::Gyro => Some(SensorScope::Gyros),
+            Self::Full => Some(SensorScope::Both),
+            Self::Channels | Self::Noise => None,
         }
     }
 }
@@ -71,6 +107,7 @@ impl Default for RunContext {
 enum Produced {
     Channels(ChannelRunOutput),
     Noise(Vec<crate::storage::NoiseChannelRecord>),
+    Sensors(Option<ChannelRunOutput>, SensorRunOutput),
 }
 
 /// What happened on one board.
@@ -88,8 +125,10 @@ pub struct RunReport {
     pub reason: Option<String>,
     /// Channel names of the calibrated channels.
     pub channel_names: Vec<String>,
-    /// The estimates, if it passed.
+    /// The channel estimates, if it passed (channels, full).
     pub output: Option<ChannelRunOutput>,
+    /// The sensor estimates, if it passed (accel, gyro, full).
+    pub sensors: Option<SensorRunOutput>,
     /// What was recorded.
     pub log: RunLog,
 }
@@ -142,9 +181,84 @@ fn context_for(
     })
 }
 
-/// Calibrates one board end to end and stores the run.
+/// Calibrates one board end to end and stores the run (no rig: the sensor procedures fail
+/// with a clear reason; see [`calibrate_with_rig`]).
 pub async fn calibrate(
     board: &mut dyn Board,
+    config: &Config,
+    store: &Store,
+    run: &RunContext,
+    progress: &dyn Progress,
+) -> anyhow::Result<RunReport> {
+    calibrate_with_rig(board, None, config, store, run, progress).await
+}
+
+/// Runs the procedure `run` names on one board and its rig.
+async fn run_procedure(
+    board: &mut dyn Board,
+    rig: Option<&mut dyn Rig>,
+    ctx: &BoardContext,
+    config: &Config,
+    store: &Store,
+    run: &RunContext,
+    progress: &dyn Progress,
+    log: &mut RunLog,
+) -> anyhow::Result<Result<Produced, RunError>> {
+    let Some(scope) = run.procedure.sensor_scope() else {
+        return Ok(match run.procedure {
+            Procedure::Noise => noise_run::run_noise(board, ctx, config, progress, log)
+                .await
+                .map(Produced::Noise),
+            _ => run_channel_calibration(board, ctx, config, progress, log, true)
+                .await
+                .map(Produced::Channels),
+        });
+    };
+    let Some(rig) = rig else {
+        return Ok(Err(RunError::BadData {
+            step: "rig".into(),
+            message: format!(
+                "procedure {} needs a rig to move the block (--rig prompt | serial:PATH, or a \
+                 simulated block, which brings its own)",
+                run.procedure.as_str()
+            ),
+        }));
+    };
+    let (channels, channel_set) = if run.procedure == Procedure::Full {
+        match run_channel_calibration(board, ctx, config, progress, log, false).await {
+            Ok(out) => {
+                let set = out.coefficients.clone();
+                (Some(out), set)
+            }
+            Err(e) => return Ok(Err(e)),
+        }
+    } else {
+        let set = store
+            .current_coefficients(&ctx.identity.serial)
+            .await?
+            .map(|v| v.channels)
+            .unwrap_or_default();
+        (None, set)
+    };
+    let sensors = match run_sensors(board, ctx, rig, config, &channel_set, scope, progress, log)
+        .await
+    {
+        Ok(s) => s,
+        Err(e) => return Ok(Err(e)),
+    };
+    if let Some(out) = &channels
+        && let Err(e) = write_and_read_back(board, ctx, &out.estimates).await
+    {
+        return Ok(Err(e));
+    }
+    Ok(Ok(Produced::Sensors(channels, sensors)))
+}
+
+/// Calibrates one board end to end with `rig` moving the block (the sensor procedures) and
+/// stores the run.
+pub async fn calibrate_with_rig(
+    board: &mut dyn Board,
+    rig: Option<&mut dyn Rig>,
     config: &Config,
     store: &Store,
     run: &RunContext,
@@ -159,6 +273,7 @@ pub async fn calibrate(
         reason: None,
         channel_names: Vec::new(),
         output: None,
+        sensors: None,
         log: RunLog::default(),
     };
     let identity = match board.identify().await {
@@ -206,18 +321,17 @@ pub async fn calibrate(
     let result = match context_for(identity, config) {
         Ok(ctx) => {
             report.channel_names = ctx.names.clone();
-            match run.procedure {
-                Procedure::Channels => {
-                    run_channel_calibration(board, &ctx, config, progress, &mut report.log)
-                        .await
-                        .map(Produced::Channels)
-                }
-                Procedure::Noise => {
-                    noise_run::run_noise(board, &ctx, config, progress, &mut report.log)
-                        .await
-                        .map(Produced::Noise)
-                }
-            }
+            run_procedure(
+                board,
+                rig,
+                &ctx,
+                config,
+                store,
+                run,
+                progress,
+                &mut report.log,
+            )
+            .await?
         }
         Err(e) => Err(e),
     };
@@ -243,6 +357,27 @@ pub async fn calibrate(
             store.finish_run(run_id, RunOutcome::Measured).await?;
             report.status = RunStatus::Passed;
             progress.finish(&format!("{serial}: noise recorded (run {run_id})"));
+        }
+        Ok(Produced::Sensors(channels, sensors)) => {
+            let mut sets = Vec::new();
+            if let Some(v) = &sensors.accel_view {
+                sets.push(NewSensorSet::Accelerometer(v.clone()));
+            }
+            if let Some(v) = &sensors.gyro_view {
+                sets.push(NewSensorSet::Gyro(v.clone()));
+            }
+            let outcome = RunOutcome::PassedSensors {
+                channel: channels.as_ref().map(|c| NewCoefficientSet {
+                    kind: "channel".into(),
+                    channels: c.coefficients.clone(),
+                }),
+                sensors: sets,
+            };
+            store.finish_run(run_id, outcome).await?;
+            report.status = RunStatus::Passed;
+            report.output = channels;
+            report.sensors = Some(sensors);
+            progress.finish(&format!("{serial}: passed (run {run_id})"));
         }
         Ok(Produced::Channels(output)) => {
             let set = NewCoefficientSet {
@@ -291,10 +426,20 @@ pub async fn calibrate_all(
         tasks.spawn(async move {
             let OpenedBoard {
                 mut board,
+                mut rig,
                 truth,
                 server,
             } = opened;
-            let report = calibrate(board.as_mut(), &config, &store, &run, progress.as_ref()).await;
+            let report = calibrate_with_rig(
+                board.as_mut(),
+                rig.as_deref_mut().map(|r| r as &mut dyn Rig),
+                &config,
+                &store,
+                &run,
+                progress.as_ref(),
+            )
+            .await;
+            drop(rig);
             drop(board);
             drop(server);
             (i, report.map(|r| (r, truth)))

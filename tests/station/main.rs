@@ -10,6 +10,8 @@ mod interop;
 mod noise;
 mod procedure;
 mod sensor_sets;
+mod sensors;
+mod sensors_cli;
 mod storage;
 mod support;
 

@@ -398,7 +398,7 @@ impl BlockSpec {
                 g_sensitivity_deg_h_per_g: uni(-5.0, 5.0),
                 scale_error_ppm: uni(-72_000.0, 72_000.0),
                 v_per_deg_s: 10.0 / 60.0,
-                cross_axis: cross(axis, 2e-3),
+                cross_axis: cross(axis, 1e-3),
             };
             channels.push((name, sensor));
         }
@@ -515,7 +515,7 @@ mod tests {
                     } => {
                         assert!(bias_deg_h.abs() <= 45.0 && g_sensitivity_deg_h_per_g.abs() <= 5.0);
                         assert_eq!(cross_axis[axis.index()], 0.0);
-                        assert!(cross_axis.iter().all(|c| c.abs() <= 2e-3));
+                        assert!(cross_axis.iter().all(|c| c.abs() <= 1e-3));
                         assert!(cross_axis.iter().filter(|&&c| c != 0.0).count() == 2);
                     }
                     SensorSpec::Temperature { .. } => {}

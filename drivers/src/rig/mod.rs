@@ -6,7 +6,8 @@
 //!   confirmation (any `AsyncBufRead` + `AsyncWrite`, stdin/stdout by default);
 //! - [`SerialRig`]: a motorized positioner / rate table over a serial port, line-based ASCII
 //!   protocol (`docs/rig.md`);
-//! - [`SimRig`]: drives the simulated block's motion state directly.
+//! - [`SimRig`]: drives the simulated block's motion state directly;
+//! - [`Tandem`]: two rigs in step (an operator prompt leading the simulated block).
 //!
 //! # Frames and units
 //!
@@ -26,6 +27,7 @@ mod orientation;
 mod prompt;
 mod serial;
 mod sim;
+mod tandem;
 
 use async_trait::async_trait;
 use nalgebra::Vector3;
@@ -35,6 +37,7 @@ pub use orientation::Orientation;
 pub use prompt::PromptRig;
 pub use serial::{RigStatus, SerialRig, SerialRigSettings, open_serial_rig};
 pub use sim::SimRig;
+pub use tandem::Tandem;
 
 use crate::{Error, ErrorKind, Result};
 

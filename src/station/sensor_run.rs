@@ -1,0 +1,627 @@
+//! The sensor-level procedures on one board (issue 4; method notes §1, §2): the rig moves the
+//! block through static positions and table rates, every step is recorded on the six sensor
+//! channels, checked (saturation, wrong face up, motion) and averaged; then the
+//! accelerometer and gyro models are fitted (`procedures::sensor`), verified at positions and
+//! rates kept out of the fit, and judged against the block model's datasheet limits.
+//!
+//! Readings: a sample's nominal volts v are corrected with the channel's offset and gain
+//! from the channel calibration, then scaled to SI with the nominal sensor scale:
+//! f = (v − o)/g · g_unit/(V/g) (m/s²), ω = (v − o)/g · (π/180)/(V/(°/s)) (rad/s). The
+//! channel coefficients' uncertainty is added to the fits' covariance
+//! (`procedures::sensor::channel_errors`).
+//!
+//! Static detection: after all steps are recorded, the per-sample noise of each axis is
+//! taken as the median of its standard deviations over the static steps (robust to a
+//! minority of disturbed steps); a step whose scatter exceeds it by the χ² test of
+//! `procedures::sensor::stillness` is repeated (the rig moves there again), up to
+//! `sensors.max_repeats` times, each repeat recorded as an event.
+
+use nalgebra::Vector3;
+use strapcal_drivers::rig::{Orientation, RateCommand, Rig};
+use strapcal_drivers::{Board, InputSource};
+use strapcal_procedures::sensor::channel_errors::{ChannelUncertainty, add_to_accel, add_to_gyro};
+use strapcal_procedures::sensor::segments::{
+    Residual, SegmentAccumulator, SegmentMean, SegmentSpec, SegmentUse, accel_observations,
+    accel_residual, gyro_observations, gyro_residual,
+};
+use strapcal_procedures::sensor::stillness::{
+    Stillness, StillnessConfig, check_orientation, detect_motion,
+};
+use strapcal_procedures::sensor::{
+    AccelEstimate, AccelFitConfig, GyroEstimate, GyroFitConfig, NoiseSource,
+    accel_measurements, fit_accelerometers, fit_gyros, gyro_measurements,
+    orientation_from_gravity_dir, rate_table_segments, six_positions, twelve_positions,
+    twenty_four_positions,
+};
+use strapcal_procedures::stats::median;
+use strapcal_procedures::verdict::{Limits, Measurement, Verdict, decide};
+
+use super::acquire::{BoardContext, Stream, stream};
+use super::channel_run::RunLog;
+use super::error::RunError;
+use super::progress::Progress;
+use crate::config::{Config, SensorsConfig};
+use crate::storage::{
+    AccelerometerEstimateView, ChannelCoefficientRecord, GyroEstimateView, ResidualView,
+};
+
+/// Which sensors a run calibrates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SensorScope {
+    /// Accelerometers: static positions only.
+    Accelerometers,
+    /// Gyros: static positions (bias, g-sensitivity) and rates (scale, misalignment).
+    Gyros,
+    /// Both, from one set of steps.
+    Both,
+}
+
+impl SensorScope {
+    fn accel(self) -> bool {
+        matches!(self, Self::Accelerometers | Self::Both)
+    }
+    fn gyro(self) -> bool {
+        matches!(self, Self::Gyros | Self::Both)
+    }
+}
+
+/// One recorded segment: what the block did and its samples (f x, y, z in m/s², then
+/// ω x, y, z in rad/s, block frame) — the rows of `strapcal export --samples`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordedSegment {
+    /// The segment.
+    pub spec: SegmentSpec,
+    /// Its samples.
+    pub samples: Vec<[f64; 6]>,
+}
+
+/// What a passed sensor run produced.
+#[derive(Debug, Clone)]
+pub struct SensorRunOutput {
+    /// The accelerometer estimate (channel uncertainty included), if calibrated.
+    pub accel: Option<AccelEstimate>,
+    /// The gyro estimate, if calibrated.
+    pub gyro: Option<GyroEstimate>,
+    /// The accelerometer set as stored.
+    pub accel_view: Option<AccelerometerEstimateView>,
+    /// The gyro set as stored.
+    pub gyro_view: Option<GyroEstimateView>,
+    /// The averaged segments, in recording order (the kept attempt of each step); the
+    /// samples themselves are in the run log ([`RunLog::segments`]).
+    pub means: Vec<SegmentMean>,
+}
+
+/// One step of the plan.
+#[derive(Debug, Clone)]
+struct Step {
+    name: String,
+    spec: SegmentSpec,
+    orientation: Orientation,
+    rate: Option<RateCommand>,
+}
+
+/// The tilted verification positions: gravity along the body diagonals (±1, ±1, ±1)/√3.
+fn diagonal_directions() -> Vec<Vector3<f64>> {
+    let mut out = Vec::with_capacity(8);
+    for sx in [1.0, -1.0] {
+        for sy in [1.0, -1.0] {
+            for sz in [-1.0, 1.0] {
+                out.push(Vector3::new(sx, sy, sz).normalize());
+            }
+        }
+    }
+    out
+}
+
+fn plan(s: &SensorsConfig, scope: SensorScope) -> Result<Vec<Step>, RunError> {
+    const STEP: &str = "plan";
+    let bad = |e: strapcal_drivers::Error| RunError::BadData {
+        step: STEP.into(),
+        message: e.to_string(),
+    };
+    let sensor = |e: strapcal_procedures::sensor::SensorError| RunError::BadData {
+        step: STEP.into(),
+        message: e.to_string(),
+    };
+    let positions = match s.positions {
+        12 => twelve_positions(),
+        24 => twenty_four_positions(),
+        _ => six_positions(),
+    };
+    let mut steps = Vec::new();
+    let mut push = |name: String, use_, c, rate: Option<RateCommand>| -> Result<(), RunError> {
+        let orientation = Orientation::from_c_block_from_ned(c).map_err(bad)?;
+        steps.push(Step {
+            spec: SegmentSpec {
+                id: 0,
+                use_,
+                c_block_from_ned: c,
+                table_rate_block_rad_per_s: rate
+                    .map_or_else(Vector3::zeros, |r| r.rate_vector_block_rad_s()),
+            },
+            name,
+            orientation,
+            rate,
+        });
+        Ok(())
+    };
+    for (i, c) in positions.into_iter().enumerate() {
+        let o = Orientation::from_c_block_from_ned(c).map_err(bad)?;
+        push(
+            format!("position {} ({})", i + 1, o.describe()),
+            SegmentUse::Fit,
+            c,
+            None,
+        )?;
+    }
+    for (i, d) in diagonal_directions()
+        .into_iter()
+        .take(s.verify_positions)
+        .enumerate()
+    {
+        let c = orientation_from_gravity_dir(&d, 0.0).map_err(sensor)?;
+        let o = Orientation::from_c_block_from_ned(c).map_err(bad)?;
+        push(
+            format!("verify position {} ({})", i + 1, o.describe()),
+            SegmentUse::Verify,
+            c,
+            None,
+        )?;
+    }
+    if scope.gyro() {
+        let to_rad = |r: &Vec<f64>| r.iter().map(|x| x.to_radians()).collect::<Vec<_>>();
+        for (use_, rates) in [
+            (SegmentUse::Fit, to_rad(&s.rates_deg_s)),
+            (SegmentUse::Verify, to_rad(&s.verify_rates_deg_s)),
+        ] {
+            for seg in rate_table_segments(&rates) {
+                let c = orientation_from_gravity_dir(&seg.gravity_dir_block, 0.0).map_err(sensor)?;
+                let rate =
+                    RateCommand::from_rate_vector_block_rad_s(&seg.table_rate_block_rad_per_s)
+                        .map_err(bad)?;
+                let prefix = if use_ == SegmentUse::Fit {
+                    "rate"
+                } else {
+                    "verify rate"
+                };
+                push(
+                    format!(
+                        "{prefix} {:+.1} °/s about {}",
+                        rate.rate_rad_s.to_degrees(),
+                        rate.axis.name()
+                    ),
+                    use_,
+                    c,
+                    Some(rate),
+                )?;
+            }
+        }
+    }
+    for (i, step) in steps.iter_mut().enumerate() {
+        step.spec.id = i as u32;
+    }
+    Ok(steps)
+}
+
+/// How a board channel's nominal volts become one SI reading.
+#[derive(Debug, Clone, Copy)]
+struct Conversion {
+    offset_v: f64,
+    gain: f64,
+    reading_per_v: f64,
+}
+
+/// The six sensor channels on the board, their context and conversions (axis order:
+/// accelerometers x, y, z, gyros x, y, z).
+struct SensorChannels {
+    ctx: BoardContext,
+    /// For axis k, its position in `ctx.channels`.
+    slot: [usize; 6],
+    conversion: [Conversion; 6],
+    accel_uncertainty: ChannelUncertainty,
+    gyro_uncertainty: ChannelUncertainty,
+}
+
+fn sensor_channels(
+    board_ctx: &BoardContext,
+    config: &Config,
+    channel_set: &[ChannelCoefficientRecord],
+) -> Result<SensorChannels, RunError> {
+    const STEP: &str = "sensor channels";
+    let s = &config.station.sensors;
+    let identity = &board_ctx.identity;
+    let names: Vec<&String> = s.accel_channels.iter().chain(&s.gyro_channels).collect();
+    let mut index = [0usize; 6];
+    let mut conversion = [Conversion {
+        offset_v: 0.0,
+        gain: 1.0,
+        reading_per_v: 1.0,
+    }; 6];
+    let mut u_offset_v = [0.0; 6];
+    let mut u_gain = [0.0; 6];
+    for (k, name) in names.iter().enumerate() {
+        let i = identity
+            .channel_names
+            .iter()
+            .position(|n| n == *name)
+            .ok_or_else(|| RunError::BadData {
+                step: STEP.into(),
+                message: format!(
+                    "sensor channel {name:?} (sensors.{}) is not on this board (it has {})",
+                    if k < 3 { "accel_channels" } else { "gyro_channels" },
+                    identity.channel_names.join(", ")
+                ),
+            })?;
+        let c = channel_set
+            .iter()
+            .find(|c| c.index as usize == i)
+            .ok_or_else(|| RunError::BadData {
+                step: STEP.into(),
+                message: format!(
+                    "channel {name} has no channel calibration: run `--procedure channels` \
+                     (or `full`) first"
+                ),
+            })?;
+        index[k] = i;
+        conversion[k] = Conversion {
+            offset_v: c.offset_v,
+            gain: c.gain,
+            reading_per_v: if k < 3 {
+                s.g_unit_mps2 / s.accel_v_per_g
+            } else {
+                1f64.to_radians() / s.gyro_v_per_deg_s
+            },
+        };
+        u_offset_v[k] = c.offset_u_v;
+        u_gain[k] = c.gain_u;
+    }
+    let mut channels: Vec<usize> = index.to_vec();
+    channels.sort_unstable();
+    let slot = index.map(|i| channels.iter().position(|&c| c == i).unwrap_or(0));
+    let mask = channels.iter().fold(0u32, |m, &i| m | (1 << i));
+    let ctx = BoardContext {
+        identity: identity.clone(),
+        names: channels
+            .iter()
+            .map(|&i| identity.channel_names[i].clone())
+            .collect(),
+        channels,
+        mask,
+    };
+    let r = &config.station.reference;
+    let u_ref_rel = r.u_v / r.value_v;
+    let triad = |o: usize| {
+        ChannelUncertainty::from_channels(
+            std::array::from_fn(|i| u_offset_v[o + i]),
+            std::array::from_fn(|i| conversion[o + i].gain),
+            std::array::from_fn(|i| u_gain[o + i]),
+            std::array::from_fn(|i| conversion[o + i].reading_per_v),
+            u_ref_rel,
+        )
+    };
+    Ok(SensorChannels {
+        ctx,
+        slot,
+        conversion,
+        accel_uncertainty: triad(0),
+        gyro_uncertainty: triad(3),
+    })
+}
+
+/// Moves the rig for `step` and records it.
+async fn record_step(
+    board: &mut dyn Board,
+    rig: &mut dyn Rig,
+    ch: &SensorChannels,
+    step: &Step,
+    config: &SensorsConfig,
+    max_lost_fraction: f64,
+    progress: &dyn Progress,
+) -> Result<(SegmentAccumulator, Vec<[f64; 6]>), RunError> {
+    let describe = rig.describe();
+    let rig_error = |e| RunError::Rig {
+        step: step.name.clone(),
+        rig: describe.clone(),
+        source: e,
+    };
+    rig.position(&step.orientation).await.map_err(rig_error)?;
+    if let Some(rate) = &step.rate {
+        rig.rotate(rate).await.map_err(rig_error)?;
+    }
+    let n = config.dwell_samples();
+    let mut acc = SegmentAccumulator::new();
+    let mut samples = Vec::with_capacity(n);
+    let what = Stream {
+        step: &step.name,
+        input: InputSource::Sensor,
+        settle: config.settle_samples,
+        samples: n,
+        max_lost_fraction,
+    };
+    stream(board, &ch.ctx, &what, progress, &mut |_, volts| {
+        let row: [f64; 6] = std::array::from_fn(|k| {
+            let c = ch.conversion[k];
+            (volts[ch.slot[k]] - c.offset_v) / c.gain * c.reading_per_v
+        });
+        acc.push(
+            &Vector3::new(row[0], row[1], row[2]),
+            &Vector3::new(row[3], row[4], row[5]),
+        );
+        samples.push(row);
+        Ok(())
+    })
+    .await?;
+    if step.rate.is_some() {
+        rig.stop().await.map_err(rig_error)?;
+    }
+    Ok((acc, samples))
+}
+
+/// Runs the sensor procedure for `scope` on an identified board, with the channel
+/// coefficients `channel_set` (from this run's channel calibration or the stored current
+/// set); `log` collects measurements and events either way.
+#[allow(clippy::too_many_arguments)]
+pub async fn run_sensors(
+    board: &mut dyn Board,
+    board_ctx: &BoardContext,
+    rig: &mut dyn Rig,
+    config: &Config,
+    channel_set: &[ChannelCoefficientRecord],
+    scope: SensorScope,
+    progress: &dyn Progress,
+    log: &mut RunLog,
+) -> Result<SensorRunOutput, RunError> {
+    let s = &config.station.sensors;
+    let max_lost = config.station.channels.max_lost_fraction;
+    let ch = sensor_channels(board_ctx, config, channel_set)?;
+    let steps = plan(s, scope)?;
+    board
+        .configure(s.sample_rate_hz, ch.ctx.mask)
+        .await
+        .map_err(RunError::board("sensor configure"))?;
+    log.event(
+        "sensor plan",
+        None,
+        "plan",
+        format!(
+            "{} steps on {} ({} fit positions, {} verify positions, rates {:?} °/s, verify \
+             rates {:?} °/s), {} samples each at {} Hz, g = {:.6} m/s², latitude {}°",
+            steps.len(),
+            rig.describe(),
+            s.positions,
+            s.verify_positions,
+            if scope.gyro() { &s.rates_deg_s[..] } else { &[] },
+            if scope.gyro() {
+                &s.verify_rates_deg_s[..]
+            } else {
+                &[]
+            },
+            s.dwell_samples(),
+            s.sample_rate_hz,
+            s.gravity(),
+            s.latitude_deg
+        ),
+    );
+    let stillness = StillnessConfig {
+        significance: s.motion_significance,
+        max_tilt_deg: s.max_tilt_deg,
+    };
+    let g = s.gravity();
+
+    // 1. Record every step; a static one must show the expected face up.
+    // The samples go into the log at once, so a run that fails later still stores them.
+    let first = log.segments.len();
+    let mut recorded = Vec::with_capacity(steps.len());
+    for step in &steps {
+        let (acc, samples) = record_step(board, rig, &ch, step, s, max_lost, progress).await?;
+        log.segments.push(RecordedSegment {
+            spec: step.spec,
+            samples,
+        });
+        check_face(&acc, step, &stillness)?;
+        recorded.push(acc);
+    }
+
+    // 2. The noise reference: per axis the median standard deviation over static steps.
+    let noise_sd: [f64; 6] = std::array::from_fn(|k| {
+        let mut sds: Vec<f64> = steps
+            .iter()
+            .zip(&recorded)
+            .filter(|(st, _)| st.spec.is_static())
+            .map(|(_, acc)| acc.stats()[k].std_dev())
+            .collect();
+        median(&mut sds).unwrap_or(0.0)
+    });
+
+    // 3. Repeat steps that moved.
+    for (i, (step, acc)) in steps.iter().zip(recorded.iter_mut()).enumerate() {
+        let mut attempt = 0;
+        while let Stillness::Moving {
+            axis,
+            variance_ratio,
+            threshold,
+        } = detect_motion(acc.stats(), &noise_sd, &stillness)
+        {
+            let message = format!(
+                "{axis} scatters {variance_ratio:.2}× its noise variance (static up to \
+                 {threshold:.2}×): moving"
+            );
+            if attempt == s.max_repeats {
+                return Err(RunError::Moving {
+                    step: step.name.clone(),
+                    message: format!("{message}, still after {attempt} repeat(s)"),
+                });
+            }
+            attempt += 1;
+            log.event(
+                &step.name,
+                None,
+                "motion",
+                format!("{message}; repeating (repeat {attempt} of at most {})", s.max_repeats),
+            );
+            let (again, samples) =
+                record_step(board, rig, &ch, step, s, max_lost, progress).await?;
+            log.segments[first + i].samples = samples;
+            check_face(&again, step, &stillness)?;
+            *acc = again;
+        }
+    }
+
+    let mut means = Vec::with_capacity(steps.len());
+    for (step, acc) in steps.iter().zip(&recorded) {
+        means.push(acc.finish(step.spec).map_err(|e| RunError::Sensor {
+            step: step.name.clone(),
+            source: e,
+        })?);
+    }
+    let model = s.sensor_model(config.station.verification.coverage_k);
+    let k = config.station.verification.coverage_k;
+    let mut failures = Vec::new();
+    let mut out = SensorRunOutput {
+        accel: None,
+        gyro: None,
+        accel_view: None,
+        gyro_view: None,
+        means: means.clone(),
+    };
+
+    if scope.accel() {
+        const STEP: &str = "accelerometer fit";
+        let cfg = AccelFitConfig {
+            gravity_m_per_s2: g,
+            model: s.accel_model(),
+            noise: NoiseSource::Given,
+        };
+        let mut est = fit_accelerometers(&accel_observations(&means, SegmentUse::Fit), &cfg)
+            .map_err(|e| RunError::Sensor {
+                step: STEP.into(),
+                source: e,
+            })?;
+        // Residuals before the channel terms: a channel's offset or gain error is in the
+        // verification reading as much as in the fit, so it cancels in the residual.
+        let residuals: Vec<(SegmentUse, Residual)> = means
+            .iter()
+            .filter(|m| m.spec.is_static())
+            .map(|m| (m.spec.use_, accel_residual(&est, m, g)))
+            .collect();
+        add_to_accel(&mut est, &ch.accel_uncertainty);
+        record_all(log, &accel_measurements(&est, &model), &mut failures);
+        let to_mg = 1e3 / strapcal_procedures::sensor::STANDARD_GRAVITY_M_PER_S2;
+        let limits = Limits::symmetric(s.verify_accel_limit_mg);
+        for (use_, r) in residuals.iter().filter(|(u, _)| *u == SegmentUse::Verify) {
+            let _ = use_;
+            let name = &steps[r.segment as usize].name;
+            verification(log, "accelerometer", name, r, to_mg, "mg", limits, k, &mut failures);
+        }
+        out.accel_view = Some(AccelerometerEstimateView::new(
+            &est,
+            g,
+            residuals
+                .iter()
+                .map(|(u, r)| ResidualView::new(r, *u, "m/s²"))
+                .collect(),
+        ));
+        out.accel = Some(est);
+    }
+    if scope.gyro() {
+        const STEP: &str = "gyro fit";
+        let site = s.site();
+        let cfg = GyroFitConfig {
+            site,
+            g_sensitivity: s.g_sensitivity_model(),
+            noise: NoiseSource::Given,
+        };
+        let (statics, rates) = gyro_observations(&means, SegmentUse::Fit);
+        let mut est = fit_gyros(&statics, &rates, &cfg).map_err(|e| RunError::Sensor {
+            step: STEP.into(),
+            source: e,
+        })?;
+        let residuals: Vec<(SegmentUse, Residual)> = means
+            .iter()
+            .map(|m| (m.spec.use_, gyro_residual(&est, m, &site, g)))
+            .collect();
+        add_to_gyro(&mut est, &ch.gyro_uncertainty);
+        record_all(log, &gyro_measurements(&est, &model), &mut failures);
+        let to_deg_h = 180.0 / std::f64::consts::PI * 3600.0;
+        let limits = Limits::symmetric(s.verify_gyro_limit_deg_h);
+        for (_, r) in residuals.iter().filter(|(u, _)| *u == SegmentUse::Verify) {
+            let name = &steps[r.segment as usize].name;
+            verification(log, "gyro", name, r, to_deg_h, "°/h", limits, k, &mut failures);
+        }
+        out.gyro_view = Some(GyroEstimateView::new(
+            &est,
+            &site,
+            residuals
+                .iter()
+                .map(|(u, r)| ResidualView::new(r, *u, "rad/s"))
+                .collect(),
+        ));
+        out.gyro = Some(est);
+    }
+    if !failures.is_empty() {
+        return Err(RunError::VerificationFailed(format!(
+            "outside limits: {}",
+            failures.join("; ")
+        )));
+    }
+    Ok(out)
+}
+
+fn check_face(
+    acc: &SegmentAccumulator,
+    step: &Step,
+    stillness: &StillnessConfig,
+) -> Result<(), RunError> {
+    if !step.spec.is_static() {
+        return Ok(());
+    }
+    let f = Vector3::from_fn(|i, _| acc.stats()[i].mean());
+    check_orientation(&f, &step.spec.down_block(), stillness).map_err(|source| {
+        RunError::WrongOrientation {
+            step: step.name.clone(),
+            source,
+        }
+    })
+}
+
+fn record_all(log: &mut RunLog, measurements: &[Measurement], failures: &mut Vec<String>) {
+    for m in measurements {
+        log.measurement(m, &[]);
+        if m.verdict == Some(Verdict::Fail) {
+            failures.push(format!("{} = {:.4} {} ± {:.1e}", m.name, m.value, m.unit, m.u));
+        }
+    }
+}
+
+/// Records the verification residuals of one segment, per axis, against ±`limits`.
+#[allow(clippy::too_many_arguments)]
+fn verification(
+    log: &mut RunLog,
+    triad: &str,
+    step: &str,
+    r: &Residual,
+    scale: f64,
+    unit: &str,
+    limits: Limits,
+    k: f64,
+    failures: &mut Vec<String>,
+) {
+    for (i, axis) in strapcal_procedures::sensor::AXIS_NAMES.iter().enumerate() {
+        let value = r.value[i] * scale;
+        let u = r.u[i] * scale;
+        let m = Measurement {
+            step: format!("verify {triad}: {step}"),
+            channel: None,
+            name: format!("{}_{axis}_residual", if triad == "gyro" { "gyro" } else { "accel" }),
+            value,
+            unit: unit.into(),
+            u,
+            limits: Some(limits),
+            verdict: Some(decide(value, u, limits, k)),
+        };
+        log.measurement(&m, &[]);
+        if m.verdict == Some(Verdict::Fail) {
+            failures.push(format!("{} at {step} = {value:.4} {unit} ± {u:.1e}", m.name));
+        }
+    }
+}

@@ -1,0 +1,375 @@
+//! The sensor-level procedures (`accel`, `gyro`, `full`) on the simulated block: statistical
+//! honesty over many seeded blocks, the Earth rate, static detection, faults, and the whole
+//! `full` procedure over the pty path with the simulated rig and with operator prompts
+//! answered by the test.
+
+use nalgebra::Vector3;
+use strapcal::config::{Config, StationConfig};
+use strapcal::selector::{MockTransport, RigChoice};
+use strapcal::station::boards::open_mock_with_rig;
+use strapcal::station::{NoProgress, Procedure, RunContext, calibrate, calibrate_with_rig};
+use strapcal::storage::{RunStatus, Store};
+use strapcal_drivers::mock::{BlockSpec, Pacing, SimDevice};
+use strapcal_drivers::rig::{Orientation, RateCommand, Rig, SimRig};
+use strapcal_drivers::mock::SimBoard;
+
+use crate::support::{block, quick_config};
+
+/// The quick configuration with 1 s dwells.
+fn sensor_config() -> Config {
+    let mut station: StationConfig = quick_config().station;
+    station.sensors.dwell_s = 1.0;
+    Config::from_station(station).expect("valid configuration")
+}
+
+fn run(procedure: Procedure) -> RunContext {
+    RunContext {
+        procedure,
+        ..RunContext::default()
+    }
+}
+
+/// Truth of the simulated block in the station's conversion.
+fn truth(spec: &BlockSpec, config: &Config) -> strapcal_drivers::mock::SensorTruth {
+    spec.sensor_truth(config.station.sensors.g_unit_mps2)
+        .expect("the simulated block has a full triad of each")
+}
+
+/// Parameter truths in the estimates' order (accel: S row-major, b; gyro: M, b, G full).
+fn accel_truth_vector(t: &strapcal_drivers::mock::SensorTruth) -> Vec<f64> {
+    let mut v: Vec<f64> = (0..9)
+        .map(|k| t.accel_scale_misalignment[(k / 3, k % 3)])
+        .collect();
+    v.extend(t.accel_bias_mps2.iter());
+    v
+}
+
+fn gyro_truth_vector(t: &strapcal_drivers::mock::SensorTruth) -> Vec<f64> {
+    let mut v: Vec<f64> = (0..9)
+        .map(|k| t.gyro_scale_misalignment[(k / 3, k % 3)])
+        .collect();
+    v.extend(t.gyro_bias_rad_s.iter());
+    v.extend((0..9).map(|k| t.gyro_g_sensitivity_rad_s_per_mps2[(k / 3, k % 3)]));
+    v
+}
+
+/// Over many seeded blocks (datasheet-range errors incl. misalignment, datasheet noise, the
+/// channel calibration's own errors and a reference that scatters with its certificate),
+/// z = (estimate − truth)/u of every accelerometer and gyro parameter must behave like a
+/// standard normal variable. Tolerances (the issue's): mean z² in [0.7, 1.4], 95 % coverage
+/// in [0.93, 0.97]; with n = 60 seeds × 12 (33) parameters the sd of mean z² is ≈ 0.06
+/// (0.035), of the coverage ≈ 0.8 % (0.5 %), ignoring the correlation within a seed.
+#[tokio::test]
+async fn sensor_estimates_are_honest_over_many_seeded_blocks() {
+    const SEEDS: u64 = 60;
+    let config = sensor_config();
+    let store = Store::open_in_memory().await.unwrap();
+    let (mut accel_z, mut gyro_z) = (Vec::new(), Vec::new());
+    for seed in 0..SEEDS {
+        let spec = block(40_000 + seed);
+        let t = truth(&spec, &config);
+        let mut opened = open_mock_with_rig(
+            spec,
+            MockTransport::Direct,
+            &config,
+            Pacing::Simulated,
+            &RigChoice::Sim,
+        )
+        .await
+        .unwrap();
+        let report = calibrate_with_rig(
+            opened.board.as_mut(),
+            opened.rig.as_deref_mut().map(|r| r as &mut dyn Rig),
+            &config,
+            &store,
+            &run(Procedure::Full),
+            &NoProgress,
+        )
+        .await
+        .unwrap();
+        assert_eq!(
+            report.status,
+            RunStatus::Passed,
+            "seed {}: {:?}",
+            40_000 + seed,
+            report.reason
+        );
+        let out = report.sensors.expect("sensor output");
+        let accel = out.accel.expect("accelerometer estimate");
+        let gyro = out.gyro.expect("gyro estimate");
+        for (p, truth) in accel.parameters.iter().zip(accel_truth_vector(&t)) {
+            accel_z.push((p.value - truth) / p.u);
+        }
+        for (p, truth) in gyro.parameters.iter().zip(gyro_truth_vector(&t)) {
+            gyro_z.push((p.value - truth) / p.u);
+        }
+    }
+    let mean_sq = |z: &[f64]| z.iter().map(|z| z * z).sum::<f64>() / z.len() as f64;
+    let coverage = |z: &[f64]| z.iter().filter(|z| z.abs() <= 1.96).count() as f64 / z.len() as f64;
+    let worst = |z: &[f64]| z.iter().fold(0f64, |m, z| m.max(z.abs()));
+    for (name, z) in [("accelerometer", &accel_z), ("gyro", &gyro_z)] {
+        let (m, c) = (mean_sq(z), coverage(z));
+        eprintln!(
+            "{name}: n = {}, mean z² {m:.3}, 95 % coverage {:.2} %, worst |z| {:.2}",
+            z.len(),
+            100.0 * c,
+            worst(z)
+        );
+        assert!((0.7..=1.4).contains(&m), "{name}: mean z² {m}");
+        assert!((0.93..=0.97).contains(&c), "{name}: coverage {c}");
+    }
+}
+
+/// The station removes the Earth rate: its gyro bias is within its uncertainty of the truth
+/// at 55° N, while the same static readings averaged as if the block did not turn with the
+/// Earth are off by the projected Earth rate (several °/h).
+#[tokio::test]
+async fn earth_rate_is_removed_not_ignored() {
+    let config = sensor_config();
+    let store = Store::open_in_memory().await.unwrap();
+    let spec = block(41_007);
+    let t = truth(&spec, &config);
+    let mut opened = open_mock_with_rig(
+        spec,
+        MockTransport::Direct,
+        &config,
+        Pacing::Simulated,
+        &RigChoice::Sim,
+    )
+    .await
+    .unwrap();
+    let report = calibrate_with_rig(
+        opened.board.as_mut(),
+        opened.rig.as_deref_mut().map(|r| r as &mut dyn Rig),
+        &config,
+        &store,
+        &run(Procedure::Full),
+        &NoProgress,
+    )
+    .await
+    .unwrap();
+    assert_eq!(report.status, RunStatus::Passed, "{:?}", report.reason);
+    let out = report.sensors.unwrap();
+    let gyro = out.gyro.unwrap();
+    let to_deg_h = 180.0 / std::f64::consts::PI * 3600.0;
+    let ours = gyro.bias_rad_per_s - t.gyro_bias_rad_s;
+    let u = gyro.u_bias_rad_per_s();
+    // Ignoring the Earth rate: the bias is the mean static reading less the g-sensitive part.
+    let statics: Vec<_> = out
+        .means
+        .iter()
+        .filter(|m| m.spec.is_static() && m.spec.use_ == strapcal_procedures::sensor::segments::SegmentUse::Fit)
+        .collect();
+    let g = config.station.sensors.gravity();
+    let naive = statics
+        .iter()
+        .map(|m| {
+            let a = -g * m.spec.down_block();
+            m.mean_rate_rad_per_s - gyro.g_sensitivity_rad_per_s_per_m_per_s2 * a
+        })
+        .sum::<Vector3<f64>>()
+        / statics.len() as f64;
+    let ignored = naive - t.gyro_bias_rad_s;
+    eprintln!(
+        "gyro bias error: station ({:+.4}, {:+.4}, {:+.4}) °/h (u {:.4} °/h); Earth rate \
+         ignored ({:+.3}, {:+.3}, {:+.3}) °/h",
+        ours.x * to_deg_h,
+        ours.y * to_deg_h,
+        ours.z * to_deg_h,
+        u.x * to_deg_h,
+        ignored.x * to_deg_h,
+        ignored.y * to_deg_h,
+        ignored.z * to_deg_h
+    );
+    for i in 0..3 {
+        assert!(ours[i].abs() < 5.0 * u[i], "axis {i}: {} vs u {}", ours[i], u[i]);
+    }
+    assert!(
+        ignored.norm() * to_deg_h > 1.0 && ignored.norm() > 100.0 * u.norm(),
+        "ignoring the Earth rate should visibly bias the bias: {ignored:?}"
+    );
+}
+
+/// A rig that shakes the block during chosen moves: the step is found moving, repeated and
+/// recorded; beyond `max_repeats` the run fails naming the step and the axis.
+#[tokio::test]
+async fn a_moving_step_is_repeated_and_recorded_then_fails_beyond_the_repeat_count() {
+    let config = sensor_config();
+    let store = Store::open_in_memory().await.unwrap();
+    let spec = block(41_100);
+    // Channels first (accel needs a current channel set).
+    let mut device = SimDevice::new(spec.clone());
+    let site = strapcal::station::boards::mock_site(&config);
+    let steps = 6 + config.station.sensors.verify_positions;
+    let mut rig = SimRig::new(site).with_vibration_on_moves(vec![2], 0.05, 0.0);
+    rig.attach(&mut device);
+    let mut board = SimBoard::new(device);
+    let r = calibrate(&mut board, &config, &store, &run(Procedure::Channels), &NoProgress)
+        .await
+        .unwrap();
+    assert_eq!(r.status, RunStatus::Passed);
+    let r = calibrate_with_rig(
+        &mut board,
+        Some(&mut rig),
+        &config,
+        &store,
+        &run(Procedure::Accel),
+        &NoProgress,
+    )
+    .await
+    .unwrap();
+    assert_eq!(r.status, RunStatus::Passed, "{:?}", r.reason);
+    let motion: Vec<_> = r.log.events.iter().filter(|e| e.kind == "motion").collect();
+    assert_eq!(motion.len(), 1, "{motion:?}");
+    assert!(motion[0].step.starts_with("position 3"), "{:?}", motion[0]);
+    assert!(motion[0].message.contains("accel"), "{:?}", motion[0]);
+    let stored = store.run_detail(r.run_id.unwrap()).await.unwrap().unwrap();
+    assert!(stored.events.iter().any(|e| e.event.kind == "motion"));
+
+    // Shaken on the first recording and on both repeats: fails, nothing new current.
+    let mut device = SimDevice::new(spec.clone());
+    let mut rig = SimRig::new(site).with_vibration_on_moves(vec![2, steps, steps + 1], 0.05, 0.0);
+    rig.attach(&mut device);
+    let mut board = SimBoard::new(device);
+    let before = store.current_coefficients(&spec.serial).await.unwrap();
+    let r = calibrate_with_rig(
+        &mut board,
+        Some(&mut rig),
+        &config,
+        &store,
+        &run(Procedure::Accel),
+        &NoProgress,
+    )
+    .await
+    .unwrap();
+    assert_eq!(r.status, RunStatus::Failed);
+    let reason = r.reason.unwrap();
+    assert!(reason.contains("position 3") && reason.contains("moving"), "{reason}");
+    assert!(reason.contains("2 repeat"), "{reason}");
+    assert_eq!(store.current_coefficients(&spec.serial).await.unwrap(), before);
+}
+
+/// A rig that puts the block down wrong on one move (the operator's mistake).
+struct WrongFace {
+    inner: SimRig,
+    moves: usize,
+    wrong_on: usize,
+}
+
+#[async_trait::async_trait]
+impl Rig for WrongFace {
+    async fn move_to(&mut self, orientation: &Orientation) -> strapcal_drivers::Result<()> {
+        let o = if self.moves == self.wrong_on {
+            Orientation::from_gravity_dir_block(&-orientation.gravity_dir_block(), 0.0)?
+        } else {
+            *orientation
+        };
+        self.moves += 1;
+        self.inner.move_to(&o).await
+    }
+    async fn set_rate(&mut self, c: &RateCommand) -> strapcal_drivers::Result<()> {
+        self.inner.set_rate(c).await
+    }
+    async fn stop(&mut self) -> strapcal_drivers::Result<()> {
+        self.inner.stop().await
+    }
+    async fn wait_settled(&mut self) -> strapcal_drivers::Result<()> {
+        self.inner.wait_settled().await
+    }
+    fn describe(&self) -> String {
+        "wrong-face test rig".into()
+    }
+}
+
+#[tokio::test]
+async fn wrong_face_up_is_named_and_a_run_without_rig_or_channels_is_refused() {
+    let config = sensor_config();
+    let store = Store::open_in_memory().await.unwrap();
+    let spec = block(41_200);
+    let mut device = SimDevice::new(spec.clone());
+    let sim = SimRig::new(strapcal::station::boards::mock_site(&config));
+    sim.attach(&mut device);
+    let mut rig = WrongFace {
+        inner: sim,
+        moves: 0,
+        wrong_on: 4,
+    };
+    let mut board = SimBoard::new(device);
+
+    // No channel set yet.
+    let r = calibrate_with_rig(
+        &mut board,
+        Some(&mut rig),
+        &config,
+        &store,
+        &run(Procedure::Gyro),
+        &NoProgress,
+    )
+    .await
+    .unwrap();
+    assert_eq!(r.status, RunStatus::Failed);
+    let reason = r.reason.unwrap();
+    assert!(reason.contains("no channel calibration"), "{reason}");
+    // No rig.
+    let r = calibrate(&mut board, &config, &store, &run(Procedure::Accel), &NoProgress)
+        .await
+        .unwrap();
+    assert!(r.reason.unwrap().contains("needs a rig"));
+
+    let r = calibrate(&mut board, &config, &store, &run(Procedure::Channels), &NoProgress)
+        .await
+        .unwrap();
+    assert_eq!(r.status, RunStatus::Passed);
+    let r = calibrate_with_rig(
+        &mut board,
+        Some(&mut rig),
+        &config,
+        &store,
+        &run(Procedure::Accel),
+        &NoProgress,
+    )
+    .await
+    .unwrap();
+    assert_eq!(r.status, RunStatus::Failed);
+    let reason = r.reason.unwrap();
+    // Step 5 of the six-position set is +Z down... whichever: the expected and the measured
+    // face are both named.
+    assert!(reason.contains("position 5"), "{reason}");
+    assert!(reason.contains("wrong orientation: expected"), "{reason}");
+    assert!(reason.contains("but the block rests with"), "{reason}");
+}
+
+#[tokio::test]
+async fn a_saturated_sensor_channel_fails_the_step_with_the_channel_named() {
+    let config = sensor_config();
+    let store = Store::open_in_memory().await.unwrap();
+    let mut spec = block(41_300);
+    // 60 °/s full scale of the gyro outputs; 80 °/s clips the ADC (10.24 V).
+    let mut station = config.station.clone();
+    station.sensors.rates_deg_s = vec![10.0, 70.0];
+    let config = Config::from_station(station).unwrap();
+    spec.serial = strapcal_drivers::SerialNumber::parse("T-SAT").unwrap();
+    let mut opened = open_mock_with_rig(
+        spec,
+        MockTransport::Direct,
+        &config,
+        Pacing::Simulated,
+        &RigChoice::Sim,
+    )
+    .await
+    .unwrap();
+    let r = calibrate_with_rig(
+        opened.board.as_mut(),
+        opened.rig.as_deref_mut().map(|r| r as &mut dyn Rig),
+        &config,
+        &store,
+        &run(Procedure::Full),
+        &NoProgress,
+    )
+    .await
+    .unwrap();
+    assert_eq!(r.status, RunStatus::Failed);
+    let reason = r.reason.unwrap();
+    assert!(reason.contains("saturated"), "{reason}");
+    assert!(reason.contains("rate +70.0 °/s about X") && reason.contains("channel gx"), "{reason}");
+}
