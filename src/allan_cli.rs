@@ -75,7 +75,10 @@ pub async fn export_samples(
     db: &Path,
 ) -> anyhow::Result<std::process::ExitCode> {
     let Some(recording) = store.noise_recording(run_id).await? else {
-        bail!("run {run_id} in {} has no noise recording", db.display());
+        bail!(
+            "run {run_id} in {} has no recorded samples (neither sensor segments nor a noise recording)",
+            db.display()
+        );
     };
     write_samples_csv(&recording, path)?;
     eprintln!(

@@ -103,14 +103,22 @@ pub enum Command {
         #[arg(long)]
         realtime: bool,
     },
+    /// Fit the accelerometer or gyro model to recorded sensor segments (CSV, see
+    /// docs/sensor-csv.md).
+    Fit {
+        /// Which triad.
+        #[command(subcommand)]
+        what: crate::fit_cli::FitCommand,
+    },
     /// Print the default station configuration as TOML.
     DefaultConfig,
     /// Export a stored run's data.
     Export {
         /// The run.
         run_id: i64,
-        /// Write a noise run's raw recording here as CSV (header row, one column per
-        /// channel, one row per sample, volts).
+        /// Write the run's recorded samples here as CSV: a run with sensor segments in the
+        /// sensor CSV of docs/sensor-csv.md (input of `strapcal fit`), a noise run as its
+        /// raw recording (header row, one column per channel, one row per sample, volts).
         #[arg(long, required_unless_present = "curve")]
         samples: Option<PathBuf>,
         /// Write a noise run's stored Allan curves and terms here as CSV (the format of
@@ -354,7 +362,7 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
                 crate::allan_cli::export_curve(&store, run_id, path, &db).await?;
             }
             match &samples {
-                Some(path) => crate::allan_cli::export_samples(&store, run_id, path, &db).await,
+                Some(path) => crate::fit_cli::export_samples(&store, run_id, path, &db).await,
                 None => Ok(ExitCode::SUCCESS),
             }
         }
@@ -371,6 +379,7 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             &unit,
             format == AllanFormat::Json,
         ),
+        Command::Fit { what } => crate::fit_cli::run(what),
         Command::DefaultConfig => {
             print!("{}", Config::default().toml);
             Ok(ExitCode::SUCCESS)

@@ -7,9 +7,11 @@
 pub mod allan_cli;
 pub mod cli;
 pub mod config;
+pub mod fit_cli;
 pub mod http;
 pub mod report;
 pub mod selector;
+pub mod sensor_csv;
 pub mod station;
 pub mod storage;
 

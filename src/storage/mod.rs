@@ -14,6 +14,7 @@ mod error;
 mod model;
 mod noise;
 mod read;
+mod segments;
 mod sensor_model;
 mod write;
 
@@ -29,11 +30,11 @@ pub use model::{
     NewCoefficientSet, NewRun, ReferenceRecord, RunDetail, RunEvent, RunOutcome, RunStatus,
     RunSummary, StoredEvent,
 };
+pub use noise::{NoiseChannelRecord, NoiseChannelView, NoiseRecording, NoiseTermView};
 pub use sensor_model::{
     AccelerometerEstimateView, GyroEstimateView, NewSensorSet, ParameterView, ResidualView,
     SENSOR_SET_VERSION, SensorSetView, accel_model_name,
 };
-pub use noise::{NoiseChannelRecord, NoiseChannelView, NoiseRecording, NoiseTermView};
 
 /// How long a connection waits for another writer before giving up.
 const BUSY_TIMEOUT: Duration = Duration::from_secs(5);

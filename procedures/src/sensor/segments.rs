@@ -393,8 +393,8 @@ mod tests {
             .unwrap();
             assert!((back.matrix() - c.matrix()).norm() < 1e-12, "position {i}");
         }
-        let err = SegmentSpec::orientation_from_down_north(&Vector3::z(), &Vector3::z(), 3)
-            .unwrap_err();
+        let err =
+            SegmentSpec::orientation_from_down_north(&Vector3::z(), &Vector3::z(), 3).unwrap_err();
         assert!(err.to_string().contains("segment #3"), "{err}");
         assert!(err.to_string().contains("orthogonal"), "{err}");
     }

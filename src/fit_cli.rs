@@ -1,0 +1,438 @@
+//! `strapcal fit accel|gyro --input FILE.csv`: the sensor-level fits, offline, from recorded
+//! segments in the CSV of [`crate::sensor_csv`] (`docs/sensor-csv.md`); and the sensor half
+//! of `strapcal export RUN_ID --samples FILE.csv`.
+//!
+//! Every segment's rows are averaged ([`SegmentAccumulator`] → [`SegmentMean`]); the
+//! segments marked `fit` are fitted; residuals are computed for every segment the fit can
+//! predict (accelerometers: static segments; gyros: all): for `fit` segments they are fit
+//! residuals, for `verify` segments verification residuals (the check at positions kept out
+//! of the fit). The site (latitude, height, gravity) comes from the flags, else from the
+//! CSV's metadata comments, else from `Site::default()` and its normal gravity.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, bail};
+use clap::{Args, Subcommand, ValueEnum};
+use nalgebra::Vector3;
+use serde::Serialize;
+use strapcal_procedures::sensor::segments::{
+    SegmentAccumulator, SegmentMean, SegmentUse, accel_observations, accel_residual,
+    gyro_observations, gyro_residual,
+};
+use strapcal_procedures::sensor::{
+    AccelFitConfig, AccelModel, GSensitivityModel, GyroFitConfig, NoiseSource,
+    STANDARD_GRAVITY_M_PER_S2, SensorModel, Site, accel_measurements, fit_accelerometers,
+    fit_gyros, gyro_measurements,
+};
+
+use crate::sensor_csv::{CsvMetadata, SensorCsv, read_segments, write_segments};
+use crate::storage::{AccelerometerEstimateView, GyroEstimateView, ResidualView, Store};
+
+/// `strapcal fit` subcommands.
+#[derive(Debug, Subcommand)]
+pub enum FitCommand {
+    /// Fit the accelerometer model f = S·a + b (+ χ·a·a⊥) to the static segments.
+    Accel {
+        /// Options shared with `fit gyro`.
+        #[command(flatten)]
+        common: CommonArgs,
+        /// Fit the 15-parameter model with pendulosity χ (A⊥ of X, Y, Z = Y, Z, X); needs
+        /// tilted fit positions.
+        #[arg(long)]
+        pendulosity: bool,
+    },
+    /// Fit the gyro model ω = M·ω + b + G·a to the static and rate-table segments.
+    Gyro {
+        /// Options shared with `fit accel`.
+        #[command(flatten)]
+        common: CommonArgs,
+        /// Full 3×3 g-sensitivity G or only its diagonal.
+        #[arg(long, value_enum, default_value_t = GSensitivityArg::Full)]
+        g_sensitivity: GSensitivityArg,
+    },
+}
+
+/// Options of both fits.
+#[derive(Debug, Args)]
+pub struct CommonArgs {
+    /// The recorded segments (CSV, docs/sensor-csv.md).
+    #[arg(long)]
+    pub input: PathBuf,
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = FitFormat::Text)]
+    pub format: FitFormat,
+    /// Station latitude, degrees north [default: the CSV's `# latitude_deg`, else 55.0].
+    #[arg(long, allow_negative_numbers = true)]
+    pub latitude_deg: Option<f64>,
+    /// Station height above the WGS-84 ellipsoid, m [default: the CSV's `# height_m`, else
+    /// 219.0].
+    #[arg(long, allow_negative_numbers = true)]
+    pub height_m: Option<f64>,
+    /// Local gravity, m/s² [default: the CSV's `# gravity_mps2`, else the WGS-84 normal
+    /// gravity at the site].
+    #[arg(long)]
+    pub gravity_mps2: Option<f64>,
+    /// σ² of the covariance: the averaging's uncertainties as given, or scaled by the
+    /// residuals (Birge ratio; needs many positions).
+    #[arg(long, value_enum, default_value_t = NoiseArg::Given)]
+    pub noise: NoiseArg,
+}
+
+/// `--format` of `strapcal fit`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum FitFormat {
+    /// A readable table in datasheet units.
+    Text,
+    /// `{"accelerometer": …}` or `{"gyro": …}` (the versioned coefficient JSON).
+    Json,
+}
+
+/// `--g-sensitivity`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum GSensitivityArg {
+    /// Full 3×3 G (21 parameters).
+    Full,
+    /// Diagonal G (15 parameters).
+    PerAxis,
+}
+
+/// `--noise`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum NoiseArg {
+    /// σ² = 1: the uncertainties of the segment means as computed.
+    Given,
+    /// σ² = χ²/(n − p) per axis.
+    Residuals,
+}
+
+impl From<NoiseArg> for NoiseSource {
+    fn from(n: NoiseArg) -> Self {
+        match n {
+            NoiseArg::Given => NoiseSource::Given,
+            NoiseArg::Residuals => NoiseSource::Residuals,
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct AccelOutput<'a> {
+    accelerometer: &'a AccelerometerEstimateView,
+}
+
+#[derive(Serialize)]
+struct GyroOutput<'a> {
+    gyro: &'a GyroEstimateView,
+}
+
+/// rad/s → °/h.
+const DEG_PER_H_PER_RAD_PER_S: f64 = 180.0 / std::f64::consts::PI * 3600.0;
+
+/// Runs `strapcal fit …` and prints the result to stdout.
+pub fn run(command: FitCommand) -> anyhow::Result<ExitCode> {
+    match command {
+        FitCommand::Accel {
+            common,
+            pendulosity,
+        } => {
+            let model = if pendulosity {
+                AccelModel::PENDULOSITY_CYCLIC
+            } else {
+                AccelModel::Linear
+            };
+            let (view, table) = fit_accel_file(&common, model)?;
+            match common.format {
+                FitFormat::Json => println!(
+                    "{}",
+                    serde_json::to_string_pretty(&AccelOutput {
+                        accelerometer: &view
+                    })?
+                ),
+                FitFormat::Text => print!("{table}"),
+            }
+        }
+        FitCommand::Gyro {
+            common,
+            g_sensitivity,
+        } => {
+            let g = match g_sensitivity {
+                GSensitivityArg::Full => GSensitivityModel::Full,
+                GSensitivityArg::PerAxis => GSensitivityModel::PerAxis,
+            };
+            let (view, table) = fit_gyro_file(&common, g)?;
+            match common.format {
+                FitFormat::Json => println!(
+                    "{}",
+                    serde_json::to_string_pretty(&GyroOutput { gyro: &view })?
+                ),
+                FitFormat::Text => print!("{table}"),
+            }
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Reads and parses a sensor CSV file; errors name the file, line and column.
+pub fn read_file(path: &Path) -> anyhow::Result<SensorCsv> {
+    let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    read_segments(std::io::BufReader::new(file))
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+/// The site and gravity of a fit: flags, else metadata, else the defaults.
+fn site_of(common: &CommonArgs, meta: &CsvMetadata) -> anyhow::Result<(Site, f64)> {
+    let default = Site::default();
+    let site = Site {
+        latitude_deg: common
+            .latitude_deg
+            .or(meta.latitude_deg)
+            .unwrap_or(default.latitude_deg),
+        height_m: common
+            .height_m
+            .or(meta.height_m)
+            .unwrap_or(default.height_m),
+    };
+    let normal = site
+        .gravity_m_per_s2()
+        .with_context(|| format!("site {}° N, {} m", site.latitude_deg, site.height_m))?;
+    let g = common.gravity_mps2.or(meta.gravity_mps2).unwrap_or(normal);
+    if !(g.is_finite() && g > 0.0) {
+        bail!("gravity must be a positive number of m/s² (got {g})");
+    }
+    Ok((site, g))
+}
+
+/// Averages every segment of `csv` (read from `path`).
+fn means(path: &Path, csv: &SensorCsv) -> anyhow::Result<Vec<SegmentMean>> {
+    csv.segments
+        .iter()
+        .map(|s| {
+            let mut acc = SegmentAccumulator::new();
+            for x in &s.samples {
+                acc.push(
+                    &Vector3::new(x[0], x[1], x[2]),
+                    &Vector3::new(x[3], x[4], x[5]),
+                );
+            }
+            acc.finish(s.spec)
+                .map_err(|e| anyhow::anyhow!("{}: segment {}: {e}", path.display(), s.spec.id))
+        })
+        .collect()
+}
+
+/// `fit accel` on the file of `common`: the JSON view and the text table.
+pub fn fit_accel_file(
+    common: &CommonArgs,
+    model: AccelModel,
+) -> anyhow::Result<(AccelerometerEstimateView, String)> {
+    let path = &common.input;
+    let csv = read_file(path)?;
+    let (site, g) = site_of(common, &csv.metadata)?;
+    let means = means(path, &csv)?;
+    let observations = accel_observations(&means, SegmentUse::Fit);
+    let est = fit_accelerometers(
+        &observations,
+        &AccelFitConfig {
+            gravity_m_per_s2: g,
+            model,
+            noise: common.noise.into(),
+        },
+    )
+    .map_err(|e| {
+        anyhow::anyhow!(
+            "{}: accelerometer fit of {} static fit segment(s): {e}",
+            path.display(),
+            observations.len()
+        )
+    })?;
+    let residuals: Vec<ResidualView> = means
+        .iter()
+        .filter(|m| m.spec.is_static())
+        .map(|m| ResidualView::new(&accel_residual(&est, m, g), m.spec.use_, "m/s²"))
+        .collect();
+    let view = AccelerometerEstimateView::new(&est, g, residuals);
+    let mut t = header(path, &csv, &site, g);
+    t.push_str(&format!(
+        "accelerometer model {}, {} static fit segment(s), {} d.o.f. per axis, noise {}\n\n",
+        view.model,
+        observations.len(),
+        view.degrees_of_freedom,
+        view.noise
+    ));
+    parameter_table(
+        &mut t,
+        accel_measurements(&est, &SensorModel::default())
+            .iter()
+            .map(|m| (m.name.as_str(), m.value, m.u, m.unit.as_str())),
+    );
+    t.push_str(&format!(
+        "χ² per axis: {:.3} {:.3} {:.3}\n\n",
+        view.chi_squared[0], view.chi_squared[1], view.chi_squared[2]
+    ));
+    residual_table(
+        &mut t,
+        &view.residuals,
+        1e3 / STANDARD_GRAVITY_M_PER_S2,
+        "mg",
+    );
+    Ok((view, t))
+}
+
+/// `fit gyro` on the file of `common`: the JSON view and the text table.
+pub fn fit_gyro_file(
+    common: &CommonArgs,
+    g_sensitivity: GSensitivityModel,
+) -> anyhow::Result<(GyroEstimateView, String)> {
+    let path = &common.input;
+    let csv = read_file(path)?;
+    let (site, g) = site_of(common, &csv.metadata)?;
+    let means = means(path, &csv)?;
+    let (statics, rates) = gyro_observations(&means, SegmentUse::Fit);
+    let est = fit_gyros(
+        &statics,
+        &rates,
+        &GyroFitConfig {
+            site,
+            g_sensitivity,
+            noise: common.noise.into(),
+        },
+    )
+    .map_err(|e| {
+        anyhow::anyhow!(
+            "{}: gyro fit of {} static and {} rate fit segment(s): {e}",
+            path.display(),
+            statics.len(),
+            rates.len()
+        )
+    })?;
+    let residuals: Vec<ResidualView> = means
+        .iter()
+        .map(|m| ResidualView::new(&gyro_residual(&est, m, &site, g), m.spec.use_, "rad/s"))
+        .collect();
+    let view = GyroEstimateView::new(&est, &site, residuals);
+    let mut t = header(path, &csv, &site, g);
+    t.push_str(&format!(
+        "gyro g-sensitivity {}, {} static + {} rate fit segment(s), {} d.o.f. per axis, noise {}\n\n",
+        view.g_sensitivity_model,
+        statics.len(),
+        rates.len(),
+        view.degrees_of_freedom,
+        view.noise
+    ));
+    parameter_table(
+        &mut t,
+        gyro_measurements(&est, &SensorModel::default())
+            .iter()
+            .map(|m| (m.name.as_str(), m.value, m.u, m.unit.as_str())),
+    );
+    t.push_str(&format!(
+        "χ² per axis: {:.3} {:.3} {:.3}\n\n",
+        view.chi_squared[0], view.chi_squared[1], view.chi_squared[2]
+    ));
+    residual_table(&mut t, &view.residuals, DEG_PER_H_PER_RAD_PER_S, "°/h");
+    Ok((view, t))
+}
+
+fn header(path: &Path, csv: &SensorCsv, site: &Site, g: f64) -> String {
+    let mut t = format!("{}", path.display());
+    if let Some(serial) = &csv.metadata.serial {
+        t.push_str(&format!(", block {serial}"));
+    }
+    if let Some(run) = csv.metadata.run_id {
+        t.push_str(&format!(", run {run}"));
+    }
+    t.push_str(&format!(
+        "\nsite {}° N, {} m, g = {g} m/s²; {} segment(s)\n",
+        site.latitude_deg,
+        site.height_m,
+        csv.segments.len()
+    ));
+    t
+}
+
+fn parameter_table<'a>(t: &mut String, rows: impl Iterator<Item = (&'a str, f64, f64, &'a str)>) {
+    t.push_str(&format!(
+        "{:<28} {:>14}   {:<12} {}\n",
+        "parameter", "value", "± u", "unit"
+    ));
+    for (name, value, u, unit) in rows {
+        t.push_str(&format!("{name:<28} {value:>14.4} ± {u:<12.4} {unit}\n"));
+    }
+}
+
+fn residual_table(t: &mut String, residuals: &[ResidualView], scale: f64, unit: &str) {
+    t.push_str(&format!(
+        "residuals ({unit}; fit: fit residuals, verify: verification residuals)\n"
+    ));
+    t.push_str(&format!(
+        "{:>8} {:<7} {:>24} {:>24} {:>24}\n",
+        "segment", "use", "x ± u", "y ± u", "z ± u"
+    ));
+    for r in residuals {
+        let cell = |i: usize| format!("{:.4} ± {:.4}", r.value[i] * scale, r.u[i] * scale);
+        t.push_str(&format!(
+            "{:>8} {:<7} {:>24} {:>24} {:>24}\n",
+            r.segment,
+            r.use_,
+            cell(0),
+            cell(1),
+            cell(2)
+        ));
+    }
+}
+
+/// `strapcal export RUN_ID --samples FILE`: a run with sensor segments is written as the
+/// sensor CSV (metadata from the run: serial, run id, and the site of a `[sensors]` section
+/// of its stored configuration); a noise run as its recording
+/// ([`crate::allan_cli::export_samples`]); any other run is an error naming it.
+pub async fn export_samples(
+    store: &Store,
+    run_id: i64,
+    path: &Path,
+    db: &Path,
+) -> anyhow::Result<ExitCode> {
+    let segments = store.sensor_segments(run_id).await?;
+    if segments.is_empty() {
+        return crate::allan_cli::export_samples(store, run_id, path, db).await;
+    }
+    let detail = store
+        .run_detail(run_id)
+        .await?
+        .with_context(|| format!("run {run_id} in {} does not exist", db.display()))?;
+    let mut metadata = site_metadata(&detail.config_toml);
+    metadata.serial = Some(detail.run.serial.to_string());
+    metadata.run_id = Some(run_id);
+    let file =
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    write_segments(std::io::BufWriter::new(file), &metadata, &segments)
+        .with_context(|| format!("writing {}", path.display()))?;
+    eprintln!(
+        "strapcal: wrote {} sensor segment(s), {} samples of run {run_id} to {}",
+        segments.len(),
+        segments.iter().map(|s| s.samples.len()).sum::<usize>(),
+        path.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// latitude_deg, height_m and gravity_mps2 of a `[sensors]` section, where present and
+/// numeric (anything else is left out).
+fn site_metadata(config_toml: &str) -> CsvMetadata {
+    let mut meta = CsvMetadata::default();
+    let Ok(table) = config_toml.parse::<toml::Table>() else {
+        return meta;
+    };
+    let Some(sensors) = table.get("sensors").and_then(toml::Value::as_table) else {
+        return meta;
+    };
+    let number = |key: &str| {
+        sensors
+            .get(key)
+            .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
+            .filter(|v| v.is_finite())
+    };
+    meta.latitude_deg = number("latitude_deg");
+    meta.height_m = number("height_m");
+    meta.gravity_mps2 = number("gravity_mps2");
+    meta
+}

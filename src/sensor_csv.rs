@@ -1,0 +1,429 @@
+//! The sensor-segment CSV (`docs/sensor-csv.md`): recorded segments of a run, one row per
+//! sample, as written by `strapcal export RUN_ID --samples FILE.csv` and read by
+//! `strapcal fit accel|gyro --input FILE.csv`.
+//!
+//! ```text
+//! # strapcal sensor segments (docs/sensor-csv.md)
+//! # serial = SB-0001
+//! # run_id = 12
+//! # latitude_deg = 55
+//! segment,use,down_x,down_y,down_z,north_x,north_y,north_z,rate_x_rad_s,…,w_z_rad_s
+//! 0,fit,1,0,0,0,1,0,0,0,0,-9.81,0.001,0.002,0.0001,-0.0002,0.00003
+//! ```
+//!
+//! UTF-8, comma-separated, optional leading `#` comment lines (`# key = value` lines carry
+//! metadata: `serial`, `run_id`, `latitude_deg`, `height_m`, `gravity_mps2`), one header line
+//! exactly [`HEADER`], then one row per sample. The ten segment columns (id, use, down,
+//! north, table rate) are the same on every row of a segment, and the rows of a segment are
+//! contiguous. Directions are block-frame unit vectors (down: gravity; north orthogonal to
+//! it); the table rate is block frame, rad/s, relative to the Earth (all zero: static). The
+//! six readings are specific force (m/s²) and angular rate (rad/s), block frame.
+//!
+//! The reader and the writer are pure over [`BufRead`] / [`Write`]; the reader never panics
+//! and its errors name the 1-based line and, where there is one, the column. Numbers are
+//! written with `{}` (the shortest representation that reads back to the same `f64`), so
+//! the samples survive a write → read round trip bit for bit.
+
+use std::io::{BufRead, Write};
+
+use nalgebra::Vector3;
+use strapcal_procedures::sensor::segments::{SegmentSpec, SegmentUse};
+
+/// The header line, exactly.
+pub const HEADER: &str = "segment,use,down_x,down_y,down_z,north_x,north_y,north_z,\
+rate_x_rad_s,rate_y_rad_s,rate_z_rad_s,f_x_mps2,f_y_mps2,f_z_mps2,w_x_rad_s,w_y_rad_s,w_z_rad_s";
+
+/// Number of columns of [`HEADER`].
+pub const COLUMNS: usize = 17;
+
+/// The column names of [`HEADER`], in order.
+pub fn column_names() -> Vec<&'static str> {
+    HEADER.split(',').collect()
+}
+
+/// One recorded segment: what the block did and its samples.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SegmentRecording {
+    /// Segment id, use, orientation and table rate.
+    pub spec: SegmentSpec,
+    /// Per sample: specific force x, y, z (m/s²) then angular rate x, y, z (rad/s), block
+    /// frame.
+    pub samples: Vec<[f64; 6]>,
+}
+
+/// The metadata of the leading `# key = value` comment lines. Unknown keys are ignored.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct CsvMetadata {
+    /// `# serial = …`: the block's serial number.
+    pub serial: Option<String>,
+    /// `# run_id = …`: the run the segments were recorded in.
+    pub run_id: Option<i64>,
+    /// `# latitude_deg = …`: station latitude, degrees north.
+    pub latitude_deg: Option<f64>,
+    /// `# height_m = …`: station height above the WGS-84 ellipsoid, m.
+    pub height_m: Option<f64>,
+    /// `# gravity_mps2 = …`: local gravity, m/s².
+    pub gravity_mps2: Option<f64>,
+}
+
+/// A whole file: metadata and segments, in file order.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SensorCsv {
+    /// The metadata comment lines.
+    pub metadata: CsvMetadata,
+    /// The segments.
+    pub segments: Vec<SegmentRecording>,
+}
+
+/// Why a sensor CSV could not be read. `line` is 1-based; `column` is the header's name
+/// of the offending column (with its 1-based position) where there is one.
+#[derive(Debug, thiserror::Error)]
+pub enum CsvError {
+    /// A line could not be read (I/O error or invalid UTF-8).
+    #[error("line {line}: cannot read: {source}")]
+    Io {
+        /// The line.
+        line: usize,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A line that does not fit the format.
+    #[error("line {line}{}: {message}", column_text(*column))]
+    Format {
+        /// The line.
+        line: usize,
+        /// 0-based index of the column, if the problem is in one cell.
+        column: Option<usize>,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+fn column_text(column: Option<usize>) -> String {
+    match column.and_then(|c| column_names().get(c).map(|name| (c, *name))) {
+        Some((c, name)) => format!(", column {} ({name})", c + 1),
+        None => String::new(),
+    }
+}
+
+impl CsvError {
+    fn at(line: usize, column: Option<usize>, message: impl Into<String>) -> Self {
+        CsvError::Format {
+            line,
+            column,
+            message: message.into(),
+        }
+    }
+
+    /// The 1-based line of the error.
+    pub fn line(&self) -> usize {
+        match self {
+            CsvError::Io { line, .. } | CsvError::Format { line, .. } => *line,
+        }
+    }
+}
+
+/// The parsed segment columns of one row (compared between the rows of a segment).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct RowSpec {
+    id: u32,
+    use_: SegmentUse,
+    down: [f64; 3],
+    north: [f64; 3],
+    rate: [f64; 3],
+}
+
+/// A segment being read.
+struct Open {
+    spec: RowSpec,
+    first_line: usize,
+    samples: Vec<[f64; 6]>,
+}
+
+/// Reads a sensor CSV. Errors name the line and column: wrong header, wrong column count,
+/// a cell that is not a finite number (NaN and infinities included), a bad `use`, a
+/// segment's columns changing between its rows, a segment id appearing again after other
+/// segments, non-unit or non-orthogonal directions, a segment with fewer than 2 samples,
+/// a metadata value that is not a number, no header at all.
+pub fn read_segments<R: BufRead>(reader: R) -> Result<SensorCsv, CsvError> {
+    let mut out = SensorCsv::default();
+    let mut header_seen = false;
+    let mut open: Option<Open> = None;
+    let mut seen_ids = std::collections::HashSet::new();
+    let mut last_line = 0;
+    for (index, line) in reader.lines().enumerate() {
+        let number = index + 1;
+        last_line = number;
+        let line = line.map_err(|source| CsvError::Io {
+            line: number,
+            source,
+        })?;
+        let line = line.strip_prefix('\u{feff}').unwrap_or(&line);
+        if !header_seen {
+            if let Some(comment) = line.strip_prefix('#') {
+                read_metadata(comment, number, &mut out.metadata)?;
+                continue;
+            }
+            if line.trim() != HEADER {
+                return Err(CsvError::at(
+                    number,
+                    None,
+                    format!(
+                        "expected the header line {HEADER:?}, found {:?}",
+                        line.trim()
+                    ),
+                ));
+            }
+            header_seen = true;
+            continue;
+        }
+        if line.trim().is_empty() {
+            continue;
+        }
+        if line.starts_with('#') {
+            return Err(CsvError::at(
+                number,
+                None,
+                "comment lines are allowed only before the header",
+            ));
+        }
+        let (spec, sample) = parse_row(line, number)?;
+        match &mut open {
+            Some(segment) if segment.spec.id == spec.id => {
+                if let Some(column) = changed_column(&segment.spec, &spec) {
+                    return Err(CsvError::at(
+                        number,
+                        Some(column),
+                        format!(
+                            "segment {} changes its {} from the value on line {} (a segment's \
+                             columns must be the same on every row)",
+                            spec.id,
+                            column_names()[column],
+                            segment.first_line
+                        ),
+                    ));
+                }
+                segment.samples.push(sample);
+            }
+            _ => {
+                if let Some(done) = open.take() {
+                    out.segments.push(finish(done)?);
+                }
+                if !seen_ids.insert(spec.id) {
+                    return Err(CsvError::at(
+                        number,
+                        Some(0),
+                        format!(
+                            "segment {} appears again after other segments (the rows of a \
+                             segment must be contiguous)",
+                            spec.id
+                        ),
+                    ));
+                }
+                open = Some(Open {
+                    spec,
+                    first_line: number,
+                    samples: vec![sample],
+                });
+            }
+        }
+    }
+    if !header_seen {
+        return Err(CsvError::at(
+            last_line + 1,
+            None,
+            format!("no header line (expected {HEADER:?})"),
+        ));
+    }
+    if let Some(done) = open.take() {
+        out.segments.push(finish(done)?);
+    }
+    Ok(out)
+}
+
+fn read_metadata(comment: &str, line: usize, meta: &mut CsvMetadata) -> Result<(), CsvError> {
+    let Some((key, value)) = comment.split_once('=') else {
+        return Ok(());
+    };
+    let (key, value) = (key.trim(), value.trim());
+    let number = |what: &str| -> Result<f64, CsvError> {
+        value
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| {
+                CsvError::at(
+                    line,
+                    None,
+                    format!("metadata {what} = {value:?} is not a finite number"),
+                )
+            })
+    };
+    match key {
+        "serial" => meta.serial = Some(value.to_owned()),
+        "run_id" => {
+            meta.run_id = Some(value.parse().map_err(|_| {
+                CsvError::at(
+                    line,
+                    None,
+                    format!("metadata run_id = {value:?} is not an integer"),
+                )
+            })?)
+        }
+        "latitude_deg" => meta.latitude_deg = Some(number(key)?),
+        "height_m" => meta.height_m = Some(number(key)?),
+        "gravity_mps2" => meta.gravity_mps2 = Some(number(key)?),
+        _ => {}
+    }
+    Ok(())
+}
+
+fn parse_row(line: &str, number: usize) -> Result<(RowSpec, [f64; 6]), CsvError> {
+    let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+    if cells.len() != COLUMNS {
+        return Err(CsvError::at(
+            number,
+            None,
+            format!("{} column(s), the header has {COLUMNS}", cells.len()),
+        ));
+    }
+    let id: u32 = cells[0].parse().map_err(|_| {
+        CsvError::at(
+            number,
+            Some(0),
+            format!("{:?} is not a segment number (0 … 4294967295)", cells[0]),
+        )
+    })?;
+    let use_ = SegmentUse::parse(cells[1]).ok_or_else(|| {
+        CsvError::at(
+            number,
+            Some(1),
+            format!("{:?} is not \"fit\" or \"verify\"", cells[1]),
+        )
+    })?;
+    let mut values = [0.0; 15];
+    for (k, value) in values.iter_mut().enumerate() {
+        let column = k + 2;
+        let cell = cells[column];
+        *value = match cell.parse::<f64>() {
+            Ok(v) if v.is_finite() => v,
+            Ok(_) => {
+                return Err(CsvError::at(
+                    number,
+                    Some(column),
+                    format!("{cell:?} is not a finite number"),
+                ));
+            }
+            Err(_) => {
+                return Err(CsvError::at(
+                    number,
+                    Some(column),
+                    format!("{cell:?} is not a number"),
+                ));
+            }
+        };
+    }
+    let spec = RowSpec {
+        id,
+        use_,
+        down: [values[0], values[1], values[2]],
+        north: [values[3], values[4], values[5]],
+        rate: [values[6], values[7], values[8]],
+    };
+    let sample = [
+        values[9], values[10], values[11], values[12], values[13], values[14],
+    ];
+    Ok((spec, sample))
+}
+
+/// The first segment column whose value differs, if any.
+fn changed_column(a: &RowSpec, b: &RowSpec) -> Option<usize> {
+    if a.use_ != b.use_ {
+        return Some(1);
+    }
+    let va = a.down.iter().chain(&a.north).chain(&a.rate);
+    let vb = b.down.iter().chain(&b.north).chain(&b.rate);
+    va.zip(vb).position(|(x, y)| x != y).map(|k| k + 2)
+}
+
+fn finish(segment: Open) -> Result<SegmentRecording, CsvError> {
+    let s = segment.spec;
+    let line = segment.first_line;
+    if segment.samples.len() < 2 {
+        return Err(CsvError::at(
+            line,
+            None,
+            format!(
+                "segment {} has {} sample(s), need at least 2",
+                s.id,
+                segment.samples.len()
+            ),
+        ));
+    }
+    let down = Vector3::from(s.down);
+    let north = Vector3::from(s.north);
+    let c =
+        SegmentSpec::orientation_from_down_north(&down, &north, s.id as usize).map_err(|e| {
+            let message = e.to_string();
+            let column = if message.contains("down") { 2 } else { 5 };
+            CsvError::at(line, Some(column), message)
+        })?;
+    Ok(SegmentRecording {
+        spec: SegmentSpec {
+            id: s.id,
+            use_: s.use_,
+            c_block_from_ned: c,
+            table_rate_block_rad_per_s: Vector3::from(s.rate),
+        },
+        samples: segment.samples,
+    })
+}
+
+/// Writes `segments` as a sensor CSV: a title comment, the metadata comments that are set,
+/// the header, then one row per sample (segment columns repeated on every row).
+pub fn write_segments<W: Write>(
+    mut out: W,
+    metadata: &CsvMetadata,
+    segments: &[SegmentRecording],
+) -> std::io::Result<()> {
+    writeln!(out, "# strapcal sensor segments (docs/sensor-csv.md)")?;
+    if let Some(serial) = &metadata.serial {
+        writeln!(out, "# serial = {serial}")?;
+    }
+    if let Some(run_id) = metadata.run_id {
+        writeln!(out, "# run_id = {run_id}")?;
+    }
+    let numbers = [
+        ("latitude_deg", metadata.latitude_deg),
+        ("height_m", metadata.height_m),
+        ("gravity_mps2", metadata.gravity_mps2),
+    ];
+    for (key, value) in numbers {
+        if let Some(value) = value {
+            writeln!(out, "# {key} = {value}")?;
+        }
+    }
+    writeln!(out, "{HEADER}")?;
+    let mut line = String::new();
+    for segment in segments {
+        use std::fmt::Write as _;
+        let spec = &segment.spec;
+        let down = spec.down_block();
+        let north = spec.north_block();
+        let rate = spec.table_rate_block_rad_per_s;
+        let mut prefix = format!("{},{}", spec.id, spec.use_.as_str());
+        for v in down.iter().chain(north.iter()).chain(rate.iter()) {
+            let _ = write!(prefix, ",{v}");
+        }
+        for sample in &segment.samples {
+            line.clear();
+            line.push_str(&prefix);
+            for v in sample {
+                let _ = write!(line, ",{v}");
+            }
+            writeln!(out, "{line}")?;
+        }
+    }
+    out.flush()
+}
