@@ -21,8 +21,9 @@
 //!
 //! The reader and the writer are pure over [`BufRead`] / [`Write`]; the reader never panics
 //! and its errors name the 1-based line and, where there is one, the column. Numbers are
-//! written with `{}` (the shortest representation that reads back to the same `f64`), so
-//! the samples survive a write → read round trip bit for bit.
+//! written in the shortest representation that reads back to the same `f64` (`{}`, or `{:e}`
+//! below 1e-4 and from 1e15 on), so the samples survive a write → read round trip bit for
+//! bit.
 
 use std::io::{BufRead, Write};
 
@@ -407,23 +408,37 @@ pub fn write_segments<W: Write>(
     writeln!(out, "{HEADER}")?;
     let mut line = String::new();
     for segment in segments {
-        use std::fmt::Write as _;
         let spec = &segment.spec;
         let down = spec.down_block();
         let north = spec.north_block();
         let rate = spec.table_rate_block_rad_per_s;
         let mut prefix = format!("{},{}", spec.id, spec.use_.as_str());
         for v in down.iter().chain(north.iter()).chain(rate.iter()) {
-            let _ = write!(prefix, ",{v}");
+            prefix.push(',');
+            push_number(&mut prefix, *v);
         }
         for sample in &segment.samples {
             line.clear();
             line.push_str(&prefix);
             for v in sample {
-                let _ = write!(line, ",{v}");
+                line.push(',');
+                push_number(&mut line, *v);
             }
             writeln!(out, "{line}")?;
         }
     }
     out.flush()
+}
+
+/// Appends `v` in the shortest form that reads back to the same `f64`: plain decimal
+/// (`{}`), or exponent form (`{:e}`, e.g. `2.15e-5`) for magnitudes below 1e-4 or from 1e15
+/// on, where the plain form would be a long run of zeros.
+fn push_number(out: &mut String, v: f64) {
+    use std::fmt::Write as _;
+    let a = v.abs();
+    let _ = if a != 0.0 && !(1e-4..1e15).contains(&a) {
+        write!(out, "{v:e}")
+    } else {
+        write!(out, "{v}")
+    };
 }

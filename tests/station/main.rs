@@ -9,6 +9,7 @@ mod http;
 mod interop;
 mod noise;
 mod procedure;
+mod sensor_csv;
 mod storage;
 mod support;
 
