@@ -20,6 +20,7 @@ mod error;
 mod model;
 mod noise;
 mod read;
+mod segments;
 mod sensor_model;
 mod write;
 
