@@ -498,7 +498,10 @@ async fn calibrate(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     };
     let real_rig = matches!(args.rig, RigChoice::Prompt | RigChoice::Serial { .. });
     if real_rig && selectors.len() > 1 {
-        bail!("--rig {:?} moves one block: calibrate one board at a time with it", args.rig);
+        bail!(
+            "--rig {:?} moves one block: calibrate one board at a time with it",
+            args.rig
+        );
     }
     for selector in &selectors {
         let board = boards::open_with_rig(selector, &config, pacing, &args.rig).await;

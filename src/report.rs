@@ -258,10 +258,7 @@ pub struct TruthRow {
 /// Estimate vs truth for every estimated coefficient of every passed simulated block:
 /// channel offsets and gains, and the accelerometer / gyro parameters
 /// (`accelerometer.S_xy`, `gyro.b_z`, ...) for a station converting with `g_unit_mps2`.
-pub fn truth_rows(
-    reports: &[(RunReport, Option<BlockSpec>)],
-    g_unit_mps2: f64,
-) -> Vec<TruthRow> {
+pub fn truth_rows(reports: &[(RunReport, Option<BlockSpec>)], g_unit_mps2: f64) -> Vec<TruthRow> {
     let several = reports.len() > 1;
     let mut rows = Vec::new();
     for (r, spec) in reports {

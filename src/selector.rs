@@ -340,7 +340,11 @@ mod tests {
                 baud: Some(9600)
             }
         );
-        for (text, needle) in [("table", "unknown rig"), ("serial:x@fast", "baud"), ("serial:", "empty")] {
+        for (text, needle) in [
+            ("table", "unknown rig"),
+            ("serial:x@fast", "baud"),
+            ("serial:", "empty"),
+        ] {
             let err = format!("{:#}", RigChoice::parse(text).unwrap_err());
             assert!(err.contains(needle), "{text}: {err}");
         }

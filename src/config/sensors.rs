@@ -141,7 +141,7 @@ impl Default for SensorsConfig {
             rates_deg_s: vec![10.0, 30.0],
             verify_rates_deg_s: vec![20.0],
             max_repeats: 2,
-            motion_significance: 1e-4,
+            motion_significance: 1e-6,
             max_tilt_deg: 10.0,
             accel_model: AccelModelChoice::Linear,
             g_sensitivity: GSensitivityChoice::Full,
@@ -215,7 +215,10 @@ impl SensorsConfig {
     /// Checks every value; errors name the key.
     pub fn validate(&self) -> anyhow::Result<()> {
         if !(self.latitude_deg.is_finite() && self.latitude_deg.abs() <= 90.0) {
-            bail!("sensors.latitude_deg = {} must be in [−90, 90]", self.latitude_deg);
+            bail!(
+                "sensors.latitude_deg = {} must be in [−90, 90]",
+                self.latitude_deg
+            );
         }
         if !(self.height_m.is_finite() && self.height_m.abs() < 20_000.0) {
             bail!("sensors.height_m = {} must be within ±20 km", self.height_m);
@@ -255,7 +258,10 @@ impl SensorsConfig {
             bail!("sensors.positions = {} must be 6, 12 or 24", self.positions);
         }
         if self.verify_positions > 8 {
-            bail!("sensors.verify_positions = {} must be ≤ 8", self.verify_positions);
+            bail!(
+                "sensors.verify_positions = {} must be ≤ 8",
+                self.verify_positions
+            );
         }
         if self.accel_model == AccelModelChoice::Pendulosity && self.positions != 12 {
             bail!("sensors.accel_model = \"pendulosity\" needs positions = 12 (tilted positions)");
@@ -277,7 +283,10 @@ impl SensorsConfig {
             ("accel_scale_error_ppm", l.accel_scale_error_ppm),
             ("accel_misalignment_mrad", l.accel_misalignment_mrad),
             ("gyro_bias_deg_h", l.gyro_bias_deg_h),
-            ("gyro_g_sensitivity_deg_h_per_g", l.gyro_g_sensitivity_deg_h_per_g),
+            (
+                "gyro_g_sensitivity_deg_h_per_g",
+                l.gyro_g_sensitivity_deg_h_per_g,
+            ),
             ("gyro_scale_error_percent", l.gyro_scale_error_percent),
             ("gyro_misalignment_mrad", l.gyro_misalignment_mrad),
         ] {
@@ -285,8 +294,11 @@ impl SensorsConfig {
                 bail!("sensors.limits.{key} = {v} must be > 0");
             }
         }
-        let mut names: Vec<&String> =
-            self.accel_channels.iter().chain(&self.gyro_channels).collect();
+        let mut names: Vec<&String> = self
+            .accel_channels
+            .iter()
+            .chain(&self.gyro_channels)
+            .collect();
         names.sort();
         names.dedup();
         if names.len() != 6 {

@@ -40,9 +40,10 @@ pub fn open_rig(choice: &RigChoice) -> anyhow::Result<Option<Box<dyn Rig>>> {
             if let Some(baud) = baud {
                 settings.baud = *baud;
             }
-            Some(Box::new(open_serial_rig(path, &settings).with_context(
-                || format!("opening the rig on {path}"),
-            )?))
+            Some(Box::new(
+                open_serial_rig(path, &settings)
+                    .with_context(|| format!("opening the rig on {path}"))?,
+            ))
         }
         RigChoice::Sim | RigChoice::SimPositioner => {
             anyhow::bail!("rig {choice:?} moves only a simulated block (mock:...)")

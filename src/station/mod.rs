@@ -21,15 +21,16 @@ use strapcal_drivers::{Board, SerialNumber};
 
 use crate::config::Config;
 use crate::storage::{
-    DeviceInfo, NewCoefficientSet, NewRun, NewSensorSet, ReferenceRecord, RunOutcome, RunStatus, Store,
+    DeviceInfo, NewCoefficientSet, NewRun, NewSensorSet, ReferenceRecord, RunOutcome, RunStatus,
+    Store,
 };
 use acquire::BoardContext;
 use boards::OpenedBoard;
 use channel_run::{ChannelRunOutput, RunLog, run_channel_calibration, write_and_read_back};
-use sensor_run::{SensorRunOutput, SensorScope, run_sensors};
-use strapcal_drivers::rig::Rig;
 pub use error::RunError;
 pub use progress::{NoProgress, Progress};
+use sensor_run::{SensorRunOutput, SensorScope, run_sensors};
+use strapcal_drivers::rig::Rig;
 
 /// Which procedure a run carries out.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -107,7 +108,7 @@ impl Default for RunContext {
 enum Produced {
     Channels(ChannelRunOutput),
     Noise(Vec<crate::storage::NoiseChannelRecord>),
-    Sensors(Option<ChannelRunOutput>, SensorRunOutput),
+    Sensors(Option<ChannelRunOutput>, Box<SensorRunOutput>),
 }
 
 /// What happened on one board.
@@ -193,17 +194,28 @@ pub async fn calibrate(
     calibrate_with_rig(board, None, config, store, run, progress).await
 }
 
-/// Runs the procedure `run` names on one board and its rig.
+/// What a procedure runs with besides the board: settings, storage, who and what, progress.
+struct Job<'a> {
+    config: &'a Config,
+    store: &'a Store,
+    run: &'a RunContext,
+    progress: &'a dyn Progress,
+}
+
+/// Runs the procedure `job.run` names on one board and its rig.
 async fn run_procedure(
     board: &mut dyn Board,
     rig: Option<&mut dyn Rig>,
     ctx: &BoardContext,
-    config: &Config,
-    store: &Store,
-    run: &RunContext,
-    progress: &dyn Progress,
+    job: &Job<'_>,
     log: &mut RunLog,
 ) -> anyhow::Result<Result<Produced, RunError>> {
+    let Job {
+        config,
+        store,
+        run,
+        progress,
+    } = *job;
     let Some(scope) = run.procedure.sensor_scope() else {
         return Ok(match run.procedure {
             Procedure::Noise => noise_run::run_noise(board, ctx, config, progress, log)
@@ -240,18 +252,17 @@ async fn run_procedure(
             .unwrap_or_default();
         (None, set)
     };
-    let sensors = match run_sensors(board, ctx, rig, config, &channel_set, scope, progress, log)
-        .await
-    {
-        Ok(s) => s,
-        Err(e) => return Ok(Err(e)),
-    };
+    let sensors =
+        match run_sensors(board, ctx, rig, config, &channel_set, scope, progress, log).await {
+            Ok(s) => s,
+            Err(e) => return Ok(Err(e)),
+        };
     if let Some(out) = &channels
         && let Err(e) = write_and_read_back(board, ctx, &out.estimates).await
     {
         return Ok(Err(e));
     }
-    Ok(Ok(Produced::Sensors(channels, sensors)))
+    Ok(Ok(Produced::Sensors(channels, Box::new(sensors))))
 }
 
 /// Calibrates one board end to end with `rig` moving the block (the sensor procedures) and
@@ -321,17 +332,13 @@ pub async fn calibrate_with_rig(
     let result = match context_for(identity, config) {
         Ok(ctx) => {
             report.channel_names = ctx.names.clone();
-            run_procedure(
-                board,
-                rig,
-                &ctx,
+            let job = Job {
                 config,
                 store,
                 run,
                 progress,
-                &mut report.log,
-            )
-            .await?
+            };
+            run_procedure(board, rig, &ctx, &job, &mut report.log).await?
         }
         Err(e) => Err(e),
     };
@@ -348,6 +355,12 @@ pub async fn calibrate_with_rig(
     store
         .add_measurements(run_id, &report.log.measurements)
         .await?;
+    // Recorded sensor segments are kept whether the run passed or not (re-analysis).
+    if !report.log.segments.is_empty() {
+        store
+            .add_sensor_segments(run_id, &report.log.segments)
+            .await?;
+    }
     for event in &report.log.events {
         store.add_event(run_id, event).await?;
     }
@@ -376,7 +389,7 @@ pub async fn calibrate_with_rig(
             store.finish_run(run_id, outcome).await?;
             report.status = RunStatus::Passed;
             report.output = channels;
-            report.sensors = Some(sensors);
+            report.sensors = Some(*sensors);
             progress.finish(&format!("{serial}: passed (run {run_id})"));
         }
         Ok(Produced::Channels(output)) => {

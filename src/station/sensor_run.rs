@@ -28,10 +28,9 @@ use strapcal_procedures::sensor::stillness::{
     Stillness, StillnessConfig, check_orientation, detect_motion,
 };
 use strapcal_procedures::sensor::{
-    AccelEstimate, AccelFitConfig, GyroEstimate, GyroFitConfig, NoiseSource,
-    accel_measurements, fit_accelerometers, fit_gyros, gyro_measurements,
-    orientation_from_gravity_dir, rate_table_segments, six_positions, twelve_positions,
-    twenty_four_positions,
+    AccelEstimate, AccelFitConfig, GyroEstimate, GyroFitConfig, NoiseSource, accel_measurements,
+    fit_accelerometers, fit_gyros, gyro_measurements, orientation_from_gravity_dir,
+    rate_table_segments, six_positions, twelve_positions, twenty_four_positions,
 };
 use strapcal_procedures::stats::median;
 use strapcal_procedures::verdict::{Limits, Measurement, Verdict, decide};
@@ -67,13 +66,7 @@ impl SensorScope {
 
 /// One recorded segment: what the block did and its samples (f x, y, z in m/s², then
 /// ω x, y, z in rad/s, block frame) — the rows of `strapcal export --samples`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct RecordedSegment {
-    /// The segment.
-    pub spec: SegmentSpec,
-    /// Its samples.
-    pub samples: Vec<[f64; 6]>,
-}
+pub use crate::sensor_csv::SegmentRecording as RecordedSegment;
 
 /// What a passed sensor run produced.
 #[derive(Debug, Clone)]
@@ -175,7 +168,8 @@ fn plan(s: &SensorsConfig, scope: SensorScope) -> Result<Vec<Step>, RunError> {
             (SegmentUse::Verify, to_rad(&s.verify_rates_deg_s)),
         ] {
             for seg in rate_table_segments(&rates) {
-                let c = orientation_from_gravity_dir(&seg.gravity_dir_block, 0.0).map_err(sensor)?;
+                let c =
+                    orientation_from_gravity_dir(&seg.gravity_dir_block, 0.0).map_err(sensor)?;
                 let rate =
                     RateCommand::from_rate_vector_block_rad_s(&seg.table_rate_block_rad_per_s)
                         .map_err(bad)?;
@@ -248,7 +242,11 @@ fn sensor_channels(
                 step: STEP.into(),
                 message: format!(
                     "sensor channel {name:?} (sensors.{}) is not on this board (it has {})",
-                    if k < 3 { "accel_channels" } else { "gyro_channels" },
+                    if k < 3 {
+                        "accel_channels"
+                    } else {
+                        "gyro_channels"
+                    },
                     identity.channel_names.join(", ")
                 ),
             })?;
@@ -390,7 +388,11 @@ pub async fn run_sensors(
             rig.describe(),
             s.positions,
             s.verify_positions,
-            if scope.gyro() { &s.rates_deg_s[..] } else { &[] },
+            if scope.gyro() {
+                &s.rates_deg_s[..]
+            } else {
+                &[]
+            },
             if scope.gyro() {
                 &s.verify_rates_deg_s[..]
             } else {
@@ -457,7 +459,10 @@ pub async fn run_sensors(
                 &step.name,
                 None,
                 "motion",
-                format!("{message}; repeating (repeat {attempt} of at most {})", s.max_repeats),
+                format!(
+                    "{message}; repeating (repeat {attempt} of at most {})",
+                    s.max_repeats
+                ),
             );
             let (again, samples) =
                 record_step(board, rig, &ch, step, s, max_lost, progress).await?;
@@ -511,7 +516,17 @@ pub async fn run_sensors(
         for (use_, r) in residuals.iter().filter(|(u, _)| *u == SegmentUse::Verify) {
             let _ = use_;
             let name = &steps[r.segment as usize].name;
-            verification(log, "accelerometer", name, r, to_mg, "mg", limits, k, &mut failures);
+            verification(
+                log,
+                "accelerometer",
+                name,
+                r,
+                to_mg,
+                "mg",
+                limits,
+                k,
+                &mut failures,
+            );
         }
         out.accel_view = Some(AccelerometerEstimateView::new(
             &est,
@@ -546,7 +561,17 @@ pub async fn run_sensors(
         let limits = Limits::symmetric(s.verify_gyro_limit_deg_h);
         for (_, r) in residuals.iter().filter(|(u, _)| *u == SegmentUse::Verify) {
             let name = &steps[r.segment as usize].name;
-            verification(log, "gyro", name, r, to_deg_h, "°/h", limits, k, &mut failures);
+            verification(
+                log,
+                "gyro",
+                name,
+                r,
+                to_deg_h,
+                "°/h",
+                limits,
+                k,
+                &mut failures,
+            );
         }
         out.gyro_view = Some(GyroEstimateView::new(
             &est,
@@ -588,7 +613,10 @@ fn record_all(log: &mut RunLog, measurements: &[Measurement], failures: &mut Vec
     for m in measurements {
         log.measurement(m, &[]);
         if m.verdict == Some(Verdict::Fail) {
-            failures.push(format!("{} = {:.4} {} ± {:.1e}", m.name, m.value, m.unit, m.u));
+            failures.push(format!(
+                "{} = {:.4} {} ± {:.1e}",
+                m.name, m.value, m.unit, m.u
+            ));
         }
     }
 }
@@ -612,7 +640,10 @@ fn verification(
         let m = Measurement {
             step: format!("verify {triad}: {step}"),
             channel: None,
-            name: format!("{}_{axis}_residual", if triad == "gyro" { "gyro" } else { "accel" }),
+            name: format!(
+                "{}_{axis}_residual",
+                if triad == "gyro" { "gyro" } else { "accel" }
+            ),
             value,
             unit: unit.into(),
             u,
@@ -621,7 +652,10 @@ fn verification(
         };
         log.measurement(&m, &[]);
         if m.verdict == Some(Verdict::Fail) {
-            failures.push(format!("{} at {step} = {value:.4} {unit} ± {u:.1e}", m.name));
+            failures.push(format!(
+                "{} at {step} = {value:.4} {unit} ± {u:.1e}",
+                m.name
+            ));
         }
     }
 }

@@ -9,9 +9,9 @@ use strapcal::selector::{MockTransport, RigChoice};
 use strapcal::station::boards::open_mock_with_rig;
 use strapcal::station::{NoProgress, Procedure, RunContext, calibrate, calibrate_with_rig};
 use strapcal::storage::{RunStatus, Store};
+use strapcal_drivers::mock::SimBoard;
 use strapcal_drivers::mock::{BlockSpec, Pacing, SimDevice};
 use strapcal_drivers::rig::{Orientation, RateCommand, Rig, SimRig};
-use strapcal_drivers::mock::SimBoard;
 
 use crate::support::{block, quick_config};
 
@@ -57,15 +57,21 @@ fn gyro_truth_vector(t: &strapcal_drivers::mock::SensorTruth) -> Vec<f64> {
 /// channel calibration's own errors and a reference that scatters with its certificate),
 /// z = (estimate − truth)/u of every accelerometer and gyro parameter must behave like a
 /// standard normal variable. Tolerances (the issue's): mean z² in [0.7, 1.4], 95 % coverage
-/// in [0.93, 0.97]; with n = 60 seeds × 12 (33) parameters the sd of mean z² is ≈ 0.06
-/// (0.035), of the coverage ≈ 0.8 % (0.5 %), ignoring the correlation within a seed.
+/// in [0.93, 0.97]. 200 seeds × 12 (21) parameters: the sd of mean z² would be ≈ 0.03 for
+/// independent z, but the diagonal scale factors of one seed share its reference error (the
+/// certificate dominates their u), so fewer independent values count; with 60 seeds single
+/// parameters scattered to mean z² 1.45, at 300 seeds the pools gave 1.04 / 1.02.
+/// `STRAPCAL_SEEDS` overrides the count for a longer look.
 #[tokio::test]
 async fn sensor_estimates_are_honest_over_many_seeded_blocks() {
-    const SEEDS: u64 = 60;
+    let seeds: u64 = std::env::var("STRAPCAL_SEEDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(200);
     let config = sensor_config();
     let store = Store::open_in_memory().await.unwrap();
     let (mut accel_z, mut gyro_z) = (Vec::new(), Vec::new());
-    for seed in 0..SEEDS {
+    for seed in 0..seeds {
         let spec = block(40_000 + seed);
         let t = truth(&spec, &config);
         let mut opened = open_mock_with_rig(
@@ -107,7 +113,14 @@ async fn sensor_estimates_are_honest_over_many_seeded_blocks() {
     let mean_sq = |z: &[f64]| z.iter().map(|z| z * z).sum::<f64>() / z.len() as f64;
     let coverage = |z: &[f64]| z.iter().filter(|z| z.abs() <= 1.96).count() as f64 / z.len() as f64;
     let worst = |z: &[f64]| z.iter().fold(0f64, |m, z| m.max(z.abs()));
-    for (name, z) in [("accelerometer", &accel_z), ("gyro", &gyro_z)] {
+    for (name, z, p) in [("accelerometer", &accel_z, 12), ("gyro", &gyro_z, 21)] {
+        let per: Vec<String> = (0..p)
+            .map(|k| {
+                let zk: Vec<f64> = z.iter().skip(k).step_by(p).copied().collect();
+                format!("{:.2}", mean_sq(&zk))
+            })
+            .collect();
+        eprintln!("{name}: mean z² per parameter {}", per.join(" "));
         let (m, c) = (mean_sq(z), coverage(z));
         eprintln!(
             "{name}: n = {}, mean z² {m:.3}, 95 % coverage {:.2} %, worst |z| {:.2}",
@@ -158,7 +171,10 @@ async fn earth_rate_is_removed_not_ignored() {
     let statics: Vec<_> = out
         .means
         .iter()
-        .filter(|m| m.spec.is_static() && m.spec.use_ == strapcal_procedures::sensor::segments::SegmentUse::Fit)
+        .filter(|m| {
+            m.spec.is_static()
+                && m.spec.use_ == strapcal_procedures::sensor::segments::SegmentUse::Fit
+        })
         .collect();
     let g = config.station.sensors.gravity();
     let naive = statics
@@ -182,7 +198,12 @@ async fn earth_rate_is_removed_not_ignored() {
         ignored.z * to_deg_h
     );
     for i in 0..3 {
-        assert!(ours[i].abs() < 5.0 * u[i], "axis {i}: {} vs u {}", ours[i], u[i]);
+        assert!(
+            ours[i].abs() < 5.0 * u[i],
+            "axis {i}: {} vs u {}",
+            ours[i],
+            u[i]
+        );
     }
     assert!(
         ignored.norm() * to_deg_h > 1.0 && ignored.norm() > 100.0 * u.norm(),
@@ -204,9 +225,15 @@ async fn a_moving_step_is_repeated_and_recorded_then_fails_beyond_the_repeat_cou
     let mut rig = SimRig::new(site).with_vibration_on_moves(vec![2], 0.05, 0.0);
     rig.attach(&mut device);
     let mut board = SimBoard::new(device);
-    let r = calibrate(&mut board, &config, &store, &run(Procedure::Channels), &NoProgress)
-        .await
-        .unwrap();
+    let r = calibrate(
+        &mut board,
+        &config,
+        &store,
+        &run(Procedure::Channels),
+        &NoProgress,
+    )
+    .await
+    .unwrap();
     assert_eq!(r.status, RunStatus::Passed);
     let r = calibrate_with_rig(
         &mut board,
@@ -244,9 +271,15 @@ async fn a_moving_step_is_repeated_and_recorded_then_fails_beyond_the_repeat_cou
     .unwrap();
     assert_eq!(r.status, RunStatus::Failed);
     let reason = r.reason.unwrap();
-    assert!(reason.contains("position 3") && reason.contains("moving"), "{reason}");
+    assert!(
+        reason.contains("position 3") && reason.contains("moving"),
+        "{reason}"
+    );
     assert!(reason.contains("2 repeat"), "{reason}");
-    assert_eq!(store.current_coefficients(&spec.serial).await.unwrap(), before);
+    assert_eq!(
+        store.current_coefficients(&spec.serial).await.unwrap(),
+        before
+    );
 }
 
 /// A rig that puts the block down wrong on one move (the operator's mistake).
@@ -311,14 +344,26 @@ async fn wrong_face_up_is_named_and_a_run_without_rig_or_channels_is_refused() {
     let reason = r.reason.unwrap();
     assert!(reason.contains("no channel calibration"), "{reason}");
     // No rig.
-    let r = calibrate(&mut board, &config, &store, &run(Procedure::Accel), &NoProgress)
-        .await
-        .unwrap();
+    let r = calibrate(
+        &mut board,
+        &config,
+        &store,
+        &run(Procedure::Accel),
+        &NoProgress,
+    )
+    .await
+    .unwrap();
     assert!(r.reason.unwrap().contains("needs a rig"));
 
-    let r = calibrate(&mut board, &config, &store, &run(Procedure::Channels), &NoProgress)
-        .await
-        .unwrap();
+    let r = calibrate(
+        &mut board,
+        &config,
+        &store,
+        &run(Procedure::Channels),
+        &NoProgress,
+    )
+    .await
+    .unwrap();
     assert_eq!(r.status, RunStatus::Passed);
     let r = calibrate_with_rig(
         &mut board,
@@ -371,5 +416,8 @@ async fn a_saturated_sensor_channel_fails_the_step_with_the_channel_named() {
     assert_eq!(r.status, RunStatus::Failed);
     let reason = r.reason.unwrap();
     assert!(reason.contains("saturated"), "{reason}");
-    assert!(reason.contains("rate +70.0 °/s about X") && reason.contains("channel gx"), "{reason}");
+    assert!(
+        reason.contains("rate +70.0 °/s about X") && reason.contains("channel gx"),
+        "{reason}"
+    );
 }

@@ -44,7 +44,14 @@ fn run_full(rig: &str) -> (tempfile::TempDir, String) {
     let db = dir.path().join("station.db");
     let truth = dir.path().join("truth.json");
     let out = strapcal()
-        .args(["calibrate", "--mock", "--serial", "SB-FULL-1", "--procedure", "full"])
+        .args([
+            "calibrate",
+            "--mock",
+            "--serial",
+            "SB-FULL-1",
+            "--procedure",
+            "full",
+        ])
         .args(["--rig", rig, "--quiet", "--config"])
         .arg(&config)
         .arg("--db")
@@ -68,7 +75,10 @@ fn run_full(rig: &str) -> (tempfile::TempDir, String) {
 #[test]
 fn full_procedure_over_the_pty_with_the_simulated_rig_then_coefficients_export_and_fit() {
     let (dir, stdout) = run_full("sim");
-    assert!(stdout.contains("bias [mg]") && stdout.contains("bias [°/h]"), "{stdout}");
+    assert!(
+        stdout.contains("bias [mg]") && stdout.contains("bias [°/h]"),
+        "{stdout}"
+    );
     let db = dir.path().join("station.db");
 
     let out = strapcal()
@@ -76,20 +86,37 @@ fn full_procedure_over_the_pty_with_the_simulated_rig_then_coefficients_export_a
         .arg(&db)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let view: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(view["channels"].as_array().unwrap().len(), 8);
     let accel = &view["accelerometer"];
     let gyro = &view["gyro"];
-    for key in ["bias_mps2", "bias_u_mps2", "scale_misalignment", "scale_misalignment_u"] {
+    for key in [
+        "bias_mps2",
+        "bias_u_mps2",
+        "scale_misalignment",
+        "scale_misalignment_u",
+    ] {
         assert!(accel[key].is_array(), "accelerometer.{key}: {accel}");
     }
-    for key in ["bias_rad_s", "scale_misalignment", "g_sensitivity_rad_s_per_mps2"] {
+    for key in [
+        "bias_rad_s",
+        "scale_misalignment",
+        "g_sensitivity_rad_s_per_mps2",
+    ] {
         assert!(gyro[key].is_array(), "gyro.{key}: {gyro}");
     }
     let run_id = accel["run_id"].as_i64().unwrap();
     assert_eq!(gyro["run_id"].as_i64().unwrap(), run_id);
-    assert_eq!(view["run_id"].as_i64().unwrap(), run_id, "one full run, three sets");
+    assert_eq!(
+        view["run_id"].as_i64().unwrap(),
+        run_id,
+        "one full run, three sets"
+    );
 
     // Export the recorded segments and fit them offline: the same estimates.
     let csv = dir.path().join("run.csv");
@@ -100,14 +127,22 @@ fn full_procedure_over_the_pty_with_the_simulated_rig_then_coefficients_export_a
         .arg(&db)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     for (what, key, stored) in [("accel", "accelerometer", accel), ("gyro", "gyro", gyro)] {
         let out = strapcal()
             .args(["fit", what, "--format", "json", "--input"])
             .arg(&csv)
             .output()
             .unwrap();
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let fitted: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         let fitted = &fitted[key];
         let (a, b) = (
@@ -174,37 +209,82 @@ fn answer_prompts(
     (status.success(), seen, prompts)
 }
 
+/// The steps of run 1 that the motion test repeated (one entry per repeat).
+fn repeated_steps(db: &Path) -> Vec<String> {
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let store = strapcal::storage::Store::open(db).await.unwrap();
+        let detail = store.run_detail(1).await.unwrap().unwrap();
+        detail
+            .events
+            .iter()
+            .filter(|e| e.event.kind == "motion")
+            .map(|e| e.event.step.clone())
+            .collect()
+    })
+}
+
 #[test]
 fn full_procedure_with_operator_prompts_answered_by_the_test() {
     let dir = tempfile::tempdir().unwrap();
     let args = [
-        "calibrate", "--mock", "--serial", "SB-PROMPT-1", "--procedure", "full", "--rig",
-        "prompt", "--quiet",
+        "calibrate",
+        "--mock",
+        "--serial",
+        "SB-PROMPT-1",
+        "--procedure",
+        "full",
+        "--rig",
+        "prompt",
+        "--quiet",
     ];
     let (ok, out, prompts) = answer_prompts(&args, dir.path(), |_| "\n");
     assert!(ok, "{out}");
     // 6 fit + 4 verify positions (one prompt each) and 12 + 6 rate steps (position, set the
-    // rate, stop: three prompts each).
-    assert_eq!(prompts, 10 + 3 * 18, "{out}");
+    // rate, stop: three prompts each), and again for every step the motion test repeated.
+    let repeats = repeated_steps(&dir.path().join("station.db"));
+    let expected = 10
+        + 3 * 18
+        + repeats
+            .iter()
+            .map(|s| if s.contains("rate") { 3 } else { 1 })
+            .sum::<usize>();
+    assert_eq!(prompts, expected, "repeated: {repeats:?}\n{out}");
     assert!(out.contains("Position the block: +X up"), "{out}");
-    assert!(out.contains("Set the table turning at +10.000 °/s about block X"), "{out}");
+    assert!(
+        out.contains("Set the table turning at +10.000 °/s about block X"),
+        "{out}"
+    );
     assert!(out.contains("PASSED"), "{out}");
 
     // Aborted at the third prompt: the run is aborted and nothing becomes current.
     let dir = tempfile::tempdir().unwrap();
     let args = [
-        "calibrate", "--mock", "--serial", "SB-PROMPT-2", "--procedure", "full", "--rig",
-        "prompt", "--quiet",
+        "calibrate",
+        "--mock",
+        "--serial",
+        "SB-PROMPT-2",
+        "--procedure",
+        "full",
+        "--rig",
+        "prompt",
+        "--quiet",
     ];
     let (ok, out, prompts) =
         answer_prompts(&args, dir.path(), |i| if i == 2 { "a\n" } else { "\n" });
     assert!(!ok, "{out}");
     assert_eq!(prompts, 3, "{out}");
-    assert!(out.contains("ABORTED") && out.contains("operator aborted"), "{out}");
+    assert!(
+        out.contains("ABORTED") && out.contains("operator aborted"),
+        "{out}"
+    );
     let coefficients = strapcal()
         .args(["coefficients", "SB-PROMPT-2", "--db"])
         .arg(dir.path().join("station.db"))
         .output()
         .unwrap();
-    assert!(!coefficients.status.success(), "no current set after an abort");
+    assert!(
+        !coefficients.status.success(),
+        "no current set after an abort"
+    );
 }

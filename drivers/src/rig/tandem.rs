@@ -45,6 +45,10 @@ impl<A: Rig, B: Rig> Rig for Tandem<A, B> {
     }
 
     fn describe(&self) -> String {
-        format!("{} (moving {})", self.lead.describe(), self.follow.describe())
+        format!(
+            "{} (moving {})",
+            self.lead.describe(),
+            self.follow.describe()
+        )
     }
 }

@@ -207,7 +207,10 @@ mod tests {
                 continue; // exactly zero truth and zero error: z is 0/0-ish noise
             }
             let mean = s / trials as f64;
-            assert!((0.85..1.15).contains(&mean), "parameter {k}: mean z² {mean}");
+            assert!(
+                (0.85..1.15).contains(&mean),
+                "parameter {k}: mean z² {mean}"
+            );
         }
     }
 }
