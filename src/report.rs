@@ -218,7 +218,75 @@ pub fn coefficients_table(view: &CoefficientsView) -> String {
             c.index, c.name, c.offset_v, c.offset_u_v, c.gain, c.gain_u
         );
     }
+    if let Some(a) = &view.accelerometer {
+        let e = &a.estimate;
+        let _ = writeln!(
+            out,
+            "\naccelerometer  run {}  calibrated {}  ({} model, g = {} m/s²)",
+            a.run_id, a.calibrated_at, e.model, e.gravity_mps2
+        );
+        sensor_rows(
+            &mut out,
+            "b [m/s²]",
+            &e.bias_mps2,
+            &e.bias_u_mps2,
+            &e.scale_misalignment,
+            &e.scale_misalignment_u,
+        );
+    }
+    if let Some(g) = &view.gyro {
+        let e = &g.estimate;
+        let _ = writeln!(
+            out,
+            "\ngyro  run {}  calibrated {}  (G {}, latitude {}°)",
+            g.run_id, g.calibrated_at, e.g_sensitivity_model, e.latitude_deg
+        );
+        sensor_rows(
+            &mut out,
+            "b [rad/s]",
+            &e.bias_rad_s,
+            &e.bias_u_rad_s,
+            &e.scale_misalignment,
+            &e.scale_misalignment_u,
+        );
+        let _ = writeln!(out, "{:>5} {:>40}", "axis", "G [(rad/s)/(m/s²)] row");
+        for (i, axis) in ["x", "y", "z"].iter().enumerate() {
+            let row = e.g_sensitivity_rad_s_per_mps2[i];
+            let _ = writeln!(
+                out,
+                "{axis:>5} {:>13.5e} {:>13.5e} {:>13.5e}",
+                row[0], row[1], row[2]
+            );
+        }
+    }
     out
+}
+
+/// One triad: per axis the bias ± u and the matrix row ± u.
+fn sensor_rows(
+    out: &mut String,
+    bias_header: &str,
+    bias: &[f64; 3],
+    u_bias: &[f64; 3],
+    matrix: &[[f64; 3]; 3],
+    u_matrix: &[[f64; 3]; 3],
+) {
+    let _ = writeln!(
+        out,
+        "{:>5} {:>14} {:>11}   {:>44}",
+        "axis", bias_header, "u", "scale / misalignment row (± u)"
+    );
+    for (i, axis) in ["x", "y", "z"].iter().enumerate() {
+        let row = (0..3)
+            .map(|j| format!("{:.8} ±{:.1e}", matrix[i][j], u_matrix[i][j]))
+            .collect::<Vec<_>>()
+            .join("  ");
+        let _ = writeln!(
+            out,
+            "{axis:>5} {:>14.6e} {:>11.2e}   {row}",
+            bias[i], u_bias[i]
+        );
+    }
 }
 
 /// The run history as a table.

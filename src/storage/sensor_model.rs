@@ -56,8 +56,11 @@ pub struct ResidualView {
     pub use_: String,
     /// Residual x, y, z in `unit`.
     pub value: [f64; 3],
-    /// Standard uncertainty x, y, z in `unit` (the verification residuals include the
-    /// prediction's uncertainty; the fit residuals give the mean's).
+    /// Standard uncertainty x, y, z in `unit`: √(u_mean² + J·C·Jᵀ), the segment mean's and
+    /// the prediction's (`procedures::sensor::segments`). Right for a verification residual;
+    /// for a fit residual it is an upper bound (a fitted point's residual is smaller, by its
+    /// leverage), so fit residuals are for looking at, not for judging. The channel set's
+    /// uncertainty is not in it: it is common to reading and prediction.
     pub u: [f64; 3],
     /// `m/s²` or `rad/s`.
     pub unit: String,
