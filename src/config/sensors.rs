@@ -95,6 +95,11 @@ pub struct SensorsConfig {
     pub settle_samples: usize,
     /// Recording time per position or rate, s.
     pub dwell_s: f64,
+    /// Length of an Allan pilot at the first position before the steps, s (0 = off). When
+    /// on, every segment mean's uncertainty is at least the fitted Allan model's deviation
+    /// at the dwell and at the run's span (`procedures::sensor::segments::allan_floor`), so
+    /// drift and bias instability are not averaged away as if they were white.
+    pub allan_pilot_s: f64,
     /// Static positions of the fit: 6 (faces), 12 (edges) or 24 (faces × 4 headings).
     pub positions: usize,
     /// Tilted positions (gravity along a body diagonal) re-measured to verify, 0 … 8.
@@ -136,6 +141,7 @@ impl Default for SensorsConfig {
             sample_rate_hz: 1000,
             settle_samples: 50,
             dwell_s: 2.0,
+            allan_pilot_s: 0.0,
             positions: 6,
             verify_positions: 4,
             rates_deg_s: vec![10.0, 30.0],
@@ -241,6 +247,16 @@ impl SensorsConfig {
             if !(v.is_finite() && v > 0.0) {
                 bail!("sensors.{key} = {v} must be > 0");
             }
+        }
+        if !(self.allan_pilot_s.is_finite() && self.allan_pilot_s >= 0.0) {
+            bail!("sensors.allan_pilot_s = {} must be ≥ 0", self.allan_pilot_s);
+        }
+        if self.allan_pilot_s > 0.0 && self.allan_pilot_s * f64::from(self.sample_rate_hz) < 1000.0
+        {
+            bail!(
+                "sensors.allan_pilot_s = {} must cover at least 1000 samples",
+                self.allan_pilot_s
+            );
         }
         if self.motion_significance >= 0.5 {
             bail!("sensors.motion_significance must be < 0.5");

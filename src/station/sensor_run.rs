@@ -19,10 +19,11 @@
 use nalgebra::Vector3;
 use strapcal_drivers::rig::{Orientation, RateCommand, Rig};
 use strapcal_drivers::{Board, InputSource};
+use strapcal_procedures::allan::{NoiseTerms, SumsBuilder, analyze_sums};
 use strapcal_procedures::sensor::channel_errors::{ChannelUncertainty, add_to_accel, add_to_gyro};
 use strapcal_procedures::sensor::segments::{
     Residual, SegmentAccumulator, SegmentMean, SegmentSpec, SegmentUse, accel_observations,
-    accel_residual, gyro_observations, gyro_residual,
+    accel_residual, allan_floor, gyro_observations, gyro_residual,
 };
 use strapcal_procedures::sensor::stillness::{
     Stillness, StillnessConfig, check_orientation, detect_motion,
@@ -410,6 +411,14 @@ pub async fn run_sensors(
     };
     let g = s.gravity();
 
+    // 0. The Allan pilot (optional): the noise model of every axis at rest.
+    let noise_models = if s.allan_pilot_s > 0.0 {
+        allan_pilot(board, rig, &ch, &steps[0], s, max_lost, progress, log).await?
+    } else {
+        Default::default()
+    };
+    let started = std::time::Instant::now();
+
     // 1. Record every step; a static one must show the expected face up.
     // The samples go into the log at once, so a run that fails later still stores them.
     let first = log.segments.len();
@@ -472,12 +481,38 @@ pub async fn run_sensors(
         }
     }
 
+    // The span the bias had to wander in: board time of the recordings, or the wall time
+    // if the rig took longer (moves, prompts).
+    let board_s =
+        recorded.iter().map(|a| a.count() as f64).sum::<f64>() / f64::from(s.sample_rate_hz);
+    let span_s = board_s.max(started.elapsed().as_secs_f64());
+    let dwell_s = s.dwell_samples() as f64 / f64::from(s.sample_rate_hz);
+    let floors: [f64; 6] = std::array::from_fn(|k| {
+        noise_models[k].as_ref().map_or(0.0, |t: &NoiseTerms| {
+            allan_floor(|tau| t.model_adev(tau), dwell_s, span_s)
+        })
+    });
+    if noise_models.iter().any(Option::is_some) {
+        log.event(
+            "allan pilot",
+            None,
+            "plan",
+            format!(
+                "segment-mean uncertainty floors over dwell {dwell_s} s … span {span_s:.1} s: \
+                 accel {:.3e} {:.3e} {:.3e} m/s², gyro {:.3e} {:.3e} {:.3e} rad/s",
+                floors[0], floors[1], floors[2], floors[3], floors[4], floors[5]
+            ),
+        );
+    }
     let mut means = Vec::with_capacity(steps.len());
     for (step, acc) in steps.iter().zip(&recorded) {
-        means.push(acc.finish(step.spec).map_err(|e| RunError::Sensor {
+        let mut mean = acc.finish(step.spec).map_err(|e| RunError::Sensor {
             step: step.name.clone(),
             source: e,
-        })?);
+        })?;
+        mean.u_floor_specific_force_m_per_s2 = Vector3::new(floors[0], floors[1], floors[2]);
+        mean.u_floor_rate_rad_per_s = Vector3::new(floors[3], floors[4], floors[5]);
+        means.push(mean);
     }
     let model = s.sensor_model(config.station.verification.coverage_k);
     let k = config.station.verification.coverage_k;
@@ -588,6 +623,77 @@ pub async fn run_sensors(
             "outside limits: {}",
             failures.join("; ")
         )));
+    }
+    Ok(out)
+}
+
+/// Records `sensors.allan_pilot_s` at the first step's position and fits the IEEE 952 model
+/// of every axis (`procedures::allan`); `None` for an axis too short or too quiet to fit.
+#[allow(clippy::too_many_arguments)]
+async fn allan_pilot(
+    board: &mut dyn Board,
+    rig: &mut dyn Rig,
+    ch: &SensorChannels,
+    first: &Step,
+    s: &SensorsConfig,
+    max_lost_fraction: f64,
+    progress: &dyn Progress,
+    log: &mut RunLog,
+) -> Result<[Option<NoiseTerms>; 6], RunError> {
+    const STEP: &str = "allan pilot";
+    let describe = rig.describe();
+    rig.position(&first.orientation)
+        .await
+        .map_err(|e| RunError::Rig {
+            step: STEP.into(),
+            rig: describe,
+            source: e,
+        })?;
+    let rate_hz = f64::from(s.sample_rate_hz);
+    let mut builders = (0..6)
+        .map(|k| SumsBuilder::new(rate_hz, k))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(RunError::procedure(STEP))?;
+    let what = Stream {
+        step: STEP,
+        input: InputSource::Sensor,
+        settle: s.settle_samples,
+        samples: (s.allan_pilot_s * rate_hz).round() as usize,
+        max_lost_fraction,
+    };
+    stream(board, &ch.ctx, &what, progress, &mut |_, volts| {
+        for (k, b) in builders.iter_mut().enumerate() {
+            let c = ch.conversion[k];
+            b.push((volts[ch.slot[k]] - c.offset_v) / c.gain * c.reading_per_v)
+                .map_err(RunError::procedure(STEP))?;
+        }
+        Ok(())
+    })
+    .await?;
+    let mut out: [Option<NoiseTerms>; 6] = Default::default();
+    for (k, b) in builders.into_iter().enumerate() {
+        let unit = if k < 3 { "m/s²" } else { "rad/s" };
+        let sums = b.finish().map_err(RunError::procedure(STEP))?;
+        let terms = analyze_sums(&sums, unit, 0.95).terms;
+        let axis = format!(
+            "{} {}",
+            if k < 3 { "accel" } else { "gyro" },
+            strapcal_procedures::sensor::AXIS_NAMES[k % 3]
+        );
+        let message = terms.as_ref().map_or_else(
+            || "too short for an Allan fit: white-noise averaging".to_owned(),
+            |t| {
+                format!(
+                    "Allan minimum {:.3e} {unit} at τ = {:.3} s; model σ_A({} s) = {:.3e} {unit}",
+                    t.minimum_adev,
+                    t.minimum_tau_s,
+                    s.dwell_s,
+                    t.model_adev(s.dwell_s)
+                )
+            },
+        );
+        log.event(STEP, Some(&axis), "noise", message);
+        out[k] = terms;
     }
     Ok(out)
 }

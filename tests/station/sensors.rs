@@ -421,3 +421,85 @@ async fn a_saturated_sensor_channel_fails_the_step_with_the_channel_named() {
         "{reason}"
     );
 }
+
+/// Accelerometer z² over seeded blocks whose accelerometer channels random-walk, with the
+/// white-noise averaging (`allan_pilot_s = 0`) or with the Allan floor: (mean z² of the
+/// scale/misalignment parameters, mean z² of the biases).
+async fn drifting_accel_z2(allan_pilot_s: f64, seeds: u64) -> (f64, f64) {
+    let mut station = sensor_config().station;
+    station.sensors.allan_pilot_s = allan_pilot_s;
+    let config = Config::from_station(station).unwrap();
+    let store = Store::open_in_memory().await.unwrap();
+    let (mut matrix, mut bias) = (Vec::new(), Vec::new());
+    for seed in 0..seeds {
+        let mut spec = block(42_000 + seed);
+        for ch in spec.channels.iter_mut().take(3) {
+            ch.drift_v_per_sqrt_s = 2e-6;
+        }
+        let t = truth(&spec, &config);
+        let mut opened = open_mock_with_rig(
+            spec,
+            MockTransport::Direct,
+            &config,
+            Pacing::Simulated,
+            &RigChoice::Sim,
+        )
+        .await
+        .unwrap();
+        let report = calibrate_with_rig(
+            opened.board.as_mut(),
+            opened.rig.as_deref_mut().map(|r| r as &mut dyn Rig),
+            &config,
+            &store,
+            &run(Procedure::Full),
+            &NoProgress,
+        )
+        .await
+        .unwrap();
+        // A run the drift made fail its verification is a refusal, not a wrong answer.
+        let Some(out) = report.sensors else { continue };
+        let accel = out.accel.unwrap();
+        for (k, (p, truth)) in accel
+            .parameters
+            .iter()
+            .zip(accel_truth_vector(&t))
+            .enumerate()
+        {
+            let z2 = ((p.value - truth) / p.u).powi(2);
+            if k < 9 {
+                matrix.push(z2)
+            } else {
+                bias.push(z2)
+            }
+        }
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let (m, b) = (mean(&matrix), mean(&bias));
+    eprintln!(
+        "allan_pilot_s = {allan_pilot_s}: {} runs passed of {seeds}; mean z² scale/misalignment \
+         {m:.2}, bias {b:.2}",
+        bias.len() / 3
+    );
+    (m, b)
+}
+
+/// With 2 µV/√s random walk on the accelerometer channels (σ_A(1 s) ≈ 1.2 µV against a
+/// white 0.3–0.9 µV for 1 s of samples), white-noise averaging claims uncertainties far too
+/// small. The Allan floor (a 20 s pilot) makes the scale and misalignment uncertainties
+/// cover the drift (conservatively: it treats the wander as independent per segment). The
+/// biases stay overconfident: the ADC offsets drift between the channel calibration and the
+/// sensor steps, which no segment floor can see (noted in docs/configuration.md).
+#[tokio::test]
+async fn the_allan_pilot_covers_drift_in_the_scale_and_misalignment() {
+    let (white_m, white_b) = drifting_accel_z2(0.0, 30).await;
+    let (allan_m, allan_b) = drifting_accel_z2(20.0, 30).await;
+    assert!(
+        white_m > 2.0 && white_b > 3.0,
+        "white-noise averaging: {white_m} {white_b}"
+    );
+    assert!(allan_m <= 1.4, "with the Allan floor, S: mean z² {allan_m}");
+    assert!(
+        allan_b < white_b,
+        "with the Allan floor, b: {allan_b} vs {white_b}"
+    );
+}

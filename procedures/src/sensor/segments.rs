@@ -167,6 +167,8 @@ impl SegmentAccumulator {
             sd_specific_force_m_per_s2: v(0, &RunningStats::std_dev),
             mean_rate_rad_per_s: v(3, &RunningStats::mean),
             sd_rate_rad_per_s: v(3, &RunningStats::std_dev),
+            u_floor_specific_force_m_per_s2: Vector3::zeros(),
+            u_floor_rate_rad_per_s: Vector3::zeros(),
         };
         check_finite(
             &out.mean_specific_force_m_per_s2,
@@ -199,18 +201,39 @@ pub struct SegmentMean {
     pub mean_rate_rad_per_s: Vector3<f64>,
     /// Per-sample standard deviation of the angular rate, rad/s.
     pub sd_rate_rad_per_s: Vector3<f64>,
+    /// Lowest standard uncertainty of the mean specific force, m/s² (0: white noise only);
+    /// set from the Allan deviation when the noise is not white ([`allan_floor`]).
+    pub u_floor_specific_force_m_per_s2: Vector3<f64>,
+    /// Lowest standard uncertainty of the mean rate, rad/s (0: white noise only).
+    pub u_floor_rate_rad_per_s: Vector3<f64>,
 }
 
 impl SegmentMean {
-    /// Standard uncertainty of the mean specific force, s/√n, m/s².
+    /// Standard uncertainty of the mean specific force, max(s/√n, floor), m/s².
     pub fn u_specific_force_m_per_s2(&self) -> Vector3<f64> {
-        self.sd_specific_force_m_per_s2 / (self.samples as f64).sqrt()
+        (self.sd_specific_force_m_per_s2 / (self.samples as f64).sqrt())
+            .sup(&self.u_floor_specific_force_m_per_s2)
     }
 
-    /// Standard uncertainty of the mean rate, s/√n, rad/s.
+    /// Standard uncertainty of the mean rate, max(s/√n, floor), rad/s.
     pub fn u_rate_rad_per_s(&self) -> Vector3<f64> {
-        self.sd_rate_rad_per_s / (self.samples as f64).sqrt()
+        (self.sd_rate_rad_per_s / (self.samples as f64).sqrt()).sup(&self.u_floor_rate_rad_per_s)
     }
+}
+
+/// The uncertainty floor of a segment mean from a fitted Allan model (method notes §1,
+/// IEEE Std 952): the largest model Allan deviation over τ from the dwell to the run's span,
+/// `adev(τ)` evaluated at both ends (σ_A(τ) of the power-law model has one minimum, so its
+/// largest value on an interval is at an end).
+///
+/// For white noise this is σ_A(dwell) = σ/√n, the white value. For a random walk or a rate
+/// ramp the segment means of one run wander with the bias over the whole span, not just
+/// within a dwell; σ_A(span) is the scale of that wander (for a random walk K,
+/// σ_A²(T) = K²T/3, the order of the walk's variance about its mean over T). It treats the
+/// segments as independent, which a wandering bias is not, so it is a documented heuristic,
+/// not the exact covariance.
+pub fn allan_floor(adev: impl Fn(f64) -> f64, dwell_s: f64, span_s: f64) -> f64 {
+    adev(dwell_s).max(adev(span_s.max(dwell_s)))
 }
 
 /// Accelerometer observations: the static segments of `use_`.
@@ -373,6 +396,8 @@ mod tests {
             sd_specific_force_m_per_s2: Vector3::repeat(u * 10.0),
             mean_rate_rad_per_s: w,
             sd_rate_rad_per_s: Vector3::repeat(u * 10.0),
+            u_floor_specific_force_m_per_s2: Vector3::zeros(),
+            u_floor_rate_rad_per_s: Vector3::zeros(),
         }
     }
 
