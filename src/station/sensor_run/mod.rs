@@ -16,34 +16,37 @@
 //! `procedures::sensor::stillness` is repeated (the rig moves there again), up to
 //! `sensors.max_repeats` times, each repeat recorded as an event.
 
+mod plan;
+mod record;
+
 use nalgebra::Vector3;
-use strapcal_drivers::rig::{Orientation, RateCommand, Rig};
-use strapcal_drivers::{Board, InputSource};
-use strapcal_procedures::allan::{NoiseTerms, SumsBuilder, analyze_sums};
-use strapcal_procedures::sensor::channel_errors::{ChannelUncertainty, add_to_accel, add_to_gyro};
+use strapcal_drivers::Board;
+use strapcal_drivers::rig::Rig;
+use strapcal_procedures::allan::NoiseTerms;
+use strapcal_procedures::sensor::channel_errors::{add_to_accel, add_to_gyro};
 use strapcal_procedures::sensor::segments::{
-    Residual, SegmentAccumulator, SegmentMean, SegmentSpec, SegmentUse, accel_observations,
-    accel_residual, allan_floor, gyro_observations, gyro_residual,
+    Residual, SegmentMean, SegmentUse, accel_observations, accel_residual, allan_floor,
+    gyro_observations, gyro_residual,
 };
-use strapcal_procedures::sensor::stillness::{
-    Stillness, StillnessConfig, check_orientation, detect_motion,
-};
+use strapcal_procedures::sensor::stillness::{Stillness, StillnessConfig, detect_motion};
 use strapcal_procedures::sensor::{
     AccelEstimate, AccelFitConfig, GyroEstimate, GyroFitConfig, NoiseSource, accel_measurements,
-    fit_accelerometers, fit_gyros, gyro_measurements, orientation_from_gravity_dir,
-    rate_table_segments, six_positions, twelve_positions, twenty_four_positions,
+    fit_accelerometers, fit_gyros, gyro_measurements,
 };
 use strapcal_procedures::stats::median;
 use strapcal_procedures::verdict::{Limits, Measurement, Verdict, decide};
 
-use super::acquire::{BoardContext, Stream, stream};
+use super::acquire::BoardContext;
 use super::channel_run::RunLog;
 use super::error::RunError;
 use super::progress::Progress;
-use crate::config::{Config, SensorsConfig};
+use crate::config::Config;
 use crate::storage::{
     AccelerometerEstimateView, ChannelCoefficientRecord, GyroEstimateView, ResidualView,
 };
+
+use plan::plan;
+use record::{allan_pilot, check_face, record_step, sensor_channels};
 
 /// Which sensors a run calibrates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -83,277 +86,6 @@ pub struct SensorRunOutput {
     /// The averaged segments, in recording order (the kept attempt of each step); the
     /// samples themselves are in the run log ([`RunLog::segments`]).
     pub means: Vec<SegmentMean>,
-}
-
-/// One step of the plan.
-#[derive(Debug, Clone)]
-struct Step {
-    name: String,
-    spec: SegmentSpec,
-    orientation: Orientation,
-    rate: Option<RateCommand>,
-}
-
-/// The tilted verification positions: gravity along the body diagonals (±1, ±1, ±1)/√3.
-fn diagonal_directions() -> Vec<Vector3<f64>> {
-    let mut out = Vec::with_capacity(8);
-    for sx in [1.0, -1.0] {
-        for sy in [1.0, -1.0] {
-            for sz in [-1.0, 1.0] {
-                out.push(Vector3::new(sx, sy, sz).normalize());
-            }
-        }
-    }
-    out
-}
-
-fn plan(s: &SensorsConfig, scope: SensorScope) -> Result<Vec<Step>, RunError> {
-    const STEP: &str = "plan";
-    let bad = |e: strapcal_drivers::Error| RunError::BadData {
-        step: STEP.into(),
-        message: e.to_string(),
-    };
-    let sensor = |e: strapcal_procedures::sensor::SensorError| RunError::BadData {
-        step: STEP.into(),
-        message: e.to_string(),
-    };
-    let positions = match s.positions {
-        12 => twelve_positions(),
-        24 => twenty_four_positions(),
-        _ => six_positions(),
-    };
-    let mut steps = Vec::new();
-    let mut push = |name: String, use_, c, rate: Option<RateCommand>| -> Result<(), RunError> {
-        let orientation = Orientation::from_c_block_from_ned(c).map_err(bad)?;
-        steps.push(Step {
-            spec: SegmentSpec {
-                id: 0,
-                use_,
-                c_block_from_ned: c,
-                table_rate_block_rad_per_s: rate
-                    .map_or_else(Vector3::zeros, |r| r.rate_vector_block_rad_s()),
-            },
-            name,
-            orientation,
-            rate,
-        });
-        Ok(())
-    };
-    for (i, c) in positions.into_iter().enumerate() {
-        let o = Orientation::from_c_block_from_ned(c).map_err(bad)?;
-        push(
-            format!("position {} ({})", i + 1, o.describe()),
-            SegmentUse::Fit,
-            c,
-            None,
-        )?;
-    }
-    for (i, d) in diagonal_directions()
-        .into_iter()
-        .take(s.verify_positions)
-        .enumerate()
-    {
-        let c = orientation_from_gravity_dir(&d, 0.0).map_err(sensor)?;
-        let o = Orientation::from_c_block_from_ned(c).map_err(bad)?;
-        push(
-            format!("verify position {} ({})", i + 1, o.describe()),
-            SegmentUse::Verify,
-            c,
-            None,
-        )?;
-    }
-    if scope.gyro() {
-        let to_rad = |r: &Vec<f64>| r.iter().map(|x| x.to_radians()).collect::<Vec<_>>();
-        for (use_, rates) in [
-            (SegmentUse::Fit, to_rad(&s.rates_deg_s)),
-            (SegmentUse::Verify, to_rad(&s.verify_rates_deg_s)),
-        ] {
-            for seg in rate_table_segments(&rates) {
-                let c =
-                    orientation_from_gravity_dir(&seg.gravity_dir_block, 0.0).map_err(sensor)?;
-                let rate =
-                    RateCommand::from_rate_vector_block_rad_s(&seg.table_rate_block_rad_per_s)
-                        .map_err(bad)?;
-                let prefix = if use_ == SegmentUse::Fit {
-                    "rate"
-                } else {
-                    "verify rate"
-                };
-                push(
-                    format!(
-                        "{prefix} {:+.1} °/s about {}",
-                        rate.rate_rad_s.to_degrees(),
-                        rate.axis.name()
-                    ),
-                    use_,
-                    c,
-                    Some(rate),
-                )?;
-            }
-        }
-    }
-    for (i, step) in steps.iter_mut().enumerate() {
-        step.spec.id = i as u32;
-    }
-    Ok(steps)
-}
-
-/// How a board channel's nominal volts become one SI reading.
-#[derive(Debug, Clone, Copy)]
-struct Conversion {
-    offset_v: f64,
-    gain: f64,
-    reading_per_v: f64,
-}
-
-/// The six sensor channels on the board, their context and conversions (axis order:
-/// accelerometers x, y, z, gyros x, y, z).
-struct SensorChannels {
-    ctx: BoardContext,
-    /// For axis k, its position in `ctx.channels`.
-    slot: [usize; 6],
-    conversion: [Conversion; 6],
-    accel_uncertainty: ChannelUncertainty,
-    gyro_uncertainty: ChannelUncertainty,
-}
-
-fn sensor_channels(
-    board_ctx: &BoardContext,
-    config: &Config,
-    channel_set: &[ChannelCoefficientRecord],
-) -> Result<SensorChannels, RunError> {
-    const STEP: &str = "sensor channels";
-    let s = &config.station.sensors;
-    let identity = &board_ctx.identity;
-    let names: Vec<&String> = s.accel_channels.iter().chain(&s.gyro_channels).collect();
-    let mut index = [0usize; 6];
-    let mut conversion = [Conversion {
-        offset_v: 0.0,
-        gain: 1.0,
-        reading_per_v: 1.0,
-    }; 6];
-    let mut u_offset_v = [0.0; 6];
-    let mut u_gain = [0.0; 6];
-    for (k, name) in names.iter().enumerate() {
-        let i = identity
-            .channel_names
-            .iter()
-            .position(|n| n == *name)
-            .ok_or_else(|| RunError::BadData {
-                step: STEP.into(),
-                message: format!(
-                    "sensor channel {name:?} (sensors.{}) is not on this board (it has {})",
-                    if k < 3 {
-                        "accel_channels"
-                    } else {
-                        "gyro_channels"
-                    },
-                    identity.channel_names.join(", ")
-                ),
-            })?;
-        let c = channel_set
-            .iter()
-            .find(|c| c.index as usize == i)
-            .ok_or_else(|| RunError::BadData {
-                step: STEP.into(),
-                message: format!(
-                    "channel {name} has no channel calibration: run `--procedure channels` \
-                     (or `full`) first"
-                ),
-            })?;
-        index[k] = i;
-        conversion[k] = Conversion {
-            offset_v: c.offset_v,
-            gain: c.gain,
-            reading_per_v: if k < 3 {
-                s.g_unit_mps2 / s.accel_v_per_g
-            } else {
-                1f64.to_radians() / s.gyro_v_per_deg_s
-            },
-        };
-        u_offset_v[k] = c.offset_u_v;
-        u_gain[k] = c.gain_u;
-    }
-    let mut channels: Vec<usize> = index.to_vec();
-    channels.sort_unstable();
-    let slot = index.map(|i| channels.iter().position(|&c| c == i).unwrap_or(0));
-    let mask = channels.iter().fold(0u32, |m, &i| m | (1 << i));
-    let ctx = BoardContext {
-        identity: identity.clone(),
-        names: channels
-            .iter()
-            .map(|&i| identity.channel_names[i].clone())
-            .collect(),
-        channels,
-        mask,
-    };
-    let r = &config.station.reference;
-    let u_ref_rel = r.u_v / r.value_v;
-    let triad = |o: usize| {
-        ChannelUncertainty::from_channels(
-            std::array::from_fn(|i| u_offset_v[o + i]),
-            std::array::from_fn(|i| conversion[o + i].gain),
-            std::array::from_fn(|i| u_gain[o + i]),
-            std::array::from_fn(|i| conversion[o + i].reading_per_v),
-            u_ref_rel,
-        )
-    };
-    Ok(SensorChannels {
-        ctx,
-        slot,
-        conversion,
-        accel_uncertainty: triad(0),
-        gyro_uncertainty: triad(3),
-    })
-}
-
-/// Moves the rig for `step` and records it.
-async fn record_step(
-    board: &mut dyn Board,
-    rig: &mut dyn Rig,
-    ch: &SensorChannels,
-    step: &Step,
-    config: &SensorsConfig,
-    max_lost_fraction: f64,
-    progress: &dyn Progress,
-) -> Result<(SegmentAccumulator, Vec<[f64; 6]>), RunError> {
-    let describe = rig.describe();
-    let rig_error = |e| RunError::Rig {
-        step: step.name.clone(),
-        rig: describe.clone(),
-        source: e,
-    };
-    rig.position(&step.orientation).await.map_err(rig_error)?;
-    if let Some(rate) = &step.rate {
-        rig.rotate(rate).await.map_err(rig_error)?;
-    }
-    let n = config.dwell_samples();
-    let mut acc = SegmentAccumulator::new();
-    let mut samples = Vec::with_capacity(n);
-    let what = Stream {
-        step: &step.name,
-        input: InputSource::Sensor,
-        settle: config.settle_samples,
-        samples: n,
-        max_lost_fraction,
-    };
-    stream(board, &ch.ctx, &what, progress, &mut |_, volts| {
-        let row: [f64; 6] = std::array::from_fn(|k| {
-            let c = ch.conversion[k];
-            (volts[ch.slot[k]] - c.offset_v) / c.gain * c.reading_per_v
-        });
-        acc.push(
-            &Vector3::new(row[0], row[1], row[2]),
-            &Vector3::new(row[3], row[4], row[5]),
-        );
-        samples.push(row);
-        Ok(())
-    })
-    .await?;
-    if step.rate.is_some() {
-        rig.stop().await.map_err(rig_error)?;
-    }
-    Ok((acc, samples))
 }
 
 /// Runs the sensor procedure for `scope` on an identified board, with the channel
@@ -625,94 +357,6 @@ pub async fn run_sensors(
         )));
     }
     Ok(out)
-}
-
-/// Records `sensors.allan_pilot_s` at the first step's position and fits the IEEE 952 model
-/// of every axis (`procedures::allan`); `None` for an axis too short or too quiet to fit.
-#[allow(clippy::too_many_arguments)]
-async fn allan_pilot(
-    board: &mut dyn Board,
-    rig: &mut dyn Rig,
-    ch: &SensorChannels,
-    first: &Step,
-    s: &SensorsConfig,
-    max_lost_fraction: f64,
-    progress: &dyn Progress,
-    log: &mut RunLog,
-) -> Result<[Option<NoiseTerms>; 6], RunError> {
-    const STEP: &str = "allan pilot";
-    let describe = rig.describe();
-    rig.position(&first.orientation)
-        .await
-        .map_err(|e| RunError::Rig {
-            step: STEP.into(),
-            rig: describe,
-            source: e,
-        })?;
-    let rate_hz = f64::from(s.sample_rate_hz);
-    let mut builders = (0..6)
-        .map(|k| SumsBuilder::new(rate_hz, k))
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(RunError::procedure(STEP))?;
-    let what = Stream {
-        step: STEP,
-        input: InputSource::Sensor,
-        settle: s.settle_samples,
-        samples: (s.allan_pilot_s * rate_hz).round() as usize,
-        max_lost_fraction,
-    };
-    stream(board, &ch.ctx, &what, progress, &mut |_, volts| {
-        for (k, b) in builders.iter_mut().enumerate() {
-            let c = ch.conversion[k];
-            b.push((volts[ch.slot[k]] - c.offset_v) / c.gain * c.reading_per_v)
-                .map_err(RunError::procedure(STEP))?;
-        }
-        Ok(())
-    })
-    .await?;
-    let mut out: [Option<NoiseTerms>; 6] = Default::default();
-    for (k, b) in builders.into_iter().enumerate() {
-        let unit = if k < 3 { "m/s²" } else { "rad/s" };
-        let sums = b.finish().map_err(RunError::procedure(STEP))?;
-        let terms = analyze_sums(&sums, unit, 0.95).terms;
-        let axis = format!(
-            "{} {}",
-            if k < 3 { "accel" } else { "gyro" },
-            strapcal_procedures::sensor::AXIS_NAMES[k % 3]
-        );
-        let message = terms.as_ref().map_or_else(
-            || "too short for an Allan fit: white-noise averaging".to_owned(),
-            |t| {
-                format!(
-                    "Allan minimum {:.3e} {unit} at τ = {:.3} s; model σ_A({} s) = {:.3e} {unit}",
-                    t.minimum_adev,
-                    t.minimum_tau_s,
-                    s.dwell_s,
-                    t.model_adev(s.dwell_s)
-                )
-            },
-        );
-        log.event(STEP, Some(&axis), "noise", message);
-        out[k] = terms;
-    }
-    Ok(out)
-}
-
-fn check_face(
-    acc: &SegmentAccumulator,
-    step: &Step,
-    stillness: &StillnessConfig,
-) -> Result<(), RunError> {
-    if !step.spec.is_static() {
-        return Ok(());
-    }
-    let f = Vector3::from_fn(|i, _| acc.stats()[i].mean());
-    check_orientation(&f, &step.spec.down_block(), stillness).map_err(|source| {
-        RunError::WrongOrientation {
-            step: step.name.clone(),
-            source,
-        }
-    })
 }
 
 fn record_all(log: &mut RunLog, measurements: &[Measurement], failures: &mut Vec<String>) {
