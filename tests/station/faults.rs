@@ -220,6 +220,19 @@ async fn run_on_faulty_can_bus(
 async fn can_bus_faults_abort_the_run_with_nothing_current() {
     use strapcal_drivers::can::SimFault;
     // Bus-off mid-run, an error frame, and a lost TPDO (raw id 0x180 + node 1 = TPDO1).
+    //
+    // The lost TPDO is planned inside the first stream (the pilot): the node streams ahead of
+    // the station, and the sets it sends between the station's last needed sample and the
+    // stop (a scheduling-dependent number, up to a full receive queue) count on the bus but
+    // are never assembled. A frame number past the first stream therefore names a different
+    // set in every run, sometimes one nobody reads; before the pilot no TPDO crosses the bus,
+    // so the n-th TPDO1 is always the pilot's set n. Bus errors reach the station wherever
+    // they fall (every receive sorts them, a send after bus-off is refused as bus-off), and
+    // 20 000 frames fall within every run (a full run crosses about 20 060 even if the node
+    // never ran ahead: 9 streams × 550 sets × 4 TPDOs and some 260 SDO, NMT and heartbeat
+    // frames; running ahead only brings frame 20 000 earlier).
+    let c = &quick_config().station.channels;
+    let pilot_sets = (c.settle_samples + c.pilot_cycles * c.samples_per_cycle) as u64;
     let faults = [
         (
             SimFault::BusOff {
@@ -236,7 +249,7 @@ async fn can_bus_faults_abort_the_run_with_nothing_current() {
         (
             SimFault::Drop {
                 id: 0x181,
-                nth: 3_000,
+                nth: pilot_sets / 2,
             },
             "lost",
         ),
@@ -254,6 +267,9 @@ async fn can_bus_faults_abort_the_run_with_nothing_current() {
             reason.starts_with("step ") && reason.to_lowercase().contains(needle),
             "{fault:?}: {reason}"
         );
+        if matches!(fault, SimFault::Drop { .. }) {
+            assert!(reason.starts_with("step pilot:"), "{fault:?}: {reason}");
+        }
         let serial = report.serial.clone().unwrap();
         assert!(
             store.current_coefficients(&serial).await.unwrap().is_none(),

@@ -6,8 +6,14 @@
 //! controller with loopback off), in order. A node's receive queue is bounded and senders
 //! wait for room, so a fast producer is paced by its slowest listener instead of losing frames.
 //!
-//! Faults ([`SimFault`]) are planned by frame number (frames counted over the whole bus), so
-//! a test replays exactly: drop the nth frame with a given id, an error frame, or bus-off.
+//! Faults ([`SimFault`]) are planned by frame number (frames counted over the whole bus):
+//! drop the nth frame with a given id, an error frame, or bus-off. A frame number names the
+//! same frame in every run only as long as every node sends a fixed number of frames before
+//! it: a streaming node runs ahead of its listener (up to a full receive queue), so the TPDOs
+//! it sends between the host's last needed sample and the stop vary from run to run, and
+//! every frame after the first stream shifts by that much. To lose a sample the host reads,
+//! drop a TPDO of the first stream (no TPDO precedes it). Error frames and bus-off reach every
+//! node wherever they fall, and a send refused after bus-off names it too.
 
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -133,7 +139,12 @@ impl SimBusNode {
         if shared.bus_off {
             return Err(Error::new(
                 ErrorKind::Disconnected,
-                format!("{} cannot send {frame}: the bus is off", self.describe()),
+                // A bus-off controller takes no part in bus traffic: it refuses to send. Named
+                // as bus-off, like the error the receiving side sees.
+                format!(
+                    "{} cannot send {frame}: the controller is bus-off",
+                    self.describe()
+                ),
             ));
         }
         let number = shared.frames;
@@ -281,6 +292,6 @@ mod tests {
         );
         let err = a.send(&frame(0x181, &[9])).await.unwrap_err();
         assert_eq!(err.kind(), ErrorKind::Disconnected);
-        assert!(err.to_string().contains("bus is off"), "{err}");
+        assert!(err.to_string().contains("bus-off"), "{err}");
     }
 }
