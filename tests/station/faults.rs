@@ -228,21 +228,21 @@ async fn can_bus_faults_abort_the_run_with_nothing_current() {
     // set in every run, sometimes one nobody reads; before the pilot no TPDO crosses the bus,
     // so the n-th TPDO1 is always the pilot's set n. Bus errors reach the station wherever
     // they fall (every receive sorts them, a send after bus-off is refused as bus-off), and
-    // 20 000 frames fall within every run (a full run crosses about 20 060 even if the node
-    // never ran ahead: 9 streams × 550 sets × 4 TPDOs and some 260 SDO, NMT and heartbeat
-    // frames; running ahead only brings frame 20 000 earlier).
+    // 10 000 frames fall well within every run (a full run crosses about 20 060 even if the
+    // node never ran ahead: 9 streams × 550 sets × 4 TPDOs and some 260 SDO, NMT and
+    // heartbeat frames; running ahead only brings frame 10 000 earlier).
     let c = &quick_config().station.channels;
     let pilot_sets = (c.settle_samples + c.pilot_cycles * c.samples_per_cycle) as u64;
     let faults = [
         (
             SimFault::BusOff {
-                after_frames: 20_000,
+                after_frames: 10_000,
             },
             "bus-off",
         ),
         (
             SimFault::ErrorFrame {
-                after_frames: 20_000,
+                after_frames: 10_000,
             },
             "error frame",
         ),
