@@ -499,7 +499,7 @@ async fn calibrate(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     let real_rig = matches!(args.rig, RigChoice::Prompt | RigChoice::Serial { .. });
     if real_rig && selectors.len() > 1 {
         bail!(
-            "--rig {:?} moves one block: calibrate one board at a time with it",
+            "--rig {} moves one block: calibrate one board at a time with it",
             args.rig
         );
     }

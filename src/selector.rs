@@ -61,6 +61,23 @@ pub enum RigChoice {
     },
 }
 
+impl fmt::Display for RigChoice {
+    /// The `--rig` spelling.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Auto => f.write_str("auto"),
+            Self::Sim => f.write_str("sim"),
+            Self::SimPositioner => f.write_str("sim-positioner"),
+            Self::Prompt => f.write_str("prompt"),
+            Self::Serial { path, baud: None } => write!(f, "serial:{path}"),
+            Self::Serial {
+                path,
+                baud: Some(b),
+            } => write!(f, "serial:{path}@{b}"),
+        }
+    }
+}
+
 impl RigChoice {
     /// Parses `auto`, `sim`, `sim-positioner`, `prompt` or `serial:PATH[@BAUD]`.
     pub fn parse(text: &str) -> anyhow::Result<Self> {
@@ -333,6 +350,16 @@ mod tests {
     #[test]
     fn parses_rig_choices() {
         assert_eq!(RigChoice::parse("prompt").unwrap(), RigChoice::Prompt);
+        for text in [
+            "auto",
+            "sim",
+            "sim-positioner",
+            "prompt",
+            "serial:/dev/x",
+            "serial:/dev/x@9600",
+        ] {
+            assert_eq!(RigChoice::parse(text).unwrap().to_string(), text);
+        }
         assert_eq!(
             RigChoice::parse("serial:/dev/ttyUSB1@9600").unwrap(),
             RigChoice::Serial {

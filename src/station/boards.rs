@@ -46,7 +46,7 @@ pub fn open_rig(choice: &RigChoice) -> anyhow::Result<Option<Box<dyn Rig>>> {
             ))
         }
         RigChoice::Sim | RigChoice::SimPositioner => {
-            anyhow::bail!("rig {choice:?} moves only a simulated block (mock:...)")
+            anyhow::bail!("--rig {choice} moves only a simulated block (mock:...)")
         }
     })
 }
@@ -80,7 +80,9 @@ fn mock_rig(
             (Box::new(rig), Some(Box::new(server) as KeepAlive))
         }
         RigChoice::Serial { .. } => {
-            anyhow::bail!("a simulated block cannot be moved by a real positioner ({choice:?})")
+            anyhow::bail!(
+                "a simulated block cannot be moved by a real positioner (--rig {choice}); use sim-positioner"
+            )
         }
     })
 }
