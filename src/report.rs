@@ -342,7 +342,9 @@ pub fn truth_rows(reports: &[(RunReport, Option<BlockSpec>)], g_unit_mps2: f64) 
             if let Some(a) = &sensors.accel {
                 let truth = (0..9)
                     .map(|k| t.accel_scale_misalignment[(k / 3, k % 3)])
-                    .chain(t.accel_bias_mps2.iter().copied());
+                    .chain(t.accel_bias_mps2.iter().copied())
+                    // χ, if estimated: the simulated accelerometers have no pendulosity.
+                    .chain(std::iter::repeat(0.0));
                 for (p, truth) in a.parameters.iter().zip(truth) {
                     rows.push(TruthRow {
                         coefficient: format!("{prefix}accelerometer.{}", p.name),

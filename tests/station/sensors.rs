@@ -44,12 +44,23 @@ fn accel_truth_vector(t: &strapcal_drivers::mock::SensorTruth) -> Vec<f64> {
     v
 }
 
-fn gyro_truth_vector(t: &strapcal_drivers::mock::SensorTruth) -> Vec<f64> {
+fn gyro_truth_vector(
+    t: &strapcal_drivers::mock::SensorTruth,
+    model: strapcal_procedures::sensor::GSensitivityModel,
+) -> Vec<f64> {
     let mut v: Vec<f64> = (0..9)
         .map(|k| t.gyro_scale_misalignment[(k / 3, k % 3)])
         .collect();
     v.extend(t.gyro_bias_rad_s.iter());
-    v.extend((0..9).map(|k| t.gyro_g_sensitivity_rad_s_per_mps2[(k / 3, k % 3)]));
+    let g = &t.gyro_g_sensitivity_rad_s_per_mps2;
+    match model {
+        strapcal_procedures::sensor::GSensitivityModel::Full => {
+            v.extend((0..9).map(|k| g[(k / 3, k % 3)]))
+        }
+        strapcal_procedures::sensor::GSensitivityModel::PerAxis => {
+            v.extend((0..3).map(|i| g[(i, i)]))
+        }
+    }
     v
 }
 
@@ -68,11 +79,27 @@ async fn sensor_estimates_are_honest_over_many_seeded_blocks() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(200);
-    let config = sensor_config();
+    honesty(&sensor_config(), seeds, 40_000).await;
+}
+
+/// The same with the 15-parameter accelerometer model (pendulosity χ, 12 edge positions, χ
+/// truth 0: the simulated accelerometers have none) and the per-axis gyro g-sensitivity.
+/// 60 seeds, the same bands.
+#[tokio::test]
+async fn pendulosity_and_per_axis_models_are_honest_too() {
+    let mut station = sensor_config().station;
+    station.sensors.positions = 12;
+    station.sensors.accel_model = strapcal::config::AccelModelChoice::Pendulosity;
+    station.sensors.g_sensitivity = strapcal::config::GSensitivityChoice::PerAxis;
+    honesty(&Config::from_station(station).unwrap(), 60, 43_000).await;
+}
+
+async fn honesty(config: &Config, seeds: u64, first_seed: u64) {
+    let config = config.clone();
     let store = Store::open_in_memory().await.unwrap();
     let (mut accel_z, mut gyro_z) = (Vec::new(), Vec::new());
     for seed in 0..seeds {
-        let spec = block(40_000 + seed);
+        let spec = block(first_seed + seed);
         let t = truth(&spec, &config);
         let mut opened = open_mock_with_rig(
             spec,
@@ -97,23 +124,32 @@ async fn sensor_estimates_are_honest_over_many_seeded_blocks() {
             report.status,
             RunStatus::Passed,
             "seed {}: {:?}",
-            40_000 + seed,
+            first_seed + seed,
             report.reason
         );
         let out = report.sensors.expect("sensor output");
         let accel = out.accel.expect("accelerometer estimate");
         let gyro = out.gyro.expect("gyro estimate");
-        for (p, truth) in accel.parameters.iter().zip(accel_truth_vector(&t)) {
+        let accel_truth = accel_truth_vector(&t)
+            .into_iter()
+            .chain(std::iter::repeat(0.0));
+        for (p, truth) in accel.parameters.iter().zip(accel_truth) {
             accel_z.push((p.value - truth) / p.u);
         }
-        for (p, truth) in gyro.parameters.iter().zip(gyro_truth_vector(&t)) {
+        let gyro_truth = gyro_truth_vector(&t, gyro.g_sensitivity_model);
+        assert_eq!(gyro_truth.len(), gyro.parameters.len());
+        for (p, truth) in gyro.parameters.iter().zip(gyro_truth) {
             gyro_z.push((p.value - truth) / p.u);
         }
     }
     let mean_sq = |z: &[f64]| z.iter().map(|z| z * z).sum::<f64>() / z.len() as f64;
     let coverage = |z: &[f64]| z.iter().filter(|z| z.abs() <= 1.96).count() as f64 / z.len() as f64;
     let worst = |z: &[f64]| z.iter().fold(0f64, |m, z| m.max(z.abs()));
-    for (name, z, p) in [("accelerometer", &accel_z, 12), ("gyro", &gyro_z, 21)] {
+    let per_seed = |z: &Vec<f64>| z.len() / seeds as usize;
+    for (name, z, p) in [
+        ("accelerometer", &accel_z, per_seed(&accel_z)),
+        ("gyro", &gyro_z, per_seed(&gyro_z)),
+    ] {
         let per: Vec<String> = (0..p)
             .map(|k| {
                 let zk: Vec<f64> = z.iter().skip(k).step_by(p).copied().collect();
