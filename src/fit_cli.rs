@@ -21,8 +21,8 @@ use strapcal_procedures::sensor::segments::{
     gyro_observations, gyro_residual,
 };
 use strapcal_procedures::sensor::{
-    AccelFitConfig, AccelModel, GSensitivityModel, GyroFitConfig, NoiseSource,
-    STANDARD_GRAVITY_M_PER_S2, SensorModel, Site, accel_measurements, fit_accelerometers,
+    AccelFitConfig, AccelModel, DEG_PER_H_PER_RAD_PER_S, GSensitivityModel, GyroFitConfig,
+    MG_PER_M_PER_S2, NoiseSource, SensorModel, Site, accel_measurements, fit_accelerometers,
     fit_gyros, gyro_measurements,
 };
 
@@ -124,9 +124,6 @@ struct AccelOutput<'a> {
 struct GyroOutput<'a> {
     gyro: &'a GyroEstimateView,
 }
-
-/// rad/s → °/h.
-const DEG_PER_H_PER_RAD_PER_S: f64 = 180.0 / std::f64::consts::PI * 3600.0;
 
 /// Runs `strapcal fit …` and prints the result to stdout.
 pub fn run(command: FitCommand) -> anyhow::Result<ExitCode> {
@@ -269,12 +266,7 @@ pub fn fit_accel_file(
         "χ² per axis: {:.3} {:.3} {:.3}\n\n",
         view.chi_squared[0], view.chi_squared[1], view.chi_squared[2]
     ));
-    residual_table(
-        &mut t,
-        &view.residuals,
-        1e3 / STANDARD_GRAVITY_M_PER_S2,
-        "mg",
-    );
+    residual_table(&mut t, &view.residuals, MG_PER_M_PER_S2, "mg");
     Ok((view, t))
 }
 

@@ -6,6 +6,9 @@ use std::path::Path;
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use serde::Serialize;
 use strapcal_drivers::mock::BlockSpec;
+use strapcal_procedures::sensor::{
+    DEG_PER_H_PER_RAD_PER_S as DEG_H_PER_RAD_S, MG_PER_M_PER_S2 as MG_PER_MPS2,
+};
 
 use crate::station::{Progress, RunReport};
 use crate::storage::{CoefficientsView, RunSummary};
@@ -151,11 +154,6 @@ pub fn summary(reports: &[(RunReport, Option<BlockSpec>)], db: &Path) -> String 
     );
     out
 }
-
-/// °/h per rad/s.
-const DEG_H_PER_RAD_S: f64 = 180.0 / std::f64::consts::PI * 3600.0;
-/// mg per m/s².
-const MG_PER_MPS2: f64 = 1e3 / strapcal_procedures::sensor::STANDARD_GRAVITY_M_PER_S2;
 
 fn sensor_summary(out: &mut String, s: &crate::station::sensor_run::SensorRunOutput) {
     if let Some(a) = &s.accel {

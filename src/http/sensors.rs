@@ -9,12 +9,10 @@ use html_escape::encode_text as text;
 
 use super::page::time;
 use crate::storage::{AccelerometerEstimateView, GyroEstimateView, ResidualView, SensorSetView};
+use strapcal_procedures::sensor::DEG_PER_H_PER_RAD_PER_S as DEG_PER_H_PER_RAD_S;
 
 /// Standard gravity, m/s² per g.
 const G0_MPS2: f64 = 9.80665;
-
-/// rad/s → °/h.
-const DEG_PER_H_PER_RAD_S: f64 = 180.0 / std::f64::consts::PI * 3600.0;
 
 const AXES: [&str; 3] = ["x", "y", "z"];
 

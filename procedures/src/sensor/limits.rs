@@ -14,8 +14,11 @@ use super::STANDARD_GRAVITY_M_PER_S2 as G0;
 use super::{AXIS_NAMES, AccelEstimate, GSensitivityModel, GyroEstimate};
 use crate::verdict::{Limits, Measurement, decide};
 
-/// rad/s → °/h.
-const DEG_PER_H_PER_RAD_PER_S: f64 = 180.0 / std::f64::consts::PI * 3600.0;
+/// rad/s → °/h: multiply a rate in rad/s by this.
+pub const DEG_PER_H_PER_RAD_PER_S: f64 = 180.0 / std::f64::consts::PI * 3600.0;
+
+/// m/s² → mg (g = standard gravity): multiply a specific force in m/s² by this.
+pub const MG_PER_M_PER_S2: f64 = 1e3 / G0;
 
 /// Accelerometer limits, symmetric ± half-widths in datasheet units.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -120,7 +123,7 @@ pub fn accel_measurements(est: &AccelEstimate, model: &SensorModel) -> Vec<Measu
     let mut out = Vec::new();
     for i in 0..3 {
         let a = AXIS_NAMES[i];
-        let to_mg = 1e3 / G0;
+        let to_mg = MG_PER_M_PER_S2;
         out.push(record(
             STEP,
             format!("accel_{a}_bias"),

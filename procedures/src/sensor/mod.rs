@@ -53,7 +53,10 @@ pub use gyro::{
     GSensitivityModel, GyroEstimate, GyroFitConfig, GyroRateObservation, GyroStaticObservation,
     fit_gyros,
 };
-pub use limits::{AccelLimits, GyroLimits, SensorModel, accel_measurements, gyro_measurements};
+pub use limits::{
+    AccelLimits, DEG_PER_H_PER_RAD_PER_S, GyroLimits, MG_PER_M_PER_S2, SensorModel,
+    accel_measurements, gyro_measurements,
+};
 pub use positions::{
     RateSegment, orientation_from_gravity_dir, rate_table_segments, six_positions,
     twelve_positions, twenty_four_positions,

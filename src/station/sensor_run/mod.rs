@@ -278,7 +278,7 @@ pub async fn run_sensors(
             .collect();
         add_to_accel(&mut est, &ch.accel_uncertainty);
         record_all(log, &accel_measurements(&est, &model), &mut failures);
-        let to_mg = 1e3 / strapcal_procedures::sensor::STANDARD_GRAVITY_M_PER_S2;
+        let to_mg = strapcal_procedures::sensor::MG_PER_M_PER_S2;
         let limits = Limits::symmetric(s.verify_accel_limit_mg);
         for (use_, r) in residuals.iter().filter(|(u, _)| *u == SegmentUse::Verify) {
             let _ = use_;
@@ -324,7 +324,7 @@ pub async fn run_sensors(
             .collect();
         add_to_gyro(&mut est, &ch.gyro_uncertainty);
         record_all(log, &gyro_measurements(&est, &model), &mut failures);
-        let to_deg_h = 180.0 / std::f64::consts::PI * 3600.0;
+        let to_deg_h = strapcal_procedures::sensor::DEG_PER_H_PER_RAD_PER_S;
         let limits = Limits::symmetric(s.verify_gyro_limit_deg_h);
         for (_, r) in residuals.iter().filter(|(u, _)| *u == SegmentUse::Verify) {
             let name = &steps[r.segment as usize].name;
