@@ -157,44 +157,49 @@ pub fn summary(reports: &[(RunReport, Option<BlockSpec>)], db: &Path) -> String 
 
 fn sensor_summary(out: &mut String, s: &crate::station::sensor_run::SensorRunOutput) {
     if let Some(a) = &s.accel {
-        let u = a.u_bias_m_per_s2();
-        let us = a.u_scale_misalignment();
-        let _ = writeln!(
-            out,
-            "  {:<6} {:>14} {:>10} {:>16} {:>10}",
-            "accel", "bias [mg]", "u [mg]", "scale err [ppm]", "u [ppm]"
-        );
-        for (i, axis) in ["x", "y", "z"].iter().enumerate() {
-            let _ = writeln!(
-                out,
-                "  {:<6} {:>14.4} {:>10.4} {:>16.2} {:>10.2}",
-                axis,
+        let (u, us) = (a.u_bias_m_per_s2(), a.u_scale_misalignment());
+        let rows = std::array::from_fn(|i| {
+            [
                 a.bias_m_per_s2[i] * MG_PER_MPS2,
                 u[i] * MG_PER_MPS2,
                 (a.scale_misalignment[(i, i)] - 1.0) * 1e6,
-                us[(i, i)] * 1e6
-            );
-        }
+                us[(i, i)] * 1e6,
+            ]
+        });
+        triad_table(
+            out,
+            ["accel", "bias [mg]", "u [mg]", "scale err [ppm]", "u [ppm]"],
+            &rows,
+        );
     }
     if let Some(g) = &s.gyro {
-        let u = g.u_bias_rad_per_s();
-        let um = g.u_scale_misalignment();
-        let _ = writeln!(
-            out,
-            "  {:<6} {:>14} {:>10} {:>16} {:>10}",
-            "gyro", "bias [°/h]", "u [°/h]", "scale err [%]", "u [%]"
-        );
-        for (i, axis) in ["x", "y", "z"].iter().enumerate() {
-            let _ = writeln!(
-                out,
-                "  {:<6} {:>14.4} {:>10.4} {:>16.4} {:>10.5}",
-                axis,
+        let (u, um) = (g.u_bias_rad_per_s(), g.u_scale_misalignment());
+        let rows = std::array::from_fn(|i| {
+            [
                 g.bias_rad_per_s[i] * DEG_H_PER_RAD_S,
                 u[i] * DEG_H_PER_RAD_S,
                 (g.scale_misalignment[(i, i)] - 1.0) * 100.0,
-                um[(i, i)] * 100.0
-            );
-        }
+                um[(i, i)] * 100.0,
+            ]
+        });
+        triad_table(
+            out,
+            ["gyro", "bias [°/h]", "u [°/h]", "scale err [%]", "u [%]"],
+            &rows,
+        );
+    }
+}
+
+/// A header and one row per axis: bias, u, scale error, u (already in display units).
+fn triad_table(out: &mut String, header: [&str; 5], rows: &[[f64; 4]; 3]) {
+    let [name, b, ub, k, uk] = header;
+    let _ = writeln!(out, "  {name:<6} {b:>14} {ub:>10} {k:>16} {uk:>10}");
+    for (axis, r) in ["x", "y", "z"].iter().zip(rows) {
+        let _ = writeln!(
+            out,
+            "  {axis:<6} {:>14.4} {:>10.4} {:>16.4} {:>10.5}",
+            r[0], r[1], r[2], r[3]
+        );
     }
 }
 

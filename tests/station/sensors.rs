@@ -7,7 +7,9 @@ use nalgebra::Vector3;
 use strapcal::config::{Config, StationConfig};
 use strapcal::selector::{MockTransport, RigChoice};
 use strapcal::station::boards::open_mock_with_rig;
-use strapcal::station::{NoProgress, Procedure, RunContext, calibrate, calibrate_with_rig};
+use strapcal::station::{
+    NoProgress, Procedure, RunContext, RunReport, calibrate, calibrate_with_rig,
+};
 use strapcal::storage::{RunStatus, Store};
 use strapcal_drivers::mock::SimBoard;
 use strapcal_drivers::mock::{BlockSpec, Pacing, SimDevice};
@@ -20,6 +22,29 @@ fn sensor_config() -> Config {
     let mut station: StationConfig = quick_config().station;
     station.sensors.dwell_s = 1.0;
     Config::from_station(station).expect("valid configuration")
+}
+
+/// Runs `full` on `spec`, direct transport, moved by the simulated rig.
+async fn full_on_sim_rig(spec: BlockSpec, config: &Config, store: &Store) -> RunReport {
+    let mut opened = open_mock_with_rig(
+        spec,
+        MockTransport::Direct,
+        config,
+        Pacing::Simulated,
+        &RigChoice::Sim,
+    )
+    .await
+    .unwrap();
+    calibrate_with_rig(
+        opened.board.as_mut(),
+        opened.rig.as_deref_mut().map(|r| r as &mut dyn Rig),
+        config,
+        store,
+        &run(Procedure::Full),
+        &NoProgress,
+    )
+    .await
+    .unwrap()
 }
 
 fn run(procedure: Procedure) -> RunContext {
@@ -101,25 +126,7 @@ async fn honesty(config: &Config, seeds: u64, first_seed: u64) {
     for seed in 0..seeds {
         let spec = block(first_seed + seed);
         let t = truth(&spec, &config);
-        let mut opened = open_mock_with_rig(
-            spec,
-            MockTransport::Direct,
-            &config,
-            Pacing::Simulated,
-            &RigChoice::Sim,
-        )
-        .await
-        .unwrap();
-        let report = calibrate_with_rig(
-            opened.board.as_mut(),
-            opened.rig.as_deref_mut().map(|r| r as &mut dyn Rig),
-            &config,
-            &store,
-            &run(Procedure::Full),
-            &NoProgress,
-        )
-        .await
-        .unwrap();
+        let report = full_on_sim_rig(spec, &config, &store).await;
         assert_eq!(
             report.status,
             RunStatus::Passed,
@@ -178,25 +185,7 @@ async fn earth_rate_is_removed_not_ignored() {
     let store = Store::open_in_memory().await.unwrap();
     let spec = block(41_007);
     let t = truth(&spec, &config);
-    let mut opened = open_mock_with_rig(
-        spec,
-        MockTransport::Direct,
-        &config,
-        Pacing::Simulated,
-        &RigChoice::Sim,
-    )
-    .await
-    .unwrap();
-    let report = calibrate_with_rig(
-        opened.board.as_mut(),
-        opened.rig.as_deref_mut().map(|r| r as &mut dyn Rig),
-        &config,
-        &store,
-        &run(Procedure::Full),
-        &NoProgress,
-    )
-    .await
-    .unwrap();
+    let report = full_on_sim_rig(spec, &config, &store).await;
     assert_eq!(report.status, RunStatus::Passed, "{:?}", report.reason);
     let out = report.sensors.unwrap();
     let gyro = out.gyro.unwrap();
@@ -430,25 +419,7 @@ async fn a_saturated_sensor_channel_fails_the_step_with_the_channel_named() {
     station.sensors.rates_deg_s = vec![10.0, 70.0];
     let config = Config::from_station(station).unwrap();
     spec.serial = strapcal_drivers::SerialNumber::parse("T-SAT").unwrap();
-    let mut opened = open_mock_with_rig(
-        spec,
-        MockTransport::Direct,
-        &config,
-        Pacing::Simulated,
-        &RigChoice::Sim,
-    )
-    .await
-    .unwrap();
-    let r = calibrate_with_rig(
-        opened.board.as_mut(),
-        opened.rig.as_deref_mut().map(|r| r as &mut dyn Rig),
-        &config,
-        &store,
-        &run(Procedure::Full),
-        &NoProgress,
-    )
-    .await
-    .unwrap();
+    let r = full_on_sim_rig(spec, &config, &store).await;
     assert_eq!(r.status, RunStatus::Failed);
     let reason = r.reason.unwrap();
     assert!(reason.contains("saturated"), "{reason}");
@@ -473,25 +444,7 @@ async fn drifting_accel_z2(allan_pilot_s: f64, seeds: u64) -> (f64, f64) {
             ch.drift_v_per_sqrt_s = 2e-6;
         }
         let t = truth(&spec, &config);
-        let mut opened = open_mock_with_rig(
-            spec,
-            MockTransport::Direct,
-            &config,
-            Pacing::Simulated,
-            &RigChoice::Sim,
-        )
-        .await
-        .unwrap();
-        let report = calibrate_with_rig(
-            opened.board.as_mut(),
-            opened.rig.as_deref_mut().map(|r| r as &mut dyn Rig),
-            &config,
-            &store,
-            &run(Procedure::Full),
-            &NoProgress,
-        )
-        .await
-        .unwrap();
+        let report = full_on_sim_rig(spec, &config, &store).await;
         // A run the drift made fail its verification is a refusal, not a wrong answer.
         let Some(out) = report.sensors else { continue };
         let accel = out.accel.unwrap();
