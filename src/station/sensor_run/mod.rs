@@ -280,8 +280,7 @@ pub async fn run_sensors(
         record_all(log, &accel_measurements(&est, &model), &mut failures);
         let to_mg = strapcal_procedures::sensor::MG_PER_M_PER_S2;
         let limits = Limits::symmetric(s.verify_accel_limit_mg);
-        for (use_, r) in residuals.iter().filter(|(u, _)| *u == SegmentUse::Verify) {
-            let _ = use_;
+        for (_, r) in residuals.iter().filter(|(u, _)| *u == SegmentUse::Verify) {
             let name = &steps[r.segment as usize].name;
             verification(
                 log,
