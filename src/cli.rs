@@ -244,6 +244,7 @@ pub fn run() -> anyhow::Result<ExitCode> {
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::try_new(&cli.log).context("--log filter")?)
         .with_writer(std::io::stderr)
+        .with_ansi(report::stderr_colors())
         .init();
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()

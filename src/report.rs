@@ -1,4 +1,9 @@
 //! What the CLI prints: progress bars, the end-of-run summary, tables, `--truth-out` rows.
+//!
+//! Tables take their column widths from their content ([`table::Table`]); colour is left
+//! to the log lines, and only on a terminal ([`stderr_colors`]).
+
+pub mod table;
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -11,7 +16,21 @@ use strapcal_procedures::sensor::{
 };
 
 use crate::station::{Progress, RunReport};
-use crate::storage::{CoefficientsView, RunSummary};
+use crate::storage::{CoefficientsView, NvmState, NvmView, RunSummary};
+use table::Table;
+
+/// Whether log lines on stderr may carry ANSI colours: only when stderr is a terminal and
+/// `NO_COLOR` is unset or empty (<https://no-color.org>). The progress bars use no colour, and
+/// indicatif draws nothing when stderr is not a terminal.
+pub fn stderr_colors() -> bool {
+    use std::io::IsTerminal;
+    colors_allowed(std::env::var_os("NO_COLOR").as_deref()) && std::io::stderr().is_terminal()
+}
+
+/// `NO_COLOR` with any non-empty value disables colour.
+fn colors_allowed(no_color: Option<&std::ffi::OsStr>) -> bool {
+    no_color.is_none_or(|v| v.is_empty())
+}
 
 /// Progress bars, one per board.
 pub struct Bars {
@@ -80,35 +99,38 @@ pub fn summary(reports: &[(RunReport, Option<BlockSpec>)], db: &Path) -> String 
         if let Some(reason) = &r.reason {
             let _ = writeln!(out, "  reason: {reason}");
         }
+        if let Some(state) = r.log.nvm_state {
+            let _ = writeln!(out, "  nvm: {}", nvm_outcome(state));
+        }
         if let Some(output) = &r.output {
-            let _ = writeln!(
-                out,
-                "  {:<6} {:>14} {:>10} {:>16} {:>10}",
-                "chan", "offset [µV]", "u [µV]", "gain − 1 [ppm]", "u [ppm]"
+            let mut t = Table::new(
+                "  ",
+                &["chan", "offset [µV]", "u [µV]", "gain − 1 [ppm]", "u [ppm]"],
             );
             for c in &output.coefficients {
-                let _ = writeln!(
-                    out,
-                    "  {:<6} {:>14.3} {:>10.3} {:>16.3} {:>10.3}",
-                    c.name,
-                    c.offset_v * 1e6,
-                    c.offset_u_v * 1e6,
-                    (c.gain - 1.0) * 1e6,
-                    c.gain_u * 1e6
-                );
+                t.row([
+                    c.name.clone(),
+                    format!("{:+.3}", c.offset_v * 1e6),
+                    format!("{:.3}", c.offset_u_v * 1e6),
+                    format!("{:+.3}", (c.gain - 1.0) * 1e6),
+                    format!("{:.3}", c.gain_u * 1e6),
+                ]);
             }
+            t.render(&mut out);
             let _ = writeln!(out, "  N = {} cycles per stage", output.plan.cycles);
         }
         if let Some(sensors) = &r.sensors {
             sensor_summary(&mut out, sensors);
         }
+        let mut noise = Table::new("  ", &["chan", "noise"]);
         for e in r.log.events.iter().filter(|e| e.kind == "noise") {
-            let _ = writeln!(
-                out,
-                "  {:<6} {}",
-                e.channel.as_deref().unwrap_or("-"),
-                e.message
-            );
+            noise.row([
+                e.channel.clone().unwrap_or_else(|| "-".into()),
+                e.message.clone(),
+            ]);
+        }
+        if r.log.events.iter().any(|e| e.kind == "noise") {
+            noise.render(&mut out);
         }
         let verdicts = r
             .log
@@ -192,14 +214,44 @@ fn sensor_summary(out: &mut String, s: &crate::station::sensor_run::SensorRunOut
 
 /// A header and one row per axis: bias, u, scale error, u (already in display units).
 fn triad_table(out: &mut String, header: [&str; 5], rows: &[[f64; 4]; 3]) {
-    let [name, b, ub, k, uk] = header;
-    let _ = writeln!(out, "  {name:<6} {b:>14} {ub:>10} {k:>16} {uk:>10}");
+    let mut t = Table::new("  ", &header);
     for (axis, r) in ["x", "y", "z"].iter().zip(rows) {
-        let _ = writeln!(
-            out,
-            "  {axis:<6} {:>14.4} {:>10.4} {:>16.4} {:>10.5}",
-            r[0], r[1], r[2], r[3]
-        );
+        t.row([
+            (*axis).to_owned(),
+            format!("{:+.4}", r[0]),
+            format!("{:.4}", r[1]),
+            format!("{:+.4}", r[2]),
+            format!("{:.5}", r[3]),
+        ]);
+    }
+    t.render(out);
+}
+
+/// What a run left in the block's NVM, for the end-of-run summary.
+fn nvm_outcome(state: NvmState) -> &'static str {
+    match state {
+        NvmState::New => "new (the new set is in the block, read back bit for bit)",
+        NvmState::Restored => {
+            "restored (the new set did not verify; the previous contents are back, read back)"
+        }
+        NvmState::Unverified => {
+            "UNVERIFIED (neither the new set nor the previous contents could be verified: the \
+             block's NVM matches no stored set)"
+        }
+    }
+}
+
+/// The NVM line of the coefficients table: plain about a block that does not hold the set.
+fn nvm_line(nvm: Option<&NvmView>) -> String {
+    match nvm {
+        None => "nvm: no run of this station wrote the block's NVM\n".to_owned(),
+        Some(v) if v.holds_current_set => {
+            format!("nvm: {} (run {}): {}\n", v.state, v.run_id, v.message)
+        }
+        Some(v) => format!(
+            "WARNING: the block's NVM does not hold this set — nvm {} (run {}): {}\n",
+            v.state, v.run_id, v.message
+        ),
     }
 }
 
@@ -209,18 +261,22 @@ pub fn coefficients_table(view: &CoefficientsView) -> String {
         "{}  run {}  calibrated {}\n",
         view.serial, view.run_id, view.calibrated_at
     );
-    let _ = writeln!(
-        out,
-        "{:>5} {:<6} {:>14} {:>12} {:>14} {:>12}",
-        "index", "name", "offset_v", "offset_u_v", "gain", "gain_u"
+    out.push_str(&nvm_line(view.nvm.as_ref()));
+    let mut t = Table::new(
+        "",
+        &["index", "name", "offset_v", "offset_u_v", "gain", "gain_u"],
     );
     for c in &view.channels {
-        let _ = writeln!(
-            out,
-            "{:>5} {:<6} {:>14.6e} {:>12.3e} {:>14.9} {:>12.3e}",
-            c.index, c.name, c.offset_v, c.offset_u_v, c.gain, c.gain_u
-        );
+        t.row([
+            c.index.to_string(),
+            c.name.clone(),
+            format!("{:+.6e}", c.offset_v),
+            format!("{:.3e}", c.offset_u_v),
+            format!("{:.9}", c.gain),
+            format!("{:.3e}", c.gain_u),
+        ]);
     }
+    t.render(&mut out);
     if let Some(a) = &view.accelerometer {
         let e = &a.estimate;
         let _ = writeln!(
@@ -294,22 +350,24 @@ fn sensor_rows(
 
 /// The run history as a table.
 pub fn history_table(runs: &[RunSummary]) -> String {
-    let mut out = format!(
-        "{:>5} {:<9} {:<25} {:<8} {}\n",
-        "run", "procedure", "started", "status", "reason"
+    let mut t = Table::new(
+        "",
+        &["run", "procedure", "started", "status", "nvm", "reason"],
     );
     for r in runs {
-        let current = if r.is_current { " (current)" } else { "" };
-        let _ = writeln!(
-            out,
-            "{:>5} {:<9} {:<25} {:<8} {}{current}",
-            r.id,
-            r.procedure,
-            r.started_at,
-            r.status.as_str(),
-            r.reason.as_deref().unwrap_or("")
-        );
+        let reason = r.reason.iter().map(String::as_str);
+        let current = r.is_current.then_some("(current)");
+        t.row([
+            r.id.to_string(),
+            r.procedure.clone(),
+            r.started_at.clone(),
+            r.status.as_str().to_owned(),
+            r.nvm_state.map_or("-", NvmState::as_str).to_owned(),
+            reason.chain(current).collect::<Vec<_>>().join(" "),
+        ]);
     }
+    let mut out = String::new();
+    t.render(&mut out);
     out
 }
 
@@ -403,4 +461,17 @@ pub fn truth_rows(reports: &[(RunReport, Option<BlockSpec>)], g_unit_mps2: f64) 
         }
     }
     rows
+}
+
+#[cfg(test)]
+mod tests {
+    use super::colors_allowed;
+
+    #[test]
+    fn no_color_with_any_non_empty_value_disables_colour() {
+        assert!(colors_allowed(None));
+        assert!(colors_allowed(Some("".as_ref())));
+        assert!(!colors_allowed(Some("1".as_ref())));
+        assert!(!colors_allowed(Some("false".as_ref())));
+    }
 }

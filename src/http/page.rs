@@ -11,7 +11,7 @@ use html_escape::{encode_double_quoted_attribute as attr, encode_text as text};
 use super::extract::SerialParam;
 use super::sensors::{sensor_summary, sensor_tables};
 use super::{AppError, AppState, api::unknown_device};
-use crate::storage::{CoefficientsView, DeviceSummary, RunSummary, StorageError, Store};
+use crate::storage::{CoefficientsView, DeviceSummary, NvmView, RunSummary, StorageError, Store};
 
 /// Runs shown per device on the overview page; the device page shows all.
 const OVERVIEW_RUNS: usize = 8;
@@ -87,6 +87,7 @@ impl DeviceSection {
             first_seen = time(&d.first_seen),
             runs = d.runs,
         );
+        out.push_str(&nvm_status(d.nvm.as_ref()));
         match &self.coefficients {
             Some(view) if !view.channels.is_empty() => out.push_str(&coefficients_table(view)),
             _ => out.push_str("<p class=\"empty\">No current channel coefficients.</p>\n"),
@@ -112,6 +113,27 @@ impl DeviceSection {
         }
         out.push_str("</section>\n");
         out
+    }
+}
+
+/// What the station knows of the block's NVM; a warning when it does not hold the current
+/// channel set.
+fn nvm_status(nvm: Option<&NvmView>) -> String {
+    match nvm {
+        None => String::new(),
+        Some(v) if v.holds_current_set => format!(
+            "<p class=\"nvm\">NVM: {state} (run <a href=\"/api/runs/{run}\">#{run}</a>) — {message}</p>\n",
+            state = v.state,
+            run = v.run_id,
+            message = text(&v.message),
+        ),
+        Some(v) => format!(
+            "<p class=\"nvm nvm-warning\" role=\"alert\">The block's NVM does not hold the current \
+             channel set. NVM: {state} (run <a href=\"/api/runs/{run}\">#{run}</a>) — {message}</p>\n",
+            state = v.state,
+            run = v.run_id,
+            message = text(&v.message),
+        ),
     }
 }
 
@@ -163,8 +185,8 @@ fn history_table(runs: &[RunSummary]) -> String {
     }
     let mut out = String::from(
         "<table class=\"runs\">\n<thead><tr><th>run</th><th>started</th><th>ended</th>\
-         <th>status</th><th>procedure</th><th>operator</th><th>station</th><th>reference</th>\
-         <th>failed / measurements</th></tr></thead>\n<tbody>\n",
+         <th>status</th><th>procedure</th><th>NVM</th><th>operator</th><th>station</th>\
+         <th>reference</th><th>failed / measurements</th></tr></thead>\n<tbody>\n",
     );
     for run in runs {
         let current = if run.is_current {
@@ -175,7 +197,7 @@ fn history_table(runs: &[RunSummary]) -> String {
         out.push_str(&format!(
             "<tr><td><a href=\"/api/runs/{id}\">#{id}</a></td><td>{started}</td><td>{ended}</td>\
              <td><span class=\"status status-{status}\">{status}</span>{current}</td>\
-             <td>{procedure}</td><td>{operator}</td><td>{station}</td>\
+             <td>{procedure}</td><td>{nvm}</td><td>{operator}</td><td>{station}</td>\
              <td title=\"{instrument}\">{certificate}</td><td class=\"num\">{failed} / {total}</td>\
              </tr>\n{reason}",
             id = run.id,
@@ -187,6 +209,7 @@ fn history_table(runs: &[RunSummary]) -> String {
             } else {
                 text(&run.procedure).into_owned()
             },
+            nvm = run.nvm_state.map_or("", |s| s.as_str()),
             operator = text(&run.operator),
             station = text(&run.station_id),
             instrument = attr(&run.reference_instrument),
@@ -196,7 +219,7 @@ fn history_table(runs: &[RunSummary]) -> String {
             // The reason of a failed or aborted run gets a full-width row of its own.
             reason = match run.reason.as_deref() {
                 Some(reason) => format!(
-                    "<tr class=\"reason-row\"><td></td><td colspan=\"8\" class=\"reason\">{}</td></tr>\n",
+                    "<tr class=\"reason-row\"><td></td><td colspan=\"9\" class=\"reason\">{}</td></tr>\n",
                     text(reason)
                 ),
                 None => String::new(),

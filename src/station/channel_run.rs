@@ -2,8 +2,9 @@
 //!
 //! pilot (zero input) → N from the measured noise → K × (zero stage, full-scale stage) →
 //! robust stage rejection and averaging over stages → verification with the new
-//! coefficients → write to NVM and read back. The math lives in `strapcal-procedures`; this
-//! file only sequences the board and records what happened.
+//! coefficients → write to NVM and read back, as a transaction ([`write_and_read_back`]:
+//! restore the previous contents if the new set does not verify). The math lives in
+//! `strapcal-procedures`; this file only sequences the board and records what happened.
 
 use strapcal_drivers::{Board, ChannelCoefficients, InputSource};
 use strapcal_procedures::channel::{
@@ -17,7 +18,9 @@ use super::acquire::{Acquisition, BoardContext, acquire};
 use super::error::RunError;
 use super::progress::Progress;
 use crate::config::Config;
-use crate::storage::{ChannelCoefficientRecord, MeasurementRecord, RunEvent};
+use crate::storage::{
+    ChannelCoefficientRecord, MeasurementRecord, NvmState, RunEvent, StorageError, Store,
+};
 
 /// What a run recorded, kept even when the run fails (so it is stored with the failure).
 #[derive(Debug, Default, Clone)]
@@ -28,6 +31,8 @@ pub struct RunLog {
     pub events: Vec<RunEvent>,
     /// Recorded sensor segments (sensor procedures), stored for `strapcal export`.
     pub segments: Vec<super::sensor_run::RecordedSegment>,
+    /// What the run left in the block's NVM (`None`: it never wrote the NVM).
+    pub nvm_state: Option<NvmState>,
 }
 
 impl RunLog {
@@ -69,17 +74,17 @@ pub struct ChannelRunOutput {
 
 /// Runs the channel calibration on `board`; `log` collects what happened either way.
 ///
-/// With `write_nvm` the coefficients are written into the block's NVM and read back before
-/// returning; without it the caller does that with [`write_and_read_back`] once the rest of
-/// its procedure has passed (the `full` procedure), so a failed run never leaves NVM ahead
-/// of the database.
+/// With `nvm` the coefficients are written into the block's NVM and read back before
+/// returning ([`write_and_read_back`], recording into that run); without it the caller does
+/// that once the rest of its procedure has passed (the `full` procedure), so a failed run
+/// never leaves NVM ahead of the database.
 pub async fn run_channel_calibration(
     board: &mut dyn Board,
     ctx: &BoardContext,
     config: &Config,
     progress: &dyn Progress,
     log: &mut RunLog,
-    write_nvm: bool,
+    nvm: Option<NvmJournal<'_>>,
 ) -> Result<ChannelRunOutput, RunError> {
     let c = &config.station.channels;
     let reference = config.reference();
@@ -260,8 +265,8 @@ pub async fn run_channel_calibration(
         )));
     }
 
-    if write_nvm {
-        write_and_read_back(board, ctx, &combined.channels).await?;
+    if let Some(journal) = nvm {
+        write_and_read_back(board, ctx, &combined.channels, journal, log).await?;
     }
     let coefficients = combined
         .channels
@@ -283,43 +288,165 @@ pub async fn run_channel_calibration(
     })
 }
 
-/// Writes the coefficients into NVM (keeping what NVM holds for channels not calibrated)
-/// and reads them back; any difference fails the run.
+/// Where the NVM transaction records, as it goes, what it left in the block: the stored run.
+#[derive(Debug, Clone, Copy)]
+pub struct NvmJournal<'a> {
+    /// The station database.
+    pub store: &'a Store,
+    /// The running run.
+    pub run_id: i64,
+}
+
+impl NvmJournal<'_> {
+    async fn record(
+        &self,
+        state: NvmState,
+        contents: Option<&[ChannelCoefficients]>,
+        log: &mut RunLog,
+    ) -> Result<(), RunError> {
+        self.store
+            .record_nvm(self.run_id, state, contents)
+            .await
+            .map_err(|source: StorageError| RunError::NvmJournal {
+                state: state.as_str(),
+                source,
+            })?;
+        log.nvm_state = Some(state);
+        Ok(())
+    }
+}
+
+/// Writes the coefficients into NVM as a transaction, keeping what NVM holds for channels
+/// not calibrated.
+///
+/// read the previous contents → record `unverified` → write → read back and compare bit for
+/// bit → record `new`. If the write is refused or fails, the board goes silent, or the read-back
+/// differs, the previous contents are written back and read back: `restored` if they verify,
+/// else the run keeps `unverified` (the block's NVM matches no stored set). Every step is a
+/// run event (step `nvm`). A blank NVM (or one of another length than the board's channels)
+/// counts as the neutral table, offset 0 V and gain 1 on every channel. Any failure fails the
+/// run, its reason saying what the NVM holds now.
 pub async fn write_and_read_back(
     board: &mut dyn Board,
     ctx: &BoardContext,
     estimates: &[ChannelEstimate],
+    journal: NvmJournal<'_>,
+    log: &mut RunLog,
 ) -> Result<(), RunError> {
     let count = usize::from(ctx.identity.channel_count);
-    let mut table = board
+    let found = board
         .read_coefficients()
         .await
         .map_err(RunError::board("nvm_read"))?;
-    if table.len() != count {
-        table = vec![
+    let previous = if found.len() == count {
+        log.event(
+            "nvm",
+            None,
+            "nvm_read",
+            format!("read the NVM before writing: {count} channels kept for a restore"),
+        );
+        found
+    } else {
+        log.event(
+            "nvm",
+            None,
+            "nvm_read",
+            format!(
+                "read the NVM before writing: {} entries for {count} channels (blank); a \
+                 restore writes the neutral table (offset 0 V, gain 1)",
+                found.len()
+            ),
+        );
+        vec![
             ChannelCoefficients {
                 offset_v: 0.0,
                 gain: 1.0
             };
             count
-        ];
-    }
+        ]
+    };
+    let mut table = previous.clone();
     for (e, &index) in estimates.iter().zip(&ctx.channels) {
         table[index] = ChannelCoefficients {
             offset_v: e.offset_v,
             gain: e.gain,
         };
     }
-    board
-        .write_coefficients(&table)
+    // Write-ahead: a run that dies from here on says its NVM matches no stored set.
+    journal.record(NvmState::Unverified, None, log).await?;
+    let cause = match write_verified(board, ctx, &table, "nvm_write", "nvm_readback").await {
+        Ok(()) => {
+            journal.record(NvmState::New, Some(&table), log).await?;
+            log.event(
+                "nvm",
+                None,
+                "nvm_verified",
+                format!("wrote {count} channels and read them back bit for bit"),
+            );
+            return Ok(());
+        }
+        Err(cause) => cause,
+    };
+    log.event(
+        "nvm",
+        None,
+        "nvm_not_verified",
+        format!("the new set is not verified ({cause}); restoring the previous contents"),
+    );
+    let nvm = match write_verified(board, ctx, &previous, "nvm_restore", "nvm_restore_readback")
         .await
-        .map_err(RunError::board("nvm_write"))?;
+    {
+        Ok(()) => {
+            journal
+                .record(NvmState::Restored, Some(&previous), log)
+                .await?;
+            log.event(
+                "nvm",
+                None,
+                "nvm_restored",
+                "the previous contents are back, read back bit for bit".into(),
+            );
+            "the previous NVM contents were restored and read back".to_owned()
+        }
+        Err(e) => {
+            log.nvm_state = Some(NvmState::Unverified);
+            log.event(
+                "nvm",
+                None,
+                "nvm_unverified",
+                format!("the restore is not verified either ({e}): the block's NVM matches no stored set"),
+            );
+            format!(
+                "restoring the previous NVM contents failed too ({e}): the block's NVM matches \
+                 no stored set"
+            )
+        }
+    };
+    Err(RunError::NvmNotCommitted {
+        cause: Box::new(cause),
+        nvm,
+    })
+}
+
+/// Writes `table` and reads it back; any difference (bit for bit) is an error.
+async fn write_verified(
+    board: &mut dyn Board,
+    ctx: &BoardContext,
+    table: &[ChannelCoefficients],
+    write_step: &str,
+    read_step: &str,
+) -> Result<(), RunError> {
+    board
+        .write_coefficients(table)
+        .await
+        .map_err(RunError::board(write_step))?;
     let read = board
         .read_coefficients()
         .await
-        .map_err(RunError::board("nvm_readback"))?;
+        .map_err(RunError::board(read_step))?;
     if read.len() != table.len() {
         return Err(RunError::ReadbackLength {
+            step: read_step.to_owned(),
             wrote: table.len(),
             read: read.len(),
         });
@@ -327,6 +454,7 @@ pub async fn write_and_read_back(
     for (i, (w, r)) in table.iter().zip(&read).enumerate() {
         if w.offset_v.to_bits() != r.offset_v.to_bits() || w.gain.to_bits() != r.gain.to_bits() {
             return Err(RunError::ReadbackMismatch {
+                step: read_step.to_owned(),
                 channel: ctx
                     .identity
                     .channel_names

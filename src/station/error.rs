@@ -115,9 +115,11 @@ pub enum RunError {
     VerificationFailed(String),
     /// The NVM does not hold what was written.
     #[error(
-        "step nvm_readback, channel {channel}: wrote offset_v={wrote_offset_v:e}, gain={wrote_gain}; read offset_v={read_offset_v:e}, gain={read_gain}"
+        "step {step}, channel {channel}: wrote offset_v={wrote_offset_v:e}, gain={wrote_gain}; read offset_v={read_offset_v:e}, gain={read_gain}"
     )]
     ReadbackMismatch {
+        /// Procedure step (`nvm_readback`, `nvm_restore_readback`).
+        step: String,
         /// Channel name.
         channel: String,
         /// Offset written.
@@ -130,12 +132,32 @@ pub enum RunError {
         read_gain: f64,
     },
     /// The NVM answered with the wrong number of channels.
-    #[error("step nvm_readback: wrote {wrote} channels, read {read}")]
+    #[error("step {step}: wrote {wrote} channels, read {read}")]
     ReadbackLength {
+        /// Procedure step (`nvm_readback`, `nvm_restore_readback`).
+        step: String,
         /// Channels written.
         wrote: usize,
         /// Channels read.
         read: usize,
+    },
+    /// The new set did not make it into the NVM; `nvm` says what the block holds now.
+    #[error("{cause}; {nvm}")]
+    NvmNotCommitted {
+        /// Why the new set is not verified.
+        cause: Box<RunError>,
+        /// What the NVM holds now (restored, or matching no stored set).
+        nvm: String,
+    },
+    /// The station could not record the block's NVM state (nothing is written before
+    /// `unverified` is recorded).
+    #[error("step nvm: cannot record the NVM state {state}: {source}")]
+    NvmJournal {
+        /// The state that was being recorded.
+        state: &'static str,
+        /// Storage error.
+        #[source]
+        source: crate::storage::StorageError,
     },
 }
 
@@ -157,7 +179,11 @@ impl RunError {
     /// failed when the measurement completed and its result is not acceptable.
     pub fn status(&self) -> RunStatus {
         match self {
-            Self::Board { .. } | Self::LinkLoss { .. } | Self::Rig { .. } => RunStatus::Aborted,
+            Self::Board { .. }
+            | Self::LinkLoss { .. }
+            | Self::Rig { .. }
+            | Self::NvmJournal { .. } => RunStatus::Aborted,
+            Self::NvmNotCommitted { cause, .. } => cause.status(),
             _ => RunStatus::Failed,
         }
     }

@@ -26,7 +26,9 @@ use crate::storage::{
 };
 use acquire::BoardContext;
 use boards::OpenedBoard;
-use channel_run::{ChannelRunOutput, RunLog, run_channel_calibration, write_and_read_back};
+use channel_run::{
+    ChannelRunOutput, NvmJournal, RunLog, run_channel_calibration, write_and_read_back,
+};
 pub use error::RunError;
 pub use progress::{NoProgress, Progress};
 use sensor_run::{SensorRunOutput, SensorScope, run_sensors};
@@ -200,6 +202,8 @@ struct Job<'a> {
     store: &'a Store,
     run: &'a RunContext,
     progress: &'a dyn Progress,
+    /// The stored run (the NVM transaction records into it).
+    run_id: i64,
 }
 
 /// Runs the procedure `job.run` names on one board and its rig.
@@ -215,13 +219,15 @@ async fn run_procedure(
         store,
         run,
         progress,
+        run_id,
     } = *job;
+    let nvm = NvmJournal { store, run_id };
     let Some(scope) = run.procedure.sensor_scope() else {
         return Ok(match run.procedure {
             Procedure::Noise => noise_run::run_noise(board, ctx, config, progress, log)
                 .await
                 .map(Produced::Noise),
-            _ => run_channel_calibration(board, ctx, config, progress, log, true)
+            _ => run_channel_calibration(board, ctx, config, progress, log, Some(nvm))
                 .await
                 .map(Produced::Channels),
         });
@@ -237,7 +243,7 @@ async fn run_procedure(
         }));
     };
     let (channels, channel_set) = if run.procedure == Procedure::Full {
-        match run_channel_calibration(board, ctx, config, progress, log, false).await {
+        match run_channel_calibration(board, ctx, config, progress, log, None).await {
             Ok(out) => {
                 let set = out.coefficients.clone();
                 (Some(out), set)
@@ -258,7 +264,7 @@ async fn run_procedure(
             Err(e) => return Ok(Err(e)),
         };
     if let Some(out) = &channels
-        && let Err(e) = write_and_read_back(board, ctx, &out.estimates).await
+        && let Err(e) = write_and_read_back(board, ctx, &out.estimates, nvm, log).await
     {
         return Ok(Err(e));
     }
@@ -337,6 +343,7 @@ pub async fn calibrate_with_rig(
                 store,
                 run,
                 progress,
+                run_id,
             };
             run_procedure(board, rig, &ctx, &job, &mut report.log).await?
         }

@@ -8,7 +8,8 @@
 //!
 //! History is append-only. Coefficient sets, sensor sets, coefficients and measurements are
 //! never updated or deleted (triggers in `migrations/` refuse it); a run changes only its
-//! status, end time and reason, and only while it is running; each device has one *current*
+//! status, end time, reason and NVM state ([`NvmState`]), and only while it is running; each
+//! device has one *current*
 //! set per kind (channel, accelerometer, gyro), moved by [`Store::finish_run`] when a run
 //! passes.
 //!
@@ -19,6 +20,7 @@
 mod error;
 mod model;
 mod noise;
+mod nvm;
 mod read;
 mod segments;
 mod sensor_model;
@@ -37,6 +39,7 @@ pub use model::{
     RunSummary, StoredEvent,
 };
 pub use noise::{NoiseChannelRecord, NoiseChannelView, NoiseRecording, NoiseTermView};
+pub use nvm::{NvmState, NvmView};
 pub use read::SensorSetPair;
 pub use sensor_model::{
     AccelerometerEstimateView, GyroEstimateView, NewSensorSet, ParameterView, ResidualView,

@@ -7,7 +7,9 @@
 use serde::{Deserialize, Serialize};
 use strapcal_drivers::SerialNumber;
 
-use super::{AccelerometerEstimateView, GyroEstimateView, NewSensorSet, SensorSetView};
+use super::{
+    AccelerometerEstimateView, GyroEstimateView, NewSensorSet, NvmState, NvmView, SensorSetView,
+};
 
 /// A device as identified by the station when it connects to a board.
 #[derive(Debug, Clone, PartialEq)]
@@ -223,6 +225,10 @@ pub struct CoefficientsView {
     pub accelerometer: Option<SensorSetView<AccelerometerEstimateView>>,
     /// The current gyro set, if any.
     pub gyro: Option<SensorSetView<GyroEstimateView>>,
+    /// The block's NVM as the station knows it: the state the latest run that touched it
+    /// recorded and whether it holds this channel set (`null` if no run touched it; always
+    /// `null` in a run's [`RunDetail::coefficients`]).
+    pub nvm: Option<NvmView>,
 }
 
 /// One run, as listed in a device's history.
@@ -268,6 +274,8 @@ pub struct RunSummary {
     pub measurements: i64,
     /// Number of measurements with verdict `"fail"`.
     pub failed_measurements: i64,
+    /// What it left in the block's NVM (`null` if it never wrote the NVM).
+    pub nvm_state: Option<NvmState>,
 }
 
 /// Everything recorded about one run.
@@ -308,4 +316,6 @@ pub struct DeviceSummary {
     pub current_run_id: Option<i64>,
     /// Number of runs.
     pub runs: i64,
+    /// The block's NVM as the station knows it (`null` if no run touched it).
+    pub nvm: Option<NvmView>,
 }

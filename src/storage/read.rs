@@ -6,7 +6,7 @@ use strapcal_drivers::SerialNumber;
 
 use super::{
     AccelerometerEstimateView, ChannelCoefficientRecord, CoefficientsView, DeviceSummary,
-    GyroEstimateView, MeasurementRecord, RunDetail, RunStatus, RunSummary, SensorSetView,
+    GyroEstimateView, MeasurementRecord, NvmState, RunDetail, RunStatus, RunSummary, SensorSetView,
     StorageError, Store, StoredEvent,
 };
 
@@ -23,7 +23,7 @@ const CHANNEL_KIND: &str = "channel";
 const SUMMARY_SELECT: &str = "
     SELECT r.id, r.serial, r.procedure, r.status, r.reason, r.started_at, r.ended_at,
            r.station_id, r.operator, r.software_version, r.reference_instrument,
-           r.reference_certificate, r.reference_value_v, r.reference_u_v, r.board,
+           r.reference_certificate, r.reference_value_v, r.reference_u_v, r.board, r.nvm_state,
            cs.id AS coefficient_set_id,
            EXISTS (SELECT 1 FROM current_coefficients cc WHERE cc.set_id = cs.id) AS is_current,
            (SELECT COUNT(*) FROM measurements m WHERE m.run_id = r.id) AS measurements,
@@ -51,6 +51,7 @@ struct SummaryRow {
     reference_value_v: f64,
     reference_u_v: f64,
     board: String,
+    nvm_state: Option<NvmState>,
     coefficient_set_id: Option<i64>,
     is_current: bool,
     measurements: i64,
@@ -87,6 +88,7 @@ impl SummaryRow {
             })?,
             measurements: self.measurements,
             failed_measurements: self.failed_measurements,
+            nvm_state: self.nvm_state,
         })
     }
 }
@@ -172,10 +174,11 @@ impl Store {
             Some(row) => Some(channel_view(&mut tx, row).await?),
             None => None,
         };
+        let nvm = super::nvm::nvm_view(&mut tx, serial).await?;
         tx.commit()
             .await
             .map_err(|e| StorageError::query(action(), e))?;
-        combine(serial, view, sensors)
+        Ok(combine(serial, view, sensors)?.map(|view| CoefficientsView { nvm, ..view }))
     }
 
     /// The current accelerometer and gyro sets of `serial` (each `None` if it has none).
@@ -306,19 +309,27 @@ impl Store {
         .fetch_all(&self.pool)
         .await
         .map_err(|e| StorageError::query("listing devices", e))?;
-        rows.into_iter()
-            .map(|row| {
-                Ok(DeviceSummary {
-                    serial: stored_serial(&row.serial, || "serial of a device".into())?,
-                    firmware_version: row.firmware_version,
-                    first_seen: row.first_seen,
-                    last_run_at: row.last_run_at,
-                    last_status: row.last_status,
-                    current_run_id: row.current_run_id,
-                    runs: row.runs,
-                })
-            })
-            .collect()
+        let mut conn = self
+            .pool
+            .acquire()
+            .await
+            .map_err(|e| StorageError::query("listing devices", e))?;
+        let mut devices = Vec::with_capacity(rows.len());
+        for row in rows {
+            let serial = stored_serial(&row.serial, || "serial of a device".into())?;
+            let nvm = super::nvm::nvm_view(&mut conn, &serial).await?;
+            devices.push(DeviceSummary {
+                serial,
+                firmware_version: row.firmware_version,
+                first_seen: row.first_seen,
+                last_run_at: row.last_run_at,
+                last_status: row.last_status,
+                current_run_id: row.current_run_id,
+                runs: row.runs,
+                nvm,
+            });
+        }
+        Ok(devices)
     }
 
     /// Whether `serial` was ever upserted.
@@ -362,6 +373,7 @@ async fn channel_view(
         channels,
         accelerometer: None,
         gyro: None,
+        nvm: None,
     })
 }
 
@@ -438,6 +450,7 @@ fn combine(
             channels: Vec::new(),
             accelerometer: None,
             gyro: None,
+            nvm: None,
         },
         (None, None) => return Ok(None),
     };

@@ -106,12 +106,18 @@ async fn coefficients_json_has_exactly_the_contract_keys() {
             "calibrated_at",
             "channels",
             "gyro",
+            "nvm",
             "run_id",
             "serial"
         ]
     );
     assert_eq!(json["accelerometer"], Value::Null);
     assert_eq!(json["gyro"], Value::Null);
+    assert_eq!(
+        json["nvm"],
+        Value::Null,
+        "no run of these fixtures wrote the NVM"
+    );
     assert_eq!(json["serial"], "SB-001");
     assert_eq!(json["run_id"], passed);
     let channels = json["channels"].as_array().unwrap();

@@ -8,6 +8,7 @@ mod honesty;
 mod http;
 mod interop;
 mod noise;
+mod nvm;
 mod procedure;
 mod sensor_csv;
 mod sensor_sets;
@@ -15,6 +16,7 @@ mod sensors;
 mod sensors_cli;
 mod storage;
 mod support;
+mod terminal;
 
 /// Sample records shared by the storage and HTTP tests.
 mod fixtures {

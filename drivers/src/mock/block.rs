@@ -249,6 +249,15 @@ pub struct FaultSpec {
     pub saturate_channel: Option<String>,
     /// NVM stores this much more on channel 0's offset than was written (readback mismatch).
     pub nvm_offset_corruption_v: Option<f64>,
+    /// Which accepted WRITE_COEFFICIENTS requests (1 = the first since power-up)
+    /// `nvm_offset_corruption_v` corrupts; empty = every one.
+    pub nvm_corrupt_writes: Vec<u64>,
+    /// These accepted writes (1 = the first) fail halfway: the NVM keeps the first half of
+    /// the channels new and the rest as before, and the board answers NACK NVM failure.
+    pub nvm_fail_writes: Vec<u64>,
+    /// The board stores this write (1 = the first), does not acknowledge it, and stops
+    /// answering anything (a board that dies while writing its NVM).
+    pub nvm_silent_after_write: Option<u64>,
     /// A transient offset on every channel during a window of streamed samples.
     pub transient: Option<Transient>,
 }

@@ -31,6 +31,7 @@ pub struct SimDevice {
     streamed: u64,
     segments: u64,
     nvm: Vec<ChannelCoefficients>,
+    nvm_writes: u64,
     motion: Option<MotionReceiver>,
 }
 
@@ -48,6 +49,7 @@ impl SimDevice {
             streamed: 0,
             segments: 0,
             nvm: Vec::new(),
+            nvm_writes: 0,
             motion: None,
         }
     }
@@ -68,12 +70,15 @@ impl SimDevice {
         self.streaming && !self.is_silent()
     }
 
-    /// Whether the injected "silent board" fault has struck.
+    /// Whether an injected "silent board" fault has struck (after samples or an NVM write).
     pub fn is_silent(&self) -> bool {
-        self.spec()
-            .faults
+        let faults = &self.spec().faults;
+        faults
             .silent_after_samples
             .is_some_and(|n| self.streamed >= n)
+            || faults
+                .nvm_silent_after_write
+                .is_some_and(|n| self.nvm_writes >= n)
     }
 
     /// Whether the injected "unplugged" fault has struck.
@@ -177,17 +182,44 @@ impl SimDevice {
                 {
                     return nack(NackCode::BadParameter);
                 }
-                self.nvm = coefficients;
-                if let (Some(err), Some(first)) = (
-                    self.spec().faults.nvm_offset_corruption_v,
-                    self.nvm.first_mut(),
-                ) {
-                    first.offset_v += err;
-                }
-                ack
+                self.write_nvm(coefficients, kind)
             }
             Request::ReadCoefficients => Reply::Send(Response::Coefficients(self.nvm.clone())),
         }
+    }
+
+    /// Stores an accepted WRITE_COEFFICIENTS, applying the injected NVM faults of this write.
+    fn write_nvm(&mut self, mut coefficients: Vec<ChannelCoefficients>, kind: u8) -> Reply {
+        self.nvm_writes += 1;
+        let n = self.nvm_writes;
+        let faults = &self.front_end.spec().faults;
+        let corrupt =
+            faults.nvm_corrupt_writes.is_empty() || faults.nvm_corrupt_writes.contains(&n);
+        if let (Some(err), true, Some(first)) = (
+            faults.nvm_offset_corruption_v,
+            corrupt,
+            coefficients.first_mut(),
+        ) {
+            first.offset_v += err;
+        }
+        if faults.nvm_fail_writes.contains(&n) {
+            let half = coefficients.len() / 2;
+            if self.nvm.len() == coefficients.len() {
+                coefficients[half..].copy_from_slice(&self.nvm[half..]);
+            } else {
+                coefficients.truncate(half);
+            }
+            self.nvm = coefficients;
+            return Reply::Send(Response::Nack {
+                request: kind,
+                code: NackCode::NvmFailure,
+            });
+        }
+        self.nvm = coefficients;
+        if self.is_silent() {
+            return Reply::Nothing;
+        }
+        Reply::Send(Response::Ack { request: kind })
     }
 
     /// The next sample while streaming (advances the simulated clock by 1/rate).
