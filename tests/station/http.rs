@@ -192,6 +192,7 @@ async fn runs_endpoint_lists_history_newest_first() {
             "id",
             "is_current",
             "measurements",
+            "nvm_state",
             "operator",
             "procedure",
             "reason",
@@ -267,6 +268,7 @@ async fn devices_endpoint_lists_every_device() {
             "first_seen",
             "last_run_at",
             "last_status",
+            "nvm",
             "runs",
             "serial"
         ]
