@@ -9,6 +9,7 @@ mod http;
 mod interop;
 mod noise;
 mod nvm;
+mod nvm_views;
 mod procedure;
 mod sensor_csv;
 mod sensor_sets;
