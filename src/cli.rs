@@ -298,6 +298,7 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
         }
         Command::Serve { db, listen } => {
             let store = Store::open(&db).await?;
+            interrupt_dead_runs(&store).await?;
             let listener = tokio::net::TcpListener::bind(listen)
                 .await
                 .with_context(|| format!("listening on {listen}"))?;
@@ -312,6 +313,11 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
                 let _ = tokio::signal::ctrl_c().await;
                 on_signal.cancel();
             });
+            // Runs of stations that die while this server runs: marked as their leases expire.
+            let _sweeper = tokio_util::task::AbortOnDropHandle::new(tokio::spawn(sweep_dead_runs(
+                store.clone(),
+                SWEEP_INTERVAL,
+            )));
             crate::http::serve(listener, crate::http::AppState { store }, shutdown).await?;
             Ok(ExitCode::SUCCESS)
         }
@@ -399,6 +405,72 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
     }
 }
 
+/// How often `strapcal serve` looks for runs whose lease expired.
+const SWEEP_INTERVAL: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// Marks the runs of dead stations (lease expired) `interrupted` and says so on stderr.
+async fn interrupt_dead_runs(store: &Store) -> anyhow::Result<()> {
+    for run in store.interrupt_expired_runs().await? {
+        eprintln!(
+            "strapcal: run {} of {} marked interrupted: {}",
+            run.run_id, run.serial, run.reason
+        );
+    }
+    Ok(())
+}
+
+/// Repeats [`interrupt_dead_runs`] every `interval` (errors are logged, not fatal).
+async fn sweep_dead_runs(store: Store, interval: std::time::Duration) {
+    let mut ticks = tokio::time::interval(interval);
+    ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    ticks.tick().await;
+    loop {
+        ticks.tick().await;
+        if let Err(e) = interrupt_dead_runs(&store).await {
+            tracing::warn!("looking for runs of dead stations: {e:#}");
+        }
+    }
+}
+
+/// SIGINT and SIGTERM handling of `strapcal calibrate`: the first signal cancels `cancel`
+/// (reason "interrupted by SIGINT" / "… SIGTERM"), a second one exits at once with the
+/// signal's exit code. Returns the exit code the first signal asks for, once it arrives.
+async fn watch_signals(cancel: station::Cancel) -> anyhow::Result<impl Future<Output = u8>> {
+    use tokio::signal::unix::{SignalKind, signal};
+    let mut sigint = signal(SignalKind::interrupt()).context("installing the SIGINT handler")?;
+    let mut sigterm = signal(SignalKind::terminate()).context("installing the SIGTERM handler")?;
+    let (first_tx, first_rx) = tokio::sync::oneshot::channel::<u8>();
+    tokio::spawn(async move {
+        let mut first_tx = Some(first_tx);
+        loop {
+            let (name, code) = tokio::select! {
+                _ = sigint.recv() => ("SIGINT", EXIT_SIGINT),
+                _ = sigterm.recv() => ("SIGTERM", EXIT_SIGTERM),
+            };
+            match first_tx.take() {
+                Some(tx) => {
+                    eprintln!(
+                        "strapcal: {name}: aborting the running calibrations (stopping the \
+                         streams, restoring the inputs; {name} again exits at once)"
+                    );
+                    cancel.cancel(format!("interrupted by {name}"));
+                    let _ = tx.send(code);
+                }
+                None => {
+                    eprintln!("strapcal: second signal ({name}): exiting now");
+                    std::process::exit(i32::from(code));
+                }
+            }
+        }
+    });
+    Ok(async move { first_rx.await.unwrap_or(1) })
+}
+
+/// Exit code after SIGINT (128 + 2), as shells report it.
+const EXIT_SIGINT: u8 = 130;
+/// Exit code after SIGTERM (128 + 15).
+const EXIT_SIGTERM: u8 = 143;
+
 async fn open_existing(db: &Path) -> anyhow::Result<Store> {
     if !db.exists() {
         bail!(
@@ -475,7 +547,10 @@ async fn calibrate(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
         None => Config::default(),
     };
     let selectors = selectors(&args, &config)?;
+    let cancel = station::Cancel::new();
+    let signalled = watch_signals(cancel.clone()).await?;
     let store = Store::open(&args.db).await?;
+    interrupt_dead_runs(&store).await?;
     let run = RunContext {
         operator: args
             .operator
@@ -488,6 +563,7 @@ async fn calibrate(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
             ProcedureArg::Gyro => station::Procedure::Gyro,
             ProcedureArg::Full => station::Procedure::Full,
         },
+        cancel: cancel.clone(),
         ..RunContext::default()
     };
     let mut opened = Vec::new();
@@ -520,6 +596,9 @@ async fn calibrate(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
         let rows = report::truth_rows(&reports, config.station.sensors.g_unit_mps2);
         std::fs::write(path, serde_json::to_string_pretty(&rows)?)
             .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if cancel.is_cancelled() {
+        return Ok(ExitCode::from(signalled.await));
     }
     let all_passed = reports.iter().all(|(r, _)| r.status == RunStatus::Passed);
     Ok(if all_passed {

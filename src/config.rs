@@ -17,10 +17,12 @@ use strapcal_procedures::{OutlierRule, Reference};
 use crate::selector::BoardSelector;
 
 mod can;
+mod lease;
 mod noise;
 mod sensors;
 
 pub use can::CanConfig;
+pub use lease::LeaseConfig;
 pub use noise::{NoiseConfig, NoiseInput};
 pub use sensors::{AccelModelChoice, GSensitivityChoice, SensorLimitsConfig, SensorsConfig};
 
@@ -46,6 +48,8 @@ pub struct StationConfig {
     pub can: CanConfig,
     /// The sensor-level procedures (`--procedure accel|gyro|full`).
     pub sensors: SensorsConfig,
+    /// Run leases: heartbeat interval and expiry.
+    pub lease: LeaseConfig,
     /// Boards to calibrate concurrently, as selectors (`mock:seed=7`, `serial:/dev/ttyUSB0`).
     pub boards: Vec<String>,
 }
@@ -139,6 +143,7 @@ impl Default for StationConfig {
             noise: NoiseConfig::default(),
             can: CanConfig::default(),
             sensors: SensorsConfig::default(),
+            lease: LeaseConfig::default(),
             boards: Vec::new(),
         }
     }
@@ -293,6 +298,7 @@ impl Config {
         if !(v.zero_limit_v > 0.0 && v.reference_limit_v > 0.0 && v.coverage_k >= 1.0) {
             bail!("verification limits must be > 0 and coverage_k ≥ 1");
         }
+        station.lease.validate()?;
         let n = &station.noise;
         if !(n.duration_s.is_finite() && n.duration_s > 0.0) || n.sample_rate_hz == 0 {
             bail!("noise.duration_s and noise.sample_rate_hz must be > 0");

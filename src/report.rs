@@ -146,11 +146,21 @@ pub fn summary(reports: &[(RunReport, Option<BlockSpec>)], db: &Path) -> String 
         .iter()
         .filter(|(r, _)| r.status.as_str() == "passed")
         .count();
+    // Only a run that was begun is in the database: a board that never identified has none.
+    let stored = reports.iter().filter(|(r, _)| r.run_id.is_some()).count();
+    let where_ = match stored {
+        0 => "nothing stored (no run was begun)".to_owned(),
+        n if n == reports.len() => format!("stored in {}", db.display()),
+        n => format!(
+            "{n} stored in {} ({} never began a run)",
+            db.display(),
+            reports.len() - n
+        ),
+    };
     let _ = writeln!(
         out,
-        "\n{passed} of {} run(s) passed; stored in {}",
-        reports.len(),
-        db.display()
+        "\n{passed} of {} run(s) passed; {where_}",
+        reports.len()
     );
     out
 }
@@ -295,14 +305,14 @@ fn sensor_rows(
 /// The run history as a table.
 pub fn history_table(runs: &[RunSummary]) -> String {
     let mut out = format!(
-        "{:>5} {:<9} {:<25} {:<8} {}\n",
+        "{:>5} {:<9} {:<25} {:<11} {}\n",
         "run", "procedure", "started", "status", "reason"
     );
     for r in runs {
         let current = if r.is_current { " (current)" } else { "" };
         let _ = writeln!(
             out,
-            "{:>5} {:<9} {:<25} {:<8} {}{current}",
+            "{:>5} {:<9} {:<25} {:<11} {}{current}",
             r.id,
             r.procedure,
             r.started_at,
@@ -403,4 +413,47 @@ pub fn truth_rows(reports: &[(RunReport, Option<BlockSpec>)], g_unit_mps2: f64) 
         }
     }
     rows
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::station::channel_run::RunLog;
+    use crate::storage::RunStatus;
+
+    fn report(run_id: Option<i64>, status: RunStatus) -> (RunReport, Option<BlockSpec>) {
+        let report = RunReport {
+            board: "serial:/dev/pts/9".into(),
+            serial: None,
+            run_id,
+            status,
+            reason: Some("step identify: no answer".into()),
+            channel_names: Vec::new(),
+            output: None,
+            sensors: None,
+            log: RunLog::default(),
+        };
+        (report, None)
+    }
+
+    #[test]
+    fn the_summary_says_stored_only_for_runs_that_were_stored() {
+        let db = Path::new("x.db");
+        let none = summary(&[report(None, RunStatus::Aborted)], db);
+        assert!(!none.contains("stored in"), "{none}");
+        assert!(none.contains("nothing stored"), "{none}");
+        let one = summary(
+            &[
+                report(Some(3), RunStatus::Failed),
+                report(None, RunStatus::Aborted),
+            ],
+            db,
+        );
+        assert!(
+            one.contains("1 stored in x.db (1 never began a run)"),
+            "{one}"
+        );
+        let all = summary(&[report(Some(3), RunStatus::Failed)], db);
+        assert!(all.contains("; stored in x.db"), "{all}");
+    }
 }

@@ -6,6 +6,7 @@
 use strapcal_drivers::{Board, Identity, InputSource, Sample};
 use strapcal_procedures::cycles::{CycleAccumulator, StageData};
 
+use super::cancel::Cancel;
 use super::error::RunError;
 use super::progress::Progress;
 
@@ -20,6 +21,9 @@ pub struct BoardContext {
     pub names: Vec<String>,
     /// Their mask.
     pub mask: u32,
+    /// Cancelled when the station is asked to stop: every [`stream`] ends at once with
+    /// [`RunError::Interrupted`].
+    pub cancel: Cancel,
 }
 
 /// What to acquire.
@@ -60,6 +64,9 @@ pub struct Stream<'a> {
 /// Switches the inputs, streams, drops the settling samples and hands every further sample
 /// to `each` as raw codes and nominal volts, then stops the stream (on every path).
 ///
+/// A cancelled [`BoardContext::cancel`] ends the step with [`RunError::Interrupted`]: before
+/// the inputs are switched, or while waiting for samples (the stream is stopped then).
+///
 /// Samples of the wrong width, saturated codes (first saturated channel named, with its
 /// count) and link loss beyond `max_lost_fraction` end the step with an error.
 pub async fn stream(
@@ -70,6 +77,9 @@ pub async fn stream(
     each: &mut SampleSink<'_>,
 ) -> Result<(), RunError> {
     let step = what.step;
+    if ctx.cancel.is_cancelled() {
+        return Err(interrupted(ctx, step));
+    }
     board
         .set_input(ctx.mask, what.input)
         .await
@@ -127,9 +137,10 @@ async fn collect(
     let mut seen = 0usize;
     while seen < total {
         batch.clear();
-        board
-            .read_samples(&mut batch, (total - seen).min(256))
+        ctx.cancel
+            .unless_cancelled(board.read_samples(&mut batch, (total - seen).min(256)))
             .await
+            .ok_or_else(|| interrupted(ctx, step))?
             .map_err(RunError::board(step))?;
         for sample in &batch {
             if sample.codes.len() != width {
@@ -173,4 +184,11 @@ async fn collect(
         });
     }
     Ok(())
+}
+
+fn interrupted(ctx: &BoardContext, step: &str) -> RunError {
+    RunError::Interrupted {
+        step: step.to_owned(),
+        reason: ctx.cancel.reason(),
+    }
 }

@@ -33,12 +33,12 @@ pub struct RunLog {
 impl RunLog {
     pub(crate) fn event(&mut self, step: &str, channel: Option<&str>, kind: &str, message: String) {
         tracing::info!(step, channel, kind, "{message}");
-        self.events.push(RunEvent {
-            step: step.to_owned(),
-            channel: channel.map(str::to_owned),
-            kind: kind.to_owned(),
+        self.events.push(RunEvent::new(
+            step,
+            channel.map(str::to_owned),
+            kind,
             message,
-        });
+        ));
     }
 
     pub(crate) fn measurement(&mut self, m: &Measurement, names: &[String]) {

@@ -129,6 +129,14 @@ pub enum RunError {
         /// Gain read back.
         read_gain: f64,
     },
+    /// The station was asked to stop (SIGINT, SIGTERM) while the run was in this step.
+    #[error("{reason} (in step {step})")]
+    Interrupted {
+        /// Procedure step.
+        step: String,
+        /// Why, e.g. "interrupted by SIGINT".
+        reason: String,
+    },
     /// The NVM answered with the wrong number of channels.
     #[error("step nvm_readback: wrote {wrote} channels, read {read}")]
     ReadbackLength {
@@ -154,10 +162,14 @@ impl RunError {
 
     /// How the run ends: aborted when the board or its link failed (gone, silent, refused a
     /// request, broke the protocol, lost samples: the measurement could not be completed),
-    /// failed when the measurement completed and its result is not acceptable.
+    /// failed when the measurement completed and its result is not acceptable. An
+    /// interrupted run is aborted.
     pub fn status(&self) -> RunStatus {
         match self {
-            Self::Board { .. } | Self::LinkLoss { .. } | Self::Rig { .. } => RunStatus::Aborted,
+            Self::Board { .. }
+            | Self::LinkLoss { .. }
+            | Self::Rig { .. }
+            | Self::Interrupted { .. } => RunStatus::Aborted,
             _ => RunStatus::Failed,
         }
     }

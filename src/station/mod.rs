@@ -6,11 +6,18 @@
 //! `gyro`, or `full` = channels then both triads) — then store the outcome: the coefficient
 //! sets made current only if the run passed, a noise run's recording and analysis, a sensor
 //! run's recorded segments (always, for `strapcal export`).
+//!
+//! While a run is running its lease is renewed by a heartbeat task (`[lease]` in the
+//! configuration, `src/storage/lease.rs`). [`RunContext::cancel`] stops every run of the
+//! process: the stream is stopped, the inputs are switched back to the sensors, the run is
+//! stored `aborted` with the cancellation's reason ([`cancel`]).
 
 pub mod acquire;
 pub mod boards;
+pub mod cancel;
 pub mod channel_run;
 pub mod error;
+mod lifecycle;
 pub mod noise_run;
 pub mod progress;
 pub mod sensor_run;
@@ -18,16 +25,19 @@ pub mod sensor_run;
 use std::sync::Arc;
 
 use strapcal_drivers::{Board, SerialNumber};
+use tokio_util::task::AbortOnDropHandle;
 
 use crate::config::Config;
 use crate::storage::{
-    DeviceInfo, NewCoefficientSet, NewRun, NewSensorSet, ReferenceRecord, RunOutcome, RunStatus,
-    Store,
+    DeviceInfo, NewCoefficientSet, NewRun, NewSensorSet, ReferenceRecord, RunEvent, RunLease,
+    RunOutcome, RunStatus, Store,
 };
 use acquire::BoardContext;
 use boards::OpenedBoard;
+pub use cancel::{Cancel, CancellableRig};
 use channel_run::{ChannelRunOutput, RunLog, run_channel_calibration, write_and_read_back};
 pub use error::RunError;
+use lifecycle::{heartbeat, stop_interrupted};
 pub use progress::{NoProgress, Progress};
 use sensor_run::{SensorRunOutput, SensorScope, run_sensors};
 use strapcal_drivers::rig::Rig;
@@ -92,6 +102,8 @@ pub struct RunContext {
     pub software_version: String,
     /// The procedure to run.
     pub procedure: Procedure,
+    /// Stops every run of this station when cancelled (SIGINT / SIGTERM in the CLI).
+    pub cancel: Cancel,
 }
 
 impl Default for RunContext {
@@ -100,6 +112,7 @@ impl Default for RunContext {
             operator: "operator".into(),
             software_version: crate::SOFTWARE_VERSION.into(),
             procedure: Procedure::Channels,
+            cancel: Cancel::new(),
         }
     }
 }
@@ -137,6 +150,7 @@ pub struct RunReport {
 fn context_for(
     board_identity: strapcal_drivers::Identity,
     config: &Config,
+    cancel: &Cancel,
 ) -> Result<BoardContext, RunError> {
     let wanted = &config.station.channels.channels;
     let mut channels = Vec::new();
@@ -179,6 +193,7 @@ fn context_for(
         channels,
         names,
         mask,
+        cancel: cancel.clone(),
     })
 }
 
@@ -287,7 +302,18 @@ pub async fn calibrate_with_rig(
         sensors: None,
         log: RunLog::default(),
     };
-    let identity = match board.identify().await {
+    let cancel = &run.cancel;
+    let identified = cancel
+        .unless_cancelled(board.identify())
+        .await
+        .unwrap_or_else(|| Err(cancel.error("identify")));
+    if cancel.is_cancelled() {
+        report.status = RunStatus::Aborted;
+        report.reason = Some(format!("{} before a run was begun", cancel.reason()));
+        progress.finish(&format!("{describe}: {}", cancel.reason()));
+        return Ok(report);
+    }
+    let identity = match identified {
         Ok(identity) => identity,
         Err(e) => {
             let e = RunError::board("identify")(e);
@@ -309,27 +335,39 @@ pub async fn calibrate_with_rig(
         })
         .await?;
     let r = &config.station.reference;
+    let lease = RunLease::this_process(config.station.lease.expiry());
     let run_id = store
-        .begin_run(&NewRun {
-            serial: serial.clone(),
-            procedure: run.procedure.as_str().into(),
-            started_at: chrono::Utc::now(),
-            station_id: config.station.station_id.clone(),
-            operator: run.operator.clone(),
-            config_toml: config.toml.clone(),
-            reference: ReferenceRecord {
-                instrument: r.instrument.clone(),
-                certificate: r.certificate.clone(),
-                value_v: r.value_v,
-                u_v: r.u_v,
+        .begin_run_with_lease(
+            &NewRun {
+                serial: serial.clone(),
+                procedure: run.procedure.as_str().into(),
+                started_at: chrono::Utc::now(),
+                station_id: config.station.station_id.clone(),
+                operator: run.operator.clone(),
+                config_toml: config.toml.clone(),
+                reference: ReferenceRecord {
+                    instrument: r.instrument.clone(),
+                    certificate: r.certificate.clone(),
+                    value_v: r.value_v,
+                    u_v: r.u_v,
+                },
+                software_version: run.software_version.clone(),
+                board: describe.clone(),
             },
-            software_version: run.software_version.clone(),
-            board: describe.clone(),
-        })
+            &lease,
+        )
         .await?;
     report.run_id = Some(run_id);
+    let _heartbeat = AbortOnDropHandle::new(tokio::spawn(heartbeat(
+        store.clone(),
+        run_id,
+        lease,
+        config.station.lease.heartbeat(),
+    )));
 
-    let result = match context_for(identity, config) {
+    let channel_count = identity.channel_count;
+    let mut rig = rig.map(|r| CancellableRig::new(r, cancel.clone()));
+    let mut result = match context_for(identity, config, cancel) {
         Ok(ctx) => {
             report.channel_names = ctx.names.clone();
             let job = Job {
@@ -338,20 +376,32 @@ pub async fn calibrate_with_rig(
                 run,
                 progress,
             };
+            let rig = rig.as_mut().map(|r| r as &mut dyn Rig);
             run_procedure(board, rig, &ctx, &job, &mut report.log).await?
         }
         Err(e) => Err(e),
     };
+    if cancel.is_cancelled() && result.is_err() {
+        let stopped = stop_interrupted(board, rig.as_mut(), channel_count).await;
+        report.log.event("end", None, "interrupted", stopped);
+        result = Err(RunError::Interrupted {
+            step: match result {
+                Err(RunError::Interrupted { step, .. }) => step,
+                _ => "end".into(),
+            },
+            reason: cancel.reason(),
+        });
+    }
     let stats = board.link_stats();
-    report.log.events.push(crate::storage::RunEvent {
-        step: "end".into(),
-        channel: None,
-        kind: "link".into(),
-        message: format!(
+    report.log.events.push(RunEvent::new(
+        "end",
+        None,
+        "link",
+        format!(
             "frames ok {}, crc errors {}, framing errors {}, oversize {}, malformed {}, lost samples {}",
             stats.frames_ok, stats.crc_errors, stats.framing_errors, stats.oversize_frames, stats.malformed, stats.lost_samples
         ),
-    });
+    ));
     store
         .add_measurements(run_id, &report.log.measurements)
         .await?;

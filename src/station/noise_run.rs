@@ -121,15 +121,15 @@ pub async fn run_noise(
                     .join(", ")
             },
         );
-        log.events.push(RunEvent {
-            step: STEP.into(),
-            channel: Some(ctx.names[i].clone()),
-            kind: "noise".into(),
-            message: format!(
+        log.events.push(RunEvent::new(
+            STEP,
+            Some(ctx.names[i].clone()),
+            "noise",
+            format!(
                 "{} samples at {} Hz ({input_name} input): {summary}",
                 noise.samples, n.sample_rate_hz
             ),
-        });
+        ));
         out.push(NoiseChannelRecord {
             channel_index: ctx.channels[i] as u32,
             channel: ctx.names[i].clone(),

@@ -8,7 +8,9 @@
 //!
 //! History is append-only. Coefficient sets, sensor sets, coefficients and measurements are
 //! never updated or deleted (triggers in `migrations/` refuse it); a run changes only its
-//! status, end time and reason, and only while it is running; each device has one *current*
+//! status, end time, reason and lease heartbeat, and only while it is running (a run whose
+//! station died is found by its expired lease and marked `interrupted`, see `lease.rs`);
+//! each device has one *current*
 //! set per kind (channel, accelerometer, gyro), moved by [`Store::finish_run`] when a run
 //! passes.
 //!
@@ -17,6 +19,7 @@
 //! busy timeout).
 
 mod error;
+mod lease;
 mod model;
 mod noise;
 mod read;
@@ -31,6 +34,7 @@ use std::time::Duration;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions};
 
 pub use error::StorageError;
+pub use lease::{DEFAULT_HEARTBEAT_INTERVAL, DEFAULT_LEASE_EXPIRY, InterruptedRun, RunLease};
 pub use model::{
     ChannelCoefficientRecord, CoefficientsView, DeviceInfo, DeviceSummary, MeasurementRecord,
     NewCoefficientSet, NewRun, ReferenceRecord, RunDetail, RunEvent, RunOutcome, RunStatus,

@@ -61,28 +61,38 @@ pub struct NewRun {
 }
 
 /// Status of a run. Only `Running` runs may change.
+///
+/// A run ends `Passed`, `Failed` or `Aborted` when its station finishes it (a signal to the
+/// station aborts it, reason "interrupted by SIGINT"), or `Interrupted` when its station died
+/// without finishing it: a later station start finds its lease expired
+/// ([`Store::interrupt_expired_runs`](super::Store::interrupt_expired_runs)).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, sqlx::Type)]
 #[serde(rename_all = "lowercase")]
 #[sqlx(rename_all = "lowercase")]
 pub enum RunStatus {
-    /// Started and not finished yet (or the station died while it ran).
+    /// Started and not finished yet; its station renews the run's lease while it runs.
     Running,
     /// Finished: with a coefficient set (calibrations) or with its analysis (noise runs).
     Passed,
     /// Finished without a coefficient set; see the run's reason.
     Failed,
-    /// Stopped before the end; see the run's reason.
+    /// Stopped before the end by its station; see the run's reason.
     Aborted,
+    /// Its station stopped without finishing it (killed, crashed, lost power): the lease
+    /// expired. Its partial measurements and events are kept; see the run's reason.
+    Interrupted,
 }
 
 impl RunStatus {
-    /// The status as stored and serialized: `"running"`, `"passed"`, `"failed"` or `"aborted"`.
+    /// The status as stored and serialized: `"running"`, `"passed"`, `"failed"`, `"aborted"`
+    /// or `"interrupted"`.
     pub fn as_str(self) -> &'static str {
         match self {
             Self::Running => "running",
             Self::Passed => "passed",
             Self::Failed => "failed",
             Self::Aborted => "aborted",
+            Self::Interrupted => "interrupted",
         }
     }
 }
@@ -116,9 +126,12 @@ pub struct MeasurementRecord {
     pub verdict: Option<String>,
 }
 
-/// Something notable that happened during a run.
+/// Something notable that happened during a run, stamped when it happened.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, sqlx::FromRow)]
 pub struct RunEvent {
+    /// When it happened (RFC 3339 UTC with microseconds, as stored): set by
+    /// [`RunEvent::new`] when the event is created, stored as is.
+    pub at: String,
     /// Procedure step it happened in.
     pub step: String,
     /// Channel name, if it concerns one channel.
@@ -129,11 +142,28 @@ pub struct RunEvent {
     pub message: String,
 }
 
-/// A stored [`RunEvent`] with the time it was recorded.
+impl RunEvent {
+    /// An event happening now.
+    pub fn new(
+        step: impl Into<String>,
+        channel: Option<String>,
+        kind: impl Into<String>,
+        message: impl Into<String>,
+    ) -> Self {
+        Self {
+            at: super::now_text(),
+            step: step.into(),
+            channel,
+            kind: kind.into(),
+            message: message.into(),
+        }
+    }
+}
+
+/// A stored [`RunEvent`], as read back. Serialized flat: `at`, `step`, `channel`, `kind`,
+/// `message` (`at` is the event's own time, see [`RunEvent::at`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, sqlx::FromRow)]
 pub struct StoredEvent {
-    /// When it was recorded (RFC 3339 UTC).
-    pub at: String,
     /// The event.
     #[serde(flatten)]
     #[sqlx(flatten)]

@@ -2,6 +2,7 @@
 
 use sqlx::{Sqlite, Transaction};
 
+use super::lease::{DEFAULT_LEASE_EXPIRY, RunLease};
 use super::{
     DeviceInfo, MeasurementRecord, NewCoefficientSet, NewRun, NewSensorSet, RunEvent, RunOutcome,
     RunStatus, StorageError, Store, now_text, timestamp_text,
@@ -41,13 +42,27 @@ impl Store {
         Ok(())
     }
 
-    /// Starts a run with status `running` and returns its id.
+    /// Starts a run with status `running` held by this process with the default lease
+    /// ([`RunLease::this_process`] with [`DEFAULT_LEASE_EXPIRY`]) and returns its id.
     pub async fn begin_run(&self, run: &NewRun) -> Result<i64, StorageError> {
+        self.begin_run_with_lease(run, &RunLease::this_process(DEFAULT_LEASE_EXPIRY))
+            .await
+    }
+
+    /// Starts a run with status `running` held by `lease` and returns its id. The holder
+    /// renews the lease with [`Store::heartbeat`] until it finishes the run.
+    pub async fn begin_run_with_lease(
+        &self,
+        run: &NewRun,
+        lease: &RunLease,
+    ) -> Result<i64, StorageError> {
+        let now = chrono::Utc::now();
         let result = sqlx::query_scalar::<_, i64>(
             "INSERT INTO runs (serial, procedure, started_at, status, station_id, operator,
                                config_toml, reference_instrument, reference_certificate,
-                               reference_value_v, reference_u_v, software_version, board)
-             VALUES (?, ?, ?, 'running', ?, ?, ?, ?, ?, ?, ?, ?, ?)
+                               reference_value_v, reference_u_v, software_version, board,
+                               lease_host, lease_pid, heartbeat_at, lease_expires_at)
+             VALUES (?, ?, ?, 'running', ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)
              RETURNING id",
         )
         .bind(run.serial.as_str())
@@ -62,6 +77,10 @@ impl Store {
         .bind(run.reference.u_v)
         .bind(&run.software_version)
         .bind(&run.board)
+        .bind(&lease.host)
+        .bind(i64::from(lease.pid))
+        .bind(timestamp_text(now))
+        .bind(timestamp_text(lease.expires_after(now)))
         .fetch_one(&self.pool)
         .await;
         match result {
@@ -115,15 +134,23 @@ impl Store {
             .map_err(|e| StorageError::query(action(), e))
     }
 
-    /// Appends `event` to run `run_id`, stamped with the current time. Events may be added
-    /// after the run finished (e.g. link statistics at disconnect).
+    /// Appends `event` to run `run_id` with its own time [`RunEvent::at`] (when it happened,
+    /// not when it is stored; normalized to UTC with microseconds). Events may be added after
+    /// the run finished (e.g. link statistics at disconnect). A time that is not RFC 3339 is
+    /// refused with [`StorageError::InvalidRecord`].
     pub async fn add_event(&self, run_id: i64, event: &RunEvent) -> Result<(), StorageError> {
+        let at = chrono::DateTime::parse_from_rfc3339(&event.at).map_err(|e| {
+            StorageError::InvalidRecord {
+                what: format!("{} event of run {run_id}", event.kind),
+                problem: format!("time {:?} is not RFC 3339: {e}", event.at),
+            }
+        })?;
         let result = sqlx::query(
             "INSERT INTO run_events (run_id, at, step, channel, kind, message)
              VALUES (?, ?, ?, ?, ?, ?)",
         )
         .bind(run_id)
-        .bind(now_text())
+        .bind(timestamp_text(at.with_timezone(&chrono::Utc)))
         .bind(&event.step)
         .bind(&event.channel)
         .bind(&event.kind)
@@ -207,7 +234,7 @@ impl Store {
 
     /// Begins a write transaction that takes the write lock at once, so that concurrent
     /// writers queue on the busy timeout instead of failing on a lock upgrade.
-    async fn begin_write(
+    pub(super) async fn begin_write(
         &self,
         action: &(dyn Fn() -> String + Sync),
     ) -> Result<Transaction<'static, Sqlite>, StorageError> {

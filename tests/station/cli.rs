@@ -2,42 +2,10 @@
 
 use std::process::Command;
 
+use crate::support::MockBoardProcess;
+
 fn strapcal() -> Command {
     Command::new(env!("CARGO_BIN_EXE_strapcal"))
-}
-
-/// A `strapcal mock-board` process and the pty path it printed; killed when dropped.
-struct MockBoardProcess {
-    child: std::process::Child,
-    path: String,
-}
-
-impl MockBoardProcess {
-    /// Starts `strapcal mock-board ARGS` and reads the pty path from its first stdout line.
-    fn spawn(args: &[&str]) -> Self {
-        use std::io::{BufRead, BufReader};
-        let mut child = strapcal()
-            .arg("mock-board")
-            .args(args)
-            .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .unwrap();
-        let mut path = String::new();
-        BufReader::new(child.stdout.take().unwrap())
-            .read_line(&mut path)
-            .unwrap();
-        let path = path.trim().to_owned();
-        assert!(path.starts_with("/dev/pts/"), "mock-board printed {path:?}");
-        Self { child, path }
-    }
-}
-
-impl Drop for MockBoardProcess {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
 }
 
 #[test]

@@ -204,12 +204,7 @@ async fn concurrent_runs_on_one_file_are_all_stored() {
             for batch in 0..BATCHES {
                 let items = vec![measurement(&format!("m{batch}"), "pass"); 5];
                 store.add_measurements(run_id, &items).await?;
-                let event = RunEvent {
-                    step: "offset".into(),
-                    channel: None,
-                    kind: "plan".into(),
-                    message: format!("batch {batch}"),
-                };
+                let event = RunEvent::new("offset", None, "plan", format!("batch {batch}"));
                 store.add_event(run_id, &event).await?;
             }
             let outcome = RunOutcome::Passed(coefficient_set(board as f64 * 1e-5, 1.0));
@@ -305,12 +300,12 @@ async fn run_detail_holds_configuration_measurements_and_events() {
     let run_id = store.begin_run(&new_run("SB-001", "ada")).await.unwrap();
     let items = [measurement("a", "pass"), measurement("b", "marginal")];
     store.add_measurements(run_id, &items).await.unwrap();
-    let event = RunEvent {
-        step: "gain".into(),
-        channel: Some("ay".into()),
-        kind: "stage_rejected".into(),
-        message: "noise too high".into(),
-    };
+    let event = RunEvent::new(
+        "gain",
+        Some("ay".into()),
+        "stage_rejected",
+        "noise too high",
+    );
     store.add_event(run_id, &event).await.unwrap();
 
     let detail = store.run_detail(run_id).await.unwrap().unwrap();

@@ -44,3 +44,39 @@ pub async fn file_store() -> (tempfile::TempDir, Store) {
         .expect("store opens");
     (dir, store)
 }
+
+/// A `strapcal mock-board` process and the pty path it printed; killed when dropped.
+pub struct MockBoardProcess {
+    /// The process.
+    pub child: std::process::Child,
+    /// The pty it serves the block on.
+    pub path: String,
+}
+
+impl MockBoardProcess {
+    /// Starts `strapcal mock-board ARGS` and reads the pty path from its first stdout line.
+    pub fn spawn(args: &[&str]) -> Self {
+        use std::io::{BufRead, BufReader};
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_strapcal"))
+            .arg("mock-board")
+            .args(args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let mut path = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut path)
+            .unwrap();
+        let path = path.trim().to_owned();
+        assert!(path.starts_with("/dev/pts/"), "mock-board printed {path:?}");
+        Self { child, path }
+    }
+}
+
+impl Drop for MockBoardProcess {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}

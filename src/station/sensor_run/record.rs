@@ -106,6 +106,7 @@ pub(super) fn sensor_channels(
             .collect(),
         channels,
         mask,
+        cancel: board_ctx.cancel.clone(),
     };
     let r = &config.station.reference;
     let u_ref_rel = r.u_v / r.value_v;
