@@ -102,6 +102,10 @@ pub enum Command {
         /// Stream at the configured rate in wall time instead of as fast as read.
         #[arg(long)]
         realtime: bool,
+        /// Start streaming (1 kHz, every channel, inputs on the reference), as a host that
+        /// vanished mid-run leaves a board.
+        #[arg(long)]
+        already_streaming: bool,
     },
     /// Fit the accelerometer or gyro model to recorded sensor segments (CSV, see
     /// docs/sensor-csv.md).
@@ -323,6 +327,7 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             block,
             seed,
             realtime,
+            already_streaming,
         } => {
             let source = match block {
                 Some(path) => MockSource::Block(path),
@@ -334,7 +339,8 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
                     }
                 }
             };
-            let spec = boards::mock_spec(&source)?;
+            let mut spec = boards::mock_spec(&source)?;
+            spec.faults.already_streaming |= already_streaming;
             let serial = spec.serial.clone();
             let pacing = if realtime {
                 Pacing::RealTime

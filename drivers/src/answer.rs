@@ -1,7 +1,7 @@
 //! Checking a board's answer against the request it answers, shared by every [`crate::Board`].
 
 use crate::board::{ChannelCoefficients, Identity};
-use crate::protocol::{Request, Response, msg};
+use crate::protocol::{PROTOCOL_VERSION, Request, Response, msg};
 use crate::{Error, ErrorKind, Result};
 
 /// Name of a request type, for messages.
@@ -18,6 +18,18 @@ pub fn request_name(message_type: u8) -> &'static str {
     }
 }
 
+/// Name of a response type, for messages.
+pub fn response_type_name(message_type: u8) -> String {
+    match message_type {
+        msg::ACK => "ACK".to_owned(),
+        msg::NACK => "NACK".to_owned(),
+        msg::IDENTITY => "IDENTITY".to_owned(),
+        msg::SAMPLES => "SAMPLES".to_owned(),
+        msg::COEFFICIENTS => "COEFFICIENTS".to_owned(),
+        other => format!("message of type 0x{other:02x}"),
+    }
+}
+
 /// Whether `response` is the final answer to `request` (not a stray sample or a late reply).
 pub fn answers(request: &Request, response: &Response) -> bool {
     let kind = request.message_type();
@@ -29,17 +41,43 @@ pub fn answers(request: &Request, response: &Response) -> bool {
     }
 }
 
+/// A response in words, for messages: `ACK of CONFIGURE`, `IDENTITY`, `SAMPLES`.
+pub fn response_name(response: &Response) -> String {
+    match response {
+        Response::Ack { request } => format!("ACK of {}", request_name(*request)),
+        Response::Nack { request, code } => format!("NACK of {}: {code}", request_name(*request)),
+        Response::Identity(_) => "IDENTITY".to_owned(),
+        Response::Samples(_) => "SAMPLES".to_owned(),
+        Response::Coefficients(c) => format!("COEFFICIENTS ({} entries)", c.len()),
+    }
+}
+
 fn refused(request: &Request, response: &Response, board: &str) -> Error {
     let name = request_name(request.message_type());
     match response {
         Response::Nack { code, .. } => {
-            Error::new(ErrorKind::Nack, format!("{board} refused {name}: {code:?}"))
+            Error::new(ErrorKind::Nack, format!("{board} refused {name}: {code}"))
         }
         other => Error::new(
             ErrorKind::Protocol,
-            format!("{board} answered {name} with {other:?}"),
+            format!("{board} answered {name} with {}", response_name(other)),
         ),
     }
+}
+
+/// Refuses a board whose IDENTITY names a protocol version other than
+/// [`PROTOCOL_VERSION`]: `docs/protocol.md` §4.2 forbids talking to it beyond IDENTIFY.
+pub fn check_protocol_version(identity: &Identity, board: &str) -> Result<()> {
+    if identity.protocol_version == PROTOCOL_VERSION {
+        return Ok(());
+    }
+    Err(Error::new(
+        ErrorKind::Protocol,
+        format!(
+            "{board} speaks protocol version {}; this station speaks version {PROTOCOL_VERSION} only",
+            identity.protocol_version
+        ),
+    ))
 }
 
 /// An ACK, or the error the answer stands for.
@@ -50,10 +88,13 @@ pub fn expect_ack(request: &Request, response: Response, board: &str) -> Result<
     }
 }
 
-/// An IDENTITY, or the error the answer stands for.
+/// An IDENTITY of protocol version 1, or the error the answer stands for.
 pub fn expect_identity(request: &Request, response: Response, board: &str) -> Result<Identity> {
     match response {
-        Response::Identity(identity) => Ok(identity),
+        Response::Identity(identity) => {
+            check_protocol_version(&identity, board)?;
+            Ok(identity)
+        }
         other => Err(refused(request, &other, board)),
     }
 }

@@ -156,6 +156,21 @@ pub trait Board: Send {
     async fn write_coefficients(&mut self, coefficients: &[ChannelCoefficients]) -> Result<()>;
     /// READ_COEFFICIENTS from the block's NVM.
     async fn read_coefficients(&mut self) -> Result<Vec<ChannelCoefficients>>;
+    /// Brings a board in an unknown state to a known one: not streaming, no samples in
+    /// flight, the channels in `channel_mask` on their sensor inputs (a host that vanished
+    /// mid-run leaves a board streaming, its inputs switched). The station calls it right after
+    /// a successful IDENTIFY, before CONFIGURE.
+    ///
+    /// The default sends STOP_STREAM (an idle board ACKs it without effect; no SAMPLES follow
+    /// its ACK, `docs/protocol.md` §7.1), which discards what was in flight, then SET_INPUT
+    /// sensor on `channel_mask` (skipped for an empty mask).
+    async fn reset_to_known_state(&mut self, channel_mask: u32) -> Result<()> {
+        self.stop_stream().await?;
+        if channel_mask != 0 {
+            self.set_input(channel_mask, InputSource::Sensor).await?;
+        }
+        Ok(())
+    }
     /// Link health counters since the board was opened.
     fn link_stats(&self) -> LinkStats {
         LinkStats::default()

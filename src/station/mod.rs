@@ -297,6 +297,14 @@ pub async fn calibrate_with_rig(
             return Ok(report);
         }
     };
+    // A board in an unknown state (left streaming by a host that vanished) made known first.
+    if let Err(e) = board.reset_to_known_state(identity.all_channels_mask()).await {
+        let e = RunError::board("connect")(e);
+        report.status = e.status();
+        report.reason = Some(e.to_string());
+        progress.finish(&format!("{describe}: {e}"));
+        return Ok(report);
+    }
     let serial = identity.serial.clone();
     report.serial = Some(serial.clone());
     store

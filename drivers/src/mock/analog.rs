@@ -91,6 +91,11 @@ impl AnalogFrontEnd {
         self.ripple_time_s = self.rng.random_range(0.0..1.0);
     }
 
+    /// What channel `channel`'s input is switched to.
+    pub fn input(&self, channel: usize) -> Option<InputSource> {
+        self.inputs.get(channel).copied()
+    }
+
     /// Switches the channels in `mask` to `input`.
     pub fn set_input(&mut self, mask: u32, input: InputSource) {
         for (i, slot) in self.inputs.iter_mut().enumerate() {

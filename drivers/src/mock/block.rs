@@ -251,6 +251,13 @@ pub struct FaultSpec {
     pub nvm_offset_corruption_v: Option<f64>,
     /// A transient offset on every channel during a window of streamed samples.
     pub transient: Option<Transient>,
+    /// The board is streaming when the host connects (1 kHz or its maximum, every channel,
+    /// every input on the reference), as a host that vanished mid-run leaves it.
+    pub already_streaming: bool,
+    /// WRITE_COEFFICIENTS takes this long in wall time (at most 500 ms, docs/protocol.md
+    /// §6.3) before its ACK, on byte-stream transports; requests received meanwhile wait and
+    /// are answered in order afterwards.
+    pub nvm_write_ms: Option<u64>,
 }
 
 /// A temporary offset on every channel (a disturbance during one stage, say).
@@ -359,6 +366,13 @@ impl BlockSpec {
         {
             return bad(format!(
                 "faults.saturate_channel names unknown channel {name:?}"
+            ));
+        }
+        if let Some(ms) = self.faults.nvm_write_ms
+            && ms > 500
+        {
+            return bad(format!(
+                "faults.nvm_write_ms = {ms} (docs/protocol.md 6.3 allows at most 500)"
             ));
         }
         Ok(())

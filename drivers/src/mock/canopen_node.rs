@@ -6,7 +6,8 @@
 //! TPDOs per simulated sample, as fast as the bus takes them (the simulated clock advances
 //! 1/rate per sample, as in [`super::firmware`]). It sends its heartbeat every 0x1017 ms of
 //! wall time. The block's injected faults apply: a silent block stops sending altogether
-//! (heartbeat included), an unplugged one leaves the bus.
+//! (heartbeat included), an unplugged one leaves the bus, one `already_streaming` starts
+//! operational and streaming (no boot-up), as a host that vanished mid-run leaves it.
 
 use std::time::Duration;
 
@@ -254,12 +255,19 @@ pub async fn serve_canopen<B: CanBus>(device: SimDevice, node_id: u8, mut bus: B
     let mut block = CanopenBlock::new(device, node_id);
     let mut sdo = SdoServer::new();
     let heartbeat_id = HEARTBEAT_BASE + u16::from(node_id);
-    bus.send(&CanFrame::standard(
-        heartbeat_id,
-        &[NmtState::BootUp as u8],
-    )?)
-    .await?;
-    block.state = NmtState::PreOperational;
+    if block.device.is_streaming() {
+        // faults.already_streaming: a host that vanished left the node operational and
+        // streaming; it booted long ago.
+        block.state = NmtState::Operational;
+        block.od.set(STREAM_CONTROL, 0, [1u8]);
+    } else {
+        bus.send(&CanFrame::standard(
+            heartbeat_id,
+            &[NmtState::BootUp as u8],
+        )?)
+        .await?;
+        block.state = NmtState::PreOperational;
+    }
     let mut next_heartbeat = Instant::now();
     loop {
         if block.device.is_silent() || block.device.is_unplugged() {

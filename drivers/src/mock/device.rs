@@ -6,7 +6,7 @@
 use super::analog::AnalogFrontEnd;
 use super::block::BlockSpec;
 use super::motion::{MotionHandle, MotionReceiver};
-use crate::board::{ChannelCoefficients, Identity, Sample};
+use crate::board::{ChannelCoefficients, Identity, InputSource, Sample};
 use crate::protocol::{NackCode, PROTOCOL_VERSION, Request, Response};
 
 /// What the device does after a request.
@@ -35,8 +35,26 @@ pub struct SimDevice {
 }
 
 impl SimDevice {
-    /// A powered-up board with empty NVM.
+    /// A powered-up board with empty NVM; with `faults.already_streaming`, one a previous
+    /// host left streaming (1 kHz or the board's maximum, every channel, inputs on the
+    /// reference).
     pub fn new(spec: BlockSpec) -> Self {
+        let left_streaming = spec.faults.already_streaming;
+        let mut device = Self::powered_up(spec);
+        if left_streaming {
+            let all = device.all_channels_mask();
+            device.rate_hz = device.spec().adc.max_sample_rate_hz.clamp(1, 1000);
+            device.mask = all;
+            device.configured = true;
+            device.front_end.set_input(all, InputSource::Reference);
+            device.streaming = true;
+            device.front_end.start_segment(0);
+            device.segments = 1;
+        }
+        device
+    }
+
+    fn powered_up(spec: BlockSpec) -> Self {
         Self {
             front_end: AnalogFrontEnd::new(spec),
             rate_hz: 1000,
@@ -113,11 +131,7 @@ impl SimDevice {
         };
         let ack = Reply::Send(Response::Ack { request: kind });
         let channels = self.spec().channels.len();
-        let all = if channels >= 32 {
-            u32::MAX
-        } else {
-            (1u32 << channels) - 1
-        };
+        let all = self.all_channels_mask();
         match request {
             Request::Identify => Reply::Send(Response::Identity(self.identity())),
             Request::Configure {
@@ -226,6 +240,19 @@ impl SimDevice {
     /// Configured sample rate, Hz.
     pub fn sample_rate_hz(&self) -> u32 {
         self.rate_hz
+    }
+
+    /// Every channel's bit.
+    fn all_channels_mask(&self) -> u32 {
+        match self.spec().channels.len() {
+            n @ 0..32 => (1u32 << n) - 1,
+            _ => u32::MAX,
+        }
+    }
+
+    /// What channel `channel`'s input is switched to (`None` past the last channel).
+    pub fn input(&self, channel: usize) -> Option<InputSource> {
+        self.front_end.input(channel)
     }
 
     /// What the NVM holds.

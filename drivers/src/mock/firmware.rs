@@ -15,7 +15,7 @@ use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::sync::mpsc;
 
 use super::device::{Reply, SimDevice};
-use crate::protocol::{DeviceDecoder, Response};
+use crate::protocol::{DeviceDecoder, Request, Response};
 
 /// How the simulated board's clock relates to wall time.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -52,7 +52,7 @@ where
     let mut decoder = DeviceDecoder::new();
     let mut requests = Vec::new();
     let mut out = Vec::with_capacity(BATCH * 64);
-    let result = loop {
+    let result = 'serve: loop {
         let bytes = if device.is_streaming() {
             match rx.try_recv() {
                 Ok(bytes) => Some(bytes),
@@ -69,6 +69,16 @@ where
         if let Some(bytes) = bytes {
             decoder.push(&bytes, &mut requests);
             for request in requests.drain(..) {
+                if let (Ok(Request::WriteCoefficients(_)), Some(ms)) =
+                    (&request, device.spec().faults.nvm_write_ms)
+                {
+                    // The NVM write takes wall time; what came before it goes out first.
+                    if let Err(e) = writer.write_all(&out).await {
+                        break 'serve Err(e);
+                    }
+                    out.clear();
+                    tokio::time::sleep(Duration::from_millis(ms)).await;
+                }
                 let reply = match request {
                     Ok(request) => device.handle(request),
                     Err(e) => Reply::Send(e.to_nack()),

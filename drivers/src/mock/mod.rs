@@ -13,7 +13,9 @@
 //! - [`canopen_node`]: the block as a CANopen node on a CAN bus; [`can_in_process`] and
 //!   [`SlcanBlockServer`] put it on a simulated bus, in-process or behind slcan on a pty;
 //! - [`slcan_adapter`]: a simulated slcan USB-CAN adapter bridging a byte stream or a pty to
-//!   a [`crate::can::SimBus`].
+//!   a [`crate::can::SimBus`];
+//! - [`tap`]: a recording tap between a host and the firmware (requests kept, answers
+//!   rewritten), for tests of how a host treats a board.
 
 pub mod analog;
 pub mod block;
@@ -27,6 +29,7 @@ pub mod positioner;
 mod pty;
 mod sim_board;
 pub mod slcan_adapter;
+pub mod tap;
 pub mod truth;
 
 pub use block::BlockSpec;

@@ -22,6 +22,7 @@ use tokio::task::JoinHandle;
 
 use super::motion::{MotionHandle, MotionSite, MotionState};
 use super::pty::{PtyEnd, open_pty};
+use crate::transport::LineFull;
 use crate::Result;
 use crate::rig::{BlockAxis, Orientation, RateCommand};
 
@@ -292,7 +293,7 @@ impl PtyPositionerServer {
             stream,
             path,
             slave,
-        } = open_pty("positioner pty")?;
+        } = open_pty("positioner pty", LineFull::Wait)?;
         let positioner = Arc::new(Mutex::new(positioner));
         let task = tokio::spawn(serve_lines(Arc::clone(&positioner), stream));
         Ok(Self {

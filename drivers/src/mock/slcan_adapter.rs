@@ -15,6 +15,7 @@ use tokio::task::JoinHandle;
 
 use super::pty::{PtyEnd, open_pty};
 use crate::Result;
+use crate::transport::LineFull;
 use crate::can::bus::{CanBus, SimBusNode};
 use crate::can::frame::{CanEvent, CanId};
 use crate::can::slcan::{SlcanDecoder, SlcanLine};
@@ -97,7 +98,11 @@ impl SlcanPtyAdapter {
             stream,
             path,
             slave,
-        } = open_pty("slcan adapter pty")?;
+        } = open_pty(
+            "slcan adapter pty",
+            // Like a real adapter, it keeps forwarding the bus while no host reads.
+            LineFull::DropFrames { delimiter: b'\r' },
+        )?;
         let task = tokio::spawn(serve_slcan(stream, node));
         Ok(Self {
             path,

@@ -23,7 +23,11 @@ pub struct HostDecoder {
     lost_samples: u64,
     next_sequence: Option<u32>,
     last_error: Option<MessageError>,
+    recent_errors: Vec<MessageError>,
 }
+
+/// How many malformed-message errors [`HostDecoder`] keeps for [`HostDecoder::take_errors`].
+const RECENT_ERRORS: usize = 16;
 
 impl HostDecoder {
     /// A decoder with the protocol's payload limit and zeroed counters.
@@ -34,6 +38,7 @@ impl HostDecoder {
             lost_samples: 0,
             next_sequence: None,
             last_error: None,
+            recent_errors: Vec::new(),
         }
     }
 
@@ -48,6 +53,7 @@ impl HostDecoder {
             lost_samples,
             next_sequence,
             last_error,
+            recent_errors,
         } = self;
         frames.push(bytes, &mut |payload| match Response::decode(payload) {
             Ok(response) => {
@@ -65,6 +71,10 @@ impl HostDecoder {
             Err(error) => {
                 tracing::debug!(%error, "dropping malformed board message");
                 *malformed += 1;
+                if recent_errors.len() == RECENT_ERRORS {
+                    recent_errors.remove(0);
+                }
+                recent_errors.push(error.clone());
                 *last_error = Some(error);
             }
         });
@@ -87,6 +97,12 @@ impl HostDecoder {
             malformed: self.malformed,
             lost_samples: self.lost_samples,
         }
+    }
+
+    /// The malformed-message errors since the last call (at most the 16 most recent), oldest
+    /// first: a host waiting for an answer can tell a malformed answer from none at all.
+    pub fn take_errors(&mut self) -> Vec<MessageError> {
+        std::mem::take(&mut self.recent_errors)
     }
 
     /// The most recent malformed-message error, for diagnostics.

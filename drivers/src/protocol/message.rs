@@ -108,11 +108,30 @@ impl NackCode {
             Self::Other(_) => "unknown NACK code",
         }
     }
+
+    /// The code's name in `docs/protocol.md` §5 ("busy", "NVM failure", …); `None` for
+    /// codes §5 does not list.
+    pub fn name(self) -> Option<&'static str> {
+        Some(match self {
+            Self::UnknownMessage => "unknown message",
+            Self::BadLength => "bad length",
+            Self::BadParameter => "bad parameter",
+            Self::Busy => "busy",
+            Self::NvmFailure => "NVM failure",
+            Self::NotConfigured => "not configured",
+            Self::Other(_) => return None,
+        })
+    }
 }
 
+/// The §5 name and the code, `busy (NACK code 4)`; unlisted codes read
+/// `unknown NACK code 99`, as §5 asks hosts to report them.
 impl fmt::Display for NackCode {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{} (code {})", self.description(), self.code())
+        match self.name() {
+            Some(name) => write!(f, "{name} (NACK code {})", self.code()),
+            None => write!(f, "unknown NACK code {}", self.code()),
+        }
     }
 }
 

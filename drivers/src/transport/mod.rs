@@ -7,5 +7,5 @@
 pub mod serial;
 mod stream_board;
 
-pub use serial::{SerialSettings, open_serial, serial_bridge};
+pub use serial::{LineFull, SerialSettings, open_serial, serial_bridge, serial_bridge_with};
 pub use stream_board::{LinkSettings, StreamBoard};

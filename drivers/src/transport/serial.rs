@@ -7,11 +7,17 @@
 //!
 //! Line settings default to protocol v1's 921600 baud, 8 data bits, no parity, 1 stop bit,
 //! no flow control.
+//!
+//! A full line (the other end not reading: a host gone, or stalled) is not an error. What the
+//! writer thread does then is the bridge's [`LineFull`] policy: [`LineFull::Wait`] (hosts,
+//! and the simulated block with simulated pacing, whose clock is the host's reading) keeps
+//! trying; [`LineFull::DropFrames`] (the simulated block streaming in real time, like a UART
+//! without flow control) drops whole frames while the line cannot take them, and logs it.
 
 use std::io::{ErrorKind as IoKind, Read, Write};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use serialport::SerialPort;
 use tokio::io::{AsyncReadExt, AsyncWriteExt, DuplexStream};
@@ -60,10 +66,39 @@ pub fn open_serial(
     Ok(StreamBoard::new(stream, format!("serial:{path}"), link))
 }
 
-/// Bridges a blocking serial port to an async byte stream (see the module docs).
+/// What the bridge's writer thread does while the line cannot take more bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LineFull {
+    /// Keep trying until the other end reads (no byte is lost).
+    Wait,
+    /// Drop whole frames, each ending in `delimiter` (0x00 for protocol v1, CR for slcan),
+    /// while the line is full, as a UART without flow control loses them; logs how many. The
+    /// port must be non-blocking (a blocking write would wait for room instead).
+    DropFrames {
+        /// The byte that ends a frame.
+        delimiter: u8,
+    },
+}
+
+/// How often a bridge dropping frames reports how many so far.
+const DROP_REPORT_EVERY: Duration = Duration::from_secs(10);
+
+/// Bridges a blocking serial port to an async byte stream (see the module docs); a full line
+/// waits ([`LineFull::Wait`]).
 ///
 /// Must be called inside a tokio runtime.
 pub fn serial_bridge(port: Box<dyn SerialPort>, name: &str) -> Result<DuplexStream> {
+    serial_bridge_with(port, name, LineFull::Wait)
+}
+
+/// [`serial_bridge`] with the full-line policy `on_full`.
+///
+/// Must be called inside a tokio runtime.
+pub fn serial_bridge_with(
+    port: Box<dyn SerialPort>,
+    name: &str,
+    on_full: LineFull,
+) -> Result<DuplexStream> {
     let handle = tokio::runtime::Handle::try_current().map_err(|e| {
         Error::new(
             ErrorKind::Io,
@@ -75,6 +110,7 @@ pub fn serial_bridge(port: Box<dyn SerialPort>, name: &str) -> Result<DuplexStre
         .map_err(|e| Error::new(ErrorKind::Io, format!("cloning serial port {name}: {e}")))?;
     let mut writer_port = port;
     let _ = reader_port.set_timeout(POLL);
+    let _ = writer_port.set_timeout(POLL);
     let (near, far) = tokio::io::duplex(64 * 1024);
     let (mut far_read, mut far_write) = tokio::io::split(far);
     let closed = Arc::new(AtomicBool::new(false));
@@ -117,13 +153,14 @@ pub fn serial_bridge(port: Box<dyn SerialPort>, name: &str) -> Result<DuplexStre
     std::thread::Builder::new()
         .name(format!("serial-tx {name}"))
         .spawn(move || {
+            let mut line = LineWriter::new(writer_port, writer_name, on_full);
             let mut buf = vec![0u8; 4096];
             loop {
                 match handle.block_on(far_read.read(&mut buf)) {
                     Ok(0) | Err(_) => break,
                     Ok(n) => {
-                        if let Err(e) = writer_port.write_all(&buf[..n]).and_then(|()| writer_port.flush()) {
-                            tracing::debug!(port = %writer_name, error = %e, "serial port write failed; closing link");
+                        if let Err(e) = line.send(&buf[..n], &closed) {
+                            tracing::debug!(port = %line.name, error = %e, "serial port write failed; closing link");
                             break;
                         }
                     }
@@ -133,4 +170,116 @@ pub fn serial_bridge(port: Box<dyn SerialPort>, name: &str) -> Result<DuplexStre
         })
         .map_err(|e| Error::new(ErrorKind::Io, format!("starting writer thread for {name}: {e}")))?;
     Ok(near)
+}
+
+/// Whether a write failed only because the line has no room (yet).
+fn is_full(e: &std::io::Error) -> bool {
+    matches!(
+        e.kind(),
+        IoKind::TimedOut | IoKind::WouldBlock | IoKind::Interrupted
+    )
+}
+
+/// The writer thread's side of the port, with its [`LineFull`] policy.
+struct LineWriter {
+    port: Box<dyn SerialPort>,
+    name: String,
+    on_full: LineFull,
+    /// Bytes of a frame not yet complete (drop mode: frames go out whole or not at all).
+    pending: Vec<u8>,
+    /// A frame went out in part before the line filled: the next write starts with a
+    /// delimiter, so the receiver drops one bad frame and resynchronizes.
+    cut_frame: bool,
+    dropping: Option<Dropping>,
+}
+
+/// Frames dropped since the line filled.
+struct Dropping {
+    frames: u64,
+    since: Instant,
+    reported: Instant,
+}
+
+impl LineWriter {
+    fn new(port: Box<dyn SerialPort>, name: String, on_full: LineFull) -> Self {
+        Self {
+            port,
+            name,
+            on_full,
+            pending: Vec::new(),
+            cut_frame: false,
+            dropping: None,
+        }
+    }
+
+    /// Sends `bytes` under the policy; an error only for a failed port (not a full line).
+    fn send(&mut self, bytes: &[u8], closed: &AtomicBool) -> std::io::Result<()> {
+        let LineFull::DropFrames { delimiter } = self.on_full else {
+            return self.send_waiting(bytes, closed);
+        };
+        self.pending.extend_from_slice(bytes);
+        let Some(end) = self.pending.iter().rposition(|&b| b == delimiter) else {
+            return Ok(());
+        };
+        let mut frames = std::mem::take(&mut self.pending);
+        self.pending = frames.split_off(end + 1);
+        if self.cut_frame {
+            frames.insert(0, delimiter);
+        }
+        let sent = self.write_some(&frames)?;
+        if sent == frames.len() {
+            self.cut_frame = false;
+            if let Some(d) = self.dropping.take() {
+                tracing::info!(port = %self.name, dropped_frames = d.frames, full_for_s = d.since.elapsed().as_secs_f64(), "line free again (a host is reading)");
+            }
+            return Ok(());
+        }
+        self.cut_frame = sent > 0 && frames[sent - 1] != delimiter;
+        let lost = frames[sent..].iter().filter(|&&b| b == delimiter).count() as u64;
+        let now = Instant::now();
+        match &mut self.dropping {
+            None => {
+                tracing::warn!(port = %self.name, dropped_frames = lost, "host gone / line full: dropping frames while nobody reads, as a UART without flow control does");
+                self.dropping = Some(Dropping {
+                    frames: lost,
+                    since: now,
+                    reported: now,
+                });
+            }
+            Some(d) => {
+                d.frames += lost;
+                if now.duration_since(d.reported) >= DROP_REPORT_EVERY {
+                    d.reported = now;
+                    tracing::warn!(port = %self.name, dropped_frames = d.frames, full_for_s = d.since.elapsed().as_secs_f64(), "host gone / line full: still dropping frames");
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes what the line takes until it is full for one poll period; how many bytes.
+    fn write_some(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
+        let mut sent = 0;
+        while sent < bytes.len() {
+            match self.port.write(&bytes[sent..]) {
+                Ok(0) => break,
+                Ok(n) => sent += n,
+                Err(e) if is_full(&e) => break,
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(sent)
+    }
+
+    /// Writes all of `bytes`, waiting while the line is full, until the bridge closes.
+    fn send_waiting(&mut self, bytes: &[u8], closed: &AtomicBool) -> std::io::Result<()> {
+        let mut sent = 0;
+        while sent < bytes.len() && !closed.load(Ordering::Relaxed) {
+            sent += self.write_some(&bytes[sent..])?;
+        }
+        match self.port.flush() {
+            Err(e) if !is_full(&e) => Err(e),
+            _ => Ok(()),
+        }
+    }
 }

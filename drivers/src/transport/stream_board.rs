@@ -4,6 +4,13 @@
 //! [`LinkSettings::answer_timeout`]; SAMPLES that arrive meanwhile are queued (while
 //! streaming) or dropped (after STOP_STREAM). A request without an answer is sent again up
 //! to [`LinkSettings::retries`] times; every request of protocol v1 is idempotent.
+//!
+//! Connecting (`docs/protocol.md` §2, §6.3, §6.4): the first request after opening is
+//! preceded by one 0x00 (it ends any partial frame in the board's receiver) and gets at least
+//! [`WRITE_ANSWER_TIMEOUT`] for its answer, since the board may still be finishing a
+//! WRITE_COEFFICIENTS a previous host sent before it vanished. An IDENTITY of a protocol
+//! version other than 1 is refused, and an answer that passes CRC but does not decode is
+//! reported at once as malformed (naming the field), not retried as if it were lost.
 
 use std::collections::VecDeque;
 use std::time::Duration;
@@ -12,10 +19,17 @@ use async_trait::async_trait;
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt, ReadHalf, WriteHalf};
 use tokio::time::Instant;
 
-use crate::answer::{answers, expect_ack, expect_coefficients, expect_identity, request_name};
+use crate::answer::{
+    answers, expect_ack, expect_coefficients, expect_identity, request_name, response_type_name,
+};
 use crate::board::{Board, ChannelCoefficients, Identity, InputSource, LinkStats, Sample};
-use crate::protocol::{HostDecoder, Request, Response};
+use crate::protocol::{HostDecoder, MessageError, Request, Response, msg};
 use crate::{Error, ErrorKind, Result};
+
+/// The shortest wait for the answer to WRITE_COEFFICIENTS, and to the first request after
+/// opening (the board may be finishing an NVM write): `docs/protocol.md` §6.3 gives the board
+/// 500 ms for it and asks hosts to wait at least 1 s.
+pub const WRITE_ANSWER_TIMEOUT: Duration = Duration::from_millis(1000);
 
 /// Timing of the host side of the link.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -50,6 +64,10 @@ pub struct StreamBoard<S> {
     frame: Vec<u8>,
     settings: LinkSettings,
     name: String,
+    /// Whether a request went out since opening (the leading 0x00 and the longer first wait).
+    spoke: bool,
+    /// Malformed payloads (other than SAMPLES) received during the current exchange.
+    malformed: Vec<MessageError>,
 }
 
 impl<S: AsyncRead + AsyncWrite + Send> StreamBoard<S> {
@@ -67,11 +85,18 @@ impl<S: AsyncRead + AsyncWrite + Send> StreamBoard<S> {
             frame: Vec::with_capacity(64),
             settings,
             name: name.into(),
+            spoke: false,
+            malformed: Vec::new(),
         }
     }
 
     async fn send(&mut self, request: &Request) -> Result<()> {
         self.frame.clear();
+        if !self.spoke {
+            // docs/protocol.md §2: ends any partial frame in the board's receiver.
+            self.frame.push(0x00);
+            self.spoke = true;
+        }
         self.frame.extend_from_slice(&request.to_frame());
         let name = request_name(request.message_type());
         let io = |e: std::io::Error| {
@@ -115,6 +140,12 @@ impl<S: AsyncRead + AsyncWrite + Send> StreamBoard<S> {
             }
         };
         self.decoder.push(&self.read_buf[..n], &mut self.decoded);
+        self.malformed.extend(
+            self.decoder
+                .take_errors()
+                .into_iter()
+                .filter(|e| e.message_type != msg::SAMPLES),
+        );
         for response in self.decoded.drain(..) {
             match response {
                 Response::Samples(sample) => self.samples.push_back(sample),
@@ -129,21 +160,63 @@ impl<S: AsyncRead + AsyncWrite + Send> StreamBoard<S> {
             .await
     }
 
+    /// How long to wait for the answer to `request`.
+    fn answer_timeout(&self, request: &Request) -> Duration {
+        let first = !self.spoke;
+        if first || request.message_type() == msg::WRITE_COEFFICIENTS {
+            self.settings.answer_timeout.max(WRITE_ANSWER_TIMEOUT)
+        } else {
+            self.settings.answer_timeout
+        }
+    }
+
+    /// A malformed answer to `request` received during this exchange, as the error to report.
+    fn malformed_answer(&mut self, request: &Request) -> Option<Error> {
+        let kind = request.message_type();
+        let e = self.malformed.iter().find(|e| match e.message_type {
+            msg::ACK | msg::NACK => true,
+            msg::IDENTITY => kind == msg::IDENTIFY,
+            msg::COEFFICIENTS => kind == msg::READ_COEFFICIENTS,
+            _ => false,
+        })?;
+        Some(Error::new(
+            ErrorKind::Protocol,
+            format!(
+                "{} sent a malformed {} in answer to {}: {}",
+                self.name,
+                response_type_name(e.message_type),
+                request_name(kind),
+                e.reason
+            ),
+        ))
+    }
+
     async fn exchange_attempts(&mut self, request: &Request, attempts: u32) -> Result<Response> {
         let name = request_name(request.message_type());
-        for attempt in 0..attempts.max(1) {
+        let attempts = attempts.max(1);
+        self.malformed.clear();
+        for attempt in 1..=attempts {
+            let timeout = self.answer_timeout(request);
             self.send(request).await?;
-            let deadline = Instant::now() + self.settings.answer_timeout;
+            let deadline = Instant::now() + timeout;
             loop {
                 if let Some(pos) = self.responses.iter().position(|r| answers(request, r)) {
                     let response = self.responses.remove(pos).expect("position is in range");
                     self.responses.clear();
                     return Ok(response);
                 }
+                if let Some(e) = self.malformed_answer(request) {
+                    return Err(e);
+                }
                 match self.fill(deadline, &format!("the answer to {name}")).await {
                     Ok(()) => {}
                     Err(e) if e.kind() == ErrorKind::Timeout => {
-                        tracing::warn!(board = %self.name, request = name, attempt, "no answer, retrying");
+                        let timeout_ms = timeout.as_millis();
+                        if attempt < attempts {
+                            tracing::warn!(board = %self.name, request = name, attempt, attempts, timeout_ms, "no answer, retrying");
+                        } else {
+                            tracing::warn!(board = %self.name, request = name, attempt, attempts, timeout_ms, "no answer to the last attempt, giving up");
+                        }
                         break;
                     }
                     Err(e) => return Err(e),
@@ -153,12 +226,23 @@ impl<S: AsyncRead + AsyncWrite + Send> StreamBoard<S> {
         Err(Error::new(
             ErrorKind::Timeout,
             format!(
-                "{} did not answer {name} ({} attempts, {} ms each)",
+                "{} did not answer {name} ({attempts} attempts, {} ms each)",
                 self.name,
-                attempts.max(1),
-                self.settings.answer_timeout.as_millis()
+                self.answer_timeout(request).as_millis()
             ),
         ))
+    }
+}
+
+impl<S: AsyncRead + AsyncWrite + Send> StreamBoard<S> {
+    /// STOP_STREAM; the samples queued until its ACK are discarded and counted.
+    async fn stop_and_discard(&mut self) -> Result<usize> {
+        let request = Request::StopStream;
+        let response = self.exchange(&request).await;
+        let discarded = self.samples.len();
+        self.samples.clear();
+        expect_ack(&request, response?, &self.name)?;
+        Ok(discarded)
     }
 }
 
@@ -208,10 +292,18 @@ impl<S: AsyncRead + AsyncWrite + Send> Board for StreamBoard<S> {
     }
 
     async fn stop_stream(&mut self) -> Result<()> {
-        let request = Request::StopStream;
-        let response = self.exchange(&request).await;
-        self.samples.clear();
-        expect_ack(&request, response?, &self.name)
+        self.stop_and_discard().await.map(drop)
+    }
+
+    async fn reset_to_known_state(&mut self, channel_mask: u32) -> Result<()> {
+        let discarded = self.stop_and_discard().await?;
+        if discarded > 0 {
+            tracing::info!(board = %self.name, discarded, "the board was streaming when the station connected: stopped it and discarded the samples in flight");
+        }
+        if channel_mask != 0 {
+            self.set_input(channel_mask, InputSource::Sensor).await?;
+        }
+        Ok(())
     }
 
     async fn read_samples(&mut self, out: &mut Vec<Sample>, max: usize) -> Result<()> {

@@ -30,6 +30,7 @@ use super::canopen::pdo::{MAX_CHANNELS, TpdoAssembler};
 use super::canopen::sdo_client::SdoTransfer;
 use super::frame::CanFrame;
 use crate::board::{Board, ChannelCoefficients, Identity, InputSource, LinkStats, Sample};
+use crate::protocol::{PROTOCOL_VERSION, Response};
 use crate::{Error, ErrorKind, Result, SerialNumber};
 
 /// Timing of the CANopen host side.
@@ -115,6 +116,18 @@ impl<B: CanBus> CanBoard<B> {
 #[async_trait]
 impl<B: CanBus> Board for CanBoard<B> {
     async fn identify(&mut self) -> Result<Identity> {
+        // The version first: a host must not go beyond it with a board of another version.
+        let [protocol_version] = self.read_fixed(BOARD_INFO, 1).await?;
+        if protocol_version != PROTOCOL_VERSION {
+            return Err(Error::new(
+                ErrorKind::Protocol,
+                format!(
+                    "{} speaks protocol version {protocol_version} ({}); this station speaks version {PROTOCOL_VERSION} only",
+                    self.name,
+                    object_name(BOARD_INFO, 1)
+                ),
+            ));
+        }
         let serial_text = self.read_text(SERIAL_TEXT, 0).await?;
         let serial = SerialNumber::parse(&serial_text).map_err(|e| {
             Error::new(
@@ -122,7 +135,6 @@ impl<B: CanBus> Board for CanBoard<B> {
                 format!("{}: serial number object 0x2000: {e}", self.name),
             )
         })?;
-        let [protocol_version] = self.read_fixed(BOARD_INFO, 1).await?;
         let [channel_count] = self.read_fixed(BOARD_INFO, 2).await?;
         let [adc_bits] = self.read_fixed(BOARD_INFO, 3).await?;
         let full_scale = self.read_fixed(BOARD_INFO, 4).await?;
@@ -131,7 +143,7 @@ impl<B: CanBus> Board for CanBoard<B> {
         for sub in 1..=channel_count {
             channel_names.push(self.read_text(CHANNEL_NAMES, sub).await?);
         }
-        Ok(Identity {
+        let identity = Identity {
             protocol_version,
             serial,
             firmware_version: self.read_text(SOFTWARE_VERSION, 0).await?,
@@ -140,7 +152,17 @@ impl<B: CanBus> Board for CanBoard<B> {
             adc_full_scale_v: f64::from_le_bytes(full_scale),
             max_sample_rate_hz: u32::from_le_bytes(max_rate),
             channel_names,
-        })
+        };
+        // The IDENTITY rules of docs/protocol.md §4.2 hold for the objects too.
+        Response::Identity(identity.clone())
+            .validate()
+            .map_err(|e| {
+                Error::new(
+                    ErrorKind::Protocol,
+                    format!("{}: malformed identity objects: {}", self.name, e.reason),
+                )
+            })?;
+        Ok(identity)
     }
 
     async fn configure(&mut self, sample_rate_hz: u32, channel_mask: u32) -> Result<()> {

@@ -7,6 +7,7 @@
 use super::{MAX_CHANNELS, MessageError, NackCode, Request, Response, SAMPLES_HEADER_LEN, msg};
 use crate::SerialNumber;
 use crate::board::{ChannelCoefficients, Identity, InputSource, Sample};
+use crate::protocol::PROTOCOL_VERSION;
 use crate::protocol::frame::MAX_PAYLOAD_LEN;
 
 /// Bytes of one coefficient entry: offset_v f64 + gain f64.
@@ -82,29 +83,63 @@ pub(super) fn response(payload: &[u8]) -> Result<Response, MessageError> {
     Ok(response)
 }
 
+/// Decodes an IDENTITY body. Every error names the field (`serial`, `firmware_version`,
+/// `channel_count`, `adc_bits`, `adc_full_scale_v`, `max_sample_rate_hz`, `channel name k`)
+/// and says what is wrong with it. A body whose protocol_version is not 1 is still read as
+/// version 1 (the host then refuses the version by name); if it does not read as version 1,
+/// the error leads with the version.
 fn identity(r: &mut Reader<'_>) -> Result<Identity, MessageError> {
-    let protocol_version = r.u8()?;
-    let serial_text = r.text("serial number")?;
+    let protocol_version = r.u8().map_err(|e| in_field(e, "protocol_version"))?;
+    identity_v1(r, protocol_version).map_err(|mut e| {
+        if protocol_version != PROTOCOL_VERSION {
+            e.reason = format!(
+                "protocol version {protocol_version} (this station speaks version \
+                 {PROTOCOL_VERSION} only), and the body does not read as version \
+                 {PROTOCOL_VERSION}: {}",
+                e.reason
+            );
+        }
+        e
+    })
+}
+
+/// Prefixes `error`'s reason with the field it is about.
+fn in_field(mut error: MessageError, field: &str) -> MessageError {
+    error.reason = format!("{field}: {}", error.reason);
+    error
+}
+
+fn identity_v1(r: &mut Reader<'_>, protocol_version: u8) -> Result<Identity, MessageError> {
+    let serial_text = r.text("serial")?;
     let serial = SerialNumber::parse(serial_text).map_err(|e| {
         r.error(
             NackCode::BadParameter,
-            format!("serial number {serial_text:?}: {e}"),
+            format!("serial {serial_text:?}: {e}"),
         )
     })?;
-    let firmware_version = r.text("firmware version")?.to_owned();
-    let channel_count = r.u8()?;
-    let adc_bits = r.u8()?;
-    let adc_full_scale_v = r.f64()?;
-    let max_sample_rate_hz = r.u32()?;
+    let firmware_version = r.text("firmware_version")?.to_owned();
+    let channel_count = r.u8().map_err(|e| in_field(e, "channel_count"))?;
+    let adc_bits = r.u8().map_err(|e| in_field(e, "adc_bits"))?;
+    let adc_full_scale_v = r.f64().map_err(|e| in_field(e, "adc_full_scale_v"))?;
+    let max_sample_rate_hz = r.u32().map_err(|e| in_field(e, "max_sample_rate_hz"))?;
     if usize::from(channel_count) > MAX_CHANNELS {
         return Err(r.error(
             NackCode::BadParameter,
-            format!("{channel_count} channels, at most {MAX_CHANNELS}"),
+            format!("channel_count: {channel_count} channels, at most {MAX_CHANNELS}"),
         ));
     }
     let mut channel_names = Vec::with_capacity(channel_count.into());
-    for _ in 0..channel_count {
-        channel_names.push(r.text("channel name")?.to_owned());
+    for k in 0..channel_count {
+        channel_names.push(r.text(&format!("channel name {k}"))?.to_owned());
+    }
+    if r.remaining() > 0 {
+        return Err(r.error(
+            NackCode::BadLength,
+            format!(
+                "{} bytes after the last channel name (channel_count is {channel_count})",
+                r.remaining()
+            ),
+        ));
     }
     let identity = Identity {
         protocol_version,
@@ -137,7 +172,7 @@ pub(super) fn check_identity(identity: &Identity) -> Result<(), MessageError> {
     }
     if usize::from(identity.channel_count) > MAX_CHANNELS {
         return bad(format!(
-            "{} channels, at most {MAX_CHANNELS}",
+            "channel_count: {} channels, at most {MAX_CHANNELS}",
             identity.channel_count
         ));
     }
@@ -152,21 +187,21 @@ pub(super) fn check_identity(identity: &Identity) -> Result<(), MessageError> {
         if name.is_empty() || name.len() > 255 || !name.bytes().all(|b| (0x20..=0x7E).contains(&b))
         {
             return bad(format!(
-                "channel {i} name {name:?} is not 1-255 printable ASCII characters"
+                "channel name {i}: {name:?} is not 1-255 printable ASCII characters"
             ));
         }
     }
     if !(2..=32).contains(&identity.adc_bits) {
-        return bad(format!("adc_bits {} is not in 2..=32", identity.adc_bits));
+        return bad(format!("adc_bits: {} is not in 2..=32", identity.adc_bits));
     }
     if !(identity.adc_full_scale_v.is_finite() && identity.adc_full_scale_v > 0.0) {
         return bad(format!(
-            "adc_full_scale_v {} is not a positive finite number",
+            "adc_full_scale_v: {} is not a positive finite number",
             identity.adc_full_scale_v
         ));
     }
     if identity.max_sample_rate_hz == 0 {
-        return bad("max_sample_rate_hz is 0".to_owned());
+        return bad("max_sample_rate_hz: 0, at least 1".to_owned());
     }
     let len = identity_payload_len(identity);
     if len > MAX_PAYLOAD_LEN {
@@ -321,17 +356,17 @@ impl<'a> Reader<'a> {
 
     /// len u8 + UTF-8 text.
     fn text(&mut self, what: &str) -> Result<&'a str, MessageError> {
-        let len = usize::from(self.u8()?);
+        let len = usize::from(self.u8().map_err(|e| in_field(e, what))?);
         if self.body.len() < len {
             return Err(self.error(
                 NackCode::BadLength,
-                format!("{what} runs past the end of the body"),
+                format!("{what}: runs past the end of the body"),
             ));
         }
         let (bytes, rest) = self.body.split_at(len);
         self.body = rest;
         std::str::from_utf8(bytes)
-            .map_err(|_| self.error(NackCode::BadParameter, format!("{what} is not UTF-8")))
+            .map_err(|_| self.error(NackCode::BadParameter, format!("{what}: not UTF-8")))
     }
 
     fn finish(&self) -> Result<(), MessageError> {
