@@ -75,7 +75,8 @@ async fn a_board_left_streaming_is_stopped_and_its_inputs_switched_to_sensor() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_board_left_streaming_is_reset_over_a_pty_and_over_can() {
-    let server = PtyBoardServer::start(SimDevice::new(streaming_spec(3)), Pacing::RealTime).unwrap();
+    let server =
+        PtyBoardServer::start(SimDevice::new(streaming_spec(3)), Pacing::RealTime).unwrap();
     let mut board = open_serial(server.path(), &SerialSettings::default(), quick()).unwrap();
     let identity = board.identify().await.unwrap();
     board
@@ -84,9 +85,10 @@ async fn a_board_left_streaming_is_reset_over_a_pty_and_over_can() {
         .unwrap();
     configure_and_stream(&mut board).await;
 
-    let mut can = mock::can_in_process(SimDevice::new(streaming_spec(4)), 1, CanSettings::default())
-        .await
-        .unwrap();
+    let mut can =
+        mock::can_in_process(SimDevice::new(streaming_spec(4)), 1, CanSettings::default())
+            .await
+            .unwrap();
     let identity = can.identify().await.unwrap();
     let err = can.configure(1000, 0b11).await.unwrap_err();
     assert_eq!(err.kind(), ErrorKind::Nack, "busy without the reset: {err}");
@@ -155,8 +157,8 @@ async fn the_first_request_is_preceded_by_one_zero_byte() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_pty_peer_sees_the_zero_byte_first() {
-    use std::io::Read;
     use serialport::SerialPort;
+    use std::io::Read;
     let (mut master, slave) = serialport::TTYPort::pair().unwrap();
     master.set_timeout(Duration::from_secs(5)).unwrap();
     let path = slave.name().unwrap();
@@ -168,7 +170,10 @@ async fn a_pty_peer_sees_the_zero_byte_first() {
     let _ = board.identify().await; // nobody answers: only the bytes matter
     let first = reader.join().unwrap().unwrap();
     assert_eq!(first[0], 0x00, "{first:02x?}");
-    assert_ne!(first[1], 0x00, "one zero, then the IDENTIFY frame: {first:02x?}");
+    assert_ne!(
+        first[1], 0x00,
+        "one zero, then the IDENTIFY frame: {first:02x?}"
+    );
     drop(slave);
 }
 
@@ -199,8 +204,11 @@ async fn a_board_of_protocol_version_2_is_refused_after_identify() {
 #[tokio::test]
 async fn a_malformed_identity_is_reported_at_once_naming_the_field() {
     // Serial "ST-8" → "ST 8" (a space is outside the serial alphabet).
-    let (mut board, tap) =
-        tapped_in_process(SimDevice::new(spec(8)), quick(), on_identity(|p| p[5] = b' '));
+    let (mut board, tap) = tapped_in_process(
+        SimDevice::new(spec(8)),
+        quick(),
+        on_identity(|p| p[5] = b' '),
+    );
     let err = board.identify().await.unwrap_err();
     assert_eq!(err.kind(), ErrorKind::Protocol, "{err}");
     let text = err.to_string();

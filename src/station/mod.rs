@@ -298,7 +298,10 @@ pub async fn calibrate_with_rig(
         }
     };
     // A board in an unknown state (left streaming by a host that vanished) made known first.
-    if let Err(e) = board.reset_to_known_state(identity.all_channels_mask()).await {
+    if let Err(e) = board
+        .reset_to_known_state(identity.all_channels_mask())
+        .await
+    {
         let e = RunError::board("connect")(e);
         report.status = e.status();
         report.reason = Some(e.to_string());

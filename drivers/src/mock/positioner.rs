@@ -22,9 +22,9 @@ use tokio::task::JoinHandle;
 
 use super::motion::{MotionHandle, MotionSite, MotionState};
 use super::pty::{PtyEnd, open_pty};
-use crate::transport::LineFull;
 use crate::Result;
 use crate::rig::{BlockAxis, Orientation, RateCommand};
+use crate::transport::LineFull;
 
 /// Faults to inject into the simulated positioner.
 #[derive(Debug, Clone, Default, PartialEq)]

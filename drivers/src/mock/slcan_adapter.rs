@@ -15,10 +15,10 @@ use tokio::task::JoinHandle;
 
 use super::pty::{PtyEnd, open_pty};
 use crate::Result;
-use crate::transport::LineFull;
 use crate::can::bus::{CanBus, SimBusNode};
 use crate::can::frame::{CanEvent, CanId};
 use crate::can::slcan::{SlcanDecoder, SlcanLine};
+use crate::transport::LineFull;
 
 /// Runs the adapter between `stream` (host side) and `node` until the host closes the stream.
 pub async fn serve_slcan<S>(stream: S, mut node: SimBusNode) -> std::io::Result<()>
