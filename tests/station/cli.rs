@@ -2,25 +2,30 @@
 
 use std::process::Command;
 
-fn strapcal() -> Command {
+pub(crate) fn strapcal() -> Command {
     Command::new(env!("CARGO_BIN_EXE_strapcal"))
 }
 
 /// A `strapcal mock-board` process and the pty path it printed; killed when dropped.
-struct MockBoardProcess {
-    child: std::process::Child,
-    path: String,
+pub(crate) struct MockBoardProcess {
+    pub(crate) child: std::process::Child,
+    pub(crate) path: String,
 }
 
 impl MockBoardProcess {
     /// Starts `strapcal mock-board ARGS` and reads the pty path from its first stdout line.
-    fn spawn(args: &[&str]) -> Self {
+    pub(crate) fn spawn(args: &[&str]) -> Self {
+        Self::spawn_with_stderr(args, std::process::Stdio::null())
+    }
+
+    /// [`MockBoardProcess::spawn`] with its stderr (the log) going to `stderr`.
+    pub(crate) fn spawn_with_stderr(args: &[&str], stderr: std::process::Stdio) -> Self {
         use std::io::{BufRead, BufReader};
         let mut child = strapcal()
             .arg("mock-board")
             .args(args)
             .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::null())
+            .stderr(stderr)
             .spawn()
             .unwrap();
         let mut path = String::new();
