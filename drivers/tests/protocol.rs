@@ -190,10 +190,22 @@ fn nack_codes_round_trip_and_describe_themselves() {
         assert_eq!(matches!(nack, NackCode::Other(_)), !(1..=6).contains(&code));
         assert!(!nack.description().is_empty());
     }
+    // The §5 names (docs/protocol.md), not the Rust variant names.
+    let names: Vec<String> = (1..=6)
+        .map(|c| NackCode::from_code(c).to_string())
+        .collect();
     assert_eq!(
-        NackCode::Busy.to_string(),
-        "not allowed while streaming (code 4)"
+        names,
+        [
+            "unknown message (NACK code 1)",
+            "bad length (NACK code 2)",
+            "bad parameter (NACK code 3)",
+            "busy (NACK code 4)",
+            "NVM failure (NACK code 5)",
+            "not configured (NACK code 6)",
+        ]
     );
+    assert_eq!(NackCode::Other(99).to_string(), "unknown NACK code 99");
 }
 
 #[test]
