@@ -4,7 +4,7 @@ use std::process::Command;
 
 use crate::support::MockBoardProcess;
 
-fn strapcal() -> Command {
+pub(crate) fn strapcal() -> Command {
     Command::new(env!("CARGO_BIN_EXE_strapcal"))
 }
 

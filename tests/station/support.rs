@@ -56,12 +56,17 @@ pub struct MockBoardProcess {
 impl MockBoardProcess {
     /// Starts `strapcal mock-board ARGS` and reads the pty path from its first stdout line.
     pub fn spawn(args: &[&str]) -> Self {
+        Self::spawn_with_stderr(args, std::process::Stdio::null())
+    }
+
+    /// [`MockBoardProcess::spawn`] with its stderr (the log) going to `stderr`.
+    pub fn spawn_with_stderr(args: &[&str], stderr: std::process::Stdio) -> Self {
         use std::io::{BufRead, BufReader};
         let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_strapcal"))
             .arg("mock-board")
             .args(args)
             .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::null())
+            .stderr(stderr)
             .spawn()
             .unwrap();
         let mut path = String::new();

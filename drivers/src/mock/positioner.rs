@@ -24,6 +24,7 @@ use super::motion::{MotionHandle, MotionSite, MotionState};
 use super::pty::{PtyEnd, open_pty};
 use crate::Result;
 use crate::rig::{BlockAxis, Orientation, RateCommand};
+use crate::transport::LineFull;
 
 /// Faults to inject into the simulated positioner.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -292,7 +293,7 @@ impl PtyPositionerServer {
             stream,
             path,
             slave,
-        } = open_pty("positioner pty")?;
+        } = open_pty("positioner pty", LineFull::Wait)?;
         let positioner = Arc::new(Mutex::new(positioner));
         let task = tokio::spawn(serve_lines(Arc::clone(&positioner), stream));
         Ok(Self {

@@ -18,6 +18,7 @@ use crate::Result;
 use crate::can::bus::{CanBus, SimBusNode};
 use crate::can::frame::{CanEvent, CanId};
 use crate::can::slcan::{SlcanDecoder, SlcanLine};
+use crate::transport::LineFull;
 
 /// Runs the adapter between `stream` (host side) and `node` until the host closes the stream.
 pub async fn serve_slcan<S>(stream: S, mut node: SimBusNode) -> std::io::Result<()>
@@ -97,7 +98,11 @@ impl SlcanPtyAdapter {
             stream,
             path,
             slave,
-        } = open_pty("slcan adapter pty")?;
+        } = open_pty(
+            "slcan adapter pty",
+            // Like a real adapter, it keeps forwarding the bus while no host reads.
+            LineFull::DropFrames { delimiter: b'\r' },
+        )?;
         let task = tokio::spawn(serve_slcan(stream, node));
         Ok(Self {
             path,
