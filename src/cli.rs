@@ -132,6 +132,10 @@ pub enum Command {
     /// Allan deviation and IEEE 952 noise terms of a recording (CSV: header row, one
     /// column per channel, one row per sample).
     Allan {
+        /// The file has no header row: the columns are named by their 1-based index ("1",
+        /// "2", …; `--column 2`). Without it a header is required.
+        #[arg(long)]
+        no_header: bool,
         /// The recording.
         #[arg(long)]
         input: PathBuf,
@@ -379,6 +383,7 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             }
         }
         Command::Allan {
+            no_header,
             input,
             rate,
             column,
@@ -386,9 +391,12 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             format,
         } => crate::allan_cli::run(
             &input,
-            rate,
-            column.as_deref(),
-            &unit,
+            &crate::allan_cli::AllanInput {
+                rate_hz: rate,
+                column: column.as_deref(),
+                unit: &unit,
+                no_header,
+            },
             format == AllanFormat::Json,
         ),
         Command::Fit { what } => crate::fit_cli::run(what),

@@ -7,6 +7,7 @@
 pub mod allan_cli;
 pub mod cli;
 pub mod config;
+pub mod csv_input;
 pub mod fit_cli;
 pub mod http;
 pub mod report;

@@ -34,6 +34,7 @@
 //! | [`accel`] | f = S·a + b (+ χ·A·A⊥): 12 or 15 parameters from static positions |
 //! | [`gyro`] | ω_meas = M·ω + b + G·a: bias, scale/misalignment, g-sensitivity |
 //! | [`limits`] | datasheet limits per block model and the pass/fail/marginal records |
+//! | [`plausibility`] | is a segment or fit physically plausible (unit errors, swapped axes)? |
 //! | [`segments`] | recorded segments → averaged observations; verification residuals |
 //! | [`stillness`] | static detection (motion test on the noise) and the wrong-face-up check |
 
@@ -43,6 +44,7 @@ pub mod earth;
 pub mod gyro;
 pub mod limits;
 mod lsq;
+pub mod plausibility;
 pub mod positions;
 pub mod segments;
 pub mod stillness;

@@ -11,24 +11,34 @@
 //! 0,fit,1,0,0,0,1,0,0,0,0,-9.81,0.001,0.002,0.0001,-0.0002,0.00003
 //! ```
 //!
-//! UTF-8, comma-separated, optional leading `#` comment lines (`# key = value` lines carry
-//! metadata: `serial`, `run_id`, `latitude_deg`, `height_m`, `gravity_mps2`), one header line
-//! exactly [`HEADER`], then one row per sample. The ten segment columns (id, use, down,
+//! UTF-8 (an optional byte-order mark is skipped), comma-separated (RFC 4180, read and
+//! written with the `csv` crate), optional leading `#` comment lines (`# key = value` lines
+//! carry metadata, read strictly by [`metadata`]: `serial`, `run_id`, `latitude_deg`,
+//! `height_m`, `gravity_mps2`), one header line exactly [`HEADER`], then one row per sample. The ten segment columns (id, use, down,
 //! north, table rate) are the same on every row of a segment, and the rows of a segment are
 //! contiguous. Directions are block-frame unit vectors (down: gravity; north orthogonal to
 //! it); the table rate is block frame, rad/s, relative to the Earth (all zero: static). The
 //! six readings are specific force (m/s²) and angular rate (rad/s), block frame.
 //!
-//! The reader and the writer are pure over [`BufRead`] / [`Write`]; the reader never panics
-//! and its errors name the 1-based line and, where there is one, the column. Numbers are
+//! The reader and the writer are pure over [`BufRead`] / `Write`; [`parse`] reads bytes (the
+//! fuzzing entry point). The reader never panics and its errors name the 1-based line and,
+//! where there is one, the column. Duplicated data is refused ([`duplicates`]). Numbers are
 //! written in the shortest representation that reads back to the same `f64` (`{}`, or `{:e}`
 //! below 1e-4 and from 1e15 on), so the samples survive a write → read round trip bit for
 //! bit.
 
-use std::io::{BufRead, Write};
+use std::io::BufRead;
 
 use nalgebra::Vector3;
 use strapcal_procedures::sensor::segments::{SegmentSpec, SegmentUse};
+
+use crate::csv_input::{csv_reader, error_line, skip_bom};
+
+pub mod duplicates;
+pub mod metadata;
+mod write;
+
+pub use write::{push_number, write_segments};
 
 /// The header line, exactly.
 pub const HEADER: &str = "segment,use,down_x,down_y,down_z,north_x,north_y,north_z,\
@@ -52,7 +62,7 @@ pub struct SegmentRecording {
     pub samples: Vec<[f64; 6]>,
 }
 
-/// The metadata of the leading `# key = value` comment lines. Unknown keys are ignored.
+/// The metadata of the leading `# key = value` comment lines (an unknown key is an error).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct CsvMetadata {
     /// `# serial = …`: the block's serial number.
@@ -74,6 +84,23 @@ pub struct SensorCsv {
     pub metadata: CsvMetadata,
     /// The segments.
     pub segments: Vec<SegmentRecording>,
+    /// The lines of each segment, in the order of `segments`.
+    pub lines: Vec<SegmentLines>,
+}
+
+/// The 1-based lines of a segment's first and last row.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SegmentLines {
+    /// The first row.
+    pub first: usize,
+    /// The last row.
+    pub last: usize,
+}
+
+impl std::fmt::Display for SegmentLines {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "lines {}–{}", self.first, self.last)
+    }
 }
 
 /// Why a sensor CSV could not be read. `line` is 1-based; `column` is the header's name
@@ -140,56 +167,70 @@ struct Open {
     spec: RowSpec,
     first_line: usize,
     samples: Vec<[f64; 6]>,
+    lines: Vec<usize>,
 }
 
-/// Reads a sensor CSV. Errors name the line and column: wrong header, wrong column count,
-/// a cell that is not a finite number (NaN and infinities included), a bad `use`, a
-/// segment's columns changing between its rows, a segment id appearing again after other
-/// segments, non-unit or non-orthogonal directions, a segment with fewer than 2 samples,
-/// a metadata value that is not a number, no header at all.
-pub fn read_segments<R: BufRead>(reader: R) -> Result<SensorCsv, CsvError> {
+/// Reads a sensor CSV from bytes: [`read_segments`] over a slice (the fuzzing entry point,
+/// no I/O).
+pub fn parse(bytes: &[u8]) -> Result<SensorCsv, CsvError> {
+    read_segments(bytes)
+}
+
+/// Reads a sensor CSV. Errors name the line and column: a malformed or unknown metadata
+/// line, wrong header, wrong column count, a cell that is not a finite number (NaN and
+/// infinities included), a bad `use`, a segment's columns changing between its rows, a
+/// segment id appearing again after other segments, non-unit or non-orthogonal directions,
+/// a segment with fewer than 2 samples, duplicated data ([`duplicates`]), no header at all.
+pub fn read_segments<R: BufRead>(mut reader: R) -> Result<SensorCsv, CsvError> {
+    skip_bom(&mut reader).map_err(|source| CsvError::Io { line: 1, source })?;
     let mut out = SensorCsv::default();
+    let offset = metadata::read_preamble(&mut reader, &mut out.metadata)?;
+    let mut csv = csv_reader(reader);
+    let mut record = csv::StringRecord::new();
     let mut header_seen = false;
     let mut open: Option<Open> = None;
     let mut seen_ids = std::collections::HashSet::new();
-    let mut last_line = 0;
-    for (index, line) in reader.lines().enumerate() {
-        let number = index + 1;
-        last_line = number;
-        let line = line.map_err(|source| CsvError::Io {
-            line: number,
-            source,
-        })?;
-        let line = line.strip_prefix('\u{feff}').unwrap_or(&line);
-        if !header_seen {
-            if let Some(comment) = line.strip_prefix('#') {
-                read_metadata(comment, number, &mut out.metadata)?;
-                continue;
+    let mut row_lines: Vec<Vec<usize>> = Vec::new();
+    let mut last_line = offset;
+    loop {
+        match csv.read_record(&mut record) {
+            Ok(true) => {}
+            Ok(false) => break,
+            Err(e) => {
+                let line = error_line(&e).map_or(last_line + 1, |l| offset + l as usize);
+                return Err(CsvError::at(line, None, format!("cannot read: {e}")));
             }
-            if line.trim() != HEADER {
+        }
+        let number = record
+            .position()
+            .map_or(last_line + 1, |p| offset + p.line() as usize);
+        last_line = number;
+        if !header_seen {
+            if !record.iter().eq(column_names()) {
+                let found: Vec<&str> = record.iter().collect();
                 return Err(CsvError::at(
                     number,
                     None,
                     format!(
                         "expected the header line {HEADER:?}, found {:?}",
-                        line.trim()
+                        found.join(",")
                     ),
                 ));
             }
             header_seen = true;
             continue;
         }
-        if line.trim().is_empty() {
+        if record.len() == 1 && record[0].is_empty() {
             continue;
         }
-        if line.starts_with('#') {
+        if record[0].starts_with('#') {
             return Err(CsvError::at(
                 number,
                 None,
                 "comment lines are allowed only before the header",
             ));
         }
-        let (spec, sample) = parse_row(line, number)?;
+        let (spec, sample) = parse_row(&record, number)?;
         match &mut open {
             Some(segment) if segment.spec.id == spec.id => {
                 if let Some(column) = changed_column(&segment.spec, &spec) {
@@ -206,10 +247,11 @@ pub fn read_segments<R: BufRead>(reader: R) -> Result<SensorCsv, CsvError> {
                     ));
                 }
                 segment.samples.push(sample);
+                segment.lines.push(number);
             }
             _ => {
                 if let Some(done) = open.take() {
-                    out.segments.push(finish(done)?);
+                    finish_into(done, &mut out, &mut row_lines)?;
                 }
                 if !seen_ids.insert(spec.id) {
                     return Err(CsvError::at(
@@ -226,6 +268,7 @@ pub fn read_segments<R: BufRead>(reader: R) -> Result<SensorCsv, CsvError> {
                     spec,
                     first_line: number,
                     samples: vec![sample],
+                    lines: vec![number],
                 });
             }
         }
@@ -238,50 +281,29 @@ pub fn read_segments<R: BufRead>(reader: R) -> Result<SensorCsv, CsvError> {
         ));
     }
     if let Some(done) = open.take() {
-        out.segments.push(finish(done)?);
+        finish_into(done, &mut out, &mut row_lines)?;
     }
+    duplicates::check(&out.segments, &row_lines)?;
     Ok(out)
 }
 
-fn read_metadata(comment: &str, line: usize, meta: &mut CsvMetadata) -> Result<(), CsvError> {
-    let Some((key, value)) = comment.split_once('=') else {
-        return Ok(());
-    };
-    let (key, value) = (key.trim(), value.trim());
-    let number = |what: &str| -> Result<f64, CsvError> {
-        value
-            .parse::<f64>()
-            .ok()
-            .filter(|v| v.is_finite())
-            .ok_or_else(|| {
-                CsvError::at(
-                    line,
-                    None,
-                    format!("metadata {what} = {value:?} is not a finite number"),
-                )
-            })
-    };
-    match key {
-        "serial" => meta.serial = Some(value.to_owned()),
-        "run_id" => {
-            meta.run_id = Some(value.parse().map_err(|_| {
-                CsvError::at(
-                    line,
-                    None,
-                    format!("metadata run_id = {value:?} is not an integer"),
-                )
-            })?)
-        }
-        "latitude_deg" => meta.latitude_deg = Some(number(key)?),
-        "height_m" => meta.height_m = Some(number(key)?),
-        "gravity_mps2" => meta.gravity_mps2 = Some(number(key)?),
-        _ => {}
-    }
+/// Finishes `segment` and appends it, its lines and its row lines.
+fn finish_into(
+    mut segment: Open,
+    out: &mut SensorCsv,
+    row_lines: &mut Vec<Vec<usize>>,
+) -> Result<(), CsvError> {
+    let lines = std::mem::take(&mut segment.lines);
+    out.lines.push(SegmentLines {
+        first: segment.first_line,
+        last: lines.last().copied().unwrap_or(segment.first_line),
+    });
+    out.segments.push(finish(segment)?);
+    row_lines.push(lines);
     Ok(())
 }
 
-fn parse_row(line: &str, number: usize) -> Result<(RowSpec, [f64; 6]), CsvError> {
-    let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+fn parse_row(cells: &csv::StringRecord, number: usize) -> Result<(RowSpec, [f64; 6]), CsvError> {
     if cells.len() != COLUMNS {
         return Err(CsvError::at(
             number,
@@ -293,20 +315,20 @@ fn parse_row(line: &str, number: usize) -> Result<(RowSpec, [f64; 6]), CsvError>
         CsvError::at(
             number,
             Some(0),
-            format!("{:?} is not a segment number (0 … 4294967295)", cells[0]),
+            format!("{:?} is not a segment number (0 … 4294967295)", &cells[0]),
         )
     })?;
-    let use_ = SegmentUse::parse(cells[1]).ok_or_else(|| {
+    let use_ = SegmentUse::parse(&cells[1]).ok_or_else(|| {
         CsvError::at(
             number,
             Some(1),
-            format!("{:?} is not \"fit\" or \"verify\"", cells[1]),
+            format!("{:?} is not \"fit\" or \"verify\"", &cells[1]),
         )
     })?;
     let mut values = [0.0; 15];
     for (k, value) in values.iter_mut().enumerate() {
         let column = k + 2;
-        let cell = cells[column];
+        let cell = &cells[column];
         *value = match cell.parse::<f64>() {
             Ok(v) if v.is_finite() => v,
             Ok(_) => {
@@ -379,66 +401,4 @@ fn finish(segment: Open) -> Result<SegmentRecording, CsvError> {
         },
         samples: segment.samples,
     })
-}
-
-/// Writes `segments` as a sensor CSV: a title comment, the metadata comments that are set,
-/// the header, then one row per sample (segment columns repeated on every row).
-pub fn write_segments<W: Write>(
-    mut out: W,
-    metadata: &CsvMetadata,
-    segments: &[SegmentRecording],
-) -> std::io::Result<()> {
-    writeln!(out, "# strapcal sensor segments (docs/sensor-csv.md)")?;
-    if let Some(serial) = &metadata.serial {
-        writeln!(out, "# serial = {serial}")?;
-    }
-    if let Some(run_id) = metadata.run_id {
-        writeln!(out, "# run_id = {run_id}")?;
-    }
-    let numbers = [
-        ("latitude_deg", metadata.latitude_deg),
-        ("height_m", metadata.height_m),
-        ("gravity_mps2", metadata.gravity_mps2),
-    ];
-    for (key, value) in numbers {
-        if let Some(value) = value {
-            writeln!(out, "# {key} = {value}")?;
-        }
-    }
-    writeln!(out, "{HEADER}")?;
-    let mut line = String::new();
-    for segment in segments {
-        let spec = &segment.spec;
-        let down = spec.down_block();
-        let north = spec.north_block();
-        let rate = spec.table_rate_block_rad_per_s;
-        let mut prefix = format!("{},{}", spec.id, spec.use_.as_str());
-        for v in down.iter().chain(north.iter()).chain(rate.iter()) {
-            prefix.push(',');
-            push_number(&mut prefix, *v);
-        }
-        for sample in &segment.samples {
-            line.clear();
-            line.push_str(&prefix);
-            for v in sample {
-                line.push(',');
-                push_number(&mut line, *v);
-            }
-            writeln!(out, "{line}")?;
-        }
-    }
-    out.flush()
-}
-
-/// Appends `v` in the shortest form that reads back to the same `f64`: plain decimal
-/// (`{}`), or exponent form (`{:e}`, e.g. `2.15e-5`) for magnitudes below 1e-4 or from 1e15
-/// on, where the plain form would be a long run of zeros.
-fn push_number(out: &mut String, v: f64) {
-    use std::fmt::Write as _;
-    let a = v.abs();
-    let _ = if a != 0.0 && !(1e-4..1e15).contains(&a) {
-        write!(out, "{v:e}")
-    } else {
-        write!(out, "{v}")
-    };
 }

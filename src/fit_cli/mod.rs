@@ -8,6 +8,12 @@
 //! residuals, for `verify` segments verification residuals (the check at positions kept out
 //! of the fit). The site (latitude, height, gravity) comes from the flags, else from the
 //! CSV's metadata comments, else from `Site::default()` and its normal gravity.
+//!
+//! Before the fit every segment is checked for physical plausibility, after it the χ²
+//! ([`checks`]); implausible input is refused unless `--force`.
+
+mod checks;
+mod table;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -26,6 +32,8 @@ use strapcal_procedures::sensor::{
     fit_gyros, gyro_measurements,
 };
 
+use self::checks::{Segments, check_residual_noise, chi_squared_finding, settle};
+use self::table::{header, parameter_table, residual_table};
 use crate::sensor_csv::{CsvMetadata, SensorCsv, read_segments, write_segments};
 use crate::storage::{AccelerometerEstimateView, GyroEstimateView, ResidualView, Store};
 
@@ -74,9 +82,14 @@ pub struct CommonArgs {
     #[arg(long)]
     pub gravity_mps2: Option<f64>,
     /// σ² of the covariance: the averaging's uncertainties as given, or scaled by the
-    /// residuals (Birge ratio; needs many positions).
+    /// residuals (Birge ratio; needs at least 10 degrees of freedom per axis).
     #[arg(long, value_enum, default_value_t = NoiseArg::Given)]
     pub noise: NoiseArg,
+    /// Fit even implausible input (a specific force far from local g, a rate far from its
+    /// table rate, a χ² far above its degrees of freedom): the findings become warnings on
+    /// stderr and the exit status is 0.
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// `--format` of `strapcal fit`.
@@ -203,7 +216,8 @@ fn site_of(common: &CommonArgs, meta: &CsvMetadata) -> anyhow::Result<(Site, f64
 fn means(path: &Path, csv: &SensorCsv) -> anyhow::Result<Vec<SegmentMean>> {
     csv.segments
         .iter()
-        .map(|s| {
+        .zip(&csv.lines)
+        .map(|(s, lines)| {
             let mut acc = SegmentAccumulator::new();
             for x in &s.samples {
                 acc.push(
@@ -211,9 +225,18 @@ fn means(path: &Path, csv: &SensorCsv) -> anyhow::Result<Vec<SegmentMean>> {
                     &Vector3::new(x[3], x[4], x[5]),
                 );
             }
-            acc.finish(s.spec)
-                .map_err(|e| anyhow::anyhow!("{}: segment {}: {e}", path.display(), s.spec.id))
+            acc.finish(s.spec).map_err(|e| {
+                anyhow::anyhow!("{}: segment {} ({lines}): {e}", path.display(), s.spec.id)
+            })
         })
+        .collect()
+}
+
+/// Indices into `means` of the `fit` segments that pass `keep`, in order (the observation
+/// lists' order).
+fn indices(means: &[SegmentMean], keep: impl Fn(&SegmentMean) -> bool) -> Vec<usize> {
+    (0..means.len())
+        .filter(|&i| means[i].spec.use_ == SegmentUse::Fit && keep(&means[i]))
         .collect()
 }
 
@@ -226,6 +249,13 @@ pub fn fit_accel_file(
     let csv = read_file(path)?;
     let (site, g) = site_of(common, &csv.metadata)?;
     let means = means(path, &csv)?;
+    let segments = Segments {
+        means: &means,
+        lines: &csv.lines,
+    };
+    let limits = SensorModel::default();
+    settle(path, &segments.accel_findings(g, &limits), common.force)?;
+    let fit_index = indices(&means, |m| m.spec.is_static());
     let observations = accel_observations(&means, SegmentUse::Fit);
     let est = fit_accelerometers(
         &observations,
@@ -237,11 +267,21 @@ pub fn fit_accel_file(
     )
     .map_err(|e| {
         anyhow::anyhow!(
-            "{}: accelerometer fit of {} static fit segment(s): {e}",
+            "{}: accelerometer fit of {} static fit segment(s): {}",
             path.display(),
-            observations.len()
+            observations.len(),
+            segments.locate(&e, &[("accelerometer position", &fit_index)])
         )
     })?;
+    check_residual_noise(path, est.noise, est.degrees_of_freedom, "accelerometer")?;
+    let chi2 = chi_squared_finding(
+        &est.chi_squared,
+        est.degrees_of_freedom,
+        est.noise,
+        "accelerometer",
+        "a static position mislabelled, the block moving during a segment, or a wrong gravity?",
+    );
+    settle(path, chi2.as_slice(), common.force)?;
     let residuals: Vec<ResidualView> = means
         .iter()
         .filter(|m| m.spec.is_static())
@@ -279,6 +319,18 @@ pub fn fit_gyro_file(
     let csv = read_file(path)?;
     let (site, g) = site_of(common, &csv.metadata)?;
     let means = means(path, &csv)?;
+    let segments = Segments {
+        means: &means,
+        lines: &csv.lines,
+    };
+    let limits = SensorModel::default();
+    settle(
+        path,
+        &segments.gyro_findings(&site, g, &limits),
+        common.force,
+    )?;
+    let static_index = indices(&means, |m| m.spec.is_static());
+    let rate_index = indices(&means, |m| !m.spec.is_static());
     let (statics, rates) = gyro_observations(&means, SegmentUse::Fit);
     let est = fit_gyros(
         &statics,
@@ -291,12 +343,28 @@ pub fn fit_gyro_file(
     )
     .map_err(|e| {
         anyhow::anyhow!(
-            "{}: gyro fit of {} static and {} rate fit segment(s): {e}",
+            "{}: gyro fit of {} static and {} rate fit segment(s): {}",
             path.display(),
             statics.len(),
-            rates.len()
+            rates.len(),
+            segments.locate(
+                &e,
+                &[
+                    ("gyro static position", &static_index),
+                    ("gyro rate segment", &rate_index)
+                ]
+            )
         )
     })?;
+    check_residual_noise(path, est.noise, est.degrees_of_freedom, "gyro")?;
+    let chi2 = chi_squared_finding(
+        &est.chi_squared,
+        est.degrees_of_freedom,
+        est.noise,
+        "gyro",
+        "table rate in °/s? a segment's position or table rate mislabelled?",
+    );
+    settle(path, chi2.as_slice(), common.force)?;
     let residuals: Vec<ResidualView> = means
         .iter()
         .map(|m| ResidualView::new(&gyro_residual(&est, m, &site, g), m.spec.use_, "rad/s"))
@@ -323,54 +391,6 @@ pub fn fit_gyro_file(
     ));
     residual_table(&mut t, &view.residuals, DEG_PER_H_PER_RAD_PER_S, "°/h");
     Ok((view, t))
-}
-
-fn header(path: &Path, csv: &SensorCsv, site: &Site, g: f64) -> String {
-    let mut t = format!("{}", path.display());
-    if let Some(serial) = &csv.metadata.serial {
-        t.push_str(&format!(", block {serial}"));
-    }
-    if let Some(run) = csv.metadata.run_id {
-        t.push_str(&format!(", run {run}"));
-    }
-    t.push_str(&format!(
-        "\nsite {}° N, {} m, g = {g} m/s²; {} segment(s)\n",
-        site.latitude_deg,
-        site.height_m,
-        csv.segments.len()
-    ));
-    t
-}
-
-fn parameter_table<'a>(t: &mut String, rows: impl Iterator<Item = (&'a str, f64, f64, &'a str)>) {
-    t.push_str(&format!(
-        "{:<28} {:>14}   {:<12} {}\n",
-        "parameter", "value", "± u", "unit"
-    ));
-    for (name, value, u, unit) in rows {
-        t.push_str(&format!("{name:<28} {value:>14.4} ± {u:<12.4} {unit}\n"));
-    }
-}
-
-fn residual_table(t: &mut String, residuals: &[ResidualView], scale: f64, unit: &str) {
-    t.push_str(&format!(
-        "residuals ({unit}; fit: fit residuals, verify: verification residuals)\n"
-    ));
-    t.push_str(&format!(
-        "{:>8} {:<7} {:>24} {:>24} {:>24}\n",
-        "segment", "use", "x ± u", "y ± u", "z ± u"
-    ));
-    for r in residuals {
-        let cell = |i: usize| format!("{:.4} ± {:.4}", r.value[i] * scale, r.u[i] * scale);
-        t.push_str(&format!(
-            "{:>8} {:<7} {:>24} {:>24} {:>24}\n",
-            r.segment,
-            r.use_,
-            cell(0),
-            cell(1),
-            cell(2)
-        ));
-    }
 }
 
 /// `strapcal export RUN_ID --samples FILE`: a run with sensor segments is written as the

@@ -1,0 +1,86 @@
+//! The sensor-CSV writer: the title and metadata comment lines, then header and rows
+//! through the `csv` crate.
+
+use std::io::Write;
+
+use super::{CsvMetadata, SegmentRecording, column_names};
+
+/// Writes `segments` as a sensor CSV: a title comment, the metadata comments that are set,
+/// the header, then one row per sample (segment columns repeated on every row). A serial
+/// number with a line break (it could not be read back) is refused.
+pub fn write_segments<W: Write>(
+    mut out: W,
+    metadata: &CsvMetadata,
+    segments: &[SegmentRecording],
+) -> std::io::Result<()> {
+    writeln!(out, "# strapcal sensor segments (docs/sensor-csv.md)")?;
+    if let Some(serial) = &metadata.serial {
+        if serial.contains(['\n', '\r']) {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!("serial number {serial:?} contains a line break"),
+            ));
+        }
+        writeln!(out, "# serial = {serial}")?;
+    }
+    if let Some(run_id) = metadata.run_id {
+        writeln!(out, "# run_id = {run_id}")?;
+    }
+    let numbers = [
+        ("latitude_deg", metadata.latitude_deg),
+        ("height_m", metadata.height_m),
+        ("gravity_mps2", metadata.gravity_mps2),
+    ];
+    for (key, value) in numbers {
+        if let Some(value) = value {
+            writeln!(out, "# {key} = {value}")?;
+        }
+    }
+    let mut csv = csv::Writer::from_writer(out);
+    csv.write_record(column_names())?;
+    let mut prefix: Vec<String> = Vec::with_capacity(11);
+    let mut cell = String::new();
+    for segment in segments {
+        let spec = &segment.spec;
+        let down = spec.down_block();
+        let north = spec.north_block();
+        let rate = spec.table_rate_block_rad_per_s;
+        prefix.clear();
+        prefix.push(spec.id.to_string());
+        prefix.push(spec.use_.as_str().to_owned());
+        for v in down.iter().chain(north.iter()).chain(rate.iter()) {
+            prefix.push(number(*v));
+        }
+        for sample in &segment.samples {
+            for p in &prefix {
+                csv.write_field(p)?;
+            }
+            for v in sample {
+                cell.clear();
+                push_number(&mut cell, *v);
+                csv.write_field(&cell)?;
+            }
+            csv.write_record(None::<&[u8]>)?;
+        }
+    }
+    csv.flush()
+}
+
+fn number(v: f64) -> String {
+    let mut s = String::new();
+    push_number(&mut s, v);
+    s
+}
+
+/// Appends `v` in the shortest form that reads back to the same `f64`: plain decimal
+/// (`{}`), or exponent form (`{:e}`, e.g. `2.15e-5`) for magnitudes below 1e-4 or from 1e15
+/// on, where the plain form would be a long run of zeros.
+pub fn push_number(out: &mut String, v: f64) {
+    use std::fmt::Write as _;
+    let a = v.abs();
+    let _ = if a != 0.0 && !(1e-4..1e15).contains(&a) {
+        write!(out, "{v:e}")
+    } else {
+        write!(out, "{v}")
+    };
+}
