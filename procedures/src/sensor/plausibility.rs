@@ -31,7 +31,7 @@
 //!
 //! `--noise residuals` rescales the uncertainties by the residuals; with ν degrees of
 //! freedom the k = 2 interval then covers P(|t_ν| ≤ 2): 0.82 at ν = 2, 0.90 at ν = 5,
-//! 0.927 at ν = 10, 0.954 for ν → ∞. [`MIN_DOF_RESIDUAL_NOISE`] = 10 keeps the coverage
+//! 0.927 at ν = 10, 0.9545 for ν → ∞. [`MIN_DOF_RESIDUAL_NOISE`] = 10 keeps the coverage
 //! within 3 points of the nominal 95 %.
 
 use std::fmt;
