@@ -1,0 +1,8 @@
+//! Fuzz target: the Allan CSV reader (allan_cli::analyze_csv). Body: `tests/station/fuzz_harness/allan_csv.rs` (replayed by `cargo test`).
+//! Needs `--features station`.
+#![no_main]
+
+#[path = "../../tests/station/fuzz_harness/allan_csv.rs"]
+mod harness;
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| harness::run(data));
