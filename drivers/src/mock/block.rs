@@ -13,7 +13,8 @@ use rand::prelude::*;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use crate::board::ChannelCoefficients;
+use crate::board::{ChannelCoefficients, Identity};
+use crate::protocol::{PROTOCOL_VERSION, Response};
 use crate::{Error, ErrorKind, Result, SerialNumber};
 
 /// Standard gravity used by the simulation, m/s² (method notes, section 1).
@@ -361,7 +362,26 @@ impl BlockSpec {
                 "faults.saturate_channel names unknown channel {name:?}"
             ));
         }
+        // What the board says about itself must be an IDENTITY the host accepts
+        // (docs/protocol.md): max_sample_rate_hz > 0, printable names, the payload limit.
+        if let Err(e) = Response::Identity(self.identity()).validate() {
+            return bad(format!("its IDENTITY would be refused: {}", e.reason));
+        }
         Ok(())
+    }
+
+    /// The IDENTITY a board with this description sends.
+    pub fn identity(&self) -> Identity {
+        Identity {
+            protocol_version: PROTOCOL_VERSION,
+            serial: self.serial.clone(),
+            firmware_version: self.firmware_version.clone(),
+            channel_count: self.channels.len().min(usize::from(u8::MAX)) as u8,
+            adc_bits: self.adc.bits,
+            adc_full_scale_v: self.adc.full_scale_v,
+            max_sample_rate_hz: self.adc.max_sample_rate_hz,
+            channel_names: self.channels.iter().map(|c| c.name.clone()).collect(),
+        }
     }
 
     /// A block drawn within the datasheet ranges from `seed`: the same seed, the same block.
@@ -474,6 +494,26 @@ mod tests {
 
     fn sn(s: &str) -> SerialNumber {
         SerialNumber::parse(s).unwrap()
+    }
+
+    /// Found with the `block_toml` fuzz target's invariant: these descriptions were accepted,
+    /// and the simulated board then sent an IDENTITY the host drops as malformed.
+    #[test]
+    fn descriptions_whose_identity_the_host_refuses_are_refused() {
+        let example = include_str!("../../../examples/block.toml");
+        let long_firmware = format!("firmware_version = \"{}\"", "v".repeat(300));
+        let cases = [
+            ("max_sample_rate_hz = 4000", "max_sample_rate_hz = 0".to_owned()),
+            ("name = \"ax\"", "name = \"a\\tx\"".to_owned()),
+            ("firmware_version = \"sim-1.0.0\"", long_firmware),
+        ];
+        assert!(BlockSpec::from_toml(example).is_ok());
+        for (from, to) in cases {
+            assert!(example.contains(from), "{from}");
+            let text = example.replacen(from, &to, 1);
+            let error = BlockSpec::from_toml(&text).expect_err(&to);
+            assert!(error.message().contains("IDENTITY would be refused"), "{error}");
+        }
     }
 
     #[test]

@@ -7,7 +7,7 @@ use super::analog::AnalogFrontEnd;
 use super::block::BlockSpec;
 use super::motion::{MotionHandle, MotionReceiver};
 use crate::board::{ChannelCoefficients, Identity, Sample};
-use crate::protocol::{NackCode, PROTOCOL_VERSION, Request, Response};
+use crate::protocol::{NackCode, Request, Response};
 
 /// What the device does after a request.
 #[derive(Debug, Clone, PartialEq)]
@@ -86,17 +86,7 @@ impl SimDevice {
 
     /// The board's IDENTITY.
     pub fn identity(&self) -> Identity {
-        let spec = self.spec();
-        Identity {
-            protocol_version: PROTOCOL_VERSION,
-            serial: spec.serial.clone(),
-            firmware_version: spec.firmware_version.clone(),
-            channel_count: spec.channels.len() as u8,
-            adc_bits: spec.adc.bits,
-            adc_full_scale_v: spec.adc.full_scale_v,
-            max_sample_rate_hz: spec.adc.max_sample_rate_hz,
-            channel_names: spec.channels.iter().map(|c| c.name.clone()).collect(),
-        }
+        self.spec().identity()
     }
 
     /// Handles one request.

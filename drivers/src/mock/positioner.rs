@@ -222,9 +222,11 @@ impl SimPositioner {
                 }
             }
             ["WAIT", ..] => "ERR 2 WAIT takes a timeout in ms".to_owned(),
+            // Echoed escaped (`escape_default`): the reply stays printable ASCII (§3.1)
+            // whatever bytes the command had.
             _ => format!(
-                "ERR 1 unknown command {:?}",
-                line.chars().take(40).collect::<String>()
+                "ERR 1 unknown command \"{}\"",
+                line.chars().take(40).collect::<String>().escape_default()
             ),
         }
     }
@@ -342,6 +344,21 @@ mod tests {
         assert_eq!(say("STOP"), "OK");
         assert!(p.rate().is_none());
         assert_eq!(p.log().len(), 12);
+    }
+
+    /// Found by the `positioner_device` fuzz target: an unknown command with non-ASCII
+    /// bytes was echoed back verbatim, a reply the host refuses as not printable ASCII.
+    #[test]
+    fn unknown_commands_are_echoed_in_printable_ascii() {
+        let mut p = SimPositioner::new();
+        for line in ["WA\u{FFFD}\u{FFFD} 1 2", "é\tx\u{1b}", "\"quoted\" \\"] {
+            let reply = p.handle_line(line).join("\n");
+            assert!(reply.starts_with("ERR 1 unknown command \""), "{reply:?}");
+            assert!(
+                reply.bytes().all(|b| (0x20..0x7F).contains(&b)),
+                "{line:?} is answered {reply:?}"
+            );
+        }
     }
 
     #[test]
