@@ -17,7 +17,9 @@ next() {
 }
 run() {
     local t=$1 features=""
-    case "$t" in station_toml|sensor_csv|allan_csv|http_extract) features="--features station" ;; esac
+    # The station targets build with the root package, in their own target dir so that
+    # building them never holds the lock a driver target waits for.
+    case "$t" in station_toml|sensor_csv|allan_csv|http_extract) features="--features station --target-dir target-station" ;; esac
     echo "$(date -u +%FT%TZ) start $t" >> "$logs/runs.txt"
     (cd fuzz && cargo +nightly fuzz run $features "$t" -- -max_total_time="$seconds" -rss_limit_mb=2048 \
         -timeout=20 -print_final_stats=1) > "$logs/$t.log" 2>&1

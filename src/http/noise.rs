@@ -2,6 +2,7 @@
 //! page showing them.
 
 use axum::Json;
+use axum::extract::rejection::PathRejection;
 use axum::extract::{Path, State};
 use axum::http::header;
 use axum::response::{Html, IntoResponse};
@@ -39,8 +40,12 @@ pub(super) async fn noise_json(
 /// `GET /runs/{id}/allan/{channel}.svg`
 pub(super) async fn allan_plot(
     State(state): State<AppState>,
-    Path((id, file)): Path<(String, String)>,
+    path: Result<Path<(String, String)>, PathRejection>,
 ) -> Result<impl IntoResponse, AppError> {
+    // A rejected path (not UTF-8 once percent-decoded) is the API's JSON 400, like the
+    // other extractors' (`super::extract`), not axum's plain-text one.
+    let Path((id, file)) =
+        path.map_err(|e| AppError::BadRequest(format!("invalid plot path in the URL: {e}")))?;
     let run_id = match id.parse::<i64>() {
         Ok(n) if n > 0 => n,
         _ => {

@@ -279,6 +279,17 @@ async fn unknown_route_is_404_json() {
     assert!(json["error"].as_str().unwrap().contains("/no/such/page"));
 }
 
+/// A plot URL that does not percent-decode to UTF-8 was answered with axum's plain-text
+/// 400 instead of the API's JSON error (found writing the `http_extract` fuzz target).
+#[tokio::test]
+async fn undecodable_plot_path_is_400_json() {
+    let server = Server::start(Store::open_in_memory().await.unwrap()).await;
+    let (status, body) = server.get("/runs/1/allan/%FF.svg").await;
+    assert_eq!(status, 400, "{body}");
+    let json: Value = serde_json::from_str(&body).unwrap_or_else(|e| panic!("{e}: {body:?}"));
+    assert!(json["error"].as_str().unwrap().contains("in the URL"), "{json}");
+}
+
 #[tokio::test]
 async fn page_shows_serials_coefficients_and_history() {
     let (store, passed) = seeded_store("ada", "offset out of limits").await;

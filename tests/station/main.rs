@@ -4,6 +4,7 @@ mod allan_cli;
 mod cli;
 mod concurrent;
 mod faults;
+mod fuzz_replay;
 mod honesty;
 mod http;
 mod interop;
