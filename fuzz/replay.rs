@@ -22,6 +22,10 @@ pub fn replay(repo_root: &Path, target: &str, body: fn(&[u8])) {
     for path in &files {
         let data = std::fs::read(path).expect("corpus file");
         let outcome = std::panic::catch_unwind(|| body(&data));
-        assert!(outcome.is_ok(), "{target}: corpus input {} fails", path.display());
+        assert!(
+            outcome.is_ok(),
+            "{target}: corpus input {} fails",
+            path.display()
+        );
     }
 }

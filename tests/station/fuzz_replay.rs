@@ -14,7 +14,11 @@ mod replay;
 
 /// Replays `fuzz/corpus/<target>/` through `body`.
 fn replay(target: &str, body: fn(&[u8])) {
-    replay::replay(std::path::Path::new(env!("CARGO_MANIFEST_DIR")), target, body);
+    replay::replay(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")),
+        target,
+        body,
+    );
 }
 
 #[test]

@@ -287,7 +287,10 @@ async fn undecodable_plot_path_is_400_json() {
     let (status, body) = server.get("/runs/1/allan/%FF.svg").await;
     assert_eq!(status, 400, "{body}");
     let json: Value = serde_json::from_str(&body).unwrap_or_else(|e| panic!("{e}: {body:?}"));
-    assert!(json["error"].as_str().unwrap().contains("in the URL"), "{json}");
+    assert!(
+        json["error"].as_str().unwrap().contains("in the URL"),
+        "{json}"
+    );
 }
 
 #[tokio::test]

@@ -503,7 +503,10 @@ mod tests {
         let example = include_str!("../../../examples/block.toml");
         let long_firmware = format!("firmware_version = \"{}\"", "v".repeat(300));
         let cases = [
-            ("max_sample_rate_hz = 4000", "max_sample_rate_hz = 0".to_owned()),
+            (
+                "max_sample_rate_hz = 4000",
+                "max_sample_rate_hz = 0".to_owned(),
+            ),
             ("name = \"ax\"", "name = \"a\\tx\"".to_owned()),
             ("firmware_version = \"sim-1.0.0\"", long_firmware),
         ];
@@ -512,7 +515,10 @@ mod tests {
             assert!(example.contains(from), "{from}");
             let text = example.replacen(from, &to, 1);
             let error = BlockSpec::from_toml(&text).expect_err(&to);
-            assert!(error.message().contains("IDENTITY would be refused"), "{error}");
+            assert!(
+                error.message().contains("IDENTITY would be refused"),
+                "{error}"
+            );
         }
     }
 

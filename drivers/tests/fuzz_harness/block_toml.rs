@@ -43,7 +43,11 @@ pub fn run(data: &[u8]) {
         panic!("IDENTIFY is answered with IDENTITY");
     };
     assert_eq!(usize::from(identity.channel_count), channels);
-    let mask = if channels >= 32 { u32::MAX } else { (1 << channels) - 1 };
+    let mask = if channels >= 32 {
+        u32::MAX
+    } else {
+        (1 << channels) - 1
+    };
     let configured = sent(device.handle(Request::Configure {
         sample_rate_hz: rate_hz,
         channel_mask: mask,

@@ -28,7 +28,11 @@ pub fn run(data: &[u8]) {
         return;
     };
     let (payloads, stats) = decode(bytes, 0);
-    assert_eq!(stats.frames_ok, payloads.len() as u64, "frames_ok counts payloads");
+    assert_eq!(
+        stats.frames_ok,
+        payloads.len() as u64,
+        "frames_ok counts payloads"
+    );
     let delimiters = bytes.iter().filter(|&&b| b == 0).count() as u64;
     assert!(
         stats.frames_ok + stats.dropped() <= delimiters,
@@ -44,7 +48,11 @@ pub fn run(data: &[u8]) {
         let mut frame = Vec::new();
         encode_frame(payload, &mut frame);
         let (again, again_stats) = decode(&frame, 0);
-        assert_eq!(again, vec![payload.clone()], "re-encoded payload decodes back");
+        assert_eq!(
+            again,
+            vec![payload.clone()],
+            "re-encoded payload decodes back"
+        );
         assert_eq!(again_stats.frames_ok, 1);
     }
 }

@@ -41,7 +41,9 @@ pub fn run(data: &[u8]) {
     // The payloads the frame layer handed up, in order, to compare with the responses.
     let mut payloads = Vec::new();
     FrameDecoder::default().push(bytes, &mut |p| payloads.push(p.to_vec()));
-    let mut decoded = payloads.iter().filter_map(|p| Response::decode(p).ok().map(|r| (p, r)));
+    let mut decoded = payloads
+        .iter()
+        .filter_map(|p| Response::decode(p).ok().map(|r| (p, r)));
     for response in &responses {
         let (payload, same) = decoded.next().expect("a payload per response");
         assert_eq!(&same, response, "HostDecoder and Response::decode agree");
@@ -61,5 +63,8 @@ pub fn run(data: &[u8]) {
         chunked.push(part, &mut chunked_responses);
     }
     assert_eq!(chunked.stats(), stats, "chunking changes the counters");
-    assert_eq!(chunked_responses, responses, "chunking changes the responses");
+    assert_eq!(
+        chunked_responses, responses,
+        "chunking changes the responses"
+    );
 }

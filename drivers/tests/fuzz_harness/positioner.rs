@@ -42,7 +42,10 @@ fn protocol_lines(bytes: &[u8]) -> bool {
     };
     body.split(|&b| b == b'\n').all(|line| {
         let line = line.strip_suffix(b"\r").unwrap_or(line);
-        !line.is_empty() && line.iter().all(|&b| b == b'\t' || (0x20..0x7F).contains(&b))
+        !line.is_empty()
+            && line
+                .iter()
+                .all(|&b| b == b'\t' || (0x20..0x7F).contains(&b))
     })
 }
 
@@ -85,7 +88,10 @@ pub fn host(data: &[u8]) {
                     ),
                     "{e}"
                 );
-                assert!(e.message().contains(PORT), "error does not name the port: {e}");
+                assert!(
+                    e.message().contains(PORT),
+                    "error does not name the port: {e}"
+                );
             }
         }
         let _ = rig.stop().await;
@@ -118,7 +124,13 @@ pub fn device(data: &[u8]) {
         served.expect("serve_lines");
         read.expect("replies");
         assert!(protocol_lines(&replies), "replies {replies:?}");
-        let lines = replies.split(|&b| b == b'\n').filter(|l| !l.is_empty()).count();
-        assert!(lines >= usize::from(!data.is_empty()), "no reply to {data:?}");
+        let lines = replies
+            .split(|&b| b == b'\n')
+            .filter(|l| !l.is_empty())
+            .count();
+        assert!(
+            lines >= usize::from(!data.is_empty()),
+            "no reply to {data:?}"
+        );
     });
 }

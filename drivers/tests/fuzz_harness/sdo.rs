@@ -26,8 +26,8 @@ fn frames(bytes: &[u8], len: usize) -> std::slice::Chunks<'_, u8> {
 /// The simulated block every input talks to (drawn once; each input gets a fresh node).
 fn block() -> CanopenBlock {
     static SPEC: OnceLock<BlockSpec> = OnceLock::new();
-    let spec =
-        SPEC.get_or_init(|| BlockSpec::random(7, SerialNumber::parse("FUZZ-0001").expect("serial")));
+    let spec = SPEC
+        .get_or_init(|| BlockSpec::random(7, SerialNumber::parse("FUZZ-0001").expect("serial")));
     CanopenBlock::new(SimDevice::new(spec.clone()), 1)
 }
 
@@ -57,7 +57,11 @@ pub fn client(data: &[u8]) {
         match step {
             Ok(SdoStep::Send(request)) => {
                 let ccs = request[0] >> 5;
-                assert_eq!(ccs, if upload { 3 } else { 0 }, "segment request {request:?}");
+                assert_eq!(
+                    ccs,
+                    if upload { 3 } else { 0 },
+                    "segment request {request:?}"
+                );
             }
             Ok(SdoStep::Done(bytes)) => {
                 finished = true;
@@ -123,7 +127,11 @@ pub fn server(data: &[u8]) {
             2 if reply[0] & 0xE3 == 0x43 => {
                 let n = 4 - usize::from((reply[0] >> 2) & 3);
                 let stored = od.get(index, sub).expect("an uploaded entry exists");
-                assert_eq!(stored.value, &reply[4..4 + n], "expedited upload answers the value");
+                assert_eq!(
+                    stored.value,
+                    &reply[4..4 + n],
+                    "expedited upload answers the value"
+                );
             }
             _ => {}
         }

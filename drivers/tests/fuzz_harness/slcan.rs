@@ -16,7 +16,11 @@ pub fn run(data: &[u8]) {
     let mut lines = Vec::new();
     decoder.push(bytes, &mut lines);
     let failed = lines.iter().filter(|l| l.is_err()).count() as u64;
-    assert_eq!(decoder.malformed(), failed, "malformed counts the failed lines");
+    assert_eq!(
+        decoder.malformed(),
+        failed,
+        "malformed counts the failed lines"
+    );
 
     for line in lines.iter().flatten() {
         let mut wire = Vec::new();

@@ -27,7 +27,10 @@ pub fn run(data: &[u8]) {
                 assert_eq!(codes.len(), channels, "one code per channel");
                 assert!(codes.iter().all(|c| (I24_MIN..=I24_MAX).contains(c)));
                 let tpdos = encode_set(frame[0], &codes);
-                assert_eq!(tpdos.last().map(|(n, d)| (*n, d.as_slice())), Some((k, frame)));
+                assert_eq!(
+                    tpdos.last().map(|(n, d)| (*n, d.as_slice())),
+                    Some((k, frame))
+                );
             }
             Ok(None) => assert!(k < channels.div_ceil(2) - 1, "TPDO {k} cannot be the last"),
             Err(TpdoError::Gap {

@@ -8,9 +8,16 @@ use strapcal_drivers::protocol::{HostDecoder, Response};
 
 /// Panics unless `response` validates and decodes back from its own frame unchanged.
 pub fn check_response(response: &Response) {
-    assert!(response.validate().is_ok(), "{response:?} does not validate");
+    assert!(
+        response.validate().is_ok(),
+        "{response:?} does not validate"
+    );
     let mut host = HostDecoder::new();
     let mut back = Vec::new();
     host.push(&response.to_frame(), &mut back);
-    assert_eq!(back.as_slice(), std::slice::from_ref(response), "response round trip");
+    assert_eq!(
+        back.as_slice(),
+        std::slice::from_ref(response),
+        "response round trip"
+    );
 }

@@ -30,7 +30,13 @@ pub fn run(data: &[u8]) {
     };
     for column in &columns {
         assert!(column.noise.samples >= 2);
-        for point in column.noise.allan.points.iter().chain(&column.noise.hadamard.points) {
+        for point in column
+            .noise
+            .allan
+            .points
+            .iter()
+            .chain(&column.noise.hadamard.points)
+        {
             assert!(
                 point.dev.is_finite()
                     && point.dev >= 0.0

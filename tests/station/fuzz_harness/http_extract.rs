@@ -13,8 +13,8 @@ use axum::body::Body;
 use axum::http::{Method, Request, StatusCode};
 use strapcal::http::{AppState, router};
 use strapcal::storage::{
-    ChannelCoefficientRecord, DeviceInfo, NewCoefficientSet, NewRun, ReferenceRecord,
-    RunOutcome, Store,
+    ChannelCoefficientRecord, DeviceInfo, NewCoefficientSet, NewRun, ReferenceRecord, RunOutcome,
+    Store,
 };
 use strapcal_drivers::SerialNumber;
 use tokio::runtime::Runtime;
@@ -96,7 +96,11 @@ pub fn run(data: &[u8]) {
         return;
     };
     // What hyper would refuse before routing is not the router's business.
-    let Ok(request) = Request::builder().method(method).uri(target).body(Body::empty()) else {
+    let Ok(request) = Request::builder()
+        .method(method)
+        .uri(target)
+        .body(Body::empty())
+    else {
         return;
     };
     let fixture = fixture();
@@ -109,13 +113,20 @@ pub fn run(data: &[u8]) {
         let body = axum::body::to_bytes(response.into_body(), 1 << 24)
             .await
             .expect("body");
-        assert!(!status.is_server_error(), "{status} for {:?}", String::from_utf8_lossy(data));
+        assert!(
+            !status.is_server_error(),
+            "{status} for {:?}",
+            String::from_utf8_lossy(data)
+        );
         if status.is_client_error() && status != StatusCode::METHOD_NOT_ALLOWED {
             let json: serde_json::Value = serde_json::from_slice(&body)
                 .unwrap_or_else(|e| panic!("{status} body is not JSON ({e}): {body:?}"));
             let error = json["error"].as_str().expect("an error text");
             if status == StatusCode::BAD_REQUEST {
-                assert!(error.contains("in the URL"), "400 without its reason: {error}");
+                assert!(
+                    error.contains("in the URL"),
+                    "400 without its reason: {error}"
+                );
             }
         }
     });

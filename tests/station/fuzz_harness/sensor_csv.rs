@@ -14,17 +14,30 @@ pub fn run(data: &[u8]) {
         return;
     };
     for segment in &csv.segments {
-        assert!(segment.samples.len() >= 2, "segment {} too short", segment.spec.id);
+        assert!(
+            segment.samples.len() >= 2,
+            "segment {} too short",
+            segment.spec.id
+        );
         assert!(segment.samples.iter().flatten().all(|v| v.is_finite()));
         let (down, north) = (segment.spec.down_block(), segment.spec.north_block());
         assert!((down.norm() - 1.0).abs() < 1e-6 && (north.norm() - 1.0).abs() < 1e-6);
         assert!(down.dot(&north).abs() < 1e-6);
-        assert!(segment.spec.table_rate_block_rad_per_s.iter().all(|v| v.is_finite()));
+        assert!(
+            segment
+                .spec
+                .table_rate_block_rad_per_s
+                .iter()
+                .all(|v| v.is_finite())
+        );
     }
     let mut written = Vec::new();
     write_segments(&mut written, &csv.metadata, &csv.segments).expect("write to memory");
     let again = read_segments(written.as_slice()).unwrap_or_else(|e| {
-        panic!("written CSV is refused: {e}\n{}", String::from_utf8_lossy(&written))
+        panic!(
+            "written CSV is refused: {e}\n{}",
+            String::from_utf8_lossy(&written)
+        )
     });
     assert_eq!(again.metadata, csv.metadata, "metadata round trip");
     assert_eq!(again.segments.len(), csv.segments.len());
@@ -33,6 +46,9 @@ pub fn run(data: &[u8]) {
         assert_eq!(a.samples, b.samples, "samples round trip");
         assert!((a.spec.down_block() - b.spec.down_block()).norm() < 1e-9);
         assert!((a.spec.north_block() - b.spec.north_block()).norm() < 1e-9);
-        assert_eq!(a.spec.table_rate_block_rad_per_s, b.spec.table_rate_block_rad_per_s);
+        assert_eq!(
+            a.spec.table_rate_block_rad_per_s,
+            b.spec.table_rate_block_rad_per_s
+        );
     }
 }
