@@ -6,6 +6,7 @@ mod cli;
 mod concurrent;
 mod faults;
 mod fit_plausibility;
+mod fuzz_replay;
 mod honesty;
 mod http;
 mod interop;
