@@ -1,6 +1,7 @@
 //! Whole-station integration tests on the simulated block: one test binary, shared helpers.
 
 mod allan_cli;
+mod campaign;
 mod cli;
 mod concurrent;
 mod faults;

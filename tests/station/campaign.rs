@@ -1,0 +1,79 @@
+//! Smoke test of the fault campaign (`examples/fault_campaign.rs`) with tiny counts, so the
+//! campaign cannot rot: each part runs through the same code as the full campaign.
+
+#[path = "../../examples/fault_campaign/mod.rs"]
+mod fault_campaign;
+
+use fault_campaign::{PartReport, corruption, disconnects, kills};
+
+/// The failed checks of `report`, except those named in `known`.
+fn failures<'a>(report: &'a PartReport, known: &[&str]) -> Vec<&'a fault_campaign::Check> {
+    report
+        .checks
+        .iter()
+        .filter(|c| !c.ok && !known.contains(&c.name.as_str()))
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn campaign_disconnects_abort_every_run_and_keep_the_database_sound() {
+    let dir = tempfile::tempdir().unwrap();
+    let options = disconnects::DisconnectOptions { runs: 4, seed: 9 };
+    let report = disconnects::run(&options, &dir.path().join("d.db"))
+        .await
+        .unwrap();
+    println!("{report}");
+    assert!(report.passed(), "{report}");
+    assert_eq!(
+        report.checks.len(),
+        6,
+        "probes, runs and the four audit checks"
+    );
+    assert!(
+        report
+            .figures
+            .iter()
+            .any(|(name, value)| name == "faulted runs by status" && value.contains("aborted")),
+        "{report}"
+    );
+}
+
+/// On main a killed run stays `running` (the run lifecycle that marks it `interrupted` at
+/// the next start is being built on another branch): that one check is reported, not
+/// asserted, here. Every other check must hold.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn campaign_kills_leave_a_sound_database_and_no_set_from_a_killed_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let options = kills::KillOptions {
+        kills: 2,
+        seed: 5,
+        strapcal: env!("CARGO_BIN_EXE_strapcal").into(),
+    };
+    let report = kills::run(&options, dir.path()).await.unwrap();
+    println!("{report}");
+    let known = ["every killed run interrupted after the next start"];
+    assert!(report.checks.iter().any(|c| c.name == known[0]), "{report}");
+    assert_eq!(failures(&report, &known).len(), 0, "{report}");
+}
+
+#[test]
+fn campaign_corruption_accepts_no_corrupted_sample_in_ten_thousand_frames() {
+    let options = corruption::CorruptionOptions {
+        frames: 10_000,
+        byte_error_rate: 0.01,
+        seed: 3,
+    };
+    let counts = corruption::measure(&options);
+    assert_eq!(counts.frames, 10_000);
+    // About 39 % of 49-byte frames meet a replaced byte at 1 %; every one is rejected.
+    assert!(
+        (3_000..5_000).contains(&counts.damaged_frames),
+        "{counts:?}"
+    );
+    assert!(
+        counts.crc_errors + counts.framing_errors > 3_000,
+        "{counts:?}"
+    );
+    let report = corruption::run(&options).unwrap();
+    assert!(report.passed(), "{report}");
+}
