@@ -77,6 +77,7 @@ async fn run(args: Args) -> anyhow::Result<bool> {
         let options = disconnects::DisconnectOptions {
             runs: args.disconnects,
             seed,
+            transports: disconnects::TRANSPORTS.to_vec(),
         };
         let started = std::time::Instant::now();
         let mut report = disconnects::run(&options, &dir.join("disconnects.db")).await?;
@@ -140,7 +141,9 @@ async fn main() -> ExitCode {
         Ok(true) => ExitCode::SUCCESS,
         Ok(false) => ExitCode::from(1),
         Err(e) => {
-            eprintln!("fault campaign could not run: {e:#}");
+            eprintln!(
+                "fault campaign could not run: {e:#} (--keep DIR keeps the databases and logs)"
+            );
             ExitCode::from(2)
         }
     }

@@ -3,8 +3,9 @@
 //! Every run is a pair on a fresh simulated block (new device, empty NVM) of one seeded
 //! description: a clean probe run, which must pass and becomes current, and then the faulted
 //! run on a fresh device of the same description, with the disconnect placed uniformly
-//! within what the probe measured (samples the station read, requests it made, bytes it read,
-//! CAN frames on the bus — always after IDENTIFY, so a run is begun). The simulation is
+//! within what the probe measured (samples the station read, requests it made, bytes it read
+//! or CAN frames on the bus until its last request — always after IDENTIFY, so a run is
+//! begun). The simulation is
 //! deterministic for one description, so a point inside the probe's span strikes inside the
 //! faulted run. Both go into one SQLite file, audited at the end.
 //!
@@ -236,7 +237,6 @@ async fn connect(
 struct Outcome {
     report: RunReport,
     counts: BoardCounts,
-    meter_total: u64,
     struck: bool,
 }
 
@@ -254,7 +254,7 @@ async fn run_once(
         meter,
         struck,
     } = connect(transport, spec, injection, config).await?;
-    let mut board = board.with_meter(meter.clone());
+    let mut board = board.with_meter(meter);
     let run = RunContext {
         operator: "fault-campaign".into(),
         procedure,
@@ -272,7 +272,6 @@ async fn run_once(
     Ok(Outcome {
         report,
         counts,
-        meter_total: meter(),
         struck,
     })
 }
@@ -295,6 +294,8 @@ pub struct DisconnectOptions {
     pub runs: usize,
     /// Seed of every choice.
     pub seed: u64,
+    /// The transports drawn from (all of [`TRANSPORTS`] for the campaign).
+    pub transports: Vec<Transport>,
 }
 
 fn pick<T: Copy>(rng: &mut StdRng, items: &[T]) -> T {
@@ -312,6 +313,7 @@ fn point(rng: &mut StdRng, lo: u64, hi: u64) -> u64 {
 
 /// Runs the part into the SQLite file at `db` and audits it.
 pub async fn run(options: &DisconnectOptions, db: &Path) -> anyhow::Result<PartReport> {
+    anyhow::ensure!(!options.transports.is_empty(), "no transport to draw from");
     let config = super::campaign_config()?;
     let store = Store::open(db).await?;
     let mut report = PartReport::new(format!(
@@ -320,12 +322,13 @@ pub async fn run(options: &DisconnectOptions, db: &Path) -> anyhow::Result<PartR
     ));
     let mut table: BTreeMap<(Transport, &'static str), [u64; 4]> = BTreeMap::new();
     let mut bad = Vec::new();
+    let mut not_struck = Vec::new();
     let mut probes_failed = Vec::new();
     let mut by_status: BTreeMap<&'static str, u64> = BTreeMap::new();
     let mut by_cause: BTreeMap<&'static str, u64> = BTreeMap::new();
     for i in 0..options.runs {
         let mut rng = StdRng::seed_from_u64(item_seed(options.seed, 1, i as u64));
-        let transport = pick(&mut rng, &TRANSPORTS);
+        let transport = pick(&mut rng, &options.transports);
         let procedure = pick(&mut rng, &PROCEDURES);
         let kind = pick(&mut rng, transport.kinds());
         let serial = SerialNumber::parse(&format!("DC-{i:04}"))?;
@@ -346,12 +349,17 @@ pub async fn run(options: &DisconnectOptions, db: &Path) -> anyhow::Result<PartR
         let injection = match kind {
             Kind::AfterSamples => Injection::AfterSamples(point(&mut rng, 1, c.samples)),
             Kind::BeforeRequest => Injection::BeforeRequest(point(&mut rng, 1, c.requests)),
-            Kind::AfterBytes => {
-                Injection::AfterBytes(point(&mut rng, c.meter_at_identify, probe.meter_total))
-            }
-            Kind::BusOff => {
-                Injection::BusOff(point(&mut rng, c.meter_at_identify, probe.meter_total))
-            }
+            // Before the last request: its answer still has to cross the link.
+            Kind::AfterBytes => Injection::AfterBytes(point(
+                &mut rng,
+                c.meter_at_identify,
+                c.meter_at_last_request,
+            )),
+            Kind::BusOff => Injection::BusOff(point(
+                &mut rng,
+                c.meter_at_identify,
+                c.meter_at_last_request,
+            )),
         };
         let faulted = run_once(transport, &spec, injection, procedure, &config, &store).await?;
         let current = store.current_coefficients(&serial).await?.map(|v| v.run_id);
@@ -367,7 +375,14 @@ pub async fn run(options: &DisconnectOptions, db: &Path) -> anyhow::Result<PartR
         row[0] += 1;
         match &verdict {
             Verdict::Ok => row[1] += 1,
-            Verdict::NotStruck => row[2] += 1,
+            Verdict::NotStruck => {
+                row[2] += 1;
+                not_struck.push(format!(
+                    "run {i} ({serial}, {}, {}, {injection})",
+                    transport.name(),
+                    procedure.as_str()
+                ));
+            }
             Verdict::Bad(why) => {
                 row[3] += 1;
                 bad.push(format!(
@@ -401,6 +416,12 @@ pub async fn run(options: &DisconnectOptions, db: &Path) -> anyhow::Result<PartR
             format!(
                 "{n} runs: {ok} aborted naming the disconnect, {not_struck} not struck, {bad} bad"
             ),
+        );
+    }
+    if !not_struck.is_empty() {
+        report.figure(
+            "not struck (the cut fell after the last read the run needed; it passed)",
+            not_struck.join("; "),
         );
     }
     report.check(

@@ -128,6 +128,8 @@ pub struct BoardCounts {
     pub samples: u64,
     /// The transport meter's reading when IDENTIFY returned (bytes read, frames on the bus).
     pub meter_at_identify: u64,
+    /// The meter's reading when the last request was made.
+    pub meter_at_last_request: u64,
     /// Whether the plug was pulled.
     pub pulled: bool,
 }
@@ -177,6 +179,9 @@ impl FaultBoard {
             self.counts.pulled = true;
         }
         self.counts.requests += 1;
+        if let Some(meter) = &self.meter {
+            self.counts.meter_at_last_request = meter();
+        }
     }
 }
 

@@ -4,7 +4,8 @@
 //! drawn from the seed) on one SQLite file, waits for its `running` row, then sleeps a time
 //! uniform in the run's remaining span — measured beforehand by one clean timing run per
 //! (procedure, transport), which also leaves a passed set current for that serial — and
-//! sends SIGKILL. The next station start on the same file is the next kill's process; after
+//! sends SIGKILL (a signal due after the run ended is drawn again, so `kills` runs are killed
+//! mid-run). The next station start on the same file is the next kill's process; after
 //! the last kill, `strapcal history` and then `strapcal serve` (asked once over HTTP, then
 //! stopped with SIGTERM). Measured: every killed run's status after the next start and after
 //! the final `serve`, and the audit (integrity, foreign keys, no set from a killed run).
@@ -136,22 +137,64 @@ async fn wait_exit(child: &mut Child) -> anyhow::Result<std::process::ExitStatus
     anyhow::bail!("process {} did not exit within {PATIENCE:?}", child.id())
 }
 
-/// Measures `plan`'s span with one clean run (it must pass).
-async fn time_plan(station: &Station, plan: &mut Plan, pool: &SqlitePool) -> anyhow::Result<()> {
+/// Measures `plan`'s span with one clean run; `Err` with the stored reason when the run did
+/// not pass (a finding, not a campaign failure: the caller tries again and reports it).
+async fn time_plan(
+    station: &Station,
+    plan: &mut Plan,
+    pool: &SqlitePool,
+    tag: &str,
+) -> anyhow::Result<Result<(), String>> {
     let after = max_run_id(pool).await?;
-    let mut child = station.calibrate(plan, &format!("timing-{}", plan.serial))?;
+    let mut child = station.calibrate(plan, tag)?;
     let running = wait_running(pool, &mut child, &plan.serial, after).await?;
     let seen = Instant::now();
     let status = wait_exit(&mut child).await?;
     plan.span = seen.elapsed();
-    anyhow::ensure!(
-        status.success() && running.is_some(),
-        "timing run of {} / {} did not pass ({status}); see {}",
-        plan.procedure,
-        plan.transport,
-        station.logs.display()
-    );
-    Ok(())
+    if status.success() && running.is_some() {
+        return Ok(Ok(()));
+    }
+    let stored = match running {
+        Some(id) => match audit::run_status(pool, id).await? {
+            Some((status, reason)) => format!("run {id} {status}: {}", reason.unwrap_or_default()),
+            None => format!("run {id} missing"),
+        },
+        None => "no run stored".to_owned(),
+    };
+    Ok(Err(format!(
+        "{} / {} ({status}): {stored}",
+        plan.procedure, plan.transport
+    )))
+}
+
+/// Timing runs tried per plan before the part gives up.
+const TIMING_ATTEMPTS: usize = 3;
+
+/// The plan of `PROCEDURES[key.0]` on `TRANSPORTS[key.1]`, timed by a clean run (tried up
+/// to [`TIMING_ATTEMPTS`] times; failed attempts are appended to `failures`).
+async fn timed_plan(
+    station: &Station,
+    pool: &SqlitePool,
+    key: (usize, usize),
+    failures: &mut Vec<String>,
+) -> anyhow::Result<Plan> {
+    let mut plan = Plan {
+        procedure: PROCEDURES[key.0],
+        transport: TRANSPORTS[key.1],
+        serial: format!("KL-{}-{}", PROCEDURES[key.0], TRANSPORTS[key.1]),
+        span: Duration::ZERO,
+    };
+    for attempt in 0..TIMING_ATTEMPTS {
+        let tag = format!("timing-{}-{attempt}", plan.serial);
+        match time_plan(station, &mut plan, pool, &tag).await? {
+            Ok(()) => return Ok(plan),
+            Err(failure) => failures.push(failure),
+        }
+    }
+    anyhow::bail!(
+        "{TIMING_ATTEMPTS} clean timing runs failed: {}",
+        failures.join("; ")
+    )
 }
 
 /// One kill.
@@ -278,21 +321,29 @@ pub async fn run(options: &KillOptions, dir: &Path) -> anyhow::Result<PartReport
 
     let mut plans: BTreeMap<(usize, usize), Plan> = BTreeMap::new();
     let mut kills: Vec<Kill> = Vec::new();
-    for i in 0..options.kills {
+    let mut timing_failures: Vec<String> = Vec::new();
+    // A signal due after the run ended kills nothing: draw again until `kills` runs were
+    // killed mid-run (at most 4 × as many attempts).
+    let mut i = 0usize;
+    while kills
+        .iter()
+        .filter(|k| k.status_at_kill == "running")
+        .count()
+        < options.kills
+    {
+        anyhow::ensure!(
+            i < 4 * options.kills + 10,
+            "{i} attempts for {} mid-run kills: the runs end before the signals",
+            options.kills
+        );
         let mut rng = StdRng::seed_from_u64(item_seed(options.seed, 2, i as u64));
         let key = (
             rng.random_range(0..PROCEDURES.len()),
             rng.random_range(0..TRANSPORTS.len()),
         );
-        if !plans.contains_key(&key) {
-            let mut plan = Plan {
-                procedure: PROCEDURES[key.0],
-                transport: TRANSPORTS[key.1],
-                serial: format!("KL-{}-{}", PROCEDURES[key.0], TRANSPORTS[key.1]),
-                span: Duration::ZERO,
-            };
-            time_plan(&station, &mut plan, &pool).await?;
-            plans.insert(key, plan);
+        if let std::collections::btree_map::Entry::Vacant(slot) = plans.entry(key) {
+            let plan = timed_plan(&station, &pool, key, &mut timing_failures).await?;
+            slot.insert(plan);
         }
         let plan = &plans[&key];
         let after = max_run_id(&pool).await?;
@@ -323,6 +374,7 @@ pub async fn run(options: &KillOptions, dir: &Path) -> anyhow::Result<PartReport
             status_at_kill: status_of(&pool, run_id).await?,
             status_after_next: None,
         });
+        i += 1;
     }
 
     // The last kill's next start: `history`, then `serve`.
@@ -368,7 +420,7 @@ pub async fn run(options: &KillOptions, dir: &Path) -> anyhow::Result<PartReport
     report.figure(
         "kills",
         format!(
-            "{} due: {} mid-run (status running at the kill), {} after the run ended ({}; {} of them before the signal was sent)",
+            "{} signals due: {} mid-run (status running at the kill), {} after the run ended ({}; {} of them before the signal was sent), drawn again",
             kills.len(),
             killed.len(),
             kills.len() - killed.len(),
@@ -392,6 +444,19 @@ pub async fn run(options: &KillOptions, dir: &Path) -> anyhow::Result<PartReport
     report.figure(
         "killed runs after the final serve",
         tally(killed.iter().map(|(i, _)| after_serve[*i].as_str())),
+    );
+    report.check(
+        "clean timing runs passed",
+        timing_failures.is_empty(),
+        if timing_failures.is_empty() {
+            format!("{} of {}", plans.len(), plans.len())
+        } else {
+            format!(
+                "{} failed without a fault (tried again): {}",
+                timing_failures.len(),
+                timing_failures.join("; ")
+            )
+        },
     );
     report.check(
         "strapcal history after the last kill",
