@@ -322,6 +322,7 @@ pub async fn run(options: &KillOptions, dir: &Path) -> anyhow::Result<PartReport
     let mut plans: BTreeMap<(usize, usize), Plan> = BTreeMap::new();
     let mut kills: Vec<Kill> = Vec::new();
     let mut timing_failures: Vec<String> = Vec::new();
+    let mut unseen = 0usize;
     // A signal due after the run ended kills nothing: draw again until `kills` runs were
     // killed mid-run (at most 4 × as many attempts).
     let mut i = 0usize;
@@ -351,11 +352,10 @@ pub async fn run(options: &KillOptions, dir: &Path) -> anyhow::Result<PartReport
         let running = wait_running(&pool, &mut child, &plan.serial, after).await?;
         // This process is the next station start after the previous kill.
         let Some(run_id) = running else {
-            anyhow::bail!(
-                "kill {i}: {} / {} ended before its run row appeared",
-                plan.procedure,
-                plan.transport
-            );
+            // It ran and ended between two polls: nothing to kill; draw again.
+            unseen += 1;
+            i += 1;
+            continue;
         };
         let delay = plan.span.mul_f64(rng.random_range(0.0..1.0));
         tokio::time::sleep(delay).await;
@@ -432,6 +432,10 @@ pub async fn run(options: &KillOptions, dir: &Path) -> anyhow::Result<PartReport
             ),
             kills.iter().filter(|k| k.finished_first).count()
         ),
+    );
+    report.figure(
+        "runs that ended before their running row was seen (drawn again)",
+        unseen,
     );
     report.figure(
         "killed runs after the next start",
