@@ -7,7 +7,7 @@ use super::analog::AnalogFrontEnd;
 use super::block::BlockSpec;
 use super::motion::{MotionHandle, MotionReceiver};
 use crate::board::{ChannelCoefficients, Identity, InputSource, Sample};
-use crate::protocol::{NackCode, PROTOCOL_VERSION, Request, Response};
+use crate::protocol::{NackCode, Request, Response};
 
 /// What the device does after a request.
 #[derive(Debug, Clone, PartialEq)]

@@ -1,31 +1,26 @@
-//! Fuzz body of the Allan CSV reader (`allan_cli::analyze_csv`, `strapcal allan --input`).
+//! Fuzz body of the Allan CSV reader (`allan_cli::analyze_bytes`, what `strapcal allan
+//! --input` reads).
 //!
 //! Shared by `fuzz/fuzz_targets/allan_csv.rs` and `tests/station/fuzz_replay.rs`; a thin
-//! call, so it follows the reader when its implementation changes. `analyze_csv` reads a
-//! path, so each input goes through a scratch file (one per process). Input: `[rate, csv…]`,
-//! the first byte picking the sample rate. Invariants: every accepted column has at least
-//! two samples and finite deviations inside their finite confidence intervals.
+//! call, so it follows the reader when its implementation changes. Input: `[options, csv…]`,
+//! the first byte picking the sample rate (low two bits) and whether the file has a header
+//! (bit 2). Invariants: every accepted column has at least two samples and finite deviations
+//! inside their finite confidence intervals.
 
-use std::path::PathBuf;
-use std::sync::OnceLock;
-
-use strapcal::allan_cli::analyze_csv;
-
-fn scratch() -> &'static PathBuf {
-    static PATH: OnceLock<PathBuf> = OnceLock::new();
-    PATH.get_or_init(|| {
-        std::env::temp_dir().join(format!("strapcal-fuzz-allan-{}.csv", std::process::id()))
-    })
-}
+use strapcal::allan_cli::{AllanInput, analyze_bytes};
 
 /// Runs one input; panics on a broken invariant.
 pub fn run(data: &[u8]) {
-    let Some((&rate, csv)) = data.split_first() else {
+    let Some((&options, csv)) = data.split_first() else {
         return;
     };
-    let rate_hz = [1000.0, 1.0, 100.0, 0.25][usize::from(rate % 4)];
-    std::fs::write(scratch(), csv).expect("scratch file");
-    let Ok(columns) = analyze_csv(scratch(), rate_hz, None, "V") else {
+    let input = AllanInput {
+        rate_hz: [1000.0, 1.0, 100.0, 0.25][usize::from(options % 4)],
+        column: None,
+        unit: "V",
+        no_header: options & 4 != 0,
+    };
+    let Ok(columns) = analyze_bytes(csv, &input) else {
         return;
     };
     for column in &columns {
