@@ -130,7 +130,7 @@ fn spawn_calibrate(db: &Path, args: &[&str]) -> Child {
         .unwrap()
 }
 
-/// The one run of `serial` that is not `keep`, after the signal.
+/// The only run in `runs`.
 fn only_run(runs: &[RunSummary]) -> &RunSummary {
     assert_eq!(runs.len(), 1, "{runs:#?}");
     &runs[0]
