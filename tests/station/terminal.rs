@@ -1,7 +1,8 @@
 //! What the `strapcal` binary prints for a person (issue #9 part 5): no colour escapes when
 //! stderr is not a terminal, tables whose columns line up for channel names longer than 8
 //! characters, and a plain warning when the block's NVM does not hold the current set.
-//! Real child processes, a real SQLite file.
+//! Real child processes, a real SQLite file; the simulated block on the direct transport
+//! (what is printed does not depend on the transport, and the pty path is tested elsewhere).
 
 use std::path::Path;
 use std::process::{Command, Output};
@@ -80,7 +81,14 @@ fn tables_line_up_colour_stays_off_a_pipe_and_a_bad_nvm_is_plain() {
     }
     let good = write_block(dir.path(), "good.toml", &spec);
     let (out, stdout, stderr) = run(strapcal()
-        .args(["calibrate", "--mock", "--quiet", "--block"])
+        .args([
+            "calibrate",
+            "--mock",
+            "--mock-transport",
+            "direct",
+            "--quiet",
+            "--block",
+        ])
         .arg(&good)
         .arg("--db")
         .arg(&db));
@@ -96,7 +104,14 @@ fn tables_line_up_colour_stays_off_a_pipe_and_a_bad_nvm_is_plain() {
     spec.faults.nvm_offset_corruption_v = Some(1e-6);
     let bad = write_block(dir.path(), "bad.toml", &spec);
     let (out, stdout, stderr) = run(strapcal()
-        .args(["calibrate", "--mock", "--quiet", "--block"])
+        .args([
+            "calibrate",
+            "--mock",
+            "--mock-transport",
+            "direct",
+            "--quiet",
+            "--block",
+        ])
         .arg(&bad)
         .arg("--db")
         .arg(&db));
