@@ -5,6 +5,8 @@
 //! A recording of one channel (volts at a fixed rate) becomes [`CumulativeSums`] in one pass,
 //! then an [`AllanCurve`] on the octave grid m = 1, 2, 4, … (τ = m/rate, up to the largest m
 //! with one full term), then [`NoiseTerms`] (Q, N, B, K, R with units and uncertainties).
+//! A recording too long to hold (a 24-hour run) is analysed instead in one forward pass
+//! over its stored integer codes with [`OctavePass`], in bounded memory, to the same values.
 //! [`plan_from_allan`] turns the terms into an averaging plan that stays honest when the noise
 //! is not white.
 //!
@@ -21,12 +23,14 @@
 mod averaging;
 mod deviation;
 mod edf;
+mod streaming;
 mod terms;
 
 use serde::{Deserialize, Serialize};
 
 pub use averaging::{AllanPlan, plan_from_allan};
 pub use deviation::{CumulativeSums, DeviationKind, SumsBuilder};
+pub use streaming::OctavePass;
 pub use edf::{chi_squared_cdf, chi_squared_quantile_exact, confidence_interval, equivalent_dof};
 pub use terms::{FLICKER_FACTOR, NoiseTerm, NoiseTerms, extract_terms};
 
@@ -66,31 +70,60 @@ pub struct AllanCurve {
 
 /// The `kind` deviation of `sums` on the octave grid, with intervals at `confidence`.
 pub fn allan_curve(sums: &CumulativeSums, kind: DeviationKind, confidence: f64) -> AllanCurve {
-    let n = sums.len();
-    let points = sums
+    let variances = sums
         .octave_grid(kind)
         .into_iter()
-        .filter_map(|m| {
-            let (var, n_terms) = sums.variance(kind, m)?;
+        .filter_map(|m| sums.variance(kind, m).map(|(var, n_terms)| (m, var, n_terms)));
+    curve_from_variances(kind, sums.rate_hz(), sums.len(), confidence, variances)
+}
+
+/// The curve of `kind` from its variances `(m, σ², n_terms)` on a recording of `n` samples at
+/// `rate_hz`: deviations, EDF and intervals at `confidence` (shared by the in-memory sums and
+/// the streaming [`OctavePass`]).
+fn curve_from_variances(
+    kind: DeviationKind,
+    rate_hz: f64,
+    n: usize,
+    confidence: f64,
+    variances: impl Iterator<Item = (usize, f64, usize)>,
+) -> AllanCurve {
+    let points = variances
+        .map(|(m, var, n_terms)| {
             let dev = var.sqrt();
             let edf = equivalent_dof(kind, n, m);
             let (ci_low, ci_high) = confidence_interval(dev, edf, confidence);
-            Some(AllanPoint {
+            AllanPoint {
                 m,
-                tau_s: m as f64 / sums.rate_hz(),
+                tau_s: m as f64 / rate_hz,
                 dev,
                 ci_low,
                 ci_high,
                 n_terms,
                 edf,
-            })
+            }
         })
         .collect();
     AllanCurve {
         kind,
-        rate_hz: sums.rate_hz(),
+        rate_hz,
         confidence,
         points,
+    }
+}
+
+/// A channel's report from its two curves: the IEEE 952 terms read off the Allan curve.
+fn noise_from_curves(
+    samples: usize,
+    allan: AllanCurve,
+    hadamard: AllanCurve,
+    unit: &str,
+) -> ChannelNoise {
+    let terms = extract_terms(&allan.points, unit);
+    ChannelNoise {
+        samples,
+        allan,
+        hadamard,
+        terms,
     }
 }
 
@@ -133,11 +166,5 @@ where
 pub fn analyze_sums(sums: &CumulativeSums, unit: &str, confidence: f64) -> ChannelNoise {
     let allan = allan_curve(sums, DeviationKind::Allan, confidence);
     let hadamard = allan_curve(sums, DeviationKind::Hadamard, confidence);
-    let terms = extract_terms(&allan.points, unit);
-    ChannelNoise {
-        samples: sums.len(),
-        allan,
-        hadamard,
-        terms,
-    }
+    noise_from_curves(sums.len(), allan, hadamard, unit)
 }
