@@ -297,9 +297,10 @@ impl Config {
         if !(n.duration_s.is_finite() && n.duration_s > 0.0) || n.sample_rate_hz == 0 {
             bail!("noise.duration_s and noise.sample_rate_hz must be > 0");
         }
-        if !(4..=10_000_000).contains(&n.samples()) {
+        let max = strapcal_procedures::allan::OctavePass::MAX_SAMPLES;
+        if !(4..=max).contains(&n.samples()) {
             bail!(
-                "noise.duration_s × noise.sample_rate_hz = {} samples must be in 4 ..= 10⁷",
+                "noise.duration_s × noise.sample_rate_hz = {} samples must be in 4 ..= {max}",
                 n.samples()
             );
         }

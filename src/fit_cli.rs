@@ -376,7 +376,7 @@ fn residual_table(t: &mut String, residuals: &[ResidualView], scale: f64, unit: 
 /// `strapcal export RUN_ID --samples FILE`: a run with sensor segments is written as the
 /// sensor CSV (metadata from the run: serial, run id, and the site of a `[sensors]` section
 /// of its stored configuration); a noise run as its recording
-/// ([`crate::allan_cli::export_samples`]); any other run is an error naming it.
+/// ([`crate::noise_export::export_samples`], streamed); any other run is an error naming it.
 pub async fn export_samples(
     store: &Store,
     run_id: i64,
@@ -385,7 +385,7 @@ pub async fn export_samples(
 ) -> anyhow::Result<ExitCode> {
     let segments = store.sensor_segments(run_id).await?;
     if segments.is_empty() {
-        return crate::allan_cli::export_samples(store, run_id, path, db).await;
+        return crate::noise_export::export_samples(store, run_id, path, db).await;
     }
     let detail = store
         .run_detail(run_id)

@@ -9,6 +9,7 @@ pub mod cli;
 pub mod config;
 pub mod fit_cli;
 pub mod http;
+pub mod noise_export;
 pub mod report;
 pub mod selector;
 pub mod sensor_csv;

@@ -110,7 +110,10 @@ fn streaming_pass_equals_the_in_memory_analysis_over_seeds() {
         for ((sym, a), (_, b)) in g.named().into_iter().zip(r.named()) {
             match (a, b) {
                 (Some(a), Some(b)) => {
-                    assert!(rel(a.value, b.value) < 1e-10, "seed {seed} {sym}: {a:?} vs {b:?}");
+                    assert!(
+                        rel(a.value, b.value) < 1e-10,
+                        "seed {seed} {sym}: {a:?} vs {b:?}"
+                    );
                     assert!(rel(a.u, b.u) < 1e-10, "seed {seed} {sym}: {a:?} vs {b:?}");
                     assert_eq!((a.significant, &a.unit), (b.significant, &b.unit));
                 }

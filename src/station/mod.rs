@@ -198,6 +198,7 @@ pub async fn calibrate(
 struct Job<'a> {
     config: &'a Config,
     store: &'a Store,
+    run_id: i64,
     run: &'a RunContext,
     progress: &'a dyn Progress,
 }
@@ -213,14 +214,17 @@ async fn run_procedure(
     let Job {
         config,
         store,
+        run_id,
         run,
         progress,
     } = *job;
     let Some(scope) = run.procedure.sensor_scope() else {
         return Ok(match run.procedure {
-            Procedure::Noise => noise_run::run_noise(board, ctx, config, progress, log)
-                .await
-                .map(Produced::Noise),
+            Procedure::Noise => {
+                noise_run::run_noise(board, ctx, config, store, run_id, progress, log)
+                    .await?
+                    .map(Produced::Noise)
+            }
             _ => run_channel_calibration(board, ctx, config, progress, log, true)
                 .await
                 .map(Produced::Channels),
@@ -335,6 +339,7 @@ pub async fn calibrate_with_rig(
             let job = Job {
                 config,
                 store,
+                run_id,
                 run,
                 progress,
             };

@@ -19,6 +19,7 @@
 mod error;
 mod model;
 mod noise;
+mod noise_chunks;
 mod read;
 mod segments;
 mod sensor_model;
@@ -37,6 +38,7 @@ pub use model::{
     RunSummary, StoredEvent,
 };
 pub use noise::{NoiseChannelRecord, NoiseChannelView, NoiseRecording, NoiseTermView};
+pub use noise_chunks::{CHUNK_SAMPLES, NoiseChunk, NoiseRecordingHeader, RecordedChannel};
 pub use read::SensorSetPair;
 pub use sensor_model::{
     AccelerometerEstimateView, GyroEstimateView, NewSensorSet, ParameterView, ResidualView,

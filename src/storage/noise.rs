@@ -1,5 +1,7 @@
-//! Noise runs in the database: the raw recording, the Allan/Hadamard curves and the IEEE 952
-//! terms of every channel (tables of `migrations/20261212150000_add_noise.sql`).
+//! Noise runs in the database: the Allan/Hadamard curves and the IEEE 952 terms of every
+//! channel (tables of `migrations/20261212150000_add_noise.sql`, rebuilt by
+//! `20261216000200_noise_chunks.sql`), and the raw recording read whole (it is written and
+//! streamed chunk by chunk in `noise_chunks.rs`).
 
 use serde::{Deserialize, Serialize};
 use strapcal_procedures::allan::{AllanPoint, ChannelNoise, DeviationKind};
@@ -18,9 +20,7 @@ pub struct NoiseChannelRecord {
     pub input: String,
     /// Volts per ADC code of the recording.
     pub volts_per_code: f64,
-    /// The raw recording, ADC codes.
-    pub codes: Vec<i32>,
-    /// Its analysis.
+    /// Its analysis (of the recording already stored in chunks, `noise.samples` long).
     pub noise: ChannelNoise,
 }
 
@@ -71,13 +71,17 @@ pub struct NoiseRecording {
     pub rate_hz: f64,
     /// Per channel, the samples in volts.
     pub volts: Vec<Vec<f64>>,
+    /// False if the run ended before the recording did (kept, never analysed).
+    pub complete: bool,
 }
 
 type ChannelRow = (i64, String, String, f64, i64, Option<String>);
 type PointRow = (String, i64, f64, f64, Option<f64>, Option<f64>, i64, f64);
 
 impl Store {
-    /// Stores the noise analysis and raw recordings of running run `run_id`, all or none.
+    /// Stores the noise analysis of running run `run_id`, all or none, which marks its
+    /// recording complete; every channel's recording must be stored with exactly
+    /// `noise.samples` samples.
     pub async fn add_noise(
         &self,
         run_id: i64,
@@ -91,7 +95,24 @@ impl Store {
             .map_err(|e| StorageError::query(action(), e))?;
         require_running(&mut tx, run_id, "adding its noise analysis").await?;
         for c in channels {
-            let blob: Vec<u8> = c.codes.iter().flat_map(|code| code.to_le_bytes()).collect();
+            let stored: i64 = sqlx::query_scalar(
+                "SELECT coalesce(sum(samples), 0) FROM noise_chunks
+                 WHERE run_id = ? AND channel_index = ?",
+            )
+            .bind(run_id)
+            .bind(i64::from(c.channel_index))
+            .fetch_one(&mut *tx)
+            .await
+            .map_err(|e| StorageError::query(action(), e))?;
+            if stored != c.noise.samples as i64 {
+                return Err(StorageError::InvalidRecord {
+                    what: format!("noise analysis of run {run_id} channel {}", c.channel),
+                    problem: format!(
+                        "it analyses {} samples but {stored} are stored",
+                        c.noise.samples
+                    ),
+                });
+            }
             let model = c
                 .noise
                 .terms
@@ -99,17 +120,16 @@ impl Store {
                 .map(|t| serde_json::to_string(&t.model_coefficients).unwrap_or_default());
             sqlx::query(
                 "INSERT INTO noise_channels (run_id, channel_index, channel_name, input, rate_hz,
-                                             samples, volts_per_code, codes, model_coefficients)
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                                             samples, volts_per_code, model_coefficients)
+                 VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
             )
             .bind(run_id)
             .bind(i64::from(c.channel_index))
             .bind(&c.channel)
             .bind(&c.input)
             .bind(c.noise.allan.rate_hz)
-            .bind(c.codes.len() as i64)
+            .bind(c.noise.samples as i64)
             .bind(c.volts_per_code)
-            .bind(blob)
             .bind(model)
             .execute(&mut *tx)
             .await
@@ -248,37 +268,30 @@ impl Store {
         Ok(out)
     }
 
-    /// The raw recording of noise run `run_id`, in volts; `None` if it has none.
+    /// The raw recording of noise run `run_id`, in volts, whole in memory (see
+    /// `crate::noise_export` for the streamed export); `None` if it has none.
     pub async fn noise_recording(
         &self,
         run_id: i64,
     ) -> Result<Option<NoiseRecording>, StorageError> {
-        let action = || format!("reading the noise recording of run {run_id}");
-        let rows: Vec<(String, f64, f64, Vec<u8>)> = sqlx::query_as(
-            "SELECT channel_name, rate_hz, volts_per_code, codes FROM noise_channels
-             WHERE run_id = ? ORDER BY channel_index",
-        )
-        .bind(run_id)
-        .fetch_all(&self.pool)
-        .await
-        .map_err(|e| StorageError::query(action(), e))?;
-        let Some(rate_hz) = rows.first().map(|r| r.1) else {
+        let channels = self.noise_recorded_channels(run_id).await?;
+        let Some(first) = channels.first() else {
             return Ok(None);
         };
         let mut recording = NoiseRecording {
-            channels: Vec::with_capacity(rows.len()),
-            rate_hz,
-            volts: Vec::with_capacity(rows.len()),
+            channels: Vec::with_capacity(channels.len()),
+            rate_hz: first.rate_hz,
+            volts: Vec::with_capacity(channels.len()),
+            complete: channels.iter().all(|c| c.complete),
         };
-        for (name, _, volts_per_code, blob) in rows {
-            recording.channels.push(name);
-            recording.volts.push(
-                blob.chunks_exact(4)
-                    .map(|b| {
-                        f64::from(i32::from_le_bytes([b[0], b[1], b[2], b[3]])) * volts_per_code
-                    })
-                    .collect(),
-            );
+        for c in &channels {
+            let mut volts = Vec::with_capacity(c.samples as usize);
+            for seq in 0..c.chunks as u64 {
+                let codes = self.noise_chunk(run_id, c, seq).await?;
+                volts.extend(codes.iter().map(|&code| f64::from(code) * c.volts_per_code));
+            }
+            recording.channels.push(c.channel.clone());
+            recording.volts.push(volts);
         }
         Ok(Some(recording))
     }

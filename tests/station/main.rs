@@ -8,6 +8,7 @@ mod honesty;
 mod http;
 mod interop;
 mod noise;
+mod noise_stream;
 mod procedure;
 mod sensor_csv;
 mod sensor_sets;

@@ -221,6 +221,38 @@ async fn allan_plot_is_served_as_svg_over_http() {
     assert_eq!(status, 400);
 }
 
+/// The stored curves (exact integer sums of the codes) and `strapcal allan`'s (f64 sums of
+/// the exported volts) as CSV: the same rows, the deviations and intervals to 2e-12
+/// relative (the f64 sums' rounding), each term within 1e-8 of its uncertainty.
+fn same_curve_csv(stored: &str, reanalysed: &str) {
+    let (a, b): (Vec<&str>, Vec<&str>) = (stored.lines().collect(), reanalysed.lines().collect());
+    assert_eq!(a.len(), b.len(), "{stored}\nvs\n{reanalysed}");
+    for (x, y) in a.iter().zip(&b) {
+        let (x, y): (Vec<&str>, Vec<&str>) = (x.split(',').collect(), y.split(',').collect());
+        assert_eq!(x.len(), y.len(), "{x:?} vs {y:?}");
+        let num = |s: &str| s.parse::<f64>().ok();
+        if x.len() == 6 && num(x[2]).is_some() && num(x[1]).is_some() {
+            // column,tau_s,adev,ci_low,ci_high,n_terms
+            assert_eq!((x[0], x[1], x[5]), (y[0], y[1], y[5]));
+            for k in 2..5 {
+                let (p, q) = (num(x[k]).unwrap(), num(y[k]).unwrap());
+                assert!(((p - q) / q).abs() < 2e-12, "{x:?} vs {y:?}");
+            }
+        } else if x.len() == 6 && num(x[2]).is_some() {
+            // column,term,value,u,unit,significant
+            assert_eq!((x[0], x[1], x[4], x[5]), (y[0], y[1], y[4], y[5]));
+            let (v, w) = (num(x[2]).unwrap(), num(y[2]).unwrap());
+            let (u, uu) = (num(x[3]).unwrap(), num(y[3]).unwrap());
+            assert!(
+                (v - w).abs() < 1e-8 * uu && (u - uu).abs() < 1e-8 * uu,
+                "{x:?} vs {y:?}"
+            );
+        } else {
+            assert_eq!(x, y);
+        }
+    }
+}
+
 #[tokio::test]
 async fn exported_recording_reanalyses_to_the_stored_curve() {
     let (dir, store, run_id, _) = noise_run().await;
@@ -258,7 +290,7 @@ async fn exported_recording_reanalyses_to_the_stored_curve() {
     );
     let curve_text = std::fs::read_to_string(&curve).unwrap();
     let allan = run(&["--rate", "1000"], &csv);
-    assert_eq!(curve_text, String::from_utf8_lossy(&allan.stdout));
+    same_curve_csv(&curve_text, &String::from_utf8_lossy(&allan.stdout));
     assert_eq!(text.lines().count(), 20_001);
     let out = run(
         &["--rate", "1000", "--column", "ay", "--format", "json"],
@@ -400,6 +432,7 @@ async fn allan_pilot_cuts_the_cycle_and_predicts_the_drift() {
 
 #[tokio::test]
 async fn a_saturated_channel_fails_the_noise_run_and_stores_no_analysis() {
+    // The recording is kept, marked partial (the run failed), and never analysed.
     let store = Store::open_in_memory().await.unwrap();
     let mut spec = crate::support::block(32);
     spec.faults.saturate_channel = Some("az".into());
@@ -419,5 +452,7 @@ async fn a_saturated_channel_fails_the_noise_run_and_stores_no_analysis() {
     assert!(reason.contains("az"), "block seed 32: {reason}");
     let run_id = report.run_id.unwrap();
     assert!(store.noise(run_id).await.unwrap().is_empty());
-    assert!(store.noise_recording(run_id).await.unwrap().is_none());
+    let recording = store.noise_recording(run_id).await.unwrap().unwrap();
+    assert!(!recording.complete);
+    assert_eq!(recording.volts[0].len(), 2_000);
 }

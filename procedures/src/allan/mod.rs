@@ -30,8 +30,8 @@ use serde::{Deserialize, Serialize};
 
 pub use averaging::{AllanPlan, plan_from_allan};
 pub use deviation::{CumulativeSums, DeviationKind, SumsBuilder};
-pub use streaming::OctavePass;
 pub use edf::{chi_squared_cdf, chi_squared_quantile_exact, confidence_interval, equivalent_dof};
+pub use streaming::OctavePass;
 pub use terms::{FLICKER_FACTOR, NoiseTerm, NoiseTerms, extract_terms};
 
 use crate::error::Result;
@@ -70,10 +70,10 @@ pub struct AllanCurve {
 
 /// The `kind` deviation of `sums` on the octave grid, with intervals at `confidence`.
 pub fn allan_curve(sums: &CumulativeSums, kind: DeviationKind, confidence: f64) -> AllanCurve {
-    let variances = sums
-        .octave_grid(kind)
-        .into_iter()
-        .filter_map(|m| sums.variance(kind, m).map(|(var, n_terms)| (m, var, n_terms)));
+    let variances = sums.octave_grid(kind).into_iter().filter_map(|m| {
+        sums.variance(kind, m)
+            .map(|(var, n_terms)| (m, var, n_terms))
+    });
     curve_from_variances(kind, sums.rate_hz(), sums.len(), confidence, variances)
 }
 

@@ -1,11 +1,19 @@
 //! The noise characterization run on one board: one recording of the zero input (or the
 //! resting sensors), then the Allan analysis of every channel (`procedures::allan`).
 //!
-//! The samples go straight into one cumulative-sum builder per channel; the raw codes are
-//! kept (4 bytes a sample) only to be stored with the run for `strapcal export --samples`.
+//! Memory does not grow with `[noise] duration_s`: the raw codes stream to storage in chunks
+//! as they arrive ([`recorder`]), then each channel's curves come from one forward pass over
+//! its stored chunks ([`analysis`], [`OctavePass`]). A run that fails or aborts keeps its
+//! partial recording, unanalysed. The short Allan pilot of the channel calibration keeps its
+//! samples in memory, as cumulative sums ([`record`]).
+
+mod analysis;
+mod recorder;
 
 use strapcal_drivers::{Board, InputSource};
-use strapcal_procedures::allan::{AllanPlan, SumsBuilder, analyze_sums, plan_from_allan};
+use strapcal_procedures::allan::{
+    AllanPlan, ChannelNoise, OctavePass, SumsBuilder, analyze_sums, plan_from_allan,
+};
 use strapcal_procedures::plan::CyclePlan;
 
 use super::acquire::{BoardContext, Stream, stream};
@@ -13,7 +21,7 @@ use super::channel_run::RunLog;
 use super::error::RunError;
 use super::progress::Progress;
 use crate::config::{Config, NoiseInput};
-use crate::storage::{NoiseChannelRecord, RunEvent};
+use crate::storage::{NoiseChannelRecord, NoiseRecordingHeader, RunEvent, Store};
 
 const STEP: &str = "noise";
 
@@ -30,29 +38,24 @@ pub struct Recording<'a> {
     pub settle: usize,
     /// Samples recorded.
     pub samples: usize,
-    /// Keep the raw codes (for storage) besides the cumulative sums.
-    pub keep_codes: bool,
     /// Largest tolerated fraction of lost samples.
     pub max_lost_fraction: f64,
 }
 
-/// Records `what` on an already configured board: per channel the cumulative sums of the
-/// volts and, if asked, the raw codes. The stream is stopped again on every path.
+/// Records `what` on an already configured board into the cumulative sums of the volts of
+/// every channel, in memory (the pilot). The stream is stopped again on every path.
 pub async fn record(
     board: &mut dyn Board,
     ctx: &BoardContext,
     what: &Recording<'_>,
     progress: &dyn Progress,
-) -> Result<(Vec<SumsBuilder>, Vec<Vec<i32>>), RunError> {
+) -> Result<Vec<SumsBuilder>, RunError> {
     let step = what.step;
-    let width = ctx.channels.len();
-    let mut builders = (0..width)
+    let mut builders = (0..ctx.channels.len())
         .map(|i| SumsBuilder::new(what.rate_hz, i))
         .collect::<Result<Vec<_>, _>>()
         .map_err(RunError::procedure(step))?;
     builders.iter_mut().for_each(|b| b.reserve(what.samples));
-    let keep = if what.keep_codes { what.samples } else { 0 };
-    let mut codes: Vec<Vec<i32>> = (0..width).map(|_| Vec::with_capacity(keep)).collect();
     let spec = Stream {
         step,
         input: what.input,
@@ -60,74 +63,104 @@ pub async fn record(
         samples: what.samples,
         max_lost_fraction: what.max_lost_fraction,
     };
-    stream(board, ctx, &spec, progress, &mut |raw, volts| {
-        for (i, (&code, &v)) in raw.iter().zip(volts).enumerate() {
-            builders[i].push(v).map_err(RunError::procedure(step))?;
-            if what.keep_codes {
-                codes[i].push(code);
-            }
+    stream(board, ctx, &spec, progress, &mut |_, volts| {
+        for (builder, &v) in builders.iter_mut().zip(volts) {
+            builder.push(v).map_err(RunError::procedure(step))?;
         }
         Ok(())
     })
     .await?;
-    Ok((builders, codes))
+    Ok(builders)
 }
 
-/// Records and analyses the noise of `board`'s channels; `log` collects what happened.
+/// The one-line summary of a channel's terms for the run's events.
+fn terms_summary(noise: &ChannelNoise) -> String {
+    noise.terms.as_ref().map_or_else(
+        || "too short for noise terms".to_owned(),
+        |t| {
+            t.named()
+                .iter()
+                .filter_map(|(s, term)| {
+                    term.map(|x| {
+                        let ns = if x.significant { "" } else { " (n.s.)" };
+                        format!("{s} = {:.3e} ± {:.1e} {}{ns}", x.value, x.u, x.unit)
+                    })
+                })
+                .collect::<Vec<_>>()
+                .join(", ")
+        },
+    )
+}
+
+/// Records and analyses the noise of `board`'s channels into running run `run_id` of
+/// `store` (the recording is stored as it arrives; the analysis is returned, to be stored
+/// with [`Store::add_noise`]); `log` collects what happened. The outer error is storage
+/// failing, the inner one the run's.
 pub async fn run_noise(
     board: &mut dyn Board,
     ctx: &BoardContext,
     config: &Config,
+    store: &Store,
+    run_id: i64,
     progress: &dyn Progress,
     log: &mut RunLog,
-) -> Result<Vec<NoiseChannelRecord>, RunError> {
+) -> anyhow::Result<Result<Vec<NoiseChannelRecord>, RunError>> {
     let n = &config.station.noise;
     let (input, input_name) = match n.input {
         NoiseInput::Zero => (InputSource::Zero, "zero"),
         NoiseInput::Sensor => (InputSource::Sensor, "sensor"),
     };
-    board
-        .configure(n.sample_rate_hz, ctx.mask)
-        .await
-        .map_err(RunError::board(STEP))?;
-    let what = Recording {
+    let rate_hz = f64::from(n.sample_rate_hz);
+    let samples = n.samples();
+    // Refuse before recording what could not be analysed.
+    let passes = match (0..ctx.channels.len())
+        .map(|i| OctavePass::new(samples, rate_hz, i))
+        .collect::<Result<Vec<_>, _>>()
+    {
+        Ok(p) => p,
+        Err(e) => return Ok(Err(RunError::procedure(STEP)(e))),
+    };
+    if let Err(e) = board.configure(n.sample_rate_hz, ctx.mask).await {
+        return Ok(Err(RunError::board(STEP)(e)));
+    }
+    let volts_per_code = ctx.identity.volts_per_code();
+    let headers: Vec<NoiseRecordingHeader> = ctx
+        .channels
+        .iter()
+        .zip(&ctx.names)
+        .map(|(&index, name)| NoiseRecordingHeader {
+            channel_index: index as u32,
+            channel: name.clone(),
+            input: input_name.into(),
+            rate_hz,
+            volts_per_code,
+        })
+        .collect();
+    store.begin_noise_recording(run_id, &headers).await?;
+    let what = Stream {
         step: STEP,
         input,
-        rate_hz: f64::from(n.sample_rate_hz),
         settle: n.settle_samples,
-        samples: n.samples(),
-        keep_codes: true,
+        samples,
         max_lost_fraction: config.station.channels.max_lost_fraction,
     };
-    let (builders, codes) = record(board, ctx, &what, progress).await?;
+    if let Err(e) = recorder::record_to_store(board, ctx, &what, store, run_id, progress).await? {
+        return Ok(Err(e));
+    }
 
-    let volts_per_code = ctx.identity.volts_per_code();
+    let recorded = store.noise_recorded_channels(run_id).await?;
     let mut out = Vec::with_capacity(ctx.channels.len());
-    for (i, (builder, codes)) in builders.into_iter().zip(codes).enumerate() {
-        let sums = builder.finish().map_err(RunError::procedure(STEP))?;
-        let noise = analyze_sums(&sums, "V", n.confidence);
-        let summary = noise.terms.as_ref().map_or_else(
-            || "too short for noise terms".to_owned(),
-            |t| {
-                t.named()
-                    .iter()
-                    .filter_map(|(s, term)| {
-                        term.map(|x| {
-                            let ns = if x.significant { "" } else { " (n.s.)" };
-                            format!("{s} = {:.3e} ± {:.1e} {}{ns}", x.value, x.u, x.unit)
-                        })
-                    })
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            },
-        );
+    for ((i, channel), pass) in recorded.iter().enumerate().zip(passes) {
+        let noise = analysis::analyse(store, run_id, channel, pass, n.confidence, progress).await?;
         log.events.push(RunEvent {
             step: STEP.into(),
             channel: Some(ctx.names[i].clone()),
             kind: "noise".into(),
             message: format!(
-                "{} samples at {} Hz ({input_name} input): {summary}",
-                noise.samples, n.sample_rate_hz
+                "{} samples at {} Hz ({input_name} input): {}",
+                noise.samples,
+                n.sample_rate_hz,
+                terms_summary(&noise)
             ),
         });
         out.push(NoiseChannelRecord {
@@ -135,11 +168,10 @@ pub async fn run_noise(
             channel: ctx.names[i].clone(),
             input: input_name.into(),
             volts_per_code,
-            codes,
             noise,
         });
     }
-    Ok(out)
+    Ok(Ok(out))
 }
 
 /// The Allan pilot of the channel calibration (`channels.allan_pilot_s` > 0): records the
@@ -161,10 +193,9 @@ pub async fn allan_cycle_plan(
         rate_hz,
         settle: c.settle_samples,
         samples: (c.allan_pilot_s * rate_hz).round() as usize,
-        keep_codes: false,
         max_lost_fraction: c.max_lost_fraction,
     };
-    let (builders, _) = record(board, ctx, &what, progress).await?;
+    let builders = record(board, ctx, &what, progress).await?;
     let cfg = config.cycle_plan();
     let mut terms = Vec::with_capacity(builders.len());
     for (i, b) in builders.into_iter().enumerate() {
