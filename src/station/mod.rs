@@ -239,9 +239,11 @@ async fn run_procedure(
     let nvm = NvmJournal { store, run_id };
     let Some(scope) = run.procedure.sensor_scope() else {
         return Ok(match run.procedure {
-            Procedure::Noise => noise_run::run_noise(board, ctx, config, progress, log)
-                .await
-                .map(Produced::Noise),
+            Procedure::Noise => {
+                noise_run::run_noise(board, ctx, config, store, run_id, progress, log)
+                    .await?
+                    .map(Produced::Noise)
+            }
             _ => run_channel_calibration(board, ctx, config, progress, log, Some(nvm))
                 .await
                 .map(Produced::Channels),

@@ -23,6 +23,7 @@ mod lease;
 mod model;
 mod noise;
 mod nvm;
+mod noise_chunks;
 mod read;
 mod segments;
 mod sensor_model;
@@ -43,6 +44,7 @@ pub use model::{
 };
 pub use noise::{NoiseChannelRecord, NoiseChannelView, NoiseRecording, NoiseTermView};
 pub use nvm::{NvmState, NvmView};
+pub use noise_chunks::{CHUNK_SAMPLES, NoiseChunk, NoiseRecordingHeader, RecordedChannel};
 pub use read::SensorSetPair;
 pub use sensor_model::{
     AccelerometerEstimateView, GyroEstimateView, NewSensorSet, ParameterView, ResidualView,

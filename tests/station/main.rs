@@ -15,6 +15,7 @@ mod lifecycle;
 mod noise;
 mod nvm;
 mod nvm_views;
+mod noise_stream;
 mod procedure;
 mod run_lease;
 mod sensor_csv;
