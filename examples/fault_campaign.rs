@@ -38,6 +38,10 @@ struct Args {
     /// Probability that a byte on the line is replaced by another value.
     #[arg(long, default_value_t = 0.01)]
     byte_error_rate: f64,
+    /// Corruption part: a bare host decoder (CRC and layout only), without the station's
+    /// sample-shape check (width and ADC code range).
+    #[arg(long)]
+    bare_decoder: bool,
     /// The strapcal binary to kill (default: `strapcal` next to this example's directory,
     /// i.e. the binary of the same profile).
     #[arg(long)]
@@ -111,6 +115,7 @@ async fn run(args: Args) -> anyhow::Result<bool> {
         let options = corruption::CorruptionOptions {
             frames: args.frames,
             byte_error_rate: args.byte_error_rate,
+            bare_decoder: args.bare_decoder,
             seed,
         };
         let started = std::time::Instant::now();

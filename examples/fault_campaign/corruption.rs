@@ -7,7 +7,9 @@
 //! (XOR with a uniform non-zero byte) — a byte-level substitution model: it splits frames (a
 //! byte turned 0x00), merges them (a delimiter turned non-zero) and damages payload, CRC and
 //! COBS code bytes alike; it neither inserts nor deletes bytes. The host side:
-//! `HostDecoder` (`FrameDecoder` inside), fed in random-size chunks.
+//! `HostDecoder` (`FrameDecoder` inside), fed in random-size chunks, told the ADC resolution
+//! and the sample width as `StreamBoard` tells it after IDENTITY and CONFIGURE (or bare, with
+//! `--bare-decoder`: CRC and message layout only).
 //!
 //! Counted: frames sent and damaged, responses accepted (clean, corrupted, other types), the
 //! decoder's rejections by kind, and for every corrupted sample accepted whether the
@@ -30,6 +32,10 @@ pub struct CorruptionOptions {
     pub frames: u64,
     /// Probability that a byte is replaced.
     pub byte_error_rate: f64,
+    /// Decode as a bare `HostDecoder` (CRC and layout only), not as the station's serial
+    /// board does after IDENTITY and CONFIGURE (which also refuses SAMPLES of the wrong
+    /// width or with codes outside the 24-bit ADC range).
+    pub bare_decoder: bool,
     /// Seed of the codes' key and of the damage.
     pub seed: u64,
 }
@@ -146,6 +152,11 @@ pub fn measure(options: &CorruptionOptions) -> Counts {
     };
     let mut next_damage = gap(&mut rng);
     let mut decoder = HostDecoder::new();
+    if !options.bare_decoder {
+        // What `StreamBoard` tells its decoder from IDENTITY and CONFIGURE.
+        decoder.expect_adc_bits(24);
+        decoder.expect_sample_width(CHANNELS as usize);
+    }
     let mut counts = Counts::default();
     let mut wire = Vec::new();
     let mut out = Vec::new();

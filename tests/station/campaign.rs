@@ -49,9 +49,7 @@ async fn campaign_disconnects_abort_every_run_and_keep_the_database_sound() {
     );
 }
 
-/// On main a killed run stays `running` (the run lifecycle that marks it `interrupted` at
-/// the next start is being built on another branch): that one check is reported, not
-/// asserted, here. Every other check must hold.
+/// Every check holds, including that each killed run is `interrupted` after the next start.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn campaign_kills_leave_a_sound_database_and_no_set_from_a_killed_run() {
     let dir = tempfile::tempdir().unwrap();
@@ -63,9 +61,12 @@ async fn campaign_kills_leave_a_sound_database_and_no_set_from_a_killed_run() {
     };
     let report = kills::run(&options, dir.path()).await.unwrap();
     println!("{report}");
-    let known = ["every killed run interrupted after the next start"];
-    assert!(report.checks.iter().any(|c| c.name == known[0]), "{report}");
-    assert_eq!(failures(&report, &known).len(), 0, "{report}");
+    let interrupted = "every killed run interrupted after the next start";
+    assert!(
+        report.checks.iter().any(|c| c.name == interrupted),
+        "{report}"
+    );
+    assert_eq!(failures(&report, &[]).len(), 0, "{report}");
 }
 
 #[test]
@@ -73,6 +74,7 @@ fn campaign_corruption_accepts_no_corrupted_sample_in_ten_thousand_frames() {
     let options = corruption::CorruptionOptions {
         frames: 10_000,
         byte_error_rate: 0.01,
+        bare_decoder: false,
         seed: 3,
     };
     let counts = corruption::measure(&options);

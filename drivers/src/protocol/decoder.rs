@@ -16,14 +16,57 @@ use crate::board::LinkStats;
 /// [`LinkStats::lost_samples`]. A sequence behind the expected one (a board that restarted
 /// its stream without the host asking) is not counted; tracking resynchronizes on it. Before
 /// the first `expect_stream_start`, the first SAMPLES sets the expectation.
+///
+/// Sample shape: once told the board's ADC resolution ([`HostDecoder::expect_adc_bits`], from
+/// IDENTITY) and the active configuration's width ([`HostDecoder::expect_sample_width`], from
+/// CONFIGURE), a SAMPLES whose code count differs, or with a code outside the signed
+/// `adc_bits` range (docs/protocol.md §4.2: codes are sign-extended), is malformed: counted
+/// in [`LinkStats::malformed`] and dropped, never handed up. This is a second check behind
+/// CRC-16: a damaged frame that passes the CRC by chance (≈ 2⁻¹⁶) carries random high bits,
+/// which a 24-bit code in 32 bits exposes with probability 1 − 2⁻⁸ per damaged code.
 #[derive(Debug)]
 pub struct HostDecoder {
     frames: FrameDecoder,
     malformed: u64,
     lost_samples: u64,
     next_sequence: Option<u32>,
+    shape: SampleShape,
     last_error: Option<MessageError>,
     recent_errors: Vec<MessageError>,
+}
+
+/// What a valid SAMPLES looks like, as far as the host knows yet.
+#[derive(Debug, Clone, Copy, Default)]
+struct SampleShape {
+    /// Codes per frame (popcount of the active channel mask).
+    width: Option<usize>,
+    /// Signed code range `[min, max]` of the ADC.
+    code_range: Option<(i32, i32)>,
+}
+
+impl SampleShape {
+    /// Why `sample` cannot be a frame of this shape, if it cannot.
+    fn violation(&self, sample: &crate::board::Sample) -> Option<String> {
+        if let Some(width) = self.width
+            && sample.codes.len() != width
+        {
+            return Some(format!(
+                "SAMPLES sequence {} carries {} codes; the configuration enables {width}",
+                sample.sequence,
+                sample.codes.len()
+            ));
+        }
+        let (min, max) = self.code_range?;
+        let (k, code) = sample
+            .codes
+            .iter()
+            .enumerate()
+            .find(|&(_, &c)| c < min || c > max)?;
+        Some(format!(
+            "SAMPLES sequence {}: code {k} = {code} is outside the ADC's range {min} … {max}",
+            sample.sequence
+        ))
+    }
 }
 
 /// How many malformed-message errors [`HostDecoder`] keeps for [`HostDecoder::take_errors`].
@@ -37,6 +80,7 @@ impl HostDecoder {
             malformed: 0,
             lost_samples: 0,
             next_sequence: None,
+            shape: SampleShape::default(),
             last_error: None,
             recent_errors: Vec::new(),
         }
@@ -52,10 +96,24 @@ impl HostDecoder {
             malformed,
             lost_samples,
             next_sequence,
+            shape,
             last_error,
             recent_errors,
         } = self;
-        frames.push(bytes, &mut |payload| match Response::decode(payload) {
+        let checked = |payload: &[u8]| {
+            let response = Response::decode(payload)?;
+            if let Response::Samples(sample) = &response
+                && let Some(why) = shape.violation(sample)
+            {
+                return Err(MessageError::new(
+                    super::msg::SAMPLES,
+                    super::NackCode::BadParameter,
+                    why,
+                ));
+            }
+            Ok(response)
+        };
+        frames.push(bytes, &mut |payload| match checked(payload) {
             Ok(response) => {
                 if let Response::Samples(sample) = &response {
                     if let Some(expected) = *next_sequence {
@@ -84,6 +142,20 @@ impl HostDecoder {
     /// sending START_STREAM.
     pub fn expect_stream_start(&mut self) {
         self.next_sequence = Some(0);
+    }
+
+    /// The board's ADC resolution (IDENTITY's `adc_bits`, 2 … 32): later SAMPLES with a code
+    /// outside `−2^(bits−1) … 2^(bits−1) − 1` are malformed.
+    pub fn expect_adc_bits(&mut self, adc_bits: u8) {
+        let bits = u32::from(adc_bits.clamp(2, 32));
+        let max = ((1i64 << (bits - 1)) - 1) as i32;
+        self.shape.code_range = Some((-max - 1, max));
+    }
+
+    /// The active configuration enables `width` channels (popcount of CONFIGURE's mask):
+    /// later SAMPLES with another code count are malformed.
+    pub fn expect_sample_width(&mut self, width: usize) {
+        self.shape.width = Some(width);
     }
 
     /// Link counters since construction.
@@ -189,6 +261,44 @@ mod tests {
         assert_eq!(lost_after(true, &[u32::MAX - 1, u32::MAX, 0, 2]), 1);
         assert_eq!(lost_after(false, &[u32::MAX - 1, u32::MAX, 0, 2]), 1);
         assert_eq!(lost_after(false, &[100, 101, 0, 1]), 0); // restart without expect_stream_start
+    }
+
+    fn sample_frame(codes: Vec<i32>) -> Vec<u8> {
+        let mut bytes = Vec::new();
+        Response::Samples(Sample {
+            sequence: 0,
+            timestamp_us: 0,
+            codes,
+        })
+        .write_frame(&mut bytes);
+        bytes
+    }
+
+    #[test]
+    fn samples_outside_the_adc_range_or_width_are_malformed_once_the_shape_is_known() {
+        let full = (1 << 23) - 1;
+        let accepted = |decoder: &mut HostDecoder, codes: Vec<i32>| {
+            let mut out = Vec::new();
+            decoder.push(&sample_frame(codes), &mut out);
+            out.len()
+        };
+        // Before IDENTITY and CONFIGURE nothing is known: any code, any width.
+        let mut decoder = HostDecoder::new();
+        assert_eq!(accepted(&mut decoder, vec![i32::MAX, 5]), 1);
+        decoder.expect_adc_bits(24);
+        decoder.expect_sample_width(2);
+        // Saturated codes are at the limits, and valid.
+        assert_eq!(accepted(&mut decoder, vec![full, -full - 1]), 1);
+        assert_eq!(accepted(&mut decoder, vec![full + 1, 0]), 0);
+        assert_eq!(accepted(&mut decoder, vec![0, -full - 2]), 0);
+        assert_eq!(accepted(&mut decoder, vec![0, 0, 0]), 0);
+        assert_eq!(decoder.stats().malformed, 3);
+        let errors = decoder.take_errors();
+        assert!(errors[0].reason.contains("code 0 = 8388608"), "{}", errors[0]);
+        assert!(errors[2].reason.contains("carries 3 codes"), "{}", errors[2]);
+        // 32-bit boards use the whole i32 range.
+        decoder.expect_adc_bits(32);
+        assert_eq!(accepted(&mut decoder, vec![i32::MAX, i32::MIN]), 1);
     }
 
     #[test]

@@ -251,7 +251,9 @@ impl<S: AsyncRead + AsyncWrite + Send> Board for StreamBoard<S> {
     async fn identify(&mut self) -> Result<Identity> {
         let request = Request::Identify;
         let response = self.exchange(&request).await?;
-        expect_identity(&request, response, &self.name)
+        let identity = expect_identity(&request, response, &self.name)?;
+        self.decoder.expect_adc_bits(identity.adc_bits);
+        Ok(identity)
     }
 
     async fn configure(&mut self, sample_rate_hz: u32, channel_mask: u32) -> Result<()> {
@@ -260,7 +262,10 @@ impl<S: AsyncRead + AsyncWrite + Send> Board for StreamBoard<S> {
             channel_mask,
         };
         let response = self.exchange(&request).await?;
-        expect_ack(&request, response, &self.name)
+        expect_ack(&request, response, &self.name)?;
+        self.decoder
+            .expect_sample_width(channel_mask.count_ones() as usize);
+        Ok(())
     }
 
     async fn set_input(&mut self, channel_mask: u32, input: InputSource) -> Result<()> {
