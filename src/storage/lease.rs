@@ -7,8 +7,10 @@
 //! power cut) stops renewing: once its lease has expired, the next station start
 //! ([`Store::interrupt_expired_runs`], called by `strapcal calibrate` and `strapcal serve`)
 //! marks the run `interrupted`, keeping its partial measurements and events, so nothing
-//! shows a dead run as running and it can never become current. A run whose lease is still
-//! live (another station process on the same database) is left alone.
+//! shows a dead run as running and it can never become current. A run held by a process of
+//! this host that no longer exists (no `/proc/<pid>`) is interrupted at once, without waiting
+//! for its lease to expire. A run whose lease is still live and whose holder may be alive
+//! (another station process on the same database, or on another host) is left alone.
 
 use std::time::Duration;
 
@@ -123,16 +125,28 @@ impl Store {
         let rows: Vec<ExpiredRow> = sqlx::query_as(
             "SELECT id, serial, started_at, lease_host, lease_pid, heartbeat_at, lease_expires_at
              FROM runs
-             WHERE status = 'running' AND (lease_expires_at IS NULL OR lease_expires_at < ?)
+             WHERE status = 'running'
              ORDER BY id",
         )
-        .bind(&now)
         .fetch_all(&mut *tx)
         .await
         .map_err(|e| StorageError::query(action(), e))?;
+        let host_here = this_host();
         let mut interrupted = Vec::with_capacity(rows.len());
         for row in rows {
+            let expired = row.lease_expires_at.as_deref().is_none_or(|t| t < now.as_str());
+            let gone = match (&row.lease_host, row.lease_pid) {
+                (Some(host), Some(pid)) => *host == host_here && process_is_gone(pid),
+                _ => false,
+            };
+            if !expired && !gone {
+                continue;
+            }
             let reason = match (&row.lease_host, row.lease_pid, &row.lease_expires_at) {
+                (Some(host), Some(pid), Some(_)) if gone => format!(
+                    "station stopped without finishing the run (its process, pid {pid} on host \
+                     {host}, is gone)"
+                ),
                 (Some(host), Some(pid), Some(expired)) => format!(
                     "station stopped without finishing the run (lease of pid {pid} on host \
                      {host} expired at {expired})"
@@ -164,6 +178,17 @@ impl Store {
             .map_err(|e| StorageError::query(action(), e))?;
         Ok(interrupted)
     }
+}
+
+/// Whether process `pid` of this host is known to be gone: no `/proc/<pid>` (Linux). Never
+/// this process; elsewhere than Linux nothing is known, and only the lease's expiry counts. A
+/// reused pid reads as alive, so the run waits for its lease to expire: the safe side.
+fn process_is_gone(pid: i64) -> bool {
+    if !cfg!(target_os = "linux") || pid == i64::from(std::process::id()) || pid <= 0 {
+        return false;
+    }
+    std::path::Path::new("/proc/self").exists()
+        && !std::path::Path::new(&format!("/proc/{pid}")).exists()
 }
 
 /// This machine's host name (Linux: the kernel's; else `$HOSTNAME`; else `"localhost"`).

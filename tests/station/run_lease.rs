@@ -104,6 +104,65 @@ async fn a_run_with_a_live_lease_is_left_alone_and_its_heartbeat_keeps_it() {
         .unwrap();
 }
 
+/// The host name the store compares leases with (Linux: the kernel's).
+fn this_host() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .unwrap()
+        .trim()
+        .to_owned()
+}
+
+#[tokio::test]
+async fn a_run_whose_process_on_this_host_is_gone_is_interrupted_before_its_lease_expires() {
+    let (_dir, store) = crate::support::file_store().await;
+    store.upsert_device(&device("SB-L4")).await.unwrap();
+    // A process that existed and is gone: a child that has exited and been reaped.
+    let mut child = std::process::Command::new("true").spawn().unwrap();
+    let gone_pid = child.id();
+    child.wait().unwrap();
+    let hour = Duration::from_secs(3600);
+    let gone = RunLease {
+        host: this_host(),
+        pid: gone_pid,
+        expiry: hour,
+    };
+    let dead = store
+        .begin_run_with_lease(&new_run("SB-L4", "ada"), &gone)
+        .await
+        .unwrap();
+    // Held by a live process of this host (pid 1), and by a pid on another host: both live
+    // leases, left alone.
+    let init = RunLease {
+        host: this_host(),
+        pid: 1,
+        expiry: hour,
+    };
+    let alive = store
+        .begin_run_with_lease(&new_run("SB-L4", "ada"), &init)
+        .await
+        .unwrap();
+    let remote = store
+        .begin_run_with_lease(&new_run("SB-L4", "ada"), &lease(hour))
+        .await
+        .unwrap();
+
+    let interrupted = store.interrupt_expired_runs().await.unwrap();
+    assert_eq!(
+        interrupted.iter().map(|r| r.run_id).collect::<Vec<_>>(),
+        [dead],
+        "{interrupted:?}"
+    );
+    let reason = &interrupted[0].reason;
+    assert!(
+        reason.contains(&format!("pid {gone_pid} on host")) && reason.ends_with("is gone)"),
+        "{reason}"
+    );
+    for live in [alive, remote] {
+        let run = store.run_detail(live).await.unwrap().unwrap().run;
+        assert_eq!(run.status, RunStatus::Running, "run {live}");
+    }
+}
+
 #[tokio::test]
 async fn an_event_keeps_the_time_it_happened() {
     let store = Store::open_in_memory().await.unwrap();
