@@ -119,6 +119,14 @@ async fn a_board_finishing_an_nvm_write_is_waited_for_within_the_protocol_timing
             .write_all(&Request::WriteCoefficients(table.clone()).to_frame())
             .unwrap();
         vanishing.flush().unwrap();
+        // The host vanishes once the board has taken the request off the line (opening the
+        // port again may discard what is still queued): wait, bounded, until it is read.
+        for _ in 0..5000 {
+            if vanishing.bytes_to_write().unwrap_or(0) == 0 {
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
     }
     let strict = LinkSettings {
         retries: 0,

@@ -294,8 +294,16 @@ mod tests {
         assert_eq!(accepted(&mut decoder, vec![0, 0, 0]), 0);
         assert_eq!(decoder.stats().malformed, 3);
         let errors = decoder.take_errors();
-        assert!(errors[0].reason.contains("code 0 = 8388608"), "{}", errors[0]);
-        assert!(errors[2].reason.contains("carries 3 codes"), "{}", errors[2]);
+        assert!(
+            errors[0].reason.contains("code 0 = 8388608"),
+            "{}",
+            errors[0]
+        );
+        assert!(
+            errors[2].reason.contains("carries 3 codes"),
+            "{}",
+            errors[2]
+        );
         // 32-bit boards use the whole i32 range.
         decoder.expect_adc_bits(32);
         assert_eq!(accepted(&mut decoder, vec![i32::MAX, i32::MIN]), 1);

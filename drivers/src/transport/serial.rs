@@ -12,7 +12,8 @@
 //! writer thread does then is the bridge's [`LineFull`] policy: [`LineFull::Wait`] (hosts,
 //! and the simulated block with simulated pacing, whose clock is the host's reading) keeps
 //! trying; [`LineFull::DropFrames`] (the simulated block streaming in real time, like a UART
-//! without flow control) drops whole frames while the line cannot take them, and logs it.
+//! without flow control) drops whole frames while the line cannot take them (after a short
+//! grace for a reader that is only slow), never a part of one, and logs it.
 
 use std::io::{ErrorKind as IoKind, Read, Write};
 use std::sync::Arc;
@@ -187,11 +188,17 @@ struct LineWriter {
     on_full: LineFull,
     /// Bytes of a frame not yet complete (drop mode: frames go out whole or not at all).
     pending: Vec<u8>,
-    /// A frame went out in part before the line filled: the next write starts with a
-    /// delimiter, so the receiver drops one bad frame and resynchronizes.
-    cut_frame: bool,
+    /// The rest of a frame that went out in part before the line filled: it goes out first
+    /// when the line has room again, so the receiver never sees a cut frame (an slcan peer
+    /// would read a cut line as a malformed frame) and frames are only ever dropped whole.
+    cut_rest: Vec<u8>,
     dropping: Option<Dropping>,
 }
+
+/// How long a dropping bridge waits for room before it drops a frame, while it is not yet
+/// dropping: a host that is only slow (a loaded machine) loses nothing; one that is gone
+/// costs this once, then frames are dropped at once until it reads again.
+const FULL_GRACE: Duration = Duration::from_millis(250);
 
 /// Frames dropped since the line filled.
 struct Dropping {
@@ -207,7 +214,7 @@ impl LineWriter {
             name,
             on_full,
             pending: Vec::new(),
-            cut_frame: false,
+            cut_rest: Vec::new(),
             dropping: None,
         }
     }
@@ -223,19 +230,39 @@ impl LineWriter {
         };
         let mut frames = std::mem::take(&mut self.pending);
         self.pending = frames.split_off(end + 1);
-        if self.cut_frame {
-            frames.insert(0, delimiter);
+        // The rest of a cut frame first; while it cannot go, every frame here is dropped.
+        if !self.cut_rest.is_empty() {
+            let rest = std::mem::take(&mut self.cut_rest);
+            let sent = self.write_some(&rest)?;
+            self.cut_rest = rest[sent..].to_vec();
         }
-        let sent = self.write_some(&frames)?;
-        if sent == frames.len() {
-            self.cut_frame = false;
-            if let Some(d) = self.dropping.take() {
-                tracing::info!(port = %self.name, dropped_frames = d.frames, full_for_s = d.since.elapsed().as_secs_f64(), "line free again (a host is reading)");
+        let lost = if self.cut_rest.is_empty() {
+            let sent = self.write_some(&frames)?;
+            if sent == frames.len() {
+                if let Some(d) = self.dropping.take() {
+                    tracing::info!(port = %self.name, dropped_frames = d.frames, full_for_s = d.since.elapsed().as_secs_f64(), "line free again (a host is reading)");
+                }
+                return Ok(());
             }
-            return Ok(());
-        }
-        self.cut_frame = sent > 0 && frames[sent - 1] != delimiter;
-        let lost = frames[sent..].iter().filter(|&&b| b == delimiter).count() as u64;
+            // A frame cut by the full line is finished later; the frames after it are lost.
+            let rest_end = if sent > 0 && frames[sent - 1] != delimiter {
+                let end = sent
+                    + frames[sent..]
+                        .iter()
+                        .position(|&b| b == delimiter)
+                        .unwrap_or(0);
+                self.cut_rest = frames[sent..=end].to_vec();
+                end + 1
+            } else {
+                sent
+            };
+            frames[rest_end..]
+                .iter()
+                .filter(|&&b| b == delimiter)
+                .count() as u64
+        } else {
+            frames.iter().filter(|&&b| b == delimiter).count() as u64
+        };
         let now = Instant::now();
         match &mut self.dropping {
             None => {
@@ -257,14 +284,22 @@ impl LineWriter {
         Ok(())
     }
 
-    /// Writes what the line takes until it is full for one poll period; how many bytes.
+    /// Writes what the line takes; how many bytes. A full line is retried for
+    /// [`FULL_GRACE`] while the bridge is not dropping frames yet (a slow reader is not a gone
+    /// one), and given up at once while it is.
     fn write_some(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
         let mut sent = 0;
+        let started = Instant::now();
         while sent < bytes.len() {
             match self.port.write(&bytes[sent..]) {
                 Ok(0) => break,
                 Ok(n) => sent += n,
-                Err(e) if is_full(&e) => break,
+                Err(e) if is_full(&e) => {
+                    if self.dropping.is_some() || started.elapsed() >= FULL_GRACE {
+                        break;
+                    }
+                    std::thread::sleep(Duration::from_millis(1));
+                }
                 Err(e) => return Err(e),
             }
         }
