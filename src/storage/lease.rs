@@ -134,7 +134,10 @@ impl Store {
         let host_here = this_host();
         let mut interrupted = Vec::with_capacity(rows.len());
         for row in rows {
-            let expired = row.lease_expires_at.as_deref().is_none_or(|t| t < now.as_str());
+            let expired = row
+                .lease_expires_at
+                .as_deref()
+                .is_none_or(|t| t < now.as_str());
             let gone = match (&row.lease_host, row.lease_pid) {
                 (Some(host), Some(pid)) => *host == host_here && process_is_gone(pid),
                 _ => false,

@@ -22,8 +22,8 @@ mod error;
 mod lease;
 mod model;
 mod noise;
-mod nvm;
 mod noise_chunks;
+mod nvm;
 mod read;
 mod segments;
 mod sensor_model;
@@ -43,8 +43,8 @@ pub use model::{
     RunSummary, StoredEvent,
 };
 pub use noise::{NoiseChannelRecord, NoiseChannelView, NoiseRecording, NoiseTermView};
-pub use nvm::{NvmState, NvmView};
 pub use noise_chunks::{CHUNK_SAMPLES, NoiseChunk, NoiseRecordingHeader, RecordedChannel};
+pub use nvm::{NvmState, NvmView};
 pub use read::SensorSetPair;
 pub use sensor_model::{
     AccelerometerEstimateView, GyroEstimateView, NewSensorSet, ParameterView, ResidualView,
