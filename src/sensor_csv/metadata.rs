@@ -113,7 +113,16 @@ fn read_metadata(
             })
     };
     match key {
-        "serial" => meta.serial = Some(value.to_owned()),
+        "serial" => {
+            let serial = strapcal_drivers::SerialNumber::parse(value).map_err(|e| {
+                CsvError::at(
+                    line,
+                    None,
+                    format!("metadata serial = {value:?} is not a serial number: {e}"),
+                )
+            })?;
+            meta.serial = Some(serial.to_string());
+        }
         "run_id" => {
             meta.run_id = Some(value.parse().map_err(|_| {
                 CsvError::at(

@@ -286,6 +286,17 @@ fn fit_rejects_bad_csv_clearly() {
             vec!["header.csv", "line 2", "expected the header line"],
         ),
         (
+            // Found by the sensor_csv fuzz target: a serial with a carriage return was read,
+            // then refused by the writer (the CSV could not be written back).
+            "serial.csv",
+            format!("# serial = SB\r0\n{header}\n{}", row(0, "1,0,0", "1")),
+            vec![
+                "serial.csv",
+                "line 1",
+                "metadata serial = \"SB\\r0\" is not a serial number",
+            ],
+        ),
+        (
             "number.csv",
             format!(
                 "# comment\n{header}\n{}{}{}",
