@@ -294,6 +294,8 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
         Command::History { serial, db, format } => {
             let serial = parse_serial(&serial)?;
             let store = open_existing(&db).await?;
+            // The history never shows a run of a dead station as running.
+            interrupt_dead_runs(&store).await?;
             if !store.device_exists(&serial).await? {
                 eprintln!("error: no block with serial {serial} in {}", db.display());
                 return Ok(ExitCode::from(1));

@@ -190,8 +190,17 @@ fn process_is_gone(pid: i64) -> bool {
     if !cfg!(target_os = "linux") || pid == i64::from(std::process::id()) || pid <= 0 {
         return false;
     }
-    std::path::Path::new("/proc/self").exists()
-        && !std::path::Path::new(&format!("/proc/{pid}")).exists()
+    if !std::path::Path::new("/proc/self").exists() {
+        return false;
+    }
+    // Gone: no such process, or one that has died and waits to be reaped (state Z or X).
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Err(_) => true,
+        Ok(stat) => stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.trim_start().chars().next())
+            .is_some_and(|state| matches!(state, 'Z' | 'X')),
+    }
 }
 
 /// This machine's host name (Linux: the kernel's; else `$HOSTNAME`; else `"localhost"`).
