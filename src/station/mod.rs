@@ -331,17 +331,6 @@ pub async fn calibrate_with_rig(
             return Ok(report);
         }
     };
-    // A board in an unknown state (left streaming by a host that vanished) made known first.
-    if let Err(e) = board
-        .reset_to_known_state(identity.all_channels_mask())
-        .await
-    {
-        let e = RunError::board("connect")(e);
-        report.status = e.status();
-        report.reason = Some(e.to_string());
-        progress.finish(&format!("{describe}: {e}"));
-        return Ok(report);
-    }
     let serial = identity.serial.clone();
     report.serial = Some(serial.clone());
     store
@@ -386,7 +375,13 @@ pub async fn calibrate_with_rig(
 
     let channel_count = identity.channel_count;
     let mut rig = rig.map(|r| CancellableRig::new(r, cancel.clone()));
-    let mut result = match context_for(identity, config, cancel) {
+    // A board in an unknown state (left streaming by a host that vanished) is made known
+    // before anything else; a link lost here is stored with the run like any other.
+    let connected = board
+        .reset_to_known_state(identity.all_channels_mask())
+        .await
+        .map_err(RunError::board("connect"));
+    let mut result = match connected.and_then(|()| context_for(identity, config, cancel)) {
         Ok(ctx) => {
             report.channel_names = ctx.names.clone();
             let job = Job {
