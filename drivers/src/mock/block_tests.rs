@@ -1,0 +1,164 @@
+//! Unit tests of the block description (kept apart to keep `block.rs` readable).
+
+use super::*;
+
+fn sn(s: &str) -> SerialNumber {
+    SerialNumber::parse(s).unwrap()
+}
+
+/// Found with the `block_toml` fuzz target's invariant: these descriptions were accepted,
+/// and the simulated board then sent an IDENTITY the host drops as malformed.
+#[test]
+fn descriptions_whose_identity_the_host_refuses_are_refused() {
+    let example = include_str!("../../../examples/block.toml");
+    let long_firmware = format!("firmware_version = \"{}\"", "v".repeat(300));
+    let cases = [
+        (
+            "max_sample_rate_hz = 4000",
+            "max_sample_rate_hz = 0".to_owned(),
+        ),
+        ("name = \"ax\"", "name = \"a\\tx\"".to_owned()),
+        ("firmware_version = \"sim-1.0.0\"", long_firmware),
+    ];
+    assert!(BlockSpec::from_toml(example).is_ok());
+    for (from, to) in cases {
+        assert!(example.contains(from), "{from}");
+        let text = example.replacen(from, &to, 1);
+        let error = BlockSpec::from_toml(&text).expect_err(&to);
+        assert!(
+            error.message().contains("IDENTITY would be refused"),
+            "{error}"
+        );
+    }
+}
+
+#[test]
+fn same_seed_same_block_other_seed_other_block() {
+    assert_eq!(BlockSpec::random(7, sn("A")), BlockSpec::random(7, sn("A")));
+    assert_ne!(
+        BlockSpec::random(7, sn("A")).channels,
+        BlockSpec::random(8, sn("A")).channels
+    );
+}
+
+#[test]
+fn seeded_draws_stay_within_datasheet_ranges() {
+    for seed in 0..200 {
+        let spec = BlockSpec::random(seed, sn("R"));
+        spec.validate().unwrap();
+        assert_eq!(spec.channels.len(), 8);
+        for ch in &spec.channels {
+            assert!(ch.adc_offset_v.abs() <= 1e-3 && ch.adc_gain_error.abs() <= 2e-3);
+            match ch.sensor {
+                SensorSpec::Accelerometer {
+                    axis,
+                    bias_g,
+                    scale_error_ppm,
+                    cross_axis,
+                    ..
+                } => {
+                    assert!(bias_g.abs() <= 10e-3 && scale_error_ppm.abs() <= 100.0);
+                    assert_eq!(cross_axis[axis.index()], 0.0);
+                    assert!(cross_axis.iter().all(|c| c.abs() <= 1e-3));
+                    assert!(cross_axis.iter().filter(|&&c| c != 0.0).count() == 2);
+                }
+                SensorSpec::Gyro {
+                    axis,
+                    bias_deg_h,
+                    g_sensitivity_deg_h_per_g,
+                    cross_axis,
+                    ..
+                } => {
+                    assert!(bias_deg_h.abs() <= 45.0 && g_sensitivity_deg_h_per_g.abs() <= 5.0);
+                    assert_eq!(cross_axis[axis.index()], 0.0);
+                    assert!(cross_axis.iter().all(|c| c.abs() <= 1e-3));
+                    assert!(cross_axis.iter().filter(|&&c| c != 0.0).count() == 2);
+                }
+                SensorSpec::Temperature { .. } => {}
+            }
+        }
+        assert!((spec.reference.true_v - 10.0).abs() < 10.0 * 20e-6);
+    }
+}
+
+#[test]
+fn example_block_parses_and_round_trips() {
+    let spec = BlockSpec::from_toml(include_str!("../../../examples/block.toml")).unwrap();
+    assert_eq!(spec.serial.as_str(), "SB-EXAMPLE-01");
+    assert_eq!(spec.channels.len(), 8);
+    assert_eq!(BlockSpec::from_toml(&spec.to_toml()).unwrap(), spec);
+}
+
+#[test]
+fn bad_descriptions_name_the_problem() {
+    let base = include_str!("../../../examples/block.toml");
+    let err = BlockSpec::from_toml(&base.replace("bits = 24", "bits = 40")).unwrap_err();
+    assert!(err.to_string().contains("adc.bits"), "{err}");
+    let err = BlockSpec::from_toml(&base.replace("noise_seed = 42", "noise_sed = 42")).unwrap_err();
+    assert!(err.to_string().contains("noise_sed"), "{err}");
+    let err = BlockSpec::from_toml(
+        &base.replace("# saturate_channel = \"az\"", "saturate_channel = \"zz\""),
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("zz"), "{err}");
+}
+
+#[test]
+fn cross_axis_defaults_to_zero_and_must_be_zero_on_the_own_axis() {
+    let base = include_str!("../../../examples/block.toml");
+    let spec = BlockSpec::from_toml(base).unwrap();
+    let SensorSpec::Accelerometer { cross_axis, .. } = spec.channels[1].sensor else {
+        panic!("ay is an accelerometer")
+    };
+    assert_eq!(cross_axis, [0.0, 0.0, 0.0]);
+    let gz = "axis = \"z\", bias_deg_h = 7.4";
+    assert!(base.contains(gz));
+    let ok = base.replace(gz, &format!("cross_axis = [1e-3, -2e-3, 0.0], {gz}"));
+    let SensorSpec::Gyro { cross_axis, .. } = BlockSpec::from_toml(&ok).unwrap().channels[5].sensor
+    else {
+        panic!("gz is a gyro")
+    };
+    assert_eq!(cross_axis, [1e-3, -2e-3, 0.0]);
+    let bad = base.replace(gz, &format!("cross_axis = [1e-3, 0.0, 5e-4], {gz}"));
+    let err = BlockSpec::from_toml(&bad).unwrap_err();
+    assert!(
+        err.to_string().contains("channel gz") && err.to_string().contains("cross_axis"),
+        "{err}"
+    );
+}
+
+#[test]
+fn resting_block_sees_one_g_on_z_and_earth_rate() {
+    let spec = BlockSpec::random(3, sn("S"));
+    let SensorSpec::Accelerometer {
+        v_per_g,
+        bias_g,
+        scale_error_ppm,
+        ..
+    } = spec.channels[2].sensor
+    else {
+        panic!("az is an accelerometer")
+    };
+    let expected = v_per_g * ((1.0 + scale_error_ppm * 1e-6) + bias_g);
+    assert!((spec.sensor_voltage_v(2) - expected).abs() < 1e-12);
+    let SensorSpec::Gyro {
+        v_per_deg_s,
+        bias_deg_h,
+        scale_error_ppm,
+        cross_axis,
+        ..
+    } = spec.channels[4].sensor
+    else {
+        panic!("gy is a gyro")
+    };
+    // Y points west: no Earth rate along it, no g; the drift, and the Earth rate on X
+    // (north) and Z (up) through the cross-axis sensitivity.
+    let (sin, cos) = spec.environment.latitude_deg.to_radians().sin_cos();
+    let cross_deg_s = (cross_axis[0] * cos + cross_axis[2] * sin) * EARTH_RATE_RAD_S.to_degrees();
+    let expected = v_per_deg_s * (cross_deg_s + bias_deg_h / 3600.0);
+    assert!(cross_deg_s != 0.0);
+    assert!(
+        (spec.sensor_voltage_v(4) - expected).abs() < 1e-12,
+        "{scale_error_ppm}"
+    );
+}
