@@ -73,11 +73,7 @@ impl Store {
         channels: &[NoiseRecordingHeader],
     ) -> Result<(), StorageError> {
         let action = || format!("starting the noise recording of run {run_id}");
-        let mut tx = self
-            .pool
-            .begin_with("BEGIN IMMEDIATE")
-            .await
-            .map_err(|e| StorageError::query(action(), e))?;
+        let mut tx = self.begin_write(&action).await?;
         require_running(&mut tx, run_id, "starting its noise recording").await?;
         for c in channels {
             sqlx::query(
@@ -108,11 +104,7 @@ impl Store {
         chunks: &[NoiseChunk],
     ) -> Result<(), StorageError> {
         let action = || format!("storing noise recording chunks of run {run_id}");
-        let mut tx = self
-            .pool
-            .begin_with("BEGIN IMMEDIATE")
-            .await
-            .map_err(|e| StorageError::query(action(), e))?;
+        let mut tx = self.begin_write(&action).await?;
         require_running(&mut tx, run_id, "adding to its noise recording").await?;
         let mut blob = Vec::with_capacity(4 * CHUNK_SAMPLES);
         for c in chunks {

@@ -113,11 +113,7 @@ impl Store {
             }
         };
         let action = || format!("recording the NVM state of run {run_id}");
-        let mut tx = self
-            .pool
-            .begin_with("BEGIN IMMEDIATE")
-            .await
-            .map_err(|e| StorageError::query(action(), e))?;
+        let mut tx = self.begin_write(&action).await?;
         require_running(&mut tx, run_id, "recording its NVM state").await?;
         sqlx::query("UPDATE runs SET nvm_state = ?, nvm_contents = ? WHERE id = ?")
             .bind(state)
