@@ -99,8 +99,6 @@ async fn a_board_left_streaming_is_reset_over_a_pty_and_over_can() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "fails after the issue-9 merges (the vanished host's WRITE_COEFFICIENTS never reaches \
-            the pty board: NVM reads back blank); open, see the closing note of this stop"]
 async fn a_board_finishing_an_nvm_write_is_waited_for_within_the_protocol_timing() {
     // The previous host sent WRITE_COEFFICIENTS and vanished; the board takes 450 ms to write
     // (docs/protocol.md §6.3 allows 500) and answers what came meanwhile afterwards. The new
@@ -121,14 +119,8 @@ async fn a_board_finishing_an_nvm_write_is_waited_for_within_the_protocol_timing
             .write_all(&Request::WriteCoefficients(table.clone()).to_frame())
             .unwrap();
         vanishing.flush().unwrap();
-        // The host vanishes once the board has taken the request off the line (opening the
-        // port again may discard what is still queued): wait, bounded, until it is read.
-        for _ in 0..5000 {
-            if vanishing.bytes_to_write().unwrap_or(0) == 0 {
-                break;
-            }
-            std::thread::sleep(std::time::Duration::from_millis(1));
-        }
+        // The host vanishes at once: the request may still be in the pty when the next host
+        // opens the port, and opening must not discard it.
     }
     let strict = LinkSettings {
         retries: 0,

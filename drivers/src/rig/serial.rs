@@ -97,7 +97,9 @@ pub fn open_serial_rig(
                 ),
             )
         })?;
-    let _ = port.clear(serialport::ClearBuffer::All);
+    // Input only, as for the board (crate::transport::open_serial): a flush of our output
+    // side would discard what a previous host sent that the positioner has not yet read.
+    let _ = port.clear(serialport::ClearBuffer::Input);
     let stream = serial_bridge(port, path)?;
     Ok(SerialRig::new(
         stream,

@@ -62,7 +62,11 @@ pub fn open_serial(
                 format!("opening serial port {path} at {} baud: {e}", serial.baud),
             )
         })?;
-    let _ = port.clear(serialport::ClearBuffer::All);
+    // Stale bytes from the board (a stream the last host left running) are dropped. Only the
+    // input: flushing our output side discards what a previous host had already sent and the
+    // board had not yet taken off the line (on a pty, TCOFLUSH empties the master's input),
+    // which loses a request the board must still carry out, e.g. a WRITE_COEFFICIENTS.
+    let _ = port.clear(serialport::ClearBuffer::Input);
     let stream = serial_bridge(port, path)?;
     Ok(StreamBoard::new(stream, format!("serial:{path}"), link))
 }
