@@ -6,6 +6,7 @@
 use super::analog::AnalogFrontEnd;
 use super::block::BlockSpec;
 use super::motion::{MotionHandle, MotionReceiver};
+use super::table::TurningTable;
 use crate::board::{ChannelCoefficients, Identity, InputSource, Sample};
 use crate::protocol::{NackCode, Request, Response};
 
@@ -33,6 +34,8 @@ pub struct SimDevice {
     nvm: Vec<ChannelCoefficients>,
     nvm_writes: u64,
     motion: Option<MotionReceiver>,
+    // The turning table of the current motion state, integrated per sample.
+    table: Option<TurningTable>,
 }
 
 impl SimDevice {
@@ -69,6 +72,7 @@ impl SimDevice {
             nvm: Vec::new(),
             nvm_writes: 0,
             motion: None,
+            table: None,
         }
     }
 
@@ -231,10 +235,19 @@ impl SimDevice {
         if !self.is_streaming() || self.is_unplugged() {
             return None;
         }
+        let dt_s = 1.0 / f64::from(self.rate_hz);
         if let Some(state) = self.motion.as_mut().and_then(MotionReceiver::poll) {
+            self.table = state.table.map(|m| TurningTable::new(m, state));
             self.front_end.set_motion(&state);
         }
-        let dt_s = 1.0 / f64::from(self.rate_hz);
+        if let Some(table) = &mut self.table {
+            // The table turns: the attitude at this sample (module docs of `super::table`).
+            let state = table.step(dt_s);
+            self.front_end.set_motion(&state);
+            if let Some(rx) = &self.motion {
+                rx.report_table(table.readout());
+            }
+        }
         let step_v = match &self.spec().faults.transient {
             Some(t) if (t.from_sample..t.from_sample + t.samples).contains(&self.streamed) => {
                 t.offset_v

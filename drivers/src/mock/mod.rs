@@ -5,6 +5,8 @@
 //! - [`noise`]: extra noise processes (bias instability, rate ramp, channel ripple);
 //! - [`device`]: its firmware logic, sans-I/O;
 //! - [`motion`]: how it moves (orientation and table rate → what its sensors feel);
+//! - [`table`]: a rate table that really turns (attitude integrated per sample, ramps,
+//!   wobble, ripple, bumps);
 //! - [`truth`]: the sensor triads' true coefficients, what a sensor calibration should find;
 //! - [`positioner`]: a simulated motorized positioner / rate table (docs/rig.md protocol);
 //! - three ways to reach it: [`SimBoard`] (a [`crate::Board`] without bytes, fastest),
@@ -29,6 +31,7 @@ pub mod positioner;
 mod pty;
 mod sim_board;
 pub mod slcan_adapter;
+pub mod table;
 pub mod tap;
 pub mod truth;
 
@@ -41,6 +44,7 @@ pub use positioner::{PtyPositionerServer, SimPositioner};
 pub use pty::PtyBoardServer;
 pub use sim_board::SimBoard;
 pub use slcan_adapter::SlcanPtyAdapter;
+pub use table::{TableBump, TableImperfections, TableMotion, TableReadout};
 pub use truth::SensorTruth;
 
 use crate::transport::{LinkSettings, StreamBoard};

@@ -15,17 +15,20 @@
 //!     ω_b = Ω_b                                static
 //! ```
 //!
-//! On a rate table turning at ω_t (block frame, relative to the Earth) about the unit axis e,
-//! the state is the **mean over whole revolutions** (the simulation does not resolve the
-//! rotation within a revolution; the block sits at the table's centre, so there is no
-//! centripetal term):
+//! On a rate table the block really turns ([`super::table`]): a state with
+//! [`MotionState::table`] set is integrated by the device sample by sample (attitude, Earth
+//! rate and gravity projected into the moving block frame, ramps, wobble, ripple), so the
+//! horizontal Earth rate is a sinusoid across the table axis that averages out over whole
+//! revolutions only. The old model, the **mean over whole revolutions** (no rotation within a
+//! revolution), stays as the explicit option [`MotionState::rotating_mean`]
+//! ([`crate::rig::SimRig::with_mean_table`]), never the default:
 //!
 //! ```text
 //!     f_b = (f_b·e)·e        ω_b = ω_t + (Ω_b·e)·e
 //! ```
 //!
-//! This is the model `procedures::sensor::gyro` fits for rate segments (table axis vertical:
-//! ω = ω_table + U·sin φ·up).
+//! which is what `procedures::sensor::gyro` fits for rate segments of whole revolutions
+//! (table axis vertical: ω = ω_table + U·sin φ·up).
 //!
 //! Sensor outputs (before the ADC path), with "g" = [`G_MPS2`] the accelerometers' unit:
 //!
@@ -50,6 +53,7 @@ use std::sync::{Arc, Mutex};
 use nalgebra::{Rotation3, Vector3};
 
 use super::block::{Axis, BlockSpec, EARTH_RATE_RAD_S, Environment, G_MPS2, SensorSpec};
+use super::table::{TableImperfections, TableMotion, TableReadout};
 
 /// Where the simulated block is on the Earth, for gravity and the Earth rate.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -101,6 +105,10 @@ pub struct MotionState {
     /// Vibration of the angular rate, rad/s rms, per axis: like
     /// [`MotionState::vibration_rms_mps2`], on each gyro's input. 0 = none (every constructor).
     pub vibration_rms_rad_s: f64,
+    /// The table turning: the device integrates this motion from the sample it picks the
+    /// state up ([`super::table::TurningTable`]), and the two fields above are only the
+    /// state at its start. `None`: the state holds as it is.
+    pub table: Option<TableMotion>,
 }
 
 impl MotionState {
@@ -117,6 +125,7 @@ impl MotionState {
             ),
             vibration_rms_mps2: 0.0,
             vibration_rms_rad_s: 0.0,
+            table: None,
         }
     }
 
@@ -127,13 +136,58 @@ impl MotionState {
             angular_rate_block_rad_s: c_block_from_ned * site.earth_rate_ned_rad_s(),
             vibration_rms_mps2: 0.0,
             vibration_rms_rad_s: 0.0,
+            table: None,
         }
     }
 
-    /// A block on a rate table: orientation `c_block_from_ned` at the start, turning at
-    /// `table_rate_block_rad_s` (block frame, relative to the Earth); the mean over whole
-    /// revolutions (module docs). A zero or non-finite rate gives [`MotionState::resting`].
-    pub fn rotating(
+    /// A block on a rate table turning steadily at `table_rate_block_rad_s` (block frame,
+    /// relative to the Earth) from orientation `c_block_from_ned`, with `imperfections`; the
+    /// device integrates the rotation ([`super::table`]). A zero or non-finite rate gives
+    /// [`MotionState::resting`].
+    pub fn turning(
+        c_block_from_ned: &Rotation3<f64>,
+        table_rate_block_rad_s: &Vector3<f64>,
+        site: &MotionSite,
+        imperfections: TableImperfections,
+    ) -> Self {
+        let norm = table_rate_block_rad_s.norm();
+        if !(norm.is_finite() && norm > 0.0) {
+            return Self::resting(c_block_from_ned, site);
+        }
+        Self::on_table(TableMotion {
+            c_start: *c_block_from_ned,
+            axis_block: nalgebra::Unit::new_normalize(*table_rate_block_rad_s),
+            rate_rad_s: norm,
+            start_rate_rad_s: norm,
+            start_angle_rad: 0.0,
+            site: *site,
+            imperfections,
+        })
+    }
+
+    /// The state of a table in `motion` (at its start; the device integrates from there).
+    pub fn on_table(motion: TableMotion) -> Self {
+        let resting = Self::resting(&motion.c_start, &motion.site);
+        let mut state = super::table::TurningTable::new(motion, resting).state();
+        state.table = Some(motion);
+        state
+    }
+
+    /// This state's vibration with the specific force and rate of `still`, not turning.
+    pub fn with_static(self, still: MotionState) -> Self {
+        Self {
+            specific_force_block_mps2: still.specific_force_block_mps2,
+            angular_rate_block_rad_s: still.angular_rate_block_rad_s,
+            table: None,
+            ..self
+        }
+    }
+
+    /// The **mean** over whole revolutions of a block on a rate table (module docs): an
+    /// explicit option that does not resolve the rotation. Orientation `c_block_from_ned` at
+    /// the start, turning at `table_rate_block_rad_s` (block frame, relative to the Earth).
+    /// A zero or non-finite rate gives [`MotionState::resting`].
+    pub fn rotating_mean(
         c_block_from_ned: &Rotation3<f64>,
         table_rate_block_rad_s: &Vector3<f64>,
         site: &MotionSite,
@@ -150,6 +204,7 @@ impl MotionState {
                 + e * rest.angular_rate_block_rad_s.dot(&e),
             vibration_rms_mps2: 0.0,
             vibration_rms_rad_s: 0.0,
+            table: None,
         }
     }
 
@@ -233,6 +288,9 @@ struct Shared {
     state: Mutex<MotionState>,
     // Bumped after every write, so a reader polling once per sample only locks on a change.
     version: AtomicU64,
+    // The turning table's readout at the latest sample, with the version of the state it
+    // integrates.
+    readout: Mutex<Option<(u64, TableReadout)>>,
 }
 
 /// A motion state shared between a rig (writer) and simulated devices (readers).
@@ -251,6 +309,7 @@ impl MotionHandle {
             shared: Arc::new(Shared {
                 state: Mutex::new(initial),
                 version: AtomicU64::new(1),
+                readout: Mutex::new(None),
             }),
         }
     }
@@ -271,6 +330,22 @@ impl MotionHandle {
     /// The current state.
     pub fn get(&self) -> MotionState {
         *self.lock()
+    }
+
+    /// The table's angle and rate at the device's latest sample, if a device integrates the
+    /// current state (`None` before its first sample after [`MotionHandle::set`], or when
+    /// the table is not turning).
+    pub fn table_readout(&self) -> Option<TableReadout> {
+        let version = self.shared.version.load(Ordering::Acquire);
+        let guard = self
+            .shared
+            .readout
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        match *guard {
+            Some((v, readout)) if v == version => Some(readout),
+            _ => None,
+        }
     }
 
     /// A reader that reports each new state once.
@@ -300,6 +375,17 @@ impl MotionReceiver {
         let state = self.handle.lock();
         self.seen = self.handle.shared.version.load(Ordering::Acquire);
         Some(*state)
+    }
+
+    /// Reports the table's readout for the state last returned by [`MotionReceiver::poll`].
+    pub fn report_table(&self, readout: TableReadout) {
+        let mut guard = self
+            .handle
+            .shared
+            .readout
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        *guard = Some((self.seen, readout));
     }
 }
 
@@ -332,15 +418,15 @@ mod tests {
     }
 
     #[test]
-    fn rotation_about_the_vertical_keeps_only_the_vertical_earth_rate() {
+    fn the_mean_table_about_the_vertical_keeps_only_the_vertical_earth_rate() {
         let site = MotionSite::from_environment(&Environment::default());
         let c = rest_c_block_from_ned();
         let rate = Vector3::new(0.0, 0.0, 0.2);
-        let s = MotionState::rotating(&c, &rate, &site);
+        let s = MotionState::rotating_mean(&c, &rate, &site);
         let up = EARTH_RATE_RAD_S * 55f64.to_radians().sin();
         assert!((s.angular_rate_block_rad_s - Vector3::new(0.0, 0.0, 0.2 + up)).norm() < 1e-18);
         assert!((s.specific_force_block_mps2 - Vector3::new(0.0, 0.0, G_MPS2)).norm() < 1e-12);
-        let still = MotionState::rotating(&c, &Vector3::zeros(), &site);
+        let still = MotionState::rotating_mean(&c, &Vector3::zeros(), &site);
         assert_eq!(still, MotionState::resting(&c, &site));
     }
 

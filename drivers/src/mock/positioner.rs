@@ -22,6 +22,7 @@ use tokio::task::JoinHandle;
 
 use super::motion::{MotionHandle, MotionSite, MotionState};
 use super::pty::{PtyEnd, open_pty};
+use super::table::TableImperfections;
 use crate::Result;
 use crate::rig::{BlockAxis, Orientation, RateCommand};
 use crate::transport::LineFull;
@@ -133,7 +134,12 @@ impl SimPositioner {
         if let Some((handle, site)) = &self.block {
             let c = self.orientation.c_block_from_ned();
             let state = match self.rate {
-                Some(r) => MotionState::rotating(&c, &r.rate_vector_block_rad_s(), site),
+                Some(r) => MotionState::turning(
+                    &c,
+                    &r.rate_vector_block_rad_s(),
+                    site,
+                    TableImperfections::default(),
+                ),
                 None => MotionState::resting(&c, site),
             };
             let (rms_mps2, rms_rad_s) = self.current_vibration;

@@ -206,12 +206,12 @@ mod tests {
                 f64::to_radians(yaw),
             );
             out.push(MotionState::resting(&c, site));
-            out.push(MotionState::rotating(
+            out.push(MotionState::rotating_mean(
                 &c,
                 &Vector3::new(0.0, 0.0, 0.3),
                 site,
             ));
-            out.push(MotionState::rotating(
+            out.push(MotionState::rotating_mean(
                 &c,
                 &Vector3::new(-0.5, 0.2, 0.1),
                 site,

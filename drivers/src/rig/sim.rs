@@ -6,19 +6,34 @@
 //! simulated block over a pty with a positioner on another pty instead:
 //! [`crate::mock::PtyPositionerServer`].
 //!
+//! The table really turns ([`crate::mock::table`]): `set_rate` starts the table from rest,
+//! ramping at [`TableImperfections::accel_rad_s2`], and the device integrates the block's
+//! attitude sample by sample. `wait_settled` is where a real host waits out the ramp; the
+//! simulated rig cannot wait in the board's time (with simulated pacing the board's clock
+//! only runs while the host reads samples), so it jumps the table to the end of its ramp:
+//! the samples a host records after `rotate` are those of a table turning steadily, as after
+//! a real wait, and a host that records after `set_rate` alone sees the ramp. `stop` ramps
+//! down the same way; the block then rests at the angle where the table stopped. The mean
+//! model of earlier versions (no rotation within a revolution) is the explicit option
+//! [`SimRig::with_mean_table`].
+//!
 //! Disturbances: [`SimRig::with_vibration_on_moves`] makes chosen moves vibrate (the state
 //! published by those `move_to` calls carries vibration, until the next command), to test
-//! the static detection of a procedure.
+//! the static detection of a procedure; [`SimRig::with_bump_on_rates`] knocks the table
+//! during chosen rate steps, to test the motion test on a turning table.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use async_trait::async_trait;
 
+use nalgebra::Unit;
+
 use super::{Orientation, RateCommand, Rig};
 use crate::Result;
 use crate::mock::SimDevice;
 use crate::mock::motion::{MotionHandle, MotionSite, MotionState};
+use crate::mock::table::{TableBump, TableImperfections, TableMotion};
 
 /// The simulated rig (see the module docs).
 ///
@@ -35,6 +50,12 @@ pub struct SimRig {
     vibration: Option<MoveVibration>,
     // Vibration of the state last published (rms m/s², rms rad/s).
     current_vibration: (f64, f64),
+    table: TableImperfections,
+    mean_table: bool,
+    rates_made: Arc<AtomicUsize>,
+    bumps: Option<(Vec<usize>, TableBump)>,
+    // The table motion last published, if turning or stopping.
+    turning: Option<TableMotion>,
 }
 
 /// Which moves vibrate, and how much.
@@ -59,7 +80,35 @@ impl SimRig {
             moves_made: Arc::new(AtomicUsize::new(0)),
             vibration: None,
             current_vibration: (0.0, 0.0),
+            table: TableImperfections::default(),
+            mean_table: false,
+            rates_made: Arc::new(AtomicUsize::new(0)),
+            bumps: None,
+            turning: None,
         }
+    }
+
+    /// The rig with the table's imperfections `table` (ramps, wobble, ripple) instead of
+    /// the default (a 100 °/s² ramp, nothing else).
+    pub fn with_table(mut self, table: TableImperfections) -> Self {
+        self.table = table;
+        self
+    }
+
+    /// The rig with the table model of earlier versions: a rate is the mean over whole
+    /// revolutions (`MotionState::rotating_mean`), the block does not turn within one. For
+    /// comparisons only; it hides what a real table does to short rate segments.
+    pub fn with_mean_table(mut self) -> Self {
+        self.mean_table = true;
+        self
+    }
+
+    /// The rig with a disturbance: the k-th [`Rig::set_rate`] call (counted from 0 over this
+    /// rig and its clones) with k in `rates` knocks the table with `bump`, timed from when
+    /// the table turns steadily.
+    pub fn with_bump_on_rates(mut self, rates: Vec<usize>, bump: TableBump) -> Self {
+        self.bumps = Some((rates, bump));
+        self
     }
 
     /// The rig with a disturbance: the k-th [`Rig::move_to`] call on it (counted from 0, over
@@ -120,14 +169,56 @@ impl SimRig {
         self.rate
     }
 
-    fn publish(&self) {
+    fn publish(&mut self) {
         let c = self.orientation.c_block_from_ned();
+        self.turning = None;
         let state = match self.rate {
-            Some(rate) => MotionState::rotating(&c, &rate.rate_vector_block_rad_s(), &self.site),
-            None => MotionState::resting(&c, &self.site),
+            Some(rate) if self.mean_table => {
+                MotionState::rotating_mean(&c, &rate.rate_vector_block_rad_s(), &self.site)
+            }
+            Some(rate) if rate.rate_rad_s != 0.0 => {
+                let k = self.rates_made.fetch_add(1, Ordering::SeqCst);
+                let mut imperfections = self.table;
+                if let Some((rates, bump)) = &self.bumps
+                    && rates.contains(&k)
+                {
+                    imperfections.bump = Some(*bump);
+                }
+                let motion = TableMotion {
+                    c_start: c,
+                    axis_block: Unit::new_normalize(rate.rate_vector_block_rad_s()),
+                    rate_rad_s: rate.rate_rad_s.abs(),
+                    start_rate_rad_s: 0.0,
+                    start_angle_rad: 0.0,
+                    site: self.site,
+                    imperfections,
+                };
+                self.turning = Some(motion);
+                MotionState::on_table(motion)
+            }
+            _ => MotionState::resting(&c, &self.site),
         };
         let (rms_mps2, rms_rad_s) = self.current_vibration;
         self.handle.set(state.with_vibration(rms_mps2, rms_rad_s));
+    }
+
+    /// Publishes `motion` as the table's new motion.
+    fn publish_table(&mut self, motion: TableMotion) {
+        self.turning = Some(motion);
+        self.handle.set(MotionState::on_table(motion));
+    }
+
+    /// Where the table is now: (angle, rate) from the device's readout, or the start of
+    /// the motion if no device has integrated it yet.
+    fn table_now(&self, motion: &TableMotion) -> (f64, f64, bool) {
+        match self.handle.table_readout() {
+            Some(r) => (r.angle_rad, r.rate_rad_s, r.steady),
+            None => (
+                motion.start_angle_rad,
+                motion.start_rate_rad_s,
+                motion.start_rate_rad_s == motion.rate_rad_s,
+            ),
+        }
     }
 }
 
@@ -156,16 +247,48 @@ impl Rig for SimRig {
     async fn stop(&mut self) -> Result<()> {
         self.rate = None;
         self.current_vibration = (0.0, 0.0);
-        self.publish();
+        match self.turning {
+            // The table ramps down from where it is; the block then rests there.
+            Some(motion) => {
+                let (angle, rate, _) = self.table_now(&motion);
+                self.publish_table(TableMotion {
+                    rate_rad_s: 0.0,
+                    start_rate_rad_s: rate,
+                    start_angle_rad: angle,
+                    imperfections: TableImperfections {
+                        bump: None,
+                        ..motion.imperfections
+                    },
+                    ..motion
+                });
+            }
+            None => self.publish(),
+        }
         Ok(())
     }
 
     async fn wait_settled(&mut self) -> Result<()> {
+        // The ramp is waited out: the table jumps to its end (module docs).
+        if let Some(motion) = self.turning {
+            let (angle, rate, steady) = self.table_now(&motion);
+            if !steady {
+                let rest = TableMotion {
+                    start_rate_rad_s: rate,
+                    start_angle_rad: angle,
+                    ..motion
+                };
+                self.publish_table(motion.steady_from(angle + rest.ramp_angle_rad()));
+            }
+        }
         Ok(())
     }
 
     fn describe(&self) -> String {
-        format!("sim (latitude {:.3}°)", self.site.latitude_deg)
+        format!(
+            "sim (latitude {:.3}°{})",
+            self.site.latitude_deg,
+            if self.mean_table { ", mean table" } else { "" }
+        )
     }
 }
 

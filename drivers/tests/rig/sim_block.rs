@@ -14,6 +14,11 @@ use crate::{quick_link, quick_rig, spec};
 
 /// Per-channel mean of the sensor inputs in volts, skipping the settling samples.
 async fn mean_volts(board: &mut dyn Board) -> Vec<f64> {
+    mean_volts_over(board, 4000).await
+}
+
+/// Channel means over `n` samples at 1 kHz after 200 discarded.
+async fn mean_volts_over(board: &mut dyn Board, n: usize) -> Vec<f64> {
     let identity = board.identify().await.unwrap();
     let channels = identity.channel_names.len();
     board
@@ -22,12 +27,12 @@ async fn mean_volts(board: &mut dyn Board) -> Vec<f64> {
         .unwrap();
     board.start_stream().await.unwrap();
     let mut samples = Vec::new();
-    while samples.len() < 4200 {
-        let room = 4200 - samples.len();
+    while samples.len() < 200 + n {
+        let room = 200 + n - samples.len();
         board.read_samples(&mut samples, room).await.unwrap();
     }
     board.stop_stream().await.unwrap();
-    let kept = &samples[200..4200];
+    let kept = &samples[200..200 + n];
     (0..channels)
         .map(|i| {
             kept.iter().map(|s| f64::from(s.codes[i])).sum::<f64>() * identity.volts_per_code()
@@ -102,7 +107,7 @@ fn felt_resting(o: &Orientation, site: &MotionSite) -> ([f64; 3], [f64; 3]) {
 }
 
 fn felt_rotating(o: &Orientation, rate: &RateCommand, site: &MotionSite) -> ([f64; 3], [f64; 3]) {
-    felt(&MotionState::rotating(
+    felt(&MotionState::rotating_mean(
         &o.c_block_from_ned(),
         &rate.rate_vector_block_rad_s(),
         site,
@@ -163,7 +168,8 @@ async fn simulated_rig_turns_the_block_and_the_channels_follow() {
     let turn = RateCommand::new(BlockAxis::Z, 10f64.to_radians()).unwrap();
     rig.rotate(&turn).await.unwrap();
     let (f, w) = felt_rotating(&z_up, &turn, &site);
-    let v = mean_volts(&mut board).await;
+    // One whole revolution: 36 s at 10 °/s.
+    let v = mean_volts_over(&mut board, 36_000).await;
     assert_close(
         "gz at +10 °/s",
         v[5],
@@ -243,11 +249,129 @@ async fn block_and_positioner_each_on_a_pty() {
     let turn = RateCommand::new(BlockAxis::Y, -20f64.to_radians()).unwrap();
     rig.rotate(&turn).await.unwrap();
     let (_, w) = felt_rotating(&y_up, &turn, &site);
-    let v = mean_volts(&mut board).await;
+    // One whole revolution: 18 s at 20 °/s.
+    let v = mean_volts_over(&mut board, 18_000).await;
     let u_deg_s = EARTH_RATE_RAD_S.to_degrees();
     assert_close(
         "gy at −20 °/s",
         v[4],
         gyro_v(&spec, 4, -20.0 + u_deg_s * sin, 1.0, w),
+    );
+}
+
+/// Reads `n` samples of the board's channels in volts (stream started and stopped here).
+async fn volts(board: &mut dyn Board, n: usize) -> Vec<Vec<f64>> {
+    let identity = board.identify().await.unwrap();
+    board
+        .configure(1000, identity.all_channels_mask())
+        .await
+        .unwrap();
+    board.start_stream().await.unwrap();
+    let mut samples = Vec::new();
+    while samples.len() < n {
+        let room = n - samples.len();
+        board.read_samples(&mut samples, room).await.unwrap();
+    }
+    board.stop_stream().await.unwrap();
+    samples
+        .iter()
+        .map(|s| {
+            s.codes
+                .iter()
+                .map(|&c| f64::from(c) * identity.volts_per_code())
+                .collect()
+        })
+        .collect()
+}
+
+#[tokio::test]
+async fn the_table_really_turns_the_horizontal_earth_rate_through_the_gyros() {
+    // 45 °/s about Z up: one turn in 8 s. Averaged over eighths of the turn, gx and gy trace
+    // the horizontal Earth rate U·cos φ turning in the block frame, shrunk by the averaging
+    // over 45° (sin(π/8)/(π/8)); the mean model of earlier versions shows none of it.
+    for (latitude, mean_table) in [(0.0, false), (48.0, false), (70.0, false), (48.0, true)] {
+        let mut spec = spec(21);
+        spec.environment.latitude_deg = latitude;
+        let mut device = SimDevice::new(spec.clone());
+        let rig = SimRig::for_device(&mut device);
+        let mut rig = if mean_table {
+            rig.with_mean_table()
+        } else {
+            rig
+        };
+        let mut board = SimBoard::new(device);
+        rig.position(&Orientation::z_up_x_north()).await.unwrap();
+        let turn = RateCommand::new(BlockAxis::Z, 45f64.to_radians()).unwrap();
+        rig.rotate(&turn).await.unwrap();
+        let v = volts(&mut board, 8000).await;
+        let chunk_mean = |k: usize, ch: usize| {
+            v[k * 1000..(k + 1) * 1000]
+                .iter()
+                .map(|s| s[ch])
+                .sum::<f64>()
+                / 1000.0
+        };
+        let whole = |ch: usize| (0..8).map(|k| chunk_mean(k, ch)).sum::<f64>() / 8.0;
+        let per_deg_h = |ch: usize| {
+            gyro_v(&spec, ch, 1.0 / 3600.0, 0.0, [0.0; 3]) - gyro_v(&spec, ch, 0.0, 0.0, [0.0; 3])
+        };
+        let expected_deg_h = EARTH_RATE_RAD_S.to_degrees()
+            * 3600.0
+            * latitude.to_radians().cos()
+            * if mean_table {
+                0.0
+            } else {
+                (std::f64::consts::PI / 8.0).sin() / (std::f64::consts::PI / 8.0)
+            };
+        for k in 0..8 {
+            let x = (chunk_mean(k, 3) - whole(3)) / per_deg_h(3);
+            let y = (chunk_mean(k, 4) - whole(4)) / per_deg_h(4);
+            // 0.2 °/h: the noise and drift of the random block over 1 s chunks reach
+            // ≈ 0.1 °/h; the turning signal is 6.2 … 14.7 °/h.
+            assert!(
+                (x.hypot(y) - expected_deg_h).abs() < 0.2,
+                "latitude {latitude}, mean table {mean_table}, eighth {k}: {:.3} °/h, \
+                 expected {expected_deg_h:.3} °/h",
+                x.hypot(y)
+            );
+        }
+    }
+}
+
+#[tokio::test]
+async fn a_rate_set_without_waiting_shows_the_ramp_and_the_wait_skips_it() {
+    let spec = spec(22);
+    let mut device = SimDevice::new(spec.clone());
+    let mut rig = SimRig::for_device(&mut device);
+    let mut board = SimBoard::new(device);
+    rig.position(&Orientation::z_up_x_north()).await.unwrap();
+    let turn = RateCommand::new(BlockAxis::Z, 20f64.to_radians()).unwrap();
+    // Without the wait: 100 °/s² takes 0.2 s to reach 20 °/s.
+    rig.set_rate(&turn).await.unwrap();
+    let v = volts(&mut board, 400).await;
+    let none = [0.0; 3];
+    let per_deg_s = gyro_v(&spec, 5, 1.0, 0.0, none) - gyro_v(&spec, 5, 0.0, 0.0, none);
+    let rate_at = |k: usize| (v[k][5] - v[0][5]) / per_deg_s;
+    assert!((rate_at(100) - 10.0).abs() < 0.3, "{}", rate_at(100));
+    assert!((rate_at(300) - 20.0).abs() < 0.3, "{}", rate_at(300));
+    // With it: steady from the first sample.
+    rig.position(&Orientation::z_up_x_north()).await.unwrap();
+    let still = volts(&mut board, 50).await;
+    rig.rotate(&turn).await.unwrap();
+    let v = volts(&mut board, 300).await;
+    // The input settling (τ = 2 ms) takes a few samples from the static reading.
+    assert!(((v[20][5] - still[49][5]) / per_deg_s - 20.0).abs() < 0.3);
+    assert!(((v[299][5] - v[20][5]) / per_deg_s).abs() < 0.05);
+    let readout = rig.handle().table_readout().unwrap();
+    assert!(readout.steady);
+    assert!((readout.rate_rad_s - turn.rate_rad_s).abs() < 1e-12);
+    // Stopping ramps down; the wait skips that as well and the block rests.
+    rig.stop().await.unwrap();
+    rig.wait_settled().await.unwrap();
+    let v = volts(&mut board, 100).await;
+    assert!(
+        ((v[99][5] - still[49][5]) / per_deg_s).abs() < 0.05,
+        "{} °/s after the stop",
+        (v[99][5] - still[49][5]) / per_deg_s
     );
 }
