@@ -438,4 +438,34 @@ mod tests {
         let err = Config::parse("boards = [\"usb:/dev/x\"]\n").unwrap_err();
         assert!(format!("{err:#}").contains("boards[0]"), "{err:#}");
     }
+
+    #[test]
+    fn rate_steps_are_whole_revolutions_or_refused_naming_the_key() {
+        // Issue 10: the dwell of 2 s made 20° at 10 °/s; a rate step is now whole turns.
+        let config = Config::parse("").unwrap();
+        let s = &config.station.sensors;
+        assert_eq!(s.rate_samples(10.0), 36_000, "one turn at 10 °/s, 1 kHz");
+        assert_eq!(s.rate_samples(-30.0), 12_000);
+        for bad in ["1.5", "0", "-1", "0.25"] {
+            let err = Config::parse(&format!("[sensors]\nrate_turns = {bad}\n")).unwrap_err();
+            let text = format!("{err:#}");
+            assert!(
+                text.contains("sensors.rate_turns") && text.contains("whole"),
+                "{text}"
+            );
+        }
+        let two = Config::parse("[sensors]\nrate_turns = 2\n").unwrap();
+        assert_eq!(two.station.sensors.rate_samples(20.0), 36_000);
+        // A rate too slow for 10⁷ samples names the rate and the key.
+        let err = Config::parse("[sensors]\nrates_deg_s = [0.01]\n").unwrap_err();
+        assert!(
+            format!("{err:#}").contains("sensors.rates_deg_s: 0.01"),
+            "{err:#}"
+        );
+        let err = Config::parse("[sensors]\ntable_rate_u_ppm = -3\n").unwrap_err();
+        assert!(
+            format!("{err:#}").contains("sensors.table_rate_u_ppm"),
+            "{err:#}"
+        );
+    }
 }

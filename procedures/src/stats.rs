@@ -203,9 +203,71 @@ pub fn chi_squared_quantile(p: f64, dof: f64) -> f64 {
     dof * c.max(0.0).powi(3)
 }
 
+/// Quantile of Fisher's F distribution with (d₁, d₂) degrees of freedom (the ratio of two
+/// independent variance estimates), by Paulson's (1942) normal approximation of the cube
+/// root of F, the Wilson–Hilferty transform applied to both:
+///
+/// ```text
+///     z = ((1 − 2/(9d₂))·u − (1 − 2/(9d₁))) / √(2/(9d₁) + 2/(9d₂)·u²),   u = F^(1/3)
+/// ```
+///
+/// solved for u at z = Φ⁻¹(p). Within ≈ 1 % of the exact value for d₁, d₂ ≥ 5 at
+/// p ≤ 0.99 and better at the large degrees of freedom of a motion test. `d₂ = ∞` (the
+/// denominator variance known exactly) gives χ²(p, d₁)/d₁. NaN for p ∉ (0, 1) or bad dof.
+///
+/// ```
+/// use strapcal_procedures::stats::f_quantile;
+/// assert!((f_quantile(0.95, 10.0, 20.0) - 2.348).abs() < 0.03);
+/// ```
+pub fn f_quantile(p: f64, d1: f64, d2: f64) -> f64 {
+    if !(p > 0.0 && p < 1.0 && d1 > 0.0 && d1.is_finite() && d2 > 0.0) {
+        return f64::NAN;
+    }
+    if d2.is_infinite() {
+        return chi_squared_quantile(p, d1) / d1;
+    }
+    let z = normal_quantile(p);
+    let (c1, c2) = (2.0 / (9.0 * d1), 2.0 / (9.0 * d2));
+    let (a, b) = (1.0 - c2, 1.0 - c1);
+    // (a·u − b)² = z²·(c1 + c2·u²): a quadratic in u, the larger root for p > ½.
+    let qa = a * a - z * z * c2;
+    let qb = -2.0 * a * b;
+    let qc = b * b - z * z * c1;
+    let disc = qb * qb - 4.0 * qa * qc;
+    if !(qa > 0.0 && disc >= 0.0) {
+        return f64::NAN;
+    }
+    let root = if z >= 0.0 {
+        (-qb + disc.sqrt()) / (2.0 * qa)
+    } else {
+        (-qb - disc.sqrt()) / (2.0 * qa)
+    };
+    root.max(0.0).powi(3)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn f_quantiles_match_the_tables() {
+        // Exact values (R: qf(p, d1, d2)).
+        for (p, d1, d2, exact) in [
+            (0.95, 10.0, 20.0, 2.347_878),
+            (0.99, 5.0, 10.0, 5.636_326),
+            (0.95, 100.0, 100.0, 1.392_464),
+        ] {
+            let got = f_quantile(p, d1, d2);
+            assert!(
+                (got / exact - 1.0).abs() < 0.01,
+                "F({p}; {d1}, {d2}) = {got}, exact {exact}"
+            );
+        }
+        let chi = chi_squared_quantile(0.99, 50.0) / 50.0;
+        assert_eq!(f_quantile(0.99, 50.0, f64::INFINITY), chi);
+        assert!((f_quantile(0.99, 50.0, 1e12) / chi - 1.0).abs() < 1e-6);
+        assert!(f_quantile(1.0, 5.0, 5.0).is_nan());
+    }
 
     #[test]
     fn running_stats_small_example() {

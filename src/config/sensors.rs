@@ -93,8 +93,16 @@ pub struct SensorsConfig {
     pub sample_rate_hz: u32,
     /// Samples discarded after every move or rate change.
     pub settle_samples: usize,
-    /// Recording time per position or rate, s.
+    /// Recording time per static position, s (a rate step records `rate_turns` whole
+    /// revolutions instead).
     pub dwell_s: f64,
+    /// Whole table revolutions recorded per rate step: an integer ≥ 1. The horizontal Earth
+    /// rate turns in the block frame and averages out only over whole revolutions.
+    pub rate_turns: f64,
+    /// Standard uncertainty of the table's rate, ppm of the rate, from its calibration
+    /// certificate (0: the commanded rate is exact, as on the simulated table). It enters
+    /// each rate segment's uncertainty along the table axis and the whole-revolution term.
+    pub table_rate_u_ppm: f64,
     /// Length of an Allan pilot at the first position before the steps, s (0 = off). When
     /// on, every segment mean's uncertainty is at least the fitted Allan model's deviation
     /// at the dwell and at the run's span (`procedures::sensor::segments::allan_floor`), so
@@ -141,6 +149,8 @@ impl Default for SensorsConfig {
             sample_rate_hz: 1000,
             settle_samples: 50,
             dwell_s: 2.0,
+            rate_turns: 1.0,
+            table_rate_u_ppm: 0.0,
             allan_pilot_s: 0.0,
             positions: 6,
             verify_positions: 4,
@@ -179,6 +189,13 @@ impl SensorsConfig {
     /// Samples recorded per step.
     pub fn dwell_samples(&self) -> usize {
         (self.dwell_s * f64::from(self.sample_rate_hz)).round() as usize
+    }
+
+    /// Samples recorded per rate step at `rate_deg_s`: `rate_turns` whole revolutions,
+    /// rounded to the nearest sample.
+    pub fn rate_samples(&self, rate_deg_s: f64) -> usize {
+        (self.rate_turns * 360.0 / rate_deg_s.abs() * f64::from(self.sample_rate_hz)).round()
+            as usize
     }
 
     /// The accelerometer model.
@@ -292,6 +309,40 @@ impl SensorsConfig {
         }
         if self.rates_deg_s.is_empty() {
             bail!("sensors.rates_deg_s must name at least one rate");
+        }
+        if !(self.rate_turns.is_finite()
+            && self.rate_turns >= 1.0
+            && self.rate_turns <= 1000.0
+            && self.rate_turns.fract() == 0.0)
+        {
+            bail!(
+                "sensors.rate_turns = {}: a rate step records whole table revolutions (the \
+                 horizontal Earth rate averages out only over whole turns), so it must be a \
+                 whole number in 1 ..= 1000",
+                self.rate_turns
+            );
+        }
+        if !(self.table_rate_u_ppm.is_finite() && (0.0..=1e4).contains(&self.table_rate_u_ppm)) {
+            bail!(
+                "sensors.table_rate_u_ppm = {} must be in 0 ..= 10 000",
+                self.table_rate_u_ppm
+            );
+        }
+        for (key, rates) in [
+            ("rates_deg_s", &self.rates_deg_s),
+            ("verify_rates_deg_s", &self.verify_rates_deg_s),
+        ] {
+            for &r in rates.iter() {
+                let n = self.rate_samples(r);
+                if !(10..=10_000_000).contains(&n) {
+                    bail!(
+                        "sensors.{key}: {r} °/s needs {n} samples for {} revolution(s) \
+                         (sensors.rate_turns) at {} Hz; a rate step must be 10 ..= 10⁷ samples",
+                        self.rate_turns,
+                        self.sample_rate_hz
+                    );
+                }
+            }
         }
         let l = &self.limits;
         for (key, v) in [

@@ -24,7 +24,7 @@ use nalgebra::Vector3;
 use serde::Serialize;
 use strapcal_procedures::sensor::segments::{
     SegmentAccumulator, SegmentMean, SegmentUse, accel_observations, accel_residual,
-    gyro_observations, gyro_residual,
+    gyro_observations, gyro_residual, whole_turns_u_rad_per_s,
 };
 use strapcal_procedures::sensor::{
     AccelFitConfig, AccelModel, DEG_PER_H_PER_RAD_PER_S, GSensitivityModel, GyroFitConfig,
@@ -212,22 +212,46 @@ fn site_of(common: &CommonArgs, meta: &CsvMetadata) -> anyhow::Result<(Site, f64
     Ok((site, g))
 }
 
-/// Averages every segment of `csv` (read from `path`).
-fn means(path: &Path, csv: &SensorCsv) -> anyhow::Result<Vec<SegmentMean>> {
+/// Averages every segment of `csv` (read from `path`). With `# sample_rate_hz` a rate
+/// segment's scatter is taken after the turning Earth rate and its mean gets the
+/// whole-revolution term, as in the station (`station::sensor_run`); without it the raw
+/// scatter (larger on a real table: a conservative uncertainty).
+fn means(path: &Path, csv: &SensorCsv, site: &Site) -> anyhow::Result<Vec<SegmentMean>> {
+    let meta = &csv.metadata;
     csv.segments
         .iter()
         .zip(&csv.lines)
         .map(|(s, lines)| {
-            let mut acc = SegmentAccumulator::new();
+            let mut acc = match meta.sample_rate_hz {
+                Some(rate) => SegmentAccumulator::for_segment(
+                    &s.spec,
+                    rate,
+                    meta.dwell_samples.unwrap_or(s.samples.len() as u64),
+                ),
+                None => SegmentAccumulator::new(),
+            };
             for x in &s.samples {
                 acc.push(
                     &Vector3::new(x[0], x[1], x[2]),
                     &Vector3::new(x[3], x[4], x[5]),
                 );
             }
-            acc.finish(s.spec).map_err(|e| {
+            let mut mean = acc.finish(s.spec).map_err(|e| {
                 anyhow::anyhow!("{}: segment {} ({lines}): {e}", path.display(), s.spec.id)
-            })
+            })?;
+            if let Some(rate) = meta.sample_rate_hz {
+                let swept = mean.samples as f64 * s.spec.table_rate_block_rad_per_s.norm() / rate;
+                let turns = (swept / std::f64::consts::TAU).round().max(1.0);
+                mean.u_turns_rate_rad_per_s = whole_turns_u_rad_per_s(
+                    &s.spec,
+                    site,
+                    mean.samples,
+                    rate,
+                    turns,
+                    meta.table_rate_u_ppm.unwrap_or(0.0) * 1e-6,
+                );
+            }
+            Ok(mean)
         })
         .collect()
 }
@@ -248,7 +272,7 @@ pub fn fit_accel_file(
     let path = &common.input;
     let csv = read_file(path)?;
     let (site, g) = site_of(common, &csv.metadata)?;
-    let means = means(path, &csv)?;
+    let means = means(path, &csv, &site)?;
     let segments = Segments {
         means: &means,
         lines: &csv.lines,
@@ -318,7 +342,7 @@ pub fn fit_gyro_file(
     let path = &common.input;
     let csv = read_file(path)?;
     let (site, g) = site_of(common, &csv.metadata)?;
-    let means = means(path, &csv)?;
+    let means = means(path, &csv, &site)?;
     let segments = Segments {
         means: &means,
         lines: &csv.lines,
@@ -427,8 +451,9 @@ pub async fn export_samples(
     Ok(ExitCode::SUCCESS)
 }
 
-/// latitude_deg, height_m and gravity_mps2 of a `[sensors]` section, where present and
-/// numeric (anything else is left out).
+/// latitude_deg, height_m, gravity_mps2, sample_rate_hz, dwell_samples (dwell_s × rate) and
+/// table_rate_u_ppm of a `[sensors]` section, where present and numeric (anything else is
+/// left out).
 fn site_metadata(config_toml: &str) -> CsvMetadata {
     let mut meta = CsvMetadata::default();
     let Ok(table) = config_toml.parse::<toml::Table>() else {
@@ -446,5 +471,12 @@ fn site_metadata(config_toml: &str) -> CsvMetadata {
     meta.latitude_deg = number("latitude_deg");
     meta.height_m = number("height_m");
     meta.gravity_mps2 = number("gravity_mps2");
+    meta.sample_rate_hz = number("sample_rate_hz").filter(|&r| r > 0.0);
+    meta.dwell_samples = meta
+        .sample_rate_hz
+        .zip(number("dwell_s"))
+        .map(|(rate, dwell)| (rate * dwell).round() as u64)
+        .filter(|&n| n >= 2);
+    meta.table_rate_u_ppm = number("table_rate_u_ppm");
     meta
 }

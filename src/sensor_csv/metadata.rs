@@ -12,12 +12,15 @@ use std::io::BufRead;
 use super::{CsvError, CsvMetadata};
 
 /// The metadata keys, in the order the writer writes them.
-pub const KEYS: [&str; 5] = [
+pub const KEYS: [&str; 8] = [
     "serial",
     "run_id",
     "latitude_deg",
     "height_m",
     "gravity_mps2",
+    "sample_rate_hz",
+    "dwell_samples",
+    "table_rate_u_ppm",
 ];
 
 /// Reads the leading `#` lines of `reader` into `meta`; returns how many lines it read.
@@ -134,7 +137,29 @@ fn read_metadata(
         }
         "latitude_deg" => meta.latitude_deg = Some(number()?),
         "height_m" => meta.height_m = Some(number()?),
-        _ => meta.gravity_mps2 = Some(number()?),
+        "gravity_mps2" => meta.gravity_mps2 = Some(number()?),
+        "sample_rate_hz" => {
+            meta.sample_rate_hz = Some(number()?.max(0.0)).filter(|&r| r > 0.0);
+            if meta.sample_rate_hz.is_none() {
+                return Err(CsvError::at(
+                    line,
+                    None,
+                    format!("metadata sample_rate_hz = {value:?} must be > 0"),
+                ));
+            }
+        }
+        "dwell_samples" => {
+            meta.dwell_samples = Some(value.parse().ok().filter(|&n: &u64| n >= 2).ok_or_else(
+                || {
+                    CsvError::at(
+                        line,
+                        None,
+                        format!("metadata dwell_samples = {value:?} is not an integer ≥ 2"),
+                    )
+                },
+            )?)
+        }
+        _ => meta.table_rate_u_ppm = Some(number()?),
     }
     Ok(())
 }

@@ -75,6 +75,14 @@ pub struct CsvMetadata {
     pub height_m: Option<f64>,
     /// `# gravity_mps2 = …`: local gravity, m/s².
     pub gravity_mps2: Option<f64>,
+    /// `# sample_rate_hz = …`: the rate the samples were taken at, Hz. With it, a rate
+    /// segment's scatter is taken after the turning Earth rate, as the station does.
+    pub sample_rate_hz: Option<f64>,
+    /// `# dwell_samples = …`: the static dwell in samples, the window of a rate segment's
+    /// scatter (`procedures::sensor::turning`).
+    pub dwell_samples: Option<u64>,
+    /// `# table_rate_u_ppm = …`: the table rate's standard uncertainty, ppm.
+    pub table_rate_u_ppm: Option<f64>,
 }
 
 /// A whole file: metadata and segments, in file order.

@@ -30,11 +30,18 @@ pub fn write_segments<W: Write>(
         ("latitude_deg", metadata.latitude_deg),
         ("height_m", metadata.height_m),
         ("gravity_mps2", metadata.gravity_mps2),
+        ("sample_rate_hz", metadata.sample_rate_hz),
     ];
     for (key, value) in numbers {
         if let Some(value) = value {
             writeln!(out, "# {key} = {value}")?;
         }
+    }
+    if let Some(n) = metadata.dwell_samples {
+        writeln!(out, "# dwell_samples = {n}")?;
+    }
+    if let Some(ppm) = metadata.table_rate_u_ppm {
+        writeln!(out, "# table_rate_u_ppm = {ppm}")?;
     }
     let mut csv = csv::Writer::from_writer(out);
     csv.write_record(column_names())?;

@@ -113,7 +113,7 @@ pub(crate) fn write_csv(path: &Path, segments: &[SegmentRecording]) {
         run_id: None,
         latitude_deg: Some(SITE.latitude_deg),
         height_m: Some(SITE.height_m),
-        gravity_mps2: None,
+        ..CsvMetadata::default()
     };
     let file = std::fs::File::create(path).unwrap();
     write_segments(std::io::BufWriter::new(file), &meta, segments).unwrap();
@@ -441,6 +441,9 @@ fn reader_round_trips_the_writer_bit_for_bit() {
         latitude_deg: Some(-33.9),
         height_m: Some(-12.5),
         gravity_mps2: Some(9.796_123_456_789),
+        sample_rate_hz: Some(1000.0),
+        dwell_samples: Some(2000),
+        table_rate_u_ppm: Some(2.5),
     };
     let mut text = Vec::new();
     write_segments(&mut text, &meta, &segments).unwrap();

@@ -150,6 +150,10 @@ async fn export_writes_the_sensor_csv_of_a_run() {
             latitude_deg: Some(48.15),
             height_m: Some(520.0),
             gravity_mps2: Some(9.8085),
+            // The stored configuration of this run names only the site.
+            sample_rate_hz: None,
+            dwell_samples: None,
+            table_rate_u_ppm: None,
         }
     );
     // The export fits like the original (the metadata gives the site).

@@ -54,6 +54,7 @@ fn estimates(shift: f64) -> (AccelerometerEstimateView, GyroEstimateView) {
             sd_rate_rad_per_s: Vector3::repeat(1e-4),
             u_floor_specific_force_m_per_s2: Vector3::zeros(),
             u_floor_rate_rad_per_s: Vector3::zeros(),
+            u_turns_rate_rad_per_s: Vector3::zeros(),
         });
     };
     for c in six_positions() {

@@ -5,9 +5,15 @@
 //! independent, so the full covariance is block diagonal over the axes.
 //!
 //! Solution (Gauss–Markov, weighted): x̂ = (AᵀWA)⁻¹AᵀW·y, C = σ²·(AᵀWA)⁻¹, W = diag(1/u²).
-//! Computed by SVD of the weighted, column-equilibrated design Ã = W^½·A·D⁻¹
-//! (D = diag of column norms), so the rank test does not depend on the parameters' units:
-//! x̂ = D⁻¹·V·Σ⁻¹·Uᵀ·W^½·y, C = σ²·D⁻¹·V·Σ⁻²·Vᵀ·D⁻¹.
+//! Computed on the weighted, column-equilibrated design Ã = W^½·A·D⁻¹ (D = diag of column
+//! norms), so the rank test does not depend on the parameters' units: its singular values
+//! (SVD) decide the rank, and the solution comes from Householder QR, Ã = Q·R:
+//! x̂ = D⁻¹·R⁻¹·Qᵀ·W^½·y, C = σ²·D⁻¹·R⁻¹·R⁻ᵀ·D⁻¹, followed by one step of iterative
+//! refinement on the residual. The solution used to come from the SVD's vectors; on rate
+//! segments of whole revolutions (weights up to 1/(1.2e-8 rad/s)², table rates 0.5 rad/s
+//! against Earth-rate columns of 7e-5 rad/s) nalgebra's SVD vectors lost the solution
+//! entirely (χ² 1.8e6 where the true parameters give 5), although the singular values
+//! were fine.
 
 use super::{NoiseSource, SensorError};
 use nalgebra::{DMatrix, DVector, SVD};
@@ -67,13 +73,13 @@ pub(crate) fn fit_axis(
         d[j] = c;
         aw.column_mut(j).unscale_mut(c);
     }
-    let svd = SVD::try_new(aw, true, true, f64::EPSILON, 10_000).ok_or_else(|| {
+    let svd = SVD::try_new(aw.clone(), true, true, f64::EPSILON, 10_000).ok_or_else(|| {
         SensorError::Degenerate {
             what,
             reason: "the singular value decomposition did not converge".into(),
         }
     })?;
-    let (Some(u), Some(v_t)) = (svd.u.as_ref(), svd.v_t.as_ref()) else {
+    let (Some(_), Some(v_t)) = (svd.u.as_ref(), svd.v_t.as_ref()) else {
         return Err(SensorError::Degenerate {
             what,
             reason: "the singular value decomposition returned no vectors".into(),
@@ -99,13 +105,21 @@ pub(crate) fn fit_axis(
             ),
         });
     }
-    // V·Σ⁻¹ (p × p).
-    let mut v_sinv = v_t.transpose();
-    for j in 0..p {
-        v_sinv.column_mut(j).unscale_mut(s[j]);
-    }
-    let z = &v_sinv * (u.transpose() * &yw);
-    let cov_z = &v_sinv * v_sinv.transpose();
+    // The solution by QR of Ã (p ≤ n), refined once: x̃ += R⁻¹·Qᵀ·(ỹ − Ã·x̃).
+    let qr = aw.clone().qr();
+    let (q, r) = (qr.q(), qr.r());
+    let solve = |rhs: &DVector<f64>| -> Option<DVector<f64>> {
+        r.solve_upper_triangular(&(q.transpose() * rhs))
+    };
+    let degenerate = || SensorError::Degenerate {
+        what,
+        reason: "the least-squares triangle is singular".into(),
+    };
+    let mut z = solve(&yw).ok_or_else(degenerate)?;
+    let correction = solve(&(&yw - &aw * &z)).ok_or_else(degenerate)?;
+    z += correction;
+    let r_inv = r.clone().try_inverse().ok_or_else(degenerate)?;
+    let cov_z = &r_inv * r_inv.transpose();
     let params = z.component_div(&d);
     let mut covariance = DMatrix::from_fn(p, p, |i, j| cov_z[(i, j)] / (d[i] * d[j]));
     let residuals = y - design * &params;

@@ -48,6 +48,7 @@ pub mod plausibility;
 pub mod positions;
 pub mod segments;
 pub mod stillness;
+pub mod turning;
 
 pub use accel::{AccelEstimate, AccelFitConfig, AccelModel, AccelObservation, fit_accelerometers};
 pub use earth::{EARTH_RATE_RAD_PER_S, STANDARD_GRAVITY_M_PER_S2, Site, normal_gravity_m_per_s2};

@@ -27,6 +27,7 @@ use serde::{Deserialize, Serialize};
 use super::accel::{AccelEstimate, AccelObservation};
 use super::earth::Site;
 use super::gyro::{GSensitivityModel, GyroEstimate, GyroRateObservation, GyroStaticObservation};
+use super::turning::{Scatter, SinusoidFit};
 use super::{SensorError, check_finite};
 use crate::stats::RunningStats;
 
@@ -117,16 +118,30 @@ impl SegmentSpec {
     }
 }
 
-/// Running statistics of one segment's samples, six axes: f x, y, z then ω x, y, z.
+/// Running statistics of one segment's samples, six axes: f x, y, z then ω x, y, z; on a
+/// rate segment also the fit of the expected sinusoid ([`super::turning`]).
 #[derive(Debug, Clone, Default)]
 pub struct SegmentAccumulator {
     stats: [RunningStats; 6],
+    turning: Option<SinusoidFit>,
 }
 
 impl SegmentAccumulator {
-    /// An empty accumulator.
+    /// An empty accumulator for a static segment.
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// An empty accumulator for `spec` sampled at `sample_rate_hz`: a rate segment also
+    /// fits the sinusoid at the table rate (table angle |ω|/f_s per sample), its scatter
+    /// taken within windows of `window_samples` (the static dwell, [`super::turning`]).
+    pub fn for_segment(spec: &SegmentSpec, sample_rate_hz: f64, window_samples: u64) -> Self {
+        let rate = spec.table_rate_block_rad_per_s.norm();
+        Self {
+            stats: Default::default(),
+            turning: (!spec.is_static() && rate.is_finite() && sample_rate_hz > 0.0)
+                .then(|| SinusoidFit::new(rate / sample_rate_hz, window_samples)),
+        }
     }
 
     /// Adds one sample: specific force (m/s²) and angular rate (rad/s), block frame.
@@ -135,6 +150,27 @@ impl SegmentAccumulator {
             self.stats[i].push(f_m_per_s2[i]);
             self.stats[3 + i].push(w_rad_per_s[i]);
         }
+        if let Some(fit) = &mut self.turning {
+            fit.push(&[
+                f_m_per_s2.x,
+                f_m_per_s2.y,
+                f_m_per_s2.z,
+                w_rad_per_s.x,
+                w_rad_per_s.y,
+                w_rad_per_s.z,
+            ]);
+        }
+    }
+
+    /// The per-axis scatter the motion test judges: the raw sample variance of a static
+    /// segment; on a rate segment the residual after the constant and the sinusoid at the
+    /// table rate within windows ([`super::turning`]), or the raw variance if
+    /// that fit is degenerate (too few samples, too little angle swept).
+    pub fn scatter(&self) -> [Scatter; 6] {
+        self.turning
+            .as_ref()
+            .and_then(SinusoidFit::residual_scatter)
+            .unwrap_or_else(|| std::array::from_fn(|k| Scatter::of(&self.stats[k])))
     }
 
     /// Samples so far.
@@ -142,7 +178,7 @@ impl SegmentAccumulator {
         self.stats[0].count()
     }
 
-    /// The per-axis statistics (for the motion test, `super::stillness::detect_motion`).
+    /// The raw per-axis statistics (means; the motion test takes [`Self::scatter`]).
     pub fn stats(&self) -> &[RunningStats; 6] {
         &self.stats
     }
@@ -160,15 +196,20 @@ impl SegmentAccumulator {
         let v = |o: usize, f: &dyn Fn(&RunningStats) -> f64| {
             Vector3::from_fn(|i, _| f(&self.stats[o + i]))
         };
+        // On a rate segment the per-sample scatter is the residual one: the sinusoid of the
+        // turning Earth rate is signal that averages out over whole revolutions.
+        let scatter = self.scatter();
+        let sd = |o: usize| Vector3::from_fn(|i, _| scatter[o + i].variance.max(0.0).sqrt());
         let out = SegmentMean {
             spec,
             samples: n,
             mean_specific_force_m_per_s2: v(0, &RunningStats::mean),
-            sd_specific_force_m_per_s2: v(0, &RunningStats::std_dev),
+            sd_specific_force_m_per_s2: sd(0),
             mean_rate_rad_per_s: v(3, &RunningStats::mean),
-            sd_rate_rad_per_s: v(3, &RunningStats::std_dev),
+            sd_rate_rad_per_s: sd(3),
             u_floor_specific_force_m_per_s2: Vector3::zeros(),
             u_floor_rate_rad_per_s: Vector3::zeros(),
+            u_turns_rate_rad_per_s: Vector3::zeros(),
         };
         check_finite(
             &out.mean_specific_force_m_per_s2,
@@ -206,6 +247,9 @@ pub struct SegmentMean {
     pub u_floor_specific_force_m_per_s2: Vector3<f64>,
     /// Lowest standard uncertainty of the mean rate, rad/s (0: white noise only).
     pub u_floor_rate_rad_per_s: Vector3<f64>,
+    /// On a rate segment, the standard uncertainty the assumption of whole revolutions adds
+    /// to the mean rate, rad/s, in quadrature ([`whole_turns_u_rad_per_s`]); 0 if static.
+    pub u_turns_rate_rad_per_s: Vector3<f64>,
 }
 
 impl SegmentMean {
@@ -215,10 +259,49 @@ impl SegmentMean {
             .sup(&self.u_floor_specific_force_m_per_s2)
     }
 
-    /// Standard uncertainty of the mean rate, max(s/√n, floor), rad/s.
+    /// Standard uncertainty of the mean rate, √(max(s/√n, floor)² + u_turns²), rad/s.
     pub fn u_rate_rad_per_s(&self) -> Vector3<f64> {
-        (self.sd_rate_rad_per_s / (self.samples as f64).sqrt()).sup(&self.u_floor_rate_rad_per_s)
+        let u = (self.sd_rate_rad_per_s / (self.samples as f64).sqrt())
+            .sup(&self.u_floor_rate_rad_per_s);
+        u.zip_map(&self.u_turns_rate_rad_per_s, |a, b| a.hypot(b))
     }
+}
+
+/// The standard uncertainty a rate segment's mean rate gets from the assumption that it
+/// spans whole revolutions, per block axis, rad/s.
+///
+/// The segment was `samples` samples at `sample_rate_hz`, meant as `turns` revolutions at
+/// the commanded rate `spec.table_rate_block_rad_per_s` (table axis vertical). The angle
+/// really swept differs from 2π·turns by at most δθ = |n·|ω|/f_s − 2π·turns| (the rounding
+/// to whole samples) + 2π·turns·ε (`rate_u_rel`, the table's relative rate uncertainty).
+/// The horizontal Earth rate Ω_h = U·cos φ turning over the extra angle leaves a mean of at
+/// most Ω_h·δθ/(2π·turns) (the integral of a unit vector turning by δθ is at most δθ long)
+/// on the two axes across the table axis, taken as a uniform distribution (÷√3). Along the
+/// table axis the rate itself is uncertain by ε·|ω| (a scale error of the reference),
+/// taken as a standard uncertainty.
+pub fn whole_turns_u_rad_per_s(
+    spec: &SegmentSpec,
+    site: &Site,
+    samples: u64,
+    sample_rate_hz: f64,
+    turns: f64,
+    rate_u_rel: f64,
+) -> Vector3<f64> {
+    let w = spec.table_rate_block_rad_per_s;
+    let rate = w.norm();
+    if spec.is_static() || !(rate.is_finite() && turns > 0.0 && sample_rate_hz > 0.0) {
+        return Vector3::zeros();
+    }
+    let tau = std::f64::consts::TAU;
+    let swept = samples as f64 * rate / sample_rate_hz;
+    let delta = (swept - tau * turns).abs() + tau * turns * rate_u_rel.abs();
+    let horizontal = super::earth::EARTH_RATE_RAD_PER_S * site.latitude_deg.to_radians().cos();
+    let across = horizontal * delta / (tau * turns) / 3f64.sqrt();
+    let e = w / rate;
+    Vector3::from_fn(|i, _| {
+        let along = e[i].abs();
+        (across * (1.0 - along * along).max(0.0).sqrt()).hypot(rate_u_rel.abs() * rate * along)
+    })
 }
 
 /// The uncertainty floor of a segment mean from a fitted Allan model (method notes §1,
@@ -398,6 +481,7 @@ mod tests {
             sd_rate_rad_per_s: Vector3::repeat(u * 10.0),
             u_floor_specific_force_m_per_s2: Vector3::zeros(),
             u_floor_rate_rad_per_s: Vector3::zeros(),
+            u_turns_rate_rad_per_s: Vector3::zeros(),
         }
     }
 

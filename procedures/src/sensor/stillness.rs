@@ -2,11 +2,13 @@
 //!
 //! A static step's per-sample scatter is the sensor noise alone. With σᵢ the per-sample
 //! standard deviation of axis i measured at rest (the noise reference, e.g. a pilot or the
-//! datasheet) and s²ᵢ the sample variance of n samples in the step, (n − 1)·s²ᵢ/σᵢ² is χ²
-//! with n − 1 degrees of freedom when the block is still; motion (vibration, a hand on the
-//! block, a table still turning) adds variance. The step is declared moving when the statistic
-//! exceeds its (1 − α) quantile on any of the six axes, and the threshold is reported in the
-//! same variance ratio s²/σ² so an operator can read it.
+//! datasheet) and s²ᵢ the sample variance of n samples in the step, s²ᵢ/σᵢ² is F-distributed
+//! with (n − 1, ν_ref) degrees of freedom when the block is still (χ²/(n − 1) when σᵢ is known
+//! exactly, ν_ref = ∞); motion (vibration, a hand on the block, a table still ramping)
+//! adds variance. The step is declared moving when the ratio exceeds its (1 − α) quantile on
+//! any of the six axes, and the threshold is reported in the same variance ratio s²/σ² so an
+//! operator can read it. On a rate step s² is the residual after the expected signal of a
+//! turning table, with its own degrees of freedom (`super::turning`).
 //!
 //! The orientation check compares the measured mean specific force with the expected one,
 //! a = −g·gravity_dir_block (see [`super`]); beyond `max_tilt_deg` the step names the face
@@ -16,7 +18,8 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use super::AXIS_NAMES;
-use crate::stats::{RunningStats, chi_squared_quantile};
+use super::turning::Scatter;
+use crate::stats::f_quantile;
 
 /// Thresholds of the static checks.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -83,24 +86,39 @@ pub fn face_up(f_block: &Vector3<f64>) -> String {
     format!("{sign}{} up", AXIS_NAMES[axis].to_uppercase())
 }
 
-/// Motion test over six axes (accel x y z, gyro x y z): `steps[i]` are the step's sample
-/// statistics of axis i, `noise_sd[i]` the per-sample noise σᵢ at rest.
+/// Motion test over six axes (accel x y z, gyro x y z): `steps[i]` is the step's scatter
+/// of axis i (the raw sample variance with n − 1 degrees of freedom on a static step, the
+/// residual after the expected signal with n − 3 on a rate step:
+/// `super::segments::SegmentAccumulator::scatter`), `noise_sd[i]` the per-sample noise σᵢ
+/// at rest, estimated with `noise_dof[i]` degrees of freedom (∞ if known exactly, e.g.
+/// from a datasheet).
 ///
-/// Axes with fewer than 2 samples or a non-positive σ are not tested.
+/// The reference is itself an estimate: the ratio s²/σ̂² of two independent variance
+/// estimates is F-distributed with (dof of the step, dof of the reference), so the threshold
+/// is the F quantile ([`crate::stats::f_quantile`]). Treating σ̂ as exact (the χ² threshold)
+/// makes a long step's test far stricter than α: a 36 000-sample rate step against a
+/// reference from ten 2 000-sample static steps has its χ² threshold at 1.037 while σ̂²
+/// alone scatters by ≈ 1.5 %, a false alarm in about one step in 150 per axis.
+///
+/// Axes with less than 1 degree of freedom or a non-positive σ are not tested.
 pub fn detect_motion(
-    steps: &[RunningStats; 6],
+    steps: &[Scatter; 6],
     noise_sd: &[f64; 6],
+    noise_dof: &[f64; 6],
     config: &StillnessConfig,
 ) -> Stillness {
     let mut worst: Option<(usize, f64, f64)> = None;
-    for (i, (stats, &sigma)) in steps.iter().zip(noise_sd).enumerate() {
-        let n = stats.count();
-        if n < 2 || !(sigma > 0.0 && sigma.is_finite()) {
+    for (i, (scatter, &sigma)) in steps.iter().zip(noise_sd).enumerate() {
+        let dof = scatter.dof;
+        if dof < 1.0
+            || !(sigma > 0.0 && sigma.is_finite())
+            || noise_dof[i].is_nan()
+            || noise_dof[i] < 1.0
+        {
             continue;
         }
-        let dof = (n - 1) as f64;
-        let ratio = stats.variance() / (sigma * sigma);
-        let threshold = chi_squared_quantile(1.0 - config.significance, dof) / dof;
+        let ratio = scatter.variance / (sigma * sigma);
+        let threshold = f_quantile(1.0 - config.significance, dof, noise_dof[i]);
         if ratio > threshold && worst.is_none_or(|(_, r, t)| ratio / threshold > r / t) {
             worst = Some((i, ratio, threshold));
         }
@@ -150,6 +168,7 @@ pub fn check_orientation(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::stats::RunningStats;
 
     /// A deterministic pseudo-normal sequence (sum of 12 uniforms − 6) from a small LCG.
     fn noise(seed: u64, n: usize, sd: f64) -> Vec<f64> {
@@ -167,10 +186,10 @@ mod tests {
             .collect()
     }
 
-    fn stats(xs: &[f64]) -> RunningStats {
+    fn stats(xs: &[f64]) -> Scatter {
         let mut s = RunningStats::new();
         xs.iter().for_each(|&x| s.push(x));
-        s
+        Scatter::of(&s)
     }
 
     #[test]
@@ -178,9 +197,11 @@ mod tests {
         let sd = [1e-3, 1e-3, 1e-3, 1e-6, 1e-6, 1e-6];
         let mut false_alarms = 0;
         for seed in 0..300u64 {
-            let axes: [RunningStats; 6] =
+            let axes: [Scatter; 6] =
                 std::array::from_fn(|i| stats(&noise(seed * 6 + i as u64, 500, sd[i])));
-            if detect_motion(&axes, &sd, &StillnessConfig::default()) != Stillness::Still {
+            if detect_motion(&axes, &sd, &[f64::INFINITY; 6], &StillnessConfig::default())
+                != Stillness::Still
+            {
                 false_alarms += 1;
             }
         }
@@ -191,14 +212,14 @@ mod tests {
         );
 
         // A 30 % larger scatter on gyro y (someone touching the block) over 500 samples.
-        let mut axes: [RunningStats; 6] =
+        let mut axes: [Scatter; 6] =
             std::array::from_fn(|i| stats(&noise(7 + i as u64, 500, sd[i])));
         axes[4] = stats(&noise(99, 500, 1.3e-6));
         let Stillness::Moving {
             axis,
             variance_ratio,
             threshold,
-        } = detect_motion(&axes, &sd, &StillnessConfig::default())
+        } = detect_motion(&axes, &sd, &[f64::INFINITY; 6], &StillnessConfig::default())
         else {
             panic!("vibration not detected")
         };
@@ -211,14 +232,24 @@ mod tests {
 
     #[test]
     fn too_few_samples_or_unknown_noise_are_not_tested() {
-        let axes: [RunningStats; 6] = std::array::from_fn(|_| stats(&[1.0]));
+        let axes: [Scatter; 6] = std::array::from_fn(|_| stats(&[1.0]));
         assert_eq!(
-            detect_motion(&axes, &[1.0; 6], &StillnessConfig::default()),
+            detect_motion(
+                &axes,
+                &[1.0; 6],
+                &[f64::INFINITY; 6],
+                &StillnessConfig::default()
+            ),
             Stillness::Still
         );
-        let axes: [RunningStats; 6] = std::array::from_fn(|_| stats(&[1.0, 5.0, 9.0]));
+        let axes: [Scatter; 6] = std::array::from_fn(|_| stats(&[1.0, 5.0, 9.0]));
         assert_eq!(
-            detect_motion(&axes, &[0.0; 6], &StillnessConfig::default()),
+            detect_motion(
+                &axes,
+                &[0.0; 6],
+                &[f64::INFINITY; 6],
+                &StillnessConfig::default()
+            ),
             Stillness::Still
         );
     }

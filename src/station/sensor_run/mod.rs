@@ -14,7 +14,16 @@
 //! taken as the median of its standard deviations over the static steps (robust to a
 //! minority of disturbed steps); a step whose scatter exceeds it by the χ² test of
 //! `procedures::sensor::stillness` is repeated (the rig moves there again), up to
-//! `sensors.max_repeats` times, each repeat recorded as an event.
+//! `sensors.max_repeats` times, each repeat recorded as an event. On a rate step the scatter
+//! tested is the residual after the expected signal, a constant and the turning horizontal
+//! Earth rate, a sinusoid at the commanded table rate (`procedures::sensor::turning`): the raw
+//! scatter of a turning table is the Earth rate, not motion.
+//!
+//! Rate steps record `sensors.rate_turns` whole revolutions at the commanded rate (the number
+//! of samples from the rate and the sample rate, not the table's angle readout, which the
+//! rig protocol cannot tie to a sample); what that assumption can be off by (rounding to a
+//! sample, `sensors.table_rate_u_ppm`) is in each rate segment's uncertainty
+//! (`procedures::sensor::segments::whole_turns_u_rad_per_s`).
 
 mod plan;
 mod record;
@@ -26,7 +35,7 @@ use strapcal_procedures::allan::NoiseTerms;
 use strapcal_procedures::sensor::channel_errors::{add_to_accel, add_to_gyro};
 use strapcal_procedures::sensor::segments::{
     Residual, SegmentMean, SegmentUse, accel_observations, accel_residual, allan_floor,
-    gyro_observations, gyro_residual,
+    gyro_observations, gyro_residual, whole_turns_u_rad_per_s,
 };
 use strapcal_procedures::sensor::stillness::{Stillness, StillnessConfig, detect_motion};
 use strapcal_procedures::sensor::{
@@ -116,7 +125,8 @@ pub async fn run_sensors(
         "plan",
         format!(
             "{} steps on {} ({} fit positions, {} verify positions, rates {:?} °/s, verify \
-             rates {:?} °/s), {} samples each at {} Hz, g = {:.6} m/s², latitude {}°",
+             rates {:?} °/s), {} samples per position and {} whole revolution(s) per rate at \
+             {} Hz, g = {:.6} m/s², latitude {}°",
             steps.len(),
             rig.describe(),
             s.positions,
@@ -132,6 +142,7 @@ pub async fn run_sensors(
                 &[]
             },
             s.dwell_samples(),
+            s.rate_turns,
             s.sample_rate_hz,
             s.gravity(),
             s.latitude_deg
@@ -165,7 +176,17 @@ pub async fn run_sensors(
         recorded.push(acc);
     }
 
-    // 2. The noise reference: per axis the median standard deviation over static steps.
+    // 2. The noise reference: per axis the median standard deviation over static steps, its
+    // degrees of freedom those of the pooled variance times 2/π (the efficiency of a median
+    // of normal estimates relative to their mean).
+    let static_dof: f64 = recorded
+        .iter()
+        .zip(&steps)
+        .filter(|(_, st)| st.spec.is_static())
+        .map(|(acc, _)| acc.count().saturating_sub(1) as f64)
+        .sum::<f64>()
+        * std::f64::consts::FRAC_2_PI;
+    let noise_dof = [static_dof; 6];
     let noise_sd: [f64; 6] = std::array::from_fn(|k| {
         let mut sds: Vec<f64> = steps
             .iter()
@@ -183,7 +204,7 @@ pub async fn run_sensors(
             axis,
             variance_ratio,
             threshold,
-        } = detect_motion(acc.stats(), &noise_sd, &stillness)
+        } = detect_motion(&acc.scatter(), &noise_sd, &noise_dof, &stillness)
         {
             let message = format!(
                 "{axis} scatters {variance_ratio:.2}× its noise variance (static up to \
@@ -244,6 +265,14 @@ pub async fn run_sensors(
         })?;
         mean.u_floor_specific_force_m_per_s2 = Vector3::new(floors[0], floors[1], floors[2]);
         mean.u_floor_rate_rad_per_s = Vector3::new(floors[3], floors[4], floors[5]);
+        mean.u_turns_rate_rad_per_s = whole_turns_u_rad_per_s(
+            &step.spec,
+            &s.site(),
+            mean.samples,
+            f64::from(s.sample_rate_hz),
+            s.rate_turns,
+            s.table_rate_u_ppm * 1e-6,
+        );
         means.push(mean);
     }
     let model = s.sensor_model(config.station.verification.coverage_k);

@@ -148,8 +148,16 @@ pub(super) async fn record_step(
     if let Some(rate) = &step.rate {
         rig.rotate(rate).await.map_err(rig_error)?;
     }
-    let n = config.dwell_samples();
-    let mut acc = SegmentAccumulator::new();
+    // A static step records its dwell; a rate step whole revolutions at the commanded rate.
+    let n = match &step.rate {
+        Some(rate) => config.rate_samples(rate.rate_rad_s.to_degrees()),
+        None => config.dwell_samples(),
+    };
+    let mut acc = SegmentAccumulator::for_segment(
+        &step.spec,
+        f64::from(config.sample_rate_hz),
+        config.dwell_samples() as u64,
+    );
     let mut samples = Vec::with_capacity(n);
     let what = Stream {
         step: &step.name,
