@@ -1,7 +1,8 @@
 //! The three rigs: operator prompts answered through a pipe, the serial positioner against
 //! the simulated positioner (over a real pty and in-process), and (in `rig/sim_block.rs`)
 //! the simulated rig moving the simulated block so its accelerometer and gyro channels read
-//! what they should. One test binary.
+//! what they should; (in `rig/protocol.rs` and `rig/prompts.rs`) the protocol's states and
+//! the prompts' texts as `docs/rig.md` states them. One test binary.
 
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -102,7 +103,7 @@ async fn prompt_rig_tells_the_operator_what_to_do_and_waits_for_enter() {
     let transcript = operator.await.unwrap();
     for expected in [
         "Press Enter when the block rests with +X up, Y east (a + Enter aborts): ",
-        "pitch 90.000°",
+        "pitch 90.0000°",
         "+10.000 °/s about block Z",
         // The answer "what?" is neither Enter nor abort: asked again.
         "Press Enter to confirm, or a + Enter to abort: ",
@@ -139,7 +140,7 @@ async fn prompt_rig_abort_and_closed_input_are_clear_errors() {
 #[tokio::test]
 async fn serial_rig_drives_the_simulated_positioner_over_a_pty() {
     let server = PtyPositionerServer::start(SimPositioner::new()).unwrap();
-    let mut rig = open_serial_rig(server.path(), &quick_rig()).unwrap();
+    let mut rig = open_serial_rig(server.path(), &quick_rig()).await.unwrap();
     assert_eq!(rig.identify().await.unwrap(), "strapcal-sim-positioner 1.0");
     let target = Orientation::from_euler_zyx_deg(12.5, -30.0, 200.0).unwrap();
     rig.move_to(&target).await.unwrap();
@@ -150,6 +151,13 @@ async fn serial_rig_drives_the_simulated_positioner_over_a_pty() {
     rig.rotate(&RateCommand::new(BlockAxis::X, -0.5).unwrap())
         .await
         .unwrap();
+    assert_eq!(
+        rig.status().await.unwrap(),
+        RigStatus::Turning {
+            axis: BlockAxis::X,
+            rate_deg_s: -28.64789
+        }
+    );
     server.with_positioner(|p| {
         assert!(p.orientation().max_difference(&x_up) < 1e-6);
         let rate = p.rate().unwrap();
@@ -164,8 +172,9 @@ async fn serial_rig_drives_the_simulated_positioner_over_a_pty() {
         rig.describe()
     );
     let log = server.with_positioner(|p| p.log().to_vec());
-    assert_eq!(log[0], "ID?");
-    assert_eq!(log[1], "POS 12.500000 -30.000000 -160.000000");
+    // The check at connect, then identify's own.
+    assert_eq!(log[..2], ["ID?", "ID?"]);
+    assert_eq!(log[2], "POS 12.500000 -30.000000 -160.000000");
     assert!(log.iter().any(|l| l == "RATE X -28.647890"), "{log:?}");
     assert!(log.iter().any(|l| l == "WAIT 500"), "{log:?}");
 }
@@ -232,6 +241,11 @@ async fn refusals_and_motor_faults_are_nacks_with_the_code() {
     assert_err(
         rig.position(&o).await,
         ErrorKind::Nack,
+        &["refused `POS 180.000000 ", "ERR 5"],
+    );
+    assert_err(
+        rig.wait_settled().await,
+        ErrorKind::Nack,
         &["`WAIT 500`", "ERR 5"],
     );
 }
@@ -239,8 +253,7 @@ async fn refusals_and_motor_faults_are_nacks_with_the_code() {
 #[tokio::test]
 async fn a_silent_positioner_times_out_naming_the_command() {
     let server = PtyPositionerServer::start(faulty(|f| f.silent = true)).unwrap();
-    let mut rig = open_serial_rig(server.path(), &quick_rig()).unwrap();
-    let err = rig.identify().await;
+    let err = open_serial_rig(server.path(), &quick_rig()).await;
     assert!(err.as_ref().is_err_and(|e| e.is_retryable()));
     assert_err(
         err,
@@ -255,5 +268,7 @@ async fn a_silent_positioner_times_out_naming_the_command() {
 // The simulated rig and the simulated block: tests/rig/sim_block.rs
 
 mod rig {
+    mod prompts;
+    mod protocol;
     mod sim_block;
 }

@@ -31,7 +31,7 @@ pub struct OpenedBoard {
 }
 
 /// The rig `choice` names for a real board (`None`: no rig).
-pub fn open_rig(choice: &RigChoice) -> anyhow::Result<Option<Box<dyn Rig>>> {
+pub async fn open_rig(choice: &RigChoice) -> anyhow::Result<Option<Box<dyn Rig>>> {
     Ok(match choice {
         RigChoice::Auto => None,
         RigChoice::Prompt => Some(Box::new(PromptRig::stdio())),
@@ -42,6 +42,7 @@ pub fn open_rig(choice: &RigChoice) -> anyhow::Result<Option<Box<dyn Rig>>> {
             }
             Some(Box::new(
                 open_serial_rig(path, &settings)
+                    .await
                     .with_context(|| format!("opening the rig on {path}"))?,
             ))
         }
@@ -63,7 +64,7 @@ pub fn mock_site(config: &Config) -> MotionSite {
 
 /// Attaches the rig `choice` names to the simulated `device`; a pty server it needs is
 /// returned to be kept alive.
-fn mock_rig(
+async fn mock_rig(
     choice: &RigChoice,
     device: &mut SimDevice,
     config: &Config,
@@ -76,7 +77,7 @@ fn mock_rig(
         RigChoice::SimPositioner => {
             let positioner = SimPositioner::new().drive(sim.handle().clone(), sim.site());
             let server = PtyPositionerServer::start(positioner)?;
-            let rig = open_serial_rig(server.path(), &SerialRigSettings::default())?;
+            let rig = open_serial_rig(server.path(), &SerialRigSettings::default()).await?;
             (Box::new(rig), Some(Box::new(server) as KeepAlive))
         }
         RigChoice::Serial { .. } => {
@@ -121,7 +122,7 @@ pub async fn open_with_rig(
         return open_mock_with_rig(spec, *transport, config, pacing, rig).await;
     }
     let mut opened = open_real(selector, config).await?;
-    opened.rig = open_rig(rig)?;
+    opened.rig = open_rig(rig).await?;
     Ok(opened)
 }
 
@@ -175,7 +176,7 @@ pub async fn open_mock_with_rig(
     rig: &RigChoice,
 ) -> anyhow::Result<OpenedBoard> {
     let mut device = SimDevice::new(spec.clone());
-    let (rig, rig_server) = mock_rig(rig, &mut device, config)?;
+    let (rig, rig_server) = mock_rig(rig, &mut device, config).await?;
     let (board, server): (Box<dyn Board>, _) = match transport {
         MockTransport::Direct => (Box::new(SimBoard::new(device)), None),
         MockTransport::InProcess => (

@@ -11,6 +11,12 @@
 //! timing, so tests never depend on speed). The motion state is applied to the block when
 //! the move settles.
 //!
+//! Protocol states (`docs/rig.md` §3.3): `STATUS?` answers `STATUS MOVING` while a move, a
+//! rate change or the stop after `STOP` is under way, `STATUS TURNING <axis> <deg_per_s>`
+//! when turning steadily at the commanded rate, `STATUS SETTLED` at rest at the commanded
+//! orientation and `STATUS ERROR <code>` while faulted; `WAIT` answers `SETTLED` (at once
+//! if already settled), and while faulted `ERR <code>`, as POS and RATE then do.
+//!
 //! Disturbances: [`SimPositioner::with_vibration_on_moves`] makes chosen POS moves vibrate,
 //! like [`crate::rig::SimRig::with_vibration_on_moves`].
 
@@ -33,7 +39,8 @@ pub struct PositionerFaults {
     pub silent: bool,
     /// Answer every command with this line instead of the proper reply.
     pub reply_with: Option<String>,
-    /// A motor fault with this code: `STATUS ERROR <code>`, and `WAIT` answers `ERR <code>`.
+    /// A motor fault with this code: `STATUS ERROR <code>`; `POS`, `RATE` and `WAIT` answer
+    /// `ERR <code> motor fault` (`STOP`, `ID?` and `STATUS?` are still answered).
     pub motor_fault: Option<u16>,
     /// A spurious line sent once, after the next reply (like a late answer).
     pub extra_line: Option<String>,
@@ -158,7 +165,12 @@ impl SimPositioner {
     fn interpret(&mut self, line: &str) -> String {
         let words: Vec<&str> = line.split_ascii_whitespace().collect();
         let num = |s: &str| s.parse::<f64>().ok().filter(|x| x.is_finite());
+        let fault = self.faults.motor_fault;
         match words.as_slice() {
+            // Faulted: no new motion (docs/rig.md §3.3).
+            ["POS", _, _, _] | ["RATE", _, _] if fault.is_some() => {
+                format!("ERR {} motor fault", fault.unwrap_or(5))
+            }
             ["ID?"] => "ID strapcal-sim-positioner 1.0".to_owned(),
             ["POS", r, p, y] => match (num(r), num(p), num(y)) {
                 (Some(r), Some(p), Some(y)) => match Orientation::from_euler_zyx_deg(r, p, y) {
@@ -183,11 +195,16 @@ impl SimPositioner {
                     format!("ERR 4 rate {r} deg/s beyond {} deg/s", self.max_rate_deg_s)
                 }
                 (Some(axis), Some(r)) => {
+                    let was_turning = self.rate.is_some();
                     self.rate = (r != 0.0).then_some(RateCommand {
                         axis,
                         rate_rad_s: r.to_radians(),
                     });
-                    self.moving = true;
+                    // RATE 0 at rest is no move (docs/rig.md §3.3), as STOP at rest.
+                    let vibrating = self.current_vibration != (0.0, 0.0);
+                    if was_turning || self.rate.is_some() || vibrating {
+                        self.moving = true;
+                    }
                     self.current_vibration = (0.0, 0.0);
                     "OK".to_owned()
                 }
@@ -211,7 +228,7 @@ impl SimPositioner {
                     self.settle();
                     "STATUS MOVING".to_owned()
                 } else {
-                    "STATUS SETTLED".to_owned()
+                    status_at_rest_or_turning(self.rate)
                 }
             }
             ["WAIT", ms] if ms.parse::<u64>().is_ok() => {
@@ -230,6 +247,19 @@ impl SimPositioner {
                 line.chars().take(40).collect::<String>().escape_default()
             ),
         }
+    }
+}
+
+/// `STATUS?` once settled: `STATUS TURNING <axis> <deg_per_s>` (the commanded rate, as
+/// `RATE` takes it) or `STATUS SETTLED` at rest.
+fn status_at_rest_or_turning(rate: Option<RateCommand>) -> String {
+    match rate {
+        Some(r) => format!(
+            "STATUS TURNING {} {:.6}",
+            r.axis.name(),
+            r.rate_rad_s.to_degrees()
+        ),
+        None => "STATUS SETTLED".to_owned(),
     }
 }
 

@@ -5,7 +5,7 @@
 //! through a `tokio::io::duplex` pipe; [`PromptRig::stdio`] is the terminal. A dialogue:
 //!
 //! ```text
-//!   rig: Position the block: +X up, Y east (roll 0.000°, pitch 90.000°, yaw 0.000°; ...).
+//!   rig: Position the block: +X up, Y east (roll 0.0000°, pitch 90.0000°, yaw 0.0000°; ...).
 //!   rig: Press Enter when the block rests with +X up, Y east (a + Enter aborts):
 //!   operator: ⏎                        → Ok(())
 //!   operator: a⏎                       → Err(Aborted "operator aborted at: ...")
@@ -13,7 +13,9 @@
 //!   anything else                      → the question is asked again
 //! ```
 //!
-//! Confirmation is the settling: [`Rig::wait_settled`] returns at once.
+//! Confirmation is the settling: [`Rig::wait_settled`] returns at once. Angles are printed
+//! to 0.0001° (the Euler angles are the exact position; tilted ones are not round numbers).
+//! Every text it prints is quoted in `docs/rig.md` §2 "Operator prompts".
 
 use async_trait::async_trait;
 use tokio::io::{
@@ -132,7 +134,7 @@ where
         let place = orientation.describe();
         let (roll, pitch, yaw) = orientation.euler_zyx_deg();
         let instruction = format!(
-            "Position the block: {place} (roll {roll:.3}°, pitch {pitch:.3}°, yaw {yaw:.3}°; \
+            "Position the block: {place} (roll {roll:.4}°, pitch {pitch:.4}°, yaw {yaw:.4}°; \
              intrinsic Z-Y-X, block ← NED). Stop the table first if it turns."
         );
         self.confirm(&instruction, &format!("the block rests with {place}"))

@@ -9,10 +9,15 @@
 //!   POS <roll_deg> <pitch_deg> <yaw_deg> OK          (intrinsic Z-Y-X, block ← NED)
 //!   RATE <X|Y|Z> <deg_per_s>            OK
 //!   STOP                                OK
-//!   STATUS?                             STATUS MOVING | STATUS SETTLED | STATUS ERROR <code>
+//!   STATUS?                             STATUS MOVING | STATUS TURNING <axis> <deg_per_s>
+//!                                       | STATUS SETTLED | STATUS ERROR <code>
 //!   WAIT <timeout_ms>                   SETTLED
 //!   any of them, on failure             ERR <code> <text>
 //! ```
+//!
+//! [`open_serial_rig`] sends `ID?` at connect, so a wrong port fails there, naming the port
+//! and what answered. [`Rig::stop`] sends `STOP` then `WAIT`: it returns once the table has
+//! stopped.
 //!
 //! Errors: no reply within [`SerialRigSettings::answer_timeout`] → Timeout; `ERR 3` (not
 //! settled) → Timeout; any other `ERR` → Nack; a reply that is not the expected one (or not
@@ -62,22 +67,31 @@ impl Default for SerialRigSettings {
     }
 }
 
-/// What `STATUS?` says.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// What `STATUS?` says (`docs/rig.md` §3.3).
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum RigStatus {
-    /// Moving to a position or accelerating to a rate.
+    /// `STATUS MOVING`: moving to a position, changing rate, or stopping after `STOP`.
     Moving,
-    /// At the commanded position, or turning steadily at the commanded rate.
+    /// `STATUS TURNING <axis> <deg_per_s>`: turning steadily at the commanded rate.
+    Turning {
+        /// The block axis the table turns about.
+        axis: BlockAxis,
+        /// The commanded rate, °/s, right-handed about +axis.
+        rate_deg_s: f64,
+    },
+    /// `STATUS SETTLED`: static at the commanded orientation.
     Settled,
     /// Faulted, with the positioner's error code.
     Error(u16),
 }
 
-/// Opens the serial port at `path` (8N1, no flow control) as a positioner.
+/// Opens the serial port at `path` (8N1, no flow control) as a positioner and checks with
+/// `ID?` that a positioner answers there (its text: [`SerialRig::identification`]).
 ///
-/// Must be called inside a tokio runtime. Does not talk to the device; call
-/// [`SerialRig::identify`] to check that a positioner answers.
-pub fn open_serial_rig(
+/// Must be called inside a tokio runtime. A wrong port fails here rather than at the first
+/// `POS`: Timeout if nothing answers within `answer_timeout`, Protocol (or Nack for an `ERR`
+/// reply) naming the port and, escaped, what answered.
+pub async fn open_serial_rig(
     path: &str,
     settings: &SerialRigSettings,
 ) -> Result<SerialRig<DuplexStream>> {
@@ -101,11 +115,17 @@ pub fn open_serial_rig(
     // side would discard what a previous host sent that the positioner has not yet read.
     let _ = port.clear(serialport::ClearBuffer::Input);
     let stream = serial_bridge(port, path)?;
-    Ok(SerialRig::new(
-        stream,
-        format!("serial:{path}"),
-        settings.clone(),
-    ))
+    let mut rig = SerialRig::new(stream, format!("serial:{path}"), settings.clone());
+    rig.identify().await.map_err(|e| {
+        Error::new(
+            e.kind(),
+            format!(
+                "opening positioner port {path}: no positioner answers there: {}",
+                e.message()
+            ),
+        )
+    })?;
+    Ok(rig)
 }
 
 /// A positioner over any byte stream (see the module docs).
@@ -117,6 +137,8 @@ pub struct SerialRig<S> {
     settings: SerialRigSettings,
     // Set after a timeout or an unexpected reply: a late answer may still arrive.
     desynced: bool,
+    // The text of the last `ID` reply.
+    identification: Option<String>,
 }
 
 impl<S> SerialRig<S>
@@ -132,6 +154,7 @@ where
             name: name.into(),
             settings,
             desynced: false,
+            identification: None,
         }
     }
 
@@ -139,25 +162,43 @@ where
     pub async fn identify(&mut self) -> Result<String> {
         let reply = self.transact("ID?", self.settings.answer_timeout).await?;
         match reply.strip_prefix("ID ") {
-            Some(text) if !text.trim().is_empty() => Ok(text.trim().to_owned()),
+            Some(text) if !text.trim().is_empty() => {
+                let text = text.trim().to_owned();
+                self.identification = Some(text.clone());
+                Ok(text)
+            }
             _ => Err(self.unexpected("ID?", &reply, "ID <text>")),
         }
     }
 
-    /// `STATUS?` → moving, settled or faulted.
+    /// The text of the last `ID` reply ([`open_serial_rig`] asks at connect).
+    pub fn identification(&self) -> Option<&str> {
+        self.identification.as_deref()
+    }
+
+    /// `STATUS?` → moving, turning steadily, settled or faulted.
     pub async fn status(&mut self) -> Result<RigStatus> {
         let reply = self
             .transact("STATUS?", self.settings.answer_timeout)
             .await?;
         let words: Vec<&str> = reply.split_ascii_whitespace().collect();
+        let rate = |s: &str| s.parse::<f64>().ok().filter(|x| x.is_finite());
         match words.as_slice() {
             ["STATUS", "MOVING"] => Ok(RigStatus::Moving),
             ["STATUS", "SETTLED"] => Ok(RigStatus::Settled),
+            ["STATUS", "TURNING", axis, deg_s] => match (BlockAxis::parse(axis), rate(deg_s)) {
+                (Some(axis), Some(rate_deg_s)) => Ok(RigStatus::Turning { axis, rate_deg_s }),
+                _ => Err(self.unexpected("STATUS?", &reply, "STATUS TURNING <X|Y|Z> <deg_per_s>")),
+            },
             ["STATUS", "ERROR", code] => match code.parse() {
                 Ok(code) => Ok(RigStatus::Error(code)),
                 Err(_) => Err(self.unexpected("STATUS?", &reply, "STATUS ERROR <code>")),
             },
-            _ => Err(self.unexpected("STATUS?", &reply, "STATUS MOVING|SETTLED|ERROR <code>")),
+            _ => Err(self.unexpected(
+                "STATUS?",
+                &reply,
+                "STATUS MOVING|TURNING <axis> <deg_per_s>|SETTLED|ERROR <code>",
+            )),
         }
     }
 
@@ -202,10 +243,11 @@ where
     async fn resync(&mut self) -> Result<()> {
         self.send("ID?").await?;
         let skip = async {
+            let mut partial = Vec::new();
             loop {
-                match read_reply(&mut self.reader).await {
+                match read_reply(&mut self.reader, &mut partial).await {
                     Ok(line) if line.starts_with("ID ") => return Ok(()),
-                    Ok(_) | Err(ReplyError::Garbled(_)) => {}
+                    Ok(_) | Err(ReplyError::Garbled(..)) => {}
                     Err(e) => return Err(e),
                 }
             }
@@ -247,15 +289,21 @@ where
             )
         };
         self.send(command).await?;
-        let reply = tokio::time::timeout(timeout, read_reply(&mut self.reader)).await;
+        let mut partial = Vec::new();
+        let reply = tokio::time::timeout(timeout, read_reply(&mut self.reader, &mut partial)).await;
         let reply = match reply {
             Err(_) => {
                 self.desynced = true;
+                let received = if partial.is_empty() {
+                    "nothing received".to_owned()
+                } else {
+                    format!("received {} without a line end", shown(&partial))
+                };
                 return Err(Error::new(
                     ErrorKind::Timeout,
                     format!(
-                        "positioner on {} did not answer `{command}` within {} ms; check that \
-                         it is powered, on this port and at {} baud",
+                        "positioner on {} did not answer `{command}` within {} ms ({received}); \
+                         check that it is powered, on this port and at {} baud",
                         self.name,
                         timeout.as_millis(),
                         self.settings.baud
@@ -272,13 +320,14 @@ where
                     ),
                 ));
             }
-            Ok(Err(ReplyError::Garbled(why))) => {
+            Ok(Err(ReplyError::Garbled(why, bytes))) => {
                 self.desynced = true;
                 return Err(Error::new(
                     ErrorKind::Protocol,
                     format!(
-                        "positioner on {} answered `{command}` with a reply that {why}",
-                        self.name
+                        "positioner on {} answered `{command}` with a reply that {why}: {}",
+                        self.name,
+                        shown(&bytes)
                     ),
                 ));
             }
@@ -313,16 +362,35 @@ where
 enum ReplyError {
     Io(std::io::Error),
     Closed,
-    Garbled(&'static str),
+    // Why, and the bytes received.
+    Garbled(&'static str, Vec<u8>),
 }
 
-/// The next non-empty line, without its line ending.
-async fn read_reply<R: AsyncRead + Unpin>(reader: &mut BufReader<R>) -> Result<String, ReplyError> {
+/// How many received bytes a message shows.
+const SHOWN_BYTES: usize = 64;
+
+/// Received bytes for a message: quoted, escaped (`\xNN`, `\r`, …), at most 64 bytes.
+fn shown(bytes: &[u8]) -> String {
+    let head = &bytes[..bytes.len().min(SHOWN_BYTES)];
+    let more = if bytes.len() > SHOWN_BYTES {
+        format!(" … ({} bytes)", bytes.len())
+    } else {
+        String::new()
+    };
+    format!("\"{}\"{more}", head.escape_ascii())
+}
+
+/// The next non-empty line, without its line ending. `bytes` holds what has been read of the
+/// line so far (for a message when the caller gives up waiting).
+async fn read_reply<R: AsyncRead + Unpin>(
+    reader: &mut BufReader<R>,
+    bytes: &mut Vec<u8>,
+) -> Result<String, ReplyError> {
     loop {
-        let mut bytes = Vec::new();
+        bytes.clear();
         let n = (&mut *reader)
             .take(MAX_LINE_BYTES)
-            .read_until(b'\n', &mut bytes)
+            .read_until(b'\n', bytes)
             .await
             .map_err(ReplyError::Io)?;
         if n == 0 {
@@ -330,7 +398,7 @@ async fn read_reply<R: AsyncRead + Unpin>(reader: &mut BufReader<R>) -> Result<S
         }
         if bytes.last() != Some(&b'\n') {
             return Err(if n as u64 >= MAX_LINE_BYTES {
-                ReplyError::Garbled("is longer than 256 bytes")
+                ReplyError::Garbled("is longer than 256 bytes", std::mem::take(bytes))
             } else {
                 ReplyError::Closed
             });
@@ -339,9 +407,12 @@ async fn read_reply<R: AsyncRead + Unpin>(reader: &mut BufReader<R>) -> Result<S
             .iter()
             .all(|b| b.is_ascii() && (*b >= 0x20 || b"\r\n\t".contains(b)))
         {
-            return Err(ReplyError::Garbled("is not printable ASCII"));
+            return Err(ReplyError::Garbled(
+                "is not printable ASCII",
+                std::mem::take(bytes),
+            ));
         }
-        let text = String::from_utf8_lossy(&bytes).trim().to_owned();
+        let text = String::from_utf8_lossy(bytes).trim().to_owned();
         if !text.is_empty() {
             return Ok(text);
         }
@@ -370,8 +441,11 @@ where
         .await
     }
 
+    /// `STOP`, then `WAIT`: returns once the table has stopped (docs/rig.md §3.5), so the
+    /// next step never starts while it decelerates.
     async fn stop(&mut self) -> Result<()> {
-        self.expect_ok("STOP").await
+        self.expect_ok("STOP").await?;
+        self.wait_settled().await
     }
 
     async fn wait_settled(&mut self) -> Result<()> {

@@ -231,7 +231,9 @@ async fn block_and_positioner_each_on_a_pty() {
         quick_link(),
     )
     .unwrap();
-    let mut rig = open_serial_rig(rig_server.path(), &quick_rig()).unwrap();
+    let mut rig = open_serial_rig(rig_server.path(), &quick_rig())
+        .await
+        .unwrap();
 
     let y_up = Orientation::face_up(BlockAxis::Y, true);
     rig.position(&y_up).await.unwrap();
