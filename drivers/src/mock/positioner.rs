@@ -366,6 +366,7 @@ mod tests {
         assert_eq!(say("STATUS?"), "STATUS SETTLED");
         assert_eq!(say("RATE Z 10"), "OK");
         assert_eq!(say("WAIT 1000"), "SETTLED");
+        assert_eq!(say("STATUS?"), "STATUS TURNING Z 10.000000");
         assert!(say("RATE Z 1000").starts_with("ERR 4 "));
         assert!(say("RATE W 1").starts_with("ERR 2 "));
         assert!(say("POS 1 2").starts_with("ERR 2 "));
@@ -374,7 +375,7 @@ mod tests {
         assert!(say("JUMP").starts_with("ERR 1 "));
         assert_eq!(say("STOP"), "OK");
         assert!(p.rate().is_none());
-        assert_eq!(p.log().len(), 12);
+        assert_eq!(p.log().len(), 13);
     }
 
     /// Found by the `positioner_device` fuzz target: an unknown command with non-ASCII

@@ -156,7 +156,8 @@ impl RateCommand {
 ///                    command is accepted (a prompt rig: when the operator confirmed)
 ///   set_rate(r)      the table starts turning about r.axis at r.rate_rad_s, in the current
 ///                    orientation; returns when accepted
-///   stop()           the table stops turning and holds its orientation
+///   stop()           the table stops turning and holds its orientation; returns when it
+///                    has stopped (a serial rig: STOP then WAIT; a prompt rig: confirmed)
 ///   wait_settled()   returns when the last move or rate change is complete (static at the
 ///                    target, or turning steadily at the rate); Timeout if it does not
 /// ```
@@ -171,7 +172,7 @@ pub trait Rig: Send {
     async fn move_to(&mut self, orientation: &Orientation) -> Result<()>;
     /// Starts turning at `command` in the current orientation.
     async fn set_rate(&mut self, command: &RateCommand) -> Result<()>;
-    /// Stops turning, holding the orientation.
+    /// Stops turning, holding the orientation; returns once the table has stopped.
     async fn stop(&mut self) -> Result<()>;
     /// Waits until the last command is complete.
     async fn wait_settled(&mut self) -> Result<()>;
