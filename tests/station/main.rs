@@ -26,6 +26,7 @@ mod sensors_cli;
 mod storage;
 mod support;
 mod terminal;
+mod turning_motion;
 
 /// Sample records shared by the storage and HTTP tests.
 mod fixtures {

@@ -104,7 +104,26 @@ async fn sensor_estimates_are_honest_over_many_seeded_blocks() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(200);
-    honesty(&sensor_config(), seeds, 40_000).await;
+    honesty(&sensor_config(), seeds, 40_000, None).await;
+}
+
+/// Issue 10: the same on the rotating simulator at 0°, 48° and 70° (station and block at
+/// the same latitude): the horizontal Earth rate turning through the gyros across the table
+/// axis is U·cos φ (15.0, 10.0, 5.1 °/h). 40 seeds each here (CI time), the same bands;
+/// `STRAPCAL_SEEDS=200` for the figures in docs/rig.md.
+#[tokio::test]
+async fn sensor_estimates_are_honest_at_three_latitudes_on_a_turning_table() {
+    let seeds: u64 = std::env::var("STRAPCAL_SEEDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(40);
+    for (i, latitude) in [0.0, 48.0, 70.0].into_iter().enumerate() {
+        let mut station = sensor_config().station;
+        station.sensors.latitude_deg = latitude;
+        let config = Config::from_station(station).unwrap();
+        eprintln!("latitude {latitude}°:");
+        honesty(&config, seeds, 44_000 + 1000 * i as u64, Some(latitude)).await;
+    }
 }
 
 /// The same with the 15-parameter accelerometer model (pendulosity χ, 12 edge positions, χ
@@ -116,24 +135,38 @@ async fn pendulosity_and_per_axis_models_are_honest_too() {
     station.sensors.positions = 12;
     station.sensors.accel_model = strapcal::config::AccelModelChoice::Pendulosity;
     station.sensors.g_sensitivity = strapcal::config::GSensitivityChoice::PerAxis;
-    honesty(&Config::from_station(station).unwrap(), 60, 43_000).await;
+    honesty(&Config::from_station(station).unwrap(), 60, 43_000, None).await;
 }
 
-async fn honesty(config: &Config, seeds: u64, first_seed: u64) {
+/// `latitude_deg`: where the simulated blocks are (default: their description's 55°).
+async fn honesty(config: &Config, seeds: u64, first_seed: u64, latitude_deg: Option<f64>) {
     let config = config.clone();
     let store = Store::open_in_memory().await.unwrap();
     let (mut accel_z, mut gyro_z) = (Vec::new(), Vec::new());
+    let mut at_limit = 0u64;
     for seed in 0..seeds {
-        let spec = block(first_seed + seed);
+        let mut spec = block(first_seed + seed);
+        if let Some(latitude) = latitude_deg {
+            spec.environment.latitude_deg = latitude;
+        }
         let t = truth(&spec, &config);
         let report = full_on_sim_rig(spec, &config, &store).await;
-        assert_eq!(
-            report.status,
-            RunStatus::Passed,
-            "seed {}: {:?}",
-            first_seed + seed,
-            report.reason
-        );
+        if report.status != RunStatus::Passed {
+            // The blocks are drawn up to their datasheet limits (gyro bias ±45 °/h), so a
+            // block at the edge may be judged outside its limit, rightly: only that is
+            // tolerated, never a verification residual or any other failure.
+            let reason = report.reason.clone().unwrap_or_default();
+            assert!(
+                reason.starts_with("step verification: outside limits:")
+                    && !reason.contains("_residual"),
+                "seed {}: {:?}",
+                first_seed + seed,
+                report.reason
+            );
+            eprintln!("seed {}: {reason}", first_seed + seed);
+            at_limit += 1;
+            continue;
+        }
         let out = report.sensors.expect("sensor output");
         let accel = out.accel.expect("accelerometer estimate");
         let gyro = out.gyro.expect("gyro estimate");
@@ -152,7 +185,12 @@ async fn honesty(config: &Config, seeds: u64, first_seed: u64) {
     let mean_sq = |z: &[f64]| z.iter().map(|z| z * z).sum::<f64>() / z.len() as f64;
     let coverage = |z: &[f64]| z.iter().filter(|z| z.abs() <= 1.96).count() as f64 / z.len() as f64;
     let worst = |z: &[f64]| z.iter().fold(0f64, |m, z| m.max(z.abs()));
-    let per_seed = |z: &Vec<f64>| z.len() / seeds as usize;
+    assert!(
+        at_limit * 50 <= seeds,
+        "{at_limit} of {seeds} blocks outside a datasheet limit"
+    );
+    let passed = (seeds - at_limit) as usize;
+    let per_seed = |z: &Vec<f64>| z.len() / passed;
     for (name, z, p) in [
         ("accelerometer", &accel_z, per_seed(&accel_z)),
         ("gyro", &gyro_z, per_seed(&gyro_z)),
@@ -164,6 +202,13 @@ async fn honesty(config: &Config, seeds: u64, first_seed: u64) {
             })
             .collect();
         eprintln!("{name}: mean z² per parameter {}", per.join(" "));
+        let per: Vec<String> = (0..p)
+            .map(|k| {
+                let zk: Vec<f64> = z.iter().skip(k).step_by(p).copied().collect();
+                format!("{:.1}", 100.0 * coverage(&zk))
+            })
+            .collect();
+        eprintln!("{name}: 95 % coverage per parameter, % {}", per.join(" "));
         let (m, c) = (mean_sq(z), coverage(z));
         eprintln!(
             "{name}: n = {}, mean z² {m:.3}, 95 % coverage {:.2} %, worst |z| {:.2}",

@@ -37,6 +37,7 @@
 //! | [`plausibility`] | is a segment or fit physically plausible (unit errors, swapped axes)? |
 //! | [`segments`] | recorded segments → averaged observations; verification residuals |
 //! | [`stillness`] | static detection (motion test on the noise) and the wrong-face-up check |
+//! | [`turning`] | a rate step's scatter after the turning Earth rate (sinusoid fit, windows) |
 
 pub mod accel;
 pub mod channel_errors;
