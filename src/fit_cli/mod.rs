@@ -243,7 +243,7 @@ fn means(path: &Path, csv: &SensorCsv, site: &Site) -> anyhow::Result<Vec<Segmen
                 let swept = mean.samples as f64 * s.spec.table_rate_block_rad_per_s.norm() / rate;
                 let turns = (swept / std::f64::consts::TAU).round().max(1.0);
                 mean.u_turns_rate_rad_per_s = whole_turns_u_rad_per_s(
-                    &s.spec,
+                    &s.spec.table_rate_block_rad_per_s,
                     site,
                     mean.samples,
                     rate,

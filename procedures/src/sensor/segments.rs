@@ -27,6 +27,7 @@ use serde::{Deserialize, Serialize};
 use super::accel::{AccelEstimate, AccelObservation};
 use super::earth::Site;
 use super::gyro::{GSensitivityModel, GyroEstimate, GyroRateObservation, GyroStaticObservation};
+pub use super::turning::whole_turns_u_rad_per_s;
 use super::turning::{Scatter, SinusoidFit};
 use super::{SensorError, check_finite};
 use crate::stats::RunningStats;
@@ -265,43 +266,6 @@ impl SegmentMean {
             .sup(&self.u_floor_rate_rad_per_s);
         u.zip_map(&self.u_turns_rate_rad_per_s, |a, b| a.hypot(b))
     }
-}
-
-/// The standard uncertainty a rate segment's mean rate gets from the assumption that it
-/// spans whole revolutions, per block axis, rad/s.
-///
-/// The segment was `samples` samples at `sample_rate_hz`, meant as `turns` revolutions at
-/// the commanded rate `spec.table_rate_block_rad_per_s` (table axis vertical). The angle
-/// really swept differs from 2π·turns by at most δθ = |n·|ω|/f_s − 2π·turns| (the rounding
-/// to whole samples) + 2π·turns·ε (`rate_u_rel`, the table's relative rate uncertainty).
-/// The horizontal Earth rate Ω_h = U·cos φ turning over the extra angle leaves a mean of at
-/// most Ω_h·δθ/(2π·turns) (the integral of a unit vector turning by δθ is at most δθ long)
-/// on the two axes across the table axis, taken as a uniform distribution (÷√3). Along the
-/// table axis the rate itself is uncertain by ε·|ω| (a scale error of the reference),
-/// taken as a standard uncertainty.
-pub fn whole_turns_u_rad_per_s(
-    spec: &SegmentSpec,
-    site: &Site,
-    samples: u64,
-    sample_rate_hz: f64,
-    turns: f64,
-    rate_u_rel: f64,
-) -> Vector3<f64> {
-    let w = spec.table_rate_block_rad_per_s;
-    let rate = w.norm();
-    if spec.is_static() || !(rate.is_finite() && turns > 0.0 && sample_rate_hz > 0.0) {
-        return Vector3::zeros();
-    }
-    let tau = std::f64::consts::TAU;
-    let swept = samples as f64 * rate / sample_rate_hz;
-    let delta = (swept - tau * turns).abs() + tau * turns * rate_u_rel.abs();
-    let horizontal = super::earth::EARTH_RATE_RAD_PER_S * site.latitude_deg.to_radians().cos();
-    let across = horizontal * delta / (tau * turns) / 3f64.sqrt();
-    let e = w / rate;
-    Vector3::from_fn(|i, _| {
-        let along = e[i].abs();
-        (across * (1.0 - along * along).max(0.0).sqrt()).hypot(rate_u_rel.abs() * rate * along)
-    })
 }
 
 /// The uncertainty floor of a segment mean from a fitted Allan model (method notes §1,

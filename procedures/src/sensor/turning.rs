@@ -28,6 +28,8 @@
 
 use nalgebra::{Matrix3, Vector3};
 
+use super::earth::Site;
+
 use crate::stats::RunningStats;
 
 /// The scatter of one axis: a variance and its degrees of freedom.
@@ -159,6 +161,43 @@ impl SinusoidFit {
     }
 }
 
+/// The standard uncertainty a rate segment's mean rate gets from the assumption that it
+/// spans whole revolutions, per block axis, rad/s (0 for a static segment).
+///
+/// The segment was `samples` samples at `sample_rate_hz`, meant as `turns` revolutions at
+/// the commanded rate `table_rate_block_rad_per_s` (block frame; table axis vertical). The angle
+/// really swept differs from 2π·turns by at most δθ = |n·|ω|/f_s − 2π·turns| (the rounding
+/// to whole samples) + 2π·turns·ε (`rate_u_rel`, the table's relative rate uncertainty).
+/// The horizontal Earth rate Ω_h = U·cos φ turning over the extra angle leaves a mean of at
+/// most Ω_h·δθ/(2π·turns) (the integral of a unit vector turning by δθ is at most δθ long)
+/// on the two axes across the table axis, taken as a uniform distribution (÷√3). Along the
+/// table axis the rate itself is uncertain by ε·|ω| (a scale error of the reference),
+/// taken as a standard uncertainty.
+pub fn whole_turns_u_rad_per_s(
+    table_rate_block_rad_per_s: &Vector3<f64>,
+    site: &Site,
+    samples: u64,
+    sample_rate_hz: f64,
+    turns: f64,
+    rate_u_rel: f64,
+) -> Vector3<f64> {
+    let w = *table_rate_block_rad_per_s;
+    let rate = w.norm();
+    if rate == 0.0 || !(rate.is_finite() && turns > 0.0 && sample_rate_hz > 0.0) {
+        return Vector3::zeros();
+    }
+    let tau = std::f64::consts::TAU;
+    let swept = samples as f64 * rate / sample_rate_hz;
+    let delta = (swept - tau * turns).abs() + tau * turns * rate_u_rel.abs();
+    let horizontal = super::earth::EARTH_RATE_RAD_PER_S * site.latitude_deg.to_radians().cos();
+    let across = horizontal * delta / (tau * turns) / 3f64.sqrt();
+    let e = w / rate;
+    Vector3::from_fn(|i, _| {
+        let along = e[i].abs();
+        (across * (1.0 - along * along).max(0.0).sqrt()).hypot(rate_u_rel.abs() * rate * along)
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -186,6 +225,30 @@ mod tests {
         // χ²/dof with 12 000 degrees of freedom: within ±5 % at 4 σ.
         assert!((ratio - 1.0).abs() < 0.05, "{ratio}");
         assert!(Scatter::of(&raw).variance / (sigma * sigma) > 100.0);
+    }
+
+    #[test]
+    fn the_whole_turn_assumption_costs_what_the_angle_can_be_off_by() {
+        let site = Site {
+            latitude_deg: 48.0,
+            height_m: 0.0,
+        };
+        let w = Vector3::new(0.0, 0.0, 10f64.to_radians());
+        // One exact turn in 36 000 samples: only the table's rate uncertainty is left.
+        let u = whole_turns_u_rad_per_s(&w, &site, 36_000, 1000.0, 1.0, 1e-5);
+        let horizontal = super::super::earth::EARTH_RATE_RAD_PER_S * 48f64.to_radians().cos();
+        assert!((u.x - horizontal * 1e-5 / 3f64.sqrt()).abs() < 1e-20, "{u}");
+        assert_eq!(u.x, u.y);
+        assert!((u.z - 1e-5 * w.z).abs() < 1e-20);
+        // Half a sample short: the rounding adds its angle.
+        let short = whole_turns_u_rad_per_s(&w, &site, 35_999, 1000.0, 1.0, 0.0);
+        let delta = w.z / 1000.0;
+        let expect = horizontal * delta / std::f64::consts::TAU / 3f64.sqrt();
+        assert!((short.x - expect).abs() < 1e-9 * expect, "{short}");
+        assert_eq!(
+            whole_turns_u_rad_per_s(&Vector3::zeros(), &site, 10, 1e3, 1.0, 1e-5),
+            Vector3::zeros()
+        );
     }
 
     #[test]

@@ -266,7 +266,7 @@ pub async fn run_sensors(
         mean.u_floor_specific_force_m_per_s2 = Vector3::new(floors[0], floors[1], floors[2]);
         mean.u_floor_rate_rad_per_s = Vector3::new(floors[3], floors[4], floors[5]);
         mean.u_turns_rate_rad_per_s = whole_turns_u_rad_per_s(
-            &step.spec,
+            &step.spec.table_rate_block_rad_per_s,
             &s.site(),
             mean.samples,
             f64::from(s.sample_rate_hz),
