@@ -1,4 +1,4 @@
-//! Small helpers shared by the CSV readers ([`crate::sensor_csv`], [`crate::allan_cli`]).
+//! Small helpers shared by the CSV readers ([`crate::sensor_csv`], [`crate::cli::allan`]).
 //!
 //! The `csv` crate does not strip a UTF-8 byte-order mark; spreadsheet programs write one,
 //! and without this it would become part of the first cell (a column name "\u{feff}ax").

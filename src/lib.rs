@@ -4,11 +4,9 @@
 //! `strapcal_procedures::channel` computes it, [`storage`] stores it, [`http`] serves it.
 //! [`station`] wires boards (from `strapcal-drivers`) to procedures and storage.
 
-pub mod allan_cli;
 pub mod cli;
 pub mod config;
 pub mod csv_input;
-pub mod fit_cli;
 pub mod http;
 pub mod noise_export;
 pub mod report;

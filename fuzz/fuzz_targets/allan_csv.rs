@@ -1,4 +1,4 @@
-//! Fuzz target: the Allan CSV reader (allan_cli::analyze_csv). Body: `tests/station/fuzz_harness/allan_csv.rs` (replayed by `cargo test`).
+//! Fuzz target: the Allan CSV reader (cli::allan::analyze_csv). Body: `tests/station/fuzz_harness/allan_csv.rs` (replayed by `cargo test`).
 //! Needs `--features station`.
 #![no_main]
 

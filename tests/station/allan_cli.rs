@@ -243,7 +243,7 @@ fn allan_header_bom_no_header_and_duplicates() {
 
 #[test]
 fn allan_bytes_entry_point_never_panics_on_garbage() {
-    use strapcal::allan_cli::{AllanInput, analyze_bytes};
+    use strapcal::cli::allan::{AllanInput, analyze_bytes};
     let options = AllanInput {
         rate_hz: 100.0,
         column: None,

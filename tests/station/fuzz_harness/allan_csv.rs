@@ -1,4 +1,4 @@
-//! Fuzz body of the Allan CSV reader (`allan_cli::analyze_bytes`, what `strapcal allan
+//! Fuzz body of the Allan CSV reader (`cli::allan::analyze_bytes`, what `strapcal allan
 //! --input` reads).
 //!
 //! Shared by `fuzz/fuzz_targets/allan_csv.rs` and `tests/station/fuzz_replay.rs`; a thin
@@ -7,7 +7,7 @@
 //! (bit 2). Invariants: every accepted column has at least two samples and finite deviations
 //! inside their finite confidence intervals.
 
-use strapcal::allan_cli::{AllanInput, analyze_bytes};
+use strapcal::cli::allan::{AllanInput, analyze_bytes};
 
 /// Runs one input; panics on a broken invariant.
 pub fn run(data: &[u8]) {

@@ -1,0 +1,241 @@
+//! The flags of every subcommand (clap derive): what `strapcal --help` shows.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand, ValueEnum};
+
+use crate::selector::{MockTransport, RigChoice};
+
+fn parse_rig(text: &str) -> Result<RigChoice, String> {
+    RigChoice::parse(text).map_err(|e| format!("{e:#}"))
+}
+
+/// strapcal: calibration station for strapdown inertial sensor blocks.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+pub struct Cli {
+    /// Log filter (tracing env-filter syntax), e.g. `info` or `strapcal=debug`.
+    #[arg(long, global = true, default_value = "warn")]
+    pub log: String,
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Output format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Format {
+    /// A table for people.
+    Table,
+    /// JSON for programs.
+    Json,
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Calibrate one or more blocks and store the results.
+    Calibrate(CalibrateArgs),
+    /// Print the current coefficient set of a block.
+    Coefficients {
+        /// Block serial number.
+        serial: String,
+        /// Database file.
+        #[arg(long, default_value = "strapcal.db")]
+        db: PathBuf,
+        /// Output format.
+        #[arg(long, value_enum, default_value_t = Format::Json)]
+        format: Format,
+    },
+    /// Print the run history of a block, newest first.
+    History {
+        /// Block serial number.
+        serial: String,
+        /// Database file.
+        #[arg(long, default_value = "strapcal.db")]
+        db: PathBuf,
+        /// Output format.
+        #[arg(long, value_enum, default_value_t = Format::Table)]
+        format: Format,
+    },
+    /// Serve the web page and the HTTP API.
+    Serve {
+        /// Database file.
+        #[arg(long, default_value = "strapcal.db")]
+        db: PathBuf,
+        /// Address to listen on.
+        #[arg(long, default_value = "127.0.0.1:8080")]
+        listen: SocketAddr,
+    },
+    /// Serve a simulated block on a pseudo-terminal until stopped (Ctrl-C).
+    MockBoard {
+        /// Serve protocol v1 on a pseudo-terminal (as a serial port).
+        #[arg(
+            long,
+            required_unless_present = "can_slcan_pty",
+            conflicts_with = "can_slcan_pty"
+        )]
+        pty: bool,
+        /// Serve the CANopen mapping behind a simulated slcan USB-CAN adapter on a
+        /// pseudo-terminal (reach it with `calibrate --can slcan:PATH`).
+        #[arg(long)]
+        can_slcan_pty: bool,
+        /// CANopen node id of the simulated block (with --can-slcan-pty).
+        #[arg(long, default_value_t = 1, requires = "can_slcan_pty")]
+        node_id: u8,
+        /// Serial number of the simulated block (its parameters are drawn from it).
+        #[arg(long)]
+        serial: Option<String>,
+        /// Block description file instead of a seeded draw.
+        #[arg(long, conflicts_with_all = ["serial", "seed"])]
+        block: Option<PathBuf>,
+        /// Seed of the draw (default: derived from the serial number).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Stream at the configured rate in wall time instead of as fast as read.
+        #[arg(long)]
+        realtime: bool,
+        /// Start streaming (1 kHz, every channel, inputs on the reference), as a host that
+        /// vanished mid-run leaves a board.
+        #[arg(long)]
+        already_streaming: bool,
+    },
+    /// Fit the accelerometer or gyro model to recorded sensor segments (CSV, see
+    /// docs/sensor-csv.md).
+    Fit {
+        /// Which triad.
+        #[command(subcommand)]
+        what: crate::cli::fit::FitCommand,
+    },
+    /// Print the default station configuration as TOML.
+    DefaultConfig,
+    /// Export a stored run's data.
+    Export {
+        /// The run.
+        run_id: i64,
+        /// Write the run's recorded samples here as CSV: a run with sensor segments in the
+        /// sensor CSV of docs/sensor-csv.md (input of `strapcal fit`), a noise run as its
+        /// raw recording (header row, one column per channel, one row per sample, volts).
+        #[arg(long, required_unless_present = "curve")]
+        samples: Option<PathBuf>,
+        /// Write a noise run's stored Allan curves and terms here as CSV (the format of
+        /// `strapcal allan`).
+        #[arg(long)]
+        curve: Option<PathBuf>,
+        /// Database file.
+        #[arg(long, default_value = "strapcal.db")]
+        db: PathBuf,
+    },
+    /// Allan deviation and IEEE 952 noise terms of a recording (CSV: header row, one
+    /// column per channel, one row per sample).
+    Allan {
+        /// The file has no header row: the columns are named by their 1-based index ("1",
+        /// "2", …; `--column 2`). Without it a header is required.
+        #[arg(long)]
+        no_header: bool,
+        /// The recording.
+        #[arg(long)]
+        input: PathBuf,
+        /// Sample rate, Hz.
+        #[arg(long, allow_negative_numbers = true)]
+        rate: f64,
+        /// Only this column.
+        #[arg(long)]
+        column: Option<String>,
+        /// Unit of the samples, used in the terms' units (N in UNIT/√Hz, …).
+        #[arg(long, default_value = "V")]
+        unit: String,
+        /// Output format.
+        #[arg(long, value_enum, default_value_t = AllanFormat::Csv)]
+        format: AllanFormat,
+    },
+}
+
+/// Output format of `strapcal allan`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum AllanFormat {
+    /// Curve rows then term rows, per column.
+    Csv,
+    /// One object per column.
+    Json,
+}
+
+/// `strapcal calibrate --procedure`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ProcedureArg {
+    /// The two-stage channel calibration.
+    Channels,
+    /// Noise characterization (Allan deviation, IEEE 952 terms; `[noise]` in the config).
+    Noise,
+    /// Accelerometer calibration from static positions (`[sensors]`; needs a rig and a
+    /// current channel set).
+    Accel,
+    /// Gyro calibration from static positions and table rates (`[sensors]`).
+    Gyro,
+    /// Channels, then accelerometers and gyros.
+    Full,
+}
+
+/// `strapcal calibrate` flags.
+#[derive(Debug, clap::Args)]
+pub struct CalibrateArgs {
+    /// What to run.
+    #[arg(long, value_enum, default_value_t = ProcedureArg::Channels)]
+    pub procedure: ProcedureArg,
+    /// What moves the block for accel/gyro/full: auto (a simulated block's simulated rig),
+    /// sim, sim-positioner (the simulated positioner over a pty), prompt (operator prompts on
+    /// the terminal), serial:PATH[@BAUD] (a motorized positioner, docs/rig.md).
+    #[arg(long, default_value = "auto", value_parser = parse_rig)]
+    pub rig: RigChoice,
+    /// Calibrate a simulated block.
+    #[arg(long, conflicts_with = "port")]
+    pub mock: bool,
+    /// How to reach the simulated block.
+    #[arg(long, value_enum, default_value_t = MockTransport::Pty, requires = "mock")]
+    pub mock_transport: MockTransport,
+    /// Number of simulated blocks to calibrate concurrently (serials SIM-0001…).
+    #[arg(long, default_value_t = 1, requires = "mock", conflicts_with_all = ["serial", "block"])]
+    pub count: usize,
+    /// Serial number of the simulated block (its parameters are drawn from it).
+    #[arg(long, requires = "mock")]
+    pub serial: Option<String>,
+    /// Seed of the simulated block's draw (default: derived from the serial number).
+    #[arg(long, requires = "mock")]
+    pub seed: Option<u64>,
+    /// Simulated block description file.
+    #[arg(long, requires = "mock", conflicts_with_all = ["serial", "seed"])]
+    pub block: Option<PathBuf>,
+    /// A block on this serial port.
+    #[arg(long, conflicts_with = "can")]
+    pub port: Option<String>,
+    /// A block on a CAN bus, through CANopen: `slcan:/dev/ttyACM0[@BITRATE]` or
+    /// `socketcan:can0`.
+    #[arg(long, conflicts_with = "mock")]
+    pub can: Option<String>,
+    /// CANopen node id of the block on --can (default from the configuration: 1).
+    #[arg(long, requires = "can")]
+    pub node_id: Option<u8>,
+    /// Baud rate of --port (default from the configuration: 921600).
+    #[arg(long, requires = "port")]
+    pub baud: Option<u32>,
+    /// Station configuration file (TOML).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Database file.
+    #[arg(long, default_value = "strapcal.db")]
+    pub db: PathBuf,
+    /// Operator name stored with the run (default from the configuration).
+    #[arg(long)]
+    pub operator: Option<String>,
+    /// Mock only: write `[{"coefficient", "estimate", "truth", "u"}]` for every coefficient.
+    #[arg(long, requires = "mock")]
+    pub truth_out: Option<PathBuf>,
+    /// Mock on a pty only: stream at the configured sample rate in wall time (a 1000 Hz
+    /// calibration then takes as long as on hardware) instead of simulated time.
+    #[arg(long, requires = "mock")]
+    pub realtime: bool,
+    /// No progress bars.
+    #[arg(long)]
+    pub quiet: bool,
+}
