@@ -100,10 +100,7 @@ fn gyro_truth_vector(
 /// `STRAPCAL_SEEDS` overrides the count for a longer look.
 #[tokio::test]
 async fn sensor_estimates_are_honest_over_many_seeded_blocks() {
-    let seeds: u64 = std::env::var("STRAPCAL_SEEDS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(200);
+    let seeds = seeds_or(200);
     honesty(&sensor_config(), seeds, 40_000, None).await;
 }
 
@@ -113,10 +110,7 @@ async fn sensor_estimates_are_honest_over_many_seeded_blocks() {
 /// `STRAPCAL_SEEDS=200` for the figures in docs/rig.md.
 #[tokio::test]
 async fn sensor_estimates_are_honest_at_three_latitudes_on_a_turning_table() {
-    let seeds: u64 = std::env::var("STRAPCAL_SEEDS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(40);
+    let seeds = seeds_or(40);
     for (i, latitude) in [0.0, 48.0, 70.0].into_iter().enumerate() {
         let mut station = sensor_config().station;
         station.sensors.latitude_deg = latitude;
@@ -139,6 +133,14 @@ async fn pendulosity_and_per_axis_models_are_honest_too() {
 }
 
 /// `latitude_deg`: where the simulated blocks are (default: their description's 55°).
+/// `STRAPCAL_SEEDS` if set, else `default`.
+fn seeds_or(default: u64) -> u64 {
+    std::env::var("STRAPCAL_SEEDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(default)
+}
+
 async fn honesty(config: &Config, seeds: u64, first_seed: u64, latitude_deg: Option<f64>) {
     let config = config.clone();
     let store = Store::open_in_memory().await.unwrap();

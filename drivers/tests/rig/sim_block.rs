@@ -19,25 +19,10 @@ async fn mean_volts(board: &mut dyn Board) -> Vec<f64> {
 
 /// Channel means over `n` samples at 1 kHz after 200 discarded.
 async fn mean_volts_over(board: &mut dyn Board, n: usize) -> Vec<f64> {
-    let identity = board.identify().await.unwrap();
-    let channels = identity.channel_names.len();
-    board
-        .configure(1000, identity.all_channels_mask())
-        .await
-        .unwrap();
-    board.start_stream().await.unwrap();
-    let mut samples = Vec::new();
-    while samples.len() < 200 + n {
-        let room = 200 + n - samples.len();
-        board.read_samples(&mut samples, room).await.unwrap();
-    }
-    board.stop_stream().await.unwrap();
-    let kept = &samples[200..200 + n];
-    (0..channels)
-        .map(|i| {
-            kept.iter().map(|s| f64::from(s.codes[i])).sum::<f64>() * identity.volts_per_code()
-                / kept.len() as f64
-        })
+    let v = volts(board, 200 + n).await;
+    let kept = &v[200..];
+    (0..kept[0].len())
+        .map(|i| kept.iter().map(|s| s[i]).sum::<f64>() / kept.len() as f64)
         .collect()
 }
 
