@@ -17,11 +17,13 @@ use strapcal_procedures::{OutlierRule, Reference};
 use crate::selector::BoardSelector;
 
 mod can;
+mod http;
 mod lease;
 mod noise;
 mod sensors;
 
 pub use can::CanConfig;
+pub use http::HttpConfig;
 pub use lease::LeaseConfig;
 pub use noise::{NoiseConfig, NoiseInput};
 pub use sensors::{AccelModelChoice, GSensitivityChoice, SensorLimitsConfig, SensorsConfig};
@@ -50,6 +52,8 @@ pub struct StationConfig {
     pub sensors: SensorsConfig,
     /// Run leases: heartbeat interval and expiry.
     pub lease: LeaseConfig,
+    /// The HTTP server (`strapcal serve`).
+    pub http: HttpConfig,
     /// Boards to calibrate concurrently, as selectors (`mock:seed=7`, `serial:/dev/ttyUSB0`).
     pub boards: Vec<String>,
 }
@@ -144,6 +148,7 @@ impl Default for StationConfig {
             can: CanConfig::default(),
             sensors: SensorsConfig::default(),
             lease: LeaseConfig::default(),
+            http: HttpConfig::default(),
             boards: Vec::new(),
         }
     }
@@ -299,6 +304,7 @@ impl Config {
             bail!("verification limits must be > 0 and coverage_k ≥ 1");
         }
         station.lease.validate()?;
+        station.http.validate()?;
         let n = &station.noise;
         if !(n.duration_s.is_finite() && n.duration_s > 0.0) || n.sample_rate_hz == 0 {
             bail!("noise.duration_s and noise.sample_rate_hz must be > 0");

@@ -67,6 +67,9 @@ pub enum Command {
         /// Address to listen on.
         #[arg(long, default_value = "127.0.0.1:8080")]
         listen: SocketAddr,
+        /// Station configuration (TOML) whose `[http]` section applies; defaults otherwise.
+        #[arg(long)]
+        config: Option<PathBuf>,
     },
     /// Serve a simulated block on a pseudo-terminal until stopped (Ctrl-C).
     MockBoard {

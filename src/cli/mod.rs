@@ -86,7 +86,11 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Serve { db, listen } => {
+        Command::Serve { db, listen, config } => {
+            let http = match &config {
+                Some(path) => Config::load(path)?.station.http,
+                None => crate::config::HttpConfig::default(),
+            };
             let store = Store::open(&db).await?;
             interrupt_dead_runs(&store).await?;
             let listener = tokio::net::TcpListener::bind(listen)
@@ -108,7 +112,8 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
                 store.clone(),
                 SWEEP_INTERVAL,
             )));
-            crate::http::serve(listener, crate::http::AppState { store }, shutdown).await?;
+            let state = crate::http::AppState::with_config(store, http);
+            crate::http::serve(listener, state, shutdown).await?;
             Ok(ExitCode::SUCCESS)
         }
         Command::MockBoard {

@@ -30,6 +30,9 @@ use axum::Router;
 use axum::routing::get;
 use tokio_util::sync::CancellationToken;
 
+use std::sync::Arc;
+
+use crate::config::HttpConfig;
 use crate::storage::Store;
 
 pub use error::AppError;
@@ -39,6 +42,23 @@ pub use error::AppError;
 pub struct AppState {
     /// The station database.
     pub store: Store,
+    /// The `[http]` settings the server was started with.
+    pub http: Arc<HttpConfig>,
+}
+
+impl AppState {
+    /// The state over `store` with the default `[http]` settings.
+    pub fn new(store: Store) -> Self {
+        Self::with_config(store, HttpConfig::default())
+    }
+
+    /// The state over `store` with `http` settings.
+    pub fn with_config(store: Store, http: HttpConfig) -> Self {
+        Self {
+            store,
+            http: Arc::new(http),
+        }
+    }
 }
 
 /// The station's routes over `state`.

@@ -23,7 +23,7 @@ impl Server {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let base = format!("http://{}", listener.local_addr().unwrap());
         let shutdown = CancellationToken::new();
-        let task = tokio::spawn(serve(listener, AppState { store }, shutdown.clone()));
+        let task = tokio::spawn(serve(listener, AppState::new(store), shutdown.clone()));
         Server {
             base,
             shutdown,

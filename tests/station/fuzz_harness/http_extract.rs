@@ -35,7 +35,7 @@ fn fixture() -> &'static Fixture {
         let store = runtime.block_on(populated()).expect("in-memory store");
         Fixture {
             runtime,
-            state: AppState { store },
+            state: AppState::new(store),
         }
     })
 }
