@@ -1,6 +1,10 @@
 //! The block serial number, validated once and used everywhere (CLI, protocol, storage, HTTP).
 //!
-//! A serial number is 1–64 characters of `A–Z`, `a–z`, `0–9`, `-`, `_` and `.`.
+//! A serial number is 1–64 characters of `A–Z`, `a–z`, `0–9`, `-`, `_` and `.`, the first
+//! of them a letter or a digit (so `.`, `..`, `.hidden` and `-flag` are not serials: each
+//! would be a path segment or a command-line flag, not a block). The spelling is kept as the
+//! block reports it; the station treats serials that differ only in ASCII case as the same
+//! device.
 
 use std::fmt;
 
@@ -25,6 +29,9 @@ pub enum SerialNumberError {
         /// Its 0-based character position.
         position: usize,
     },
+    /// The first character is not a letter or a digit.
+    #[error("serial number starts with {0:?} (it must start with A-Z a-z or 0-9)")]
+    BadStart(char),
 }
 
 impl SerialNumber {
@@ -44,7 +51,12 @@ impl SerialNumber {
         if text.len() > Self::MAX_LEN {
             return Err(SerialNumberError::TooLong(text.len()));
         }
-        Ok(Self(text.to_owned()))
+        match text.chars().next() {
+            Some(first) if !first.is_ascii_alphanumeric() => {
+                Err(SerialNumberError::BadStart(first))
+            }
+            _ => Ok(Self(text.to_owned())),
+        }
     }
 
     /// The serial number as text.
@@ -105,5 +117,24 @@ mod tests {
         );
         assert!(SerialNumber::parse("é").is_err());
         assert!(SerialNumber::parse("a b").is_err());
+    }
+
+    #[test]
+    fn rejects_path_segments_and_flags() {
+        for (text, first) in [
+            (".", '.'),
+            ("..", '.'),
+            (".hidden", '.'),
+            ("-rf", '-'),
+            ("_x", '_'),
+        ] {
+            assert_eq!(
+                SerialNumber::parse(text),
+                Err(SerialNumberError::BadStart(first)),
+                "{text:?}"
+            );
+        }
+        assert!(SerialNumber::parse("a..b").is_ok());
+        assert!(SerialNumber::parse("0.").is_ok());
     }
 }

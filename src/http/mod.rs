@@ -1,12 +1,16 @@
-//! The station's HTTP server: a small server-rendered overview page and a read-only JSON API
-//! over the [`Store`](crate::storage::Store).
+//! The station's HTTP server: a small server-rendered page and a read-only JSON API over the
+//! [`Store`](crate::storage::Store), with work per request bounded by its page size.
 //!
 //! Routes:
-//! - `GET /` — devices with their current coefficients and recent runs (HTML);
+//! - `GET /` — station status, a serial search and the most recent runs (HTML);
+//! - `GET /devices?q=&after=&limit=` — a page of devices, optionally those whose serial
+//!   starts with `q` ignoring case (HTML);
 //! - `GET /devices/{serial}` — one device with its whole run history and its current
-//!   accelerometer and gyro sets (HTML);
+//!   accelerometer and gyro sets (HTML; another case of the serial redirects);
 //! - `GET /static/style.css` — the page's style sheet;
-//! - `GET /api/devices` — `Vec<DeviceSummary>`;
+//! - `GET /api/devices?q=&after=&limit=` — [`DevicePage`](crate::storage::DevicePage):
+//!   `{"devices": [...], "next": cursor or null}` (keyset pagination, limit 1–200, 50 by
+//!   default; `next` also as a `Link: rel="next"` header);
 //! - `GET /api/devices/{serial}/coefficients` — `CoefficientsView` (channel, accelerometer
 //!   and gyro sets);
 //! - `GET /api/devices/{serial}/runs` — `Vec<RunSummary>`, newest first;
@@ -15,27 +19,43 @@
 //! - `GET /runs/{id}/noise` — a noise run's plots and terms (HTML);
 //! - `GET /runs/{id}/allan/{channel}.svg` — one channel's Allan-deviation plot (SVG).
 //!
-//! Errors are JSON `{"error": "..."}` with status 400 (bad serial or run id in the URL),
-//! 404 (unknown device, run or route) or 500 (details only in the log).
+//! Errors are JSON `{"error": "..."}` with status 400 (bad serial, run id or query in the
+//! URL), 403 (a `Host` or `Origin` not allowed), 404 (unknown device, run or route), 405
+//! (a method the route does not serve), 503 + `Retry-After` (overloaded: too many requests
+//! in flight, a request past its time, the database busy) or 500 (details only in the
+//! log). How the server bounds its work and what it sends: `docs/http.md`.
 
 mod api;
 mod error;
 mod extract;
+mod guard;
 mod noise;
+mod overview;
 mod page;
 mod plot;
 mod sensors;
-
-use axum::Router;
-use axum::routing::get;
-use tokio_util::sync::CancellationToken;
+mod server;
+mod templates;
 
 use std::sync::Arc;
+use std::time::Duration;
+
+use axum::Router;
+use axum::error_handling::HandleErrorLayer;
+use axum::extract::DefaultBodyLimit;
+use axum::routing::get;
+use tower::ServiceBuilder;
+use tower_http::compression::CompressionLayer;
 
 use crate::config::HttpConfig;
 use crate::storage::Store;
 
 pub use error::AppError;
+pub use server::serve;
+pub use templates::Templates;
+
+/// Largest request body accepted, bytes.
+const MAX_REQUEST_BODY: usize = 64 * 1024;
 
 /// What every handler shares.
 #[derive(Debug, Clone)]
@@ -44,6 +64,10 @@ pub struct AppState {
     pub store: Store,
     /// The `[http]` settings the server was started with.
     pub http: Arc<HttpConfig>,
+    /// The host names accepted in `Host` and `Origin`, lower case.
+    allowed_hosts: Arc<Vec<String>>,
+    /// The page templates.
+    templates: Arc<Templates>,
 }
 
 impl AppState {
@@ -54,17 +78,28 @@ impl AppState {
 
     /// The state over `store` with `http` settings.
     pub fn with_config(store: Store, http: HttpConfig) -> Self {
+        let templates = Templates::load().expect("the embedded templates are valid");
         Self {
             store,
+            allowed_hosts: Arc::new(http.hosts()),
             http: Arc::new(http),
+            templates: Arc::new(templates),
         }
+    }
+
+    /// Whether `host` (a bare, lower-case host name) may be asked for.
+    fn allows_host(&self, host: String) -> bool {
+        self.allowed_hosts.contains(&host)
     }
 }
 
-/// The station's routes over `state`.
+/// The station's routes over `state`, with every layer: security headers, load shedding and
+/// the request timeout (503), the host guard, compression, ETags.
 pub fn router(state: AppState) -> Router {
-    Router::new()
-        .route("/", get(page::index))
+    let http = state.http.clone();
+    let routes = Router::new()
+        .route("/", get(overview::index))
+        .route("/devices", get(overview::devices))
         .route("/devices/{serial}", get(page::device))
         .route("/static/style.css", get(page::style_css))
         .route("/api/devices", get(api::devices))
@@ -75,22 +110,25 @@ pub fn router(state: AppState) -> Router {
         .route("/runs/{id}/noise", get(noise::noise_page))
         .route("/runs/{id}/allan/{file}", get(noise::allan_plot))
         .fallback(api::no_route)
-        .with_state(state)
-}
-
-/// Serves [`router`] on `listener` until `shutdown` is cancelled, then lets in-flight requests
-/// finish and returns.
-pub async fn serve(
-    listener: tokio::net::TcpListener,
-    state: AppState,
-    shutdown: CancellationToken,
-) -> std::io::Result<()> {
-    if let Ok(address) = listener.local_addr() {
-        tracing::info!(%address, "HTTP server listening");
+        .method_not_allowed_fallback(api::wrong_method)
+        .layer(DefaultBodyLimit::max(MAX_REQUEST_BODY));
+    let mut router = routes
+        .layer(axum::middleware::from_fn(guard::etag))
+        .layer(CompressionLayer::new())
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            guard::host_guard,
+        ))
+        .layer(
+            ServiceBuilder::new()
+                .layer(HandleErrorLayer::new(guard::overloaded))
+                .load_shed()
+                .concurrency_limit(http.max_in_flight)
+                .timeout(Duration::from_millis(http.request_timeout_ms)),
+        );
+    // Outermost, so that a shed request's 503 carries them too.
+    for layer in guard::security_headers() {
+        router = router.layer(layer);
     }
-    axum::serve(listener, router(state))
-        .with_graceful_shutdown(shutdown.cancelled_owned())
-        .await?;
-    tracing::info!("HTTP server stopped");
-    Ok(())
+    router.with_state(state)
 }

@@ -8,7 +8,7 @@ use axum::http::header;
 use axum::response::{Html, IntoResponse};
 use html_escape::{encode_double_quoted_attribute as attr, encode_text as text};
 
-use super::extract::RunIdParam;
+use super::extract::{RunIdParam, parse_run_id};
 use super::plot::allan_svg;
 use super::{AppError, AppState};
 use crate::storage::NoiseChannelView;
@@ -46,14 +46,7 @@ pub(super) async fn allan_plot(
     // other extractors' (`super::extract`), not axum's plain-text one.
     let Path((id, file)) =
         path.map_err(|e| AppError::BadRequest(format!("invalid plot path in the URL: {e}")))?;
-    let run_id = match id.parse::<i64>() {
-        Ok(n) if n > 0 => n,
-        _ => {
-            return Err(AppError::BadRequest(format!(
-                "invalid run id in the URL: {id:?} is not a positive integer"
-            )));
-        }
-    };
+    let run_id = parse_run_id(&id)?;
     let Some(channel) = file.strip_suffix(".svg") else {
         return Err(AppError::NotFound(format!(
             "no plot {file:?}: plots are named CHANNEL.svg"

@@ -1,11 +1,11 @@
-//! The server-rendered pages: the station overview and one device's page (which adds the
-//! accelerometer and gyro tables of [`super::sensors`]).
+//! One device's page, with its whole run history and the accelerometer and gyro tables of
+//! [`super::sensors`] (the overview and the device list are in [`super::overview`]).
 //!
 //! Everything that comes from the database is HTML-escaped. No JavaScript.
 
 use axum::extract::State;
 use axum::http::header;
-use axum::response::{Html, IntoResponse};
+use axum::response::{Html, IntoResponse, Redirect, Response};
 use html_escape::{encode_double_quoted_attribute as attr, encode_text as text};
 
 use super::extract::SerialParam;
@@ -13,47 +13,38 @@ use super::sensors::{sensor_summary, sensor_tables};
 use super::{AppError, AppState, api::unknown_device};
 use crate::storage::{CoefficientsView, DeviceSummary, NvmView, RunSummary, StorageError, Store};
 
-/// Runs shown per device on the overview page; the device page shows all.
-const OVERVIEW_RUNS: usize = 8;
-
 /// The style sheet, embedded at build time.
 const STYLE_CSS: &str = include_str!("../../web/style.css");
 
 /// `GET /static/style.css`
 pub(super) async fn style_css() -> impl IntoResponse {
     (
-        [(header::CONTENT_TYPE, "text/css; charset=utf-8")],
+        [
+            (header::CONTENT_TYPE, "text/css; charset=utf-8"),
+            // Embedded at build time: it changes only with the station's version.
+            (header::CACHE_CONTROL, "public, max-age=3600"),
+        ],
         STYLE_CSS,
     )
 }
 
-/// `GET /`
-pub(super) async fn index(State(state): State<AppState>) -> Result<Html<String>, AppError> {
-    let devices = state.store.devices().await?;
-    let mut body = String::new();
-    if devices.is_empty() {
-        body.push_str("<p class=\"empty\">No device calibrated yet.</p>\n");
-    }
-    for device in &devices {
-        let section = DeviceSection::load(&state.store, device.clone()).await?;
-        body.push_str(&section.render(Some(OVERVIEW_RUNS)));
-    }
-    Ok(Html(layout("strapcal station", &body)))
-}
-
-/// `GET /devices/{serial}`
+/// `GET /devices/{serial}`: one index lookup; a serial asked in another case is redirected
+/// to the device's own spelling.
 pub(super) async fn device(
     State(state): State<AppState>,
     SerialParam(serial): SerialParam,
-) -> Result<Html<String>, AppError> {
-    let devices = state.store.devices().await?;
-    let device = devices
-        .into_iter()
-        .find(|d| d.serial == serial)
+) -> Result<Response, AppError> {
+    let device = state
+        .store
+        .device(&serial)
+        .await?
         .ok_or_else(|| unknown_device(&serial))?;
+    if device.serial != serial {
+        return Ok(Redirect::permanent(&format!("/devices/{}", device.serial)).into_response());
+    }
     let section = DeviceSection::load(&state.store, device).await?;
     let title = format!("strapcal station — {serial}");
-    Ok(Html(layout(&title, &section.render(None))))
+    Ok(Html(layout(&title, &section.render(None))).into_response())
 }
 
 /// One device with what its section shows.

@@ -74,9 +74,38 @@ pub enum StorageError {
         /// What is wrong with it.
         problem: String,
     },
+    /// A device whose serial differs from a stored one only in case (serial identity is
+    /// ASCII case-insensitive).
+    #[error(
+        "the block reports serial {serial} but the station database already has {stored}: serials that differ only in case are the same device"
+    )]
+    SerialCaseConflict {
+        /// The serial as the block reports it.
+        serial: SerialNumber,
+        /// The serial as stored.
+        stored: SerialNumber,
+    },
 }
 
 impl StorageError {
+    /// Whether the database was too busy to answer in time (no free connection, or a lock
+    /// held past the busy timeout): worth a retry later, not a fault.
+    pub fn is_busy(&self) -> bool {
+        match self {
+            Self::Query { source, .. } | Self::Open { source, .. } => match source {
+                sqlx::Error::PoolTimedOut => true,
+                sqlx::Error::Database(e) => {
+                    // SQLITE_BUSY (5) and SQLITE_LOCKED (6), with their extended codes.
+                    e.code()
+                        .and_then(|c| c.parse::<i32>().ok())
+                        .is_some_and(|c| matches!(c & 0xff, 5 | 6))
+                }
+                _ => false,
+            },
+            _ => false,
+        }
+    }
+
     /// A [`StorageError::Query`] for `action`.
     pub(crate) fn query(action: impl Into<String>, source: sqlx::Error) -> Self {
         Self::Query {

@@ -18,6 +18,7 @@
 //! several boards can be calibrated concurrently against one database file (WAL journal, 5 s
 //! busy timeout).
 
+mod devices;
 mod error;
 mod lease;
 mod model;
@@ -35,6 +36,7 @@ use std::time::Duration;
 
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions};
 
+pub use devices::{DevicePage, DeviceQuery, StationStatus};
 pub use error::StorageError;
 pub use lease::{DEFAULT_HEARTBEAT_INTERVAL, DEFAULT_LEASE_EXPIRY, InterruptedRun, RunLease};
 pub use model::{
@@ -54,19 +56,34 @@ pub use sensor_model::{
 /// How long a connection waits for another writer before giving up.
 const BUSY_TIMEOUT: Duration = Duration::from_secs(5);
 
-/// Most connections a file-backed store keeps open.
+/// Most connections a file-backed store keeps open for writing.
 const MAX_CONNECTIONS: u32 = 8;
 
-/// The station database. Cheap to clone: clones share one connection pool.
+/// Read-only connections a file-backed store keeps by default ([`Store::open_with_readers`]).
+pub const DEFAULT_READ_CONNECTIONS: u32 = 4;
+
+/// How long a read waits for a free read connection before it gives up
+/// ([`StorageError::is_busy`]): the server answers `503` rather than queue without bound.
+const READ_ACQUIRE_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// The station database. Cheap to clone: clones share its two connection pools, one for
+/// writes and one of read-only connections for reads (WAL: readers never wait for the
+/// writer), so that a burst of reads cannot starve a calibration's writes, nor the other way.
 #[derive(Debug, Clone)]
 pub struct Store {
     pool: SqlitePool,
+    reader: SqlitePool,
 }
 
 impl Store {
     /// Opens (creating it if missing) the database file at `path` and migrates it to the
     /// current schema.
     pub async fn open(path: &Path) -> Result<Store, StorageError> {
+        Self::open_with_readers(path, DEFAULT_READ_CONNECTIONS).await
+    }
+
+    /// [`Store::open`] with `readers` read-only connections (at least 1).
+    pub async fn open_with_readers(path: &Path, readers: u32) -> Result<Store, StorageError> {
         let options = SqliteConnectOptions::new()
             .filename(path)
             .create_if_missing(true)
@@ -82,7 +99,22 @@ impl Store {
                 path: path.to_owned(),
                 source,
             })?;
-        Self::migrated(pool, &path.display().to_string()).await
+        let pool = Self::migrated(pool, &path.display().to_string()).await?;
+        let read_options = SqliteConnectOptions::new()
+            .filename(path)
+            .read_only(true)
+            .foreign_keys(true)
+            .busy_timeout(BUSY_TIMEOUT);
+        let reader = SqlitePoolOptions::new()
+            .max_connections(readers.max(1))
+            .acquire_timeout(READ_ACQUIRE_TIMEOUT)
+            .connect_with(read_options)
+            .await
+            .map_err(|source| StorageError::Open {
+                path: path.to_owned(),
+                source,
+            })?;
+        Ok(Store { pool, reader })
     }
 
     /// Opens a fresh, empty in-memory database (one connection, kept for the store's life).
@@ -105,10 +137,14 @@ impl Store {
                 path: location.into(),
                 source,
             })?;
-        Self::migrated(pool, location).await
+        let pool = Self::migrated(pool, location).await?;
+        Ok(Store {
+            reader: pool.clone(),
+            pool,
+        })
     }
 
-    async fn migrated(pool: SqlitePool, location: &str) -> Result<Store, StorageError> {
+    async fn migrated(pool: SqlitePool, location: &str) -> Result<SqlitePool, StorageError> {
         sqlx::migrate!("./migrations")
             .run(&pool)
             .await
@@ -116,11 +152,12 @@ impl Store {
                 location: location.to_owned(),
                 source,
             })?;
-        Ok(Store { pool })
+        Ok(pool)
     }
 
     /// Closes every connection (checkpointing the WAL). Other clones become unusable.
     pub async fn close(&self) {
+        self.reader.close().await;
         self.pool.close().await;
     }
 }

@@ -5,9 +5,9 @@ use sqlx::SqliteConnection;
 use strapcal_drivers::SerialNumber;
 
 use super::{
-    AccelerometerEstimateView, ChannelCoefficientRecord, CoefficientsView, DeviceSummary,
-    GyroEstimateView, MeasurementRecord, NvmState, RunDetail, RunStatus, RunSummary, SensorSetView,
-    StorageError, Store, StoredEvent,
+    AccelerometerEstimateView, ChannelCoefficientRecord, CoefficientsView, GyroEstimateView,
+    MeasurementRecord, NvmState, RunDetail, RunStatus, RunSummary, SensorSetView, StorageError,
+    Store, StoredEvent,
 };
 
 /// The accelerometer and gyro sets of a device or a run.
@@ -17,10 +17,10 @@ pub type SensorSetPair = (
 );
 
 /// Kind of the coefficient set served as a device's "current coefficients".
-const CHANNEL_KIND: &str = "channel";
+pub(super) const CHANNEL_KIND: &str = "channel";
 
 /// Columns of [`SummaryRow`], selected from `runs r` left-joined with `coefficient_sets cs`.
-const SUMMARY_SELECT: &str = "
+pub(super) const SUMMARY_SELECT: &str = "
     SELECT r.id, r.serial, r.procedure, r.status, r.reason, r.started_at, r.ended_at,
            r.station_id, r.operator, r.software_version, r.reference_instrument,
            r.reference_certificate, r.reference_value_v, r.reference_u_v, r.board, r.nvm_state,
@@ -35,7 +35,7 @@ const SUMMARY_SELECT: &str = "
     FROM runs r LEFT JOIN coefficient_sets cs ON cs.run_id = r.id";
 
 #[derive(sqlx::FromRow)]
-struct SummaryRow {
+pub(super) struct SummaryRow {
     id: i64,
     serial: String,
     procedure: String,
@@ -60,7 +60,7 @@ struct SummaryRow {
 }
 
 impl SummaryRow {
-    fn into_summary(self) -> Result<RunSummary, StorageError> {
+    pub(super) fn into_summary(self) -> Result<RunSummary, StorageError> {
         let id = self.id;
         Ok(RunSummary {
             id,
@@ -132,17 +132,6 @@ const SENSOR_SELECT: &str = "
     SELECT s.id AS set_id, s.kind, s.run_id, r.ended_at AS calibrated_at, s.estimate
     FROM sensor_sets s JOIN runs r ON r.id = s.run_id";
 
-#[derive(sqlx::FromRow)]
-struct DeviceRow {
-    serial: String,
-    firmware_version: String,
-    first_seen: String,
-    last_run_at: Option<String>,
-    last_status: Option<RunStatus>,
-    current_run_id: Option<i64>,
-    runs: i64,
-}
-
 impl Store {
     /// The current coefficients of `serial`: its channel set and its accelerometer and gyro
     /// sets. `None` if it has none of them (see [`CoefficientsView`] for `run_id` without a
@@ -153,7 +142,7 @@ impl Store {
     ) -> Result<Option<CoefficientsView>, StorageError> {
         let action = || format!("reading current coefficients of {serial}");
         let mut tx = self
-            .pool
+            .reader
             .begin()
             .await
             .map_err(|e| StorageError::query(action(), e))?;
@@ -186,7 +175,7 @@ impl Store {
         &self,
         serial: &SerialNumber,
     ) -> Result<SensorSetPair, StorageError> {
-        let mut conn = self.pool.acquire().await.map_err(|e| {
+        let mut conn = self.reader.acquire().await.map_err(|e| {
             StorageError::query(format!("reading current sensor sets of {serial}"), e)
         })?;
         sensor_pair(current_sensor_rows(&mut conn, serial).await?)
@@ -195,7 +184,7 @@ impl Store {
     /// The accelerometer and gyro sets run `run_id` produced (each `None` if it produced none;
     /// both `None` for an unknown run).
     pub async fn run_sensor_sets(&self, run_id: i64) -> Result<SensorSetPair, StorageError> {
-        let mut conn = self.pool.acquire().await.map_err(|e| {
+        let mut conn = self.reader.acquire().await.map_err(|e| {
             StorageError::query(format!("reading the sensor sets of run {run_id}"), e)
         })?;
         sensor_pair(run_sensor_rows(&mut conn, run_id).await?)
@@ -207,7 +196,7 @@ impl Store {
             "{SUMMARY_SELECT} WHERE r.serial = ? ORDER BY r.started_at DESC, r.id DESC"
         )))
         .bind(serial.as_str())
-        .fetch_all(&self.pool)
+        .fetch_all(&self.reader)
         .await
         .map_err(|e| StorageError::query(format!("reading the run history of {serial}"), e))?;
         rows.into_iter().map(SummaryRow::into_summary).collect()
@@ -217,7 +206,7 @@ impl Store {
     pub async fn run_detail(&self, run_id: i64) -> Result<Option<RunDetail>, StorageError> {
         let action = || format!("reading run {run_id}");
         let mut conn = self
-            .pool
+            .reader
             .begin()
             .await
             .map_err(|e| StorageError::query(action(), e))?;
@@ -284,59 +273,11 @@ impl Store {
         }))
     }
 
-    /// Every known device, by serial.
-    pub async fn devices(&self) -> Result<Vec<DeviceSummary>, StorageError> {
-        let rows: Vec<DeviceRow> = sqlx::query_as(
-            "SELECT d.serial, d.firmware_version, d.first_seen,
-                    latest.started_at AS last_run_at, latest.status AS last_status,
-                    COALESCE(
-                        (SELECT cs.run_id FROM current_coefficients cc
-                         JOIN coefficient_sets cs ON cs.id = cc.set_id
-                         WHERE cc.serial = d.serial AND cc.kind = ?),
-                        (SELECT ss.run_id FROM current_sensor_sets cur
-                         JOIN sensor_sets ss ON ss.id = cur.set_id
-                         JOIN runs sr ON sr.id = ss.run_id
-                         WHERE cur.serial = d.serial
-                         ORDER BY sr.ended_at DESC, ss.run_id DESC LIMIT 1)) AS current_run_id,
-                    (SELECT COUNT(*) FROM runs r WHERE r.serial = d.serial) AS runs
-             FROM devices d
-             LEFT JOIN runs latest ON latest.id = (
-                 SELECT r.id FROM runs r WHERE r.serial = d.serial
-                 ORDER BY r.started_at DESC, r.id DESC LIMIT 1)
-             ORDER BY d.serial",
-        )
-        .bind(CHANNEL_KIND)
-        .fetch_all(&self.pool)
-        .await
-        .map_err(|e| StorageError::query("listing devices", e))?;
-        let mut conn = self
-            .pool
-            .acquire()
-            .await
-            .map_err(|e| StorageError::query("listing devices", e))?;
-        let mut devices = Vec::with_capacity(rows.len());
-        for row in rows {
-            let serial = stored_serial(&row.serial, || "serial of a device".into())?;
-            let nvm = super::nvm::nvm_view(&mut conn, &serial).await?;
-            devices.push(DeviceSummary {
-                serial,
-                firmware_version: row.firmware_version,
-                first_seen: row.first_seen,
-                last_run_at: row.last_run_at,
-                last_status: row.last_status,
-                current_run_id: row.current_run_id,
-                runs: row.runs,
-                nvm,
-            });
-        }
-        Ok(devices)
-    }
-
     /// Whether `serial` was ever upserted.
     pub async fn device_exists(&self, serial: &SerialNumber) -> Result<bool, StorageError> {
         sqlx::query_scalar("SELECT EXISTS (SELECT 1 FROM devices WHERE serial = ?)")
             .bind(serial.as_str())
-            .fetch_one(&self.pool)
+            .fetch_one(&self.reader)
             .await
             .map_err(|e| StorageError::query(format!("looking up device {serial}"), e))
     }
@@ -462,7 +403,10 @@ fn combine(
 }
 
 /// Parses a serial as stored; the API only stores valid ones, so failure means corruption.
-fn stored_serial(text: &str, what: impl Fn() -> String) -> Result<SerialNumber, StorageError> {
+pub(super) fn stored_serial(
+    text: &str,
+    what: impl Fn() -> String,
+) -> Result<SerialNumber, StorageError> {
     SerialNumber::parse(text).map_err(|e| StorageError::Corrupt {
         what: what(),
         problem: e.to_string(),

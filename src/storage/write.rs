@@ -18,6 +18,14 @@ impl Store {
                 problem: e.to_string(),
             }
         })?;
+        if let Some(stored) = self.stored_serial(&device.serial).await?
+            && stored != device.serial
+        {
+            return Err(StorageError::SerialCaseConflict {
+                serial: device.serial.clone(),
+                stored,
+            });
+        }
         let now = now_text();
         sqlx::query(
             "INSERT INTO devices (serial, first_seen, firmware_version, channel_names, adc_bits,

@@ -258,7 +258,8 @@ async fn devices_endpoint_lists_every_device() {
 
     let (status, json) = server.get_json("/api/devices").await;
     assert_eq!(status, 200);
-    let devices = json.as_array().unwrap();
+    assert_eq!(json["next"], Value::Null, "{json}");
+    let devices = json["devices"].as_array().unwrap();
     assert_eq!(devices.len(), 2);
     assert_eq!(
         keys(&devices[0]),
@@ -306,20 +307,28 @@ async fn page_shows_serials_coefficients_and_history() {
     let (store, passed) = seeded_store("ada", "offset out of limits").await;
     let server = Server::start(store).await;
 
+    // The overview: status counts, the search box, the most recent runs.
     let (status, page) = server.get("/").await;
     assert_eq!(status, 200);
-    assert!(page.contains("SB-001") && page.contains("SB-002"));
-    // Channel ay: offset 250 µV ± 1.5 µV, gain 1.0000123 = +12.30 ppm ± 3.00 ppm.
-    for value in ["+250.000", "1.500", "1.0000123", "+12.30", "3.00"] {
-        assert!(page.contains(value), "page lacks {value}");
-    }
-    assert!(page.contains("offset (µV)") && page.contains("(ppm)"));
+    assert!(page.contains("2 device(s) · 2 run(s) · 0 running now"), "{page}");
+    assert!(page.contains("<form class=\"search\" method=\"get\" action=\"/devices\""));
+    assert!(page.contains("/devices/SB-001") && !page.contains("SB-002"));
     assert!(page.contains("status-passed") && page.contains("status-failed"));
     assert!(page.contains("offset out of limits"));
     assert!(page.contains(&format!("/api/runs/{passed}")));
+    // The device list has both.
+    let (status, list) = server.get("/devices").await;
+    assert_eq!(status, 200);
+    assert!(list.contains("/devices/SB-001") && list.contains("/devices/SB-002"));
     let (status, device_page) = server.get("/devices/SB-001").await;
     assert_eq!(status, 200);
     assert!(device_page.contains("+250.000") && !device_page.contains("SB-002"));
+    // Channel ay: offset 250 µV ± 1.5 µV, gain 1.0000123 = +12.30 ppm ± 3.00 ppm.
+    for value in ["+250.000", "1.500", "1.0000123", "+12.30", "3.00"] {
+        assert!(device_page.contains(value), "page lacks {value}");
+    }
+    assert!(device_page.contains("offset (µV)") && device_page.contains("(ppm)"));
+    assert!(device_page.contains("offset out of limits"));
 }
 
 #[tokio::test]
@@ -330,8 +339,12 @@ async fn page_escapes_text_from_the_database() {
     let (status, page) = server.get("/").await;
     assert_eq!(status, 200);
     assert!(!page.contains("<script>") && !page.contains("<b>"));
-    assert!(page.contains("&lt;script&gt;alert(1)&lt;/script&gt;"));
-    assert!(page.contains("limit &lt;b&gt;&amp;&lt;/b&gt; exceeded"));
+    // The template engine also escapes "/" (as &#x2f;).
+    assert!(page.contains("&lt;script&gt;alert(1)&lt;"), "{page}");
+    assert!(page.contains("limit &lt;b&gt;&amp;&lt;"), "{page}");
+    let (_, device_page) = server.get("/devices/SB-001").await;
+    assert!(!device_page.contains("<script>") && !device_page.contains("<b>"));
+    assert!(device_page.contains("&lt;script&gt;alert(1)&lt;/script&gt;"));
 }
 
 #[tokio::test]

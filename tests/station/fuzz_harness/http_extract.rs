@@ -99,6 +99,7 @@ pub fn run(data: &[u8]) {
     let Ok(request) = Request::builder()
         .method(method)
         .uri(target)
+        .header("host", "localhost")
         .body(Body::empty())
     else {
         return;
@@ -118,7 +119,8 @@ pub fn run(data: &[u8]) {
             "{status} for {:?}",
             String::from_utf8_lossy(data)
         );
-        if status.is_client_error() && status != StatusCode::METHOD_NOT_ALLOWED {
+        // Every client error, 405 included, is the API's JSON error.
+        if status.is_client_error() {
             let json: serde_json::Value = serde_json::from_slice(&body)
                 .unwrap_or_else(|e| panic!("{status} body is not JSON ({e}): {body:?}"));
             let error = json["error"].as_str().expect("an error text");

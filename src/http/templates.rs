@@ -1,0 +1,68 @@
+//! The page templates of `web/templates/`, embedded at build time and rendered with
+//! minijinja (HTML autoescaping on: everything from the database is escaped).
+
+use minijinja::Environment;
+use serde::Serialize;
+
+use super::AppError;
+
+/// Every template, by name, as embedded.
+const TEMPLATES: &[(&str, &str)] = &[
+    (
+        "layout.html",
+        include_str!("../../web/templates/layout.html"),
+    ),
+    (
+        "macros.html",
+        include_str!("../../web/templates/macros.html"),
+    ),
+    ("index.html", include_str!("../../web/templates/index.html")),
+    (
+        "devices.html",
+        include_str!("../../web/templates/devices.html"),
+    ),
+];
+
+/// The loaded templates; built once per server ([`super::AppState`]).
+#[derive(Debug)]
+pub struct Templates {
+    env: Environment<'static>,
+}
+
+impl Templates {
+    /// Loads every embedded template; a syntax error in one is a build defect, caught by
+    /// the unit test below.
+    pub fn load() -> Result<Self, minijinja::Error> {
+        let mut env = Environment::new();
+        for (name, source) in TEMPLATES {
+            env.add_template(name, source)?;
+        }
+        Ok(Self { env })
+    }
+
+    /// Renders template `name` with `context`.
+    pub fn render(&self, name: &str, context: impl Serialize) -> Result<String, AppError> {
+        self.env
+            .get_template(name)
+            .and_then(|t| t.render(minijinja::value::Serde(context)))
+            .map_err(|e| AppError::Template(format!("rendering {name}: {e:#}")))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_template_loads_and_escapes() {
+        let templates = Templates::load().expect("templates");
+        let html = templates
+            .render(
+                "devices.html",
+                serde_json::json!({ "q": "<script>", "devices": [] }),
+            )
+            .expect("render");
+        assert!(html.contains("&lt;script&gt;"), "{html}");
+        assert!(!html.contains("<script>"), "{html}");
+    }
+}
