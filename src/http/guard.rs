@@ -32,7 +32,10 @@ pub(super) async fn host_guard(
     next: Next,
 ) -> Response {
     // Both the Host header and an absolute-form request target's authority must be allowed.
-    let host = request.headers().get(header::HOST).map(|h| h.to_str().unwrap_or(""));
+    let host = request
+        .headers()
+        .get(header::HOST)
+        .map(|h| h.to_str().unwrap_or(""));
     let authority = request.uri().authority().map(|a| a.as_str());
     if host.is_none() && authority.is_none() {
         return AppError::BadRequest("the request has no Host header".into()).into_response();

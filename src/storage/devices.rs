@@ -68,6 +68,16 @@ const DEVICE_SELECT: &str = "
         SELECT r.id FROM runs r WHERE r.serial = d.serial
         ORDER BY r.started_at DESC, r.id DESC LIMIT 1)";
 
+/// A page from the lower bound ?2 (inclusive) below ?3, at most ?4 rows.
+const DEVICE_PAGE_FROM: &str =
+    "WHERE d.serial COLLATE NOCASE >= ?2 AND d.serial COLLATE NOCASE < ?3
+     ORDER BY d.serial COLLATE NOCASE LIMIT ?4";
+
+/// A page after the cursor ?2 (exclusive) below ?3, at most ?4 rows.
+const DEVICE_PAGE_AFTER: &str =
+    "WHERE d.serial COLLATE NOCASE > ?2 AND d.serial COLLATE NOCASE < ?3
+     ORDER BY d.serial COLLATE NOCASE LIMIT ?4";
+
 #[derive(sqlx::FromRow)]
 struct DeviceRow {
     serial: String,
@@ -98,25 +108,25 @@ impl Store {
     pub async fn devices_page(&self, query: &DeviceQuery) -> Result<DevicePage, StorageError> {
         let limit = query.limit.max(1);
         // Serials are ASCII below 0x7f, so [p, p + DEL) is exactly "starts with p" in the
-        // case-folded order of the index.
-        let low = query.prefix.as_deref().map(str::to_ascii_lowercase);
-        let high = low.as_deref().map(|p| format!("{p}\u{7f}"));
+        // case-folded order of the index (p = "" for all devices). The cursor, when past the
+        // prefix's start, replaces the lower bound, so that the index range starts at the
+        // page instead of being filtered up to it.
+        let low = query.prefix.as_deref().unwrap_or("").to_ascii_lowercase();
+        let high = format!("{low}\u{7f}");
         let after = query.after.as_deref().map(str::to_ascii_lowercase);
-        let mut rows: Vec<DeviceRow> = sqlx::query_as(sqlx::AssertSqlSafe(format!(
-            "{DEVICE_SELECT}
-             WHERE (?2 IS NULL OR d.serial COLLATE NOCASE >= ?2)
-               AND (?3 IS NULL OR d.serial COLLATE NOCASE < ?3)
-               AND (?4 IS NULL OR d.serial COLLATE NOCASE > ?4)
-             ORDER BY d.serial COLLATE NOCASE LIMIT ?5"
-        )))
-        .bind(CHANNEL_KIND)
-        .bind(low)
-        .bind(high)
-        .bind(after)
-        .bind(i64::try_from(limit + 1).unwrap_or(i64::MAX))
-        .fetch_all(&self.reader)
-        .await
-        .map_err(|e| StorageError::query("listing a page of devices", e))?;
+        let (sql, from) = match after {
+            Some(after) if after >= low => (DEVICE_PAGE_AFTER, after),
+            _ => (DEVICE_PAGE_FROM, low),
+        };
+        let mut rows: Vec<DeviceRow> =
+            sqlx::query_as(sqlx::AssertSqlSafe(format!("{DEVICE_SELECT} {sql}")))
+                .bind(CHANNEL_KIND)
+                .bind(from)
+                .bind(high)
+                .bind(i64::try_from(limit + 1).unwrap_or(i64::MAX))
+                .fetch_all(&self.reader)
+                .await
+                .map_err(|e| StorageError::query("listing a page of devices", e))?;
         let next = if rows.len() > limit {
             rows.truncate(limit);
             rows.last().map(|row| row.serial.clone())

@@ -12,18 +12,23 @@ use crate::fixtures::{coefficient_set, device, measurement, new_run};
 
 /// A running server; cancelled when dropped.
 pub(crate) struct Server {
-    base: String,
+    pub(crate) base: String,
     shutdown: CancellationToken,
     task: Option<JoinHandle<std::io::Result<()>>>,
-    client: reqwest::Client,
+    pub(crate) client: reqwest::Client,
 }
 
 impl Server {
     pub(crate) async fn start(store: Store) -> Server {
+        Self::start_with(AppState::new(store)).await
+    }
+
+    /// A server over `state` (its own `[http]` settings).
+    pub(crate) async fn start_with(state: AppState) -> Server {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let base = format!("http://{}", listener.local_addr().unwrap());
         let shutdown = CancellationToken::new();
-        let task = tokio::spawn(serve(listener, AppState::new(store), shutdown.clone()));
+        let task = tokio::spawn(serve(listener, state, shutdown.clone()));
         Server {
             base,
             shutdown,
@@ -59,7 +64,7 @@ impl Drop for Server {
 
 /// SB-001 with a passed run then a failed one; SB-002 known but never calibrated.
 /// Returns the store and the passed run's id.
-async fn seeded_store(operator: &str, reason: &str) -> (Store, i64) {
+pub(crate) async fn seeded_store(operator: &str, reason: &str) -> (Store, i64) {
     let store = Store::open_in_memory().await.unwrap();
     store.upsert_device(&device("SB-001")).await.unwrap();
     store.upsert_device(&device("SB-002")).await.unwrap();
@@ -310,7 +315,10 @@ async fn page_shows_serials_coefficients_and_history() {
     // The overview: status counts, the search box, the most recent runs.
     let (status, page) = server.get("/").await;
     assert_eq!(status, 200);
-    assert!(page.contains("2 device(s) · 2 run(s) · 0 running now"), "{page}");
+    assert!(
+        page.contains("2 device(s) · 2 run(s) · 0 running now"),
+        "{page}"
+    );
     assert!(page.contains("<form class=\"search\" method=\"get\" action=\"/devices\""));
     assert!(page.contains("/devices/SB-001") && !page.contains("SB-002"));
     assert!(page.contains("status-passed") && page.contains("status-failed"));
