@@ -91,7 +91,7 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
                 Some(path) => Config::load(path)?.station.http,
                 None => crate::config::HttpConfig::default(),
             };
-            let store = Store::open(&db).await?;
+            let store = Store::open_with_readers(&db, http.read_connections).await?;
             interrupt_dead_runs(&store).await?;
             let listener = tokio::net::TcpListener::bind(listen)
                 .await

@@ -27,10 +27,10 @@ pub struct HttpConfig {
     pub read_connections: u32,
     /// Longest time a request may take, headers read to response started, ms.
     pub request_timeout_ms: u64,
-    /// Longest time a client may take to send a request's headers, ms.
+    /// Longest time a connection may wait for a request's complete headers, ms: a slow
+    /// client is cut off after it, and so is an idle keep-alive connection (the same timer
+    /// runs while a connection waits for its next request).
     pub header_read_timeout_ms: u64,
-    /// An idle keep-alive connection is closed after this long, ms.
-    pub idle_timeout_ms: u64,
 }
 
 impl Default for HttpConfig {
@@ -44,7 +44,6 @@ impl Default for HttpConfig {
             read_connections: 4,
             request_timeout_ms: 10_000,
             header_read_timeout_ms: 5_000,
-            idle_timeout_ms: 30_000,
         }
     }
 }
@@ -58,7 +57,6 @@ impl HttpConfig {
             ("http.read_connections", u64::from(self.read_connections)),
             ("http.request_timeout_ms", self.request_timeout_ms),
             ("http.header_read_timeout_ms", self.header_read_timeout_ms),
-            ("http.idle_timeout_ms", self.idle_timeout_ms),
         ] {
             if value == 0 {
                 anyhow::bail!("{name} must be > 0");
