@@ -6,7 +6,7 @@ use axum::extract::rejection::PathRejection;
 use axum::extract::{Path, State};
 use axum::http::header;
 use axum::response::{Html, IntoResponse};
-use html_escape::{encode_double_quoted_attribute as attr, encode_text as text};
+use serde_json::json;
 
 use super::extract::{RunIdParam, parse_run_id};
 use super::plot::allan_svg;
@@ -63,38 +63,34 @@ pub(super) async fn allan_plot(
     ))
 }
 
-/// `GET /runs/{id}/noise`: the plots and terms of every channel.
+/// `GET /runs/{id}/noise`: the plots and terms of every channel
+/// (`web/templates/noise.html`).
 pub(super) async fn noise_page(
     State(state): State<AppState>,
     RunIdParam(run_id): RunIdParam,
 ) -> Result<Html<String>, AppError> {
     let (serial, channels) = load(&state, run_id).await?;
-    let mut body = format!(
-        "<h1>Noise run #{run_id} of <a href=\"/devices/{s}\">{t}</a></h1>\n\
-         <p><a href=\"/api/runs/{run_id}/noise\">JSON</a></p>\n",
-        s = attr(&serial),
-        t = text(&serial)
-    );
-    for c in &channels {
-        body.push_str(&format!(
-            "<section><h2>{name}</h2>\n<img src=\"/runs/{run_id}/allan/{file}.svg\" alt=\"Allan deviation of {name}\">\n\
-             <table><thead><tr><th>term</th><th>value</th><th>u</th><th>unit</th></tr></thead><tbody>\n",
-            name = text(&c.channel),
-            file = attr(&c.channel),
-        ));
-        for t in &c.terms {
-            body.push_str(&format!(
-                "<tr><td>{}</td><td class=\"num\">{:.4e}</td><td class=\"num\">{:.2e}</td><td>{}</td></tr>\n",
-                text(&t.term),
-                t.value,
-                t.u,
-                text(&t.unit)
-            ));
-        }
-        body.push_str("</tbody></table></section>\n");
-    }
-    Ok(Html(format!(
-        "<!doctype html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>strapcal — noise run {run_id}</title>\
-         <link rel=\"stylesheet\" href=\"/static/style.css\"></head><body>\n{body}</body></html>\n"
-    )))
+    let channels: Vec<_> = channels
+        .iter()
+        .map(|c| {
+            let terms: Vec<_> = c
+                .terms
+                .iter()
+                .map(|t| {
+                    json!({
+                        "term": t.term,
+                        "value": format!("{:.4e}", t.value),
+                        "u": format!("{:.2e}", t.u),
+                        "unit": t.unit,
+                    })
+                })
+                .collect();
+            json!({ "name": c.channel, "terms": terms })
+        })
+        .collect();
+    let html = state.templates.render(
+        "noise.html",
+        json!({ "run_id": run_id, "serial": serial, "channels": channels }),
+    )?;
+    Ok(Html(html))
 }

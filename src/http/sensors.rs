@@ -1,13 +1,12 @@
-//! The device page's accelerometer and gyro tables: the current sensor sets in datasheet
-//! units (mg, ppm, mrad, °/h, %, (°/h)/g) with their uncertainties, and the verification
-//! residuals.
+//! The device page's accelerometer and gyro tables as display rows: the current sensor sets
+//! in datasheet units (mg, ppm, mrad, °/h, %, (°/h)/g) with their uncertainties, and the
+//! verification residuals, formatted here and laid out by `web/templates/device.html`.
 //!
 //! The stored estimates are SI (m/s², rad/s, dimensionless S and M); conversions happen only
-//! here. Text from the database is HTML-escaped; numbers are formatted.
+//! here.
 
-use html_escape::encode_text as text;
+use serde::Serialize;
 
-use super::page::time;
 use crate::storage::{AccelerometerEstimateView, GyroEstimateView, ResidualView, SensorSetView};
 use strapcal_procedures::sensor::DEG_PER_H_PER_RAD_PER_S as DEG_PER_H_PER_RAD_S;
 
@@ -15,6 +14,9 @@ use strapcal_procedures::sensor::DEG_PER_H_PER_RAD_PER_S as DEG_PER_H_PER_RAD_S;
 const G0_MPS2: f64 = 9.80665;
 
 const AXES: [&str; 3] = ["x", "y", "z"];
+
+/// Decimals of every `value ± u` cell.
+const DECIMALS: usize = 4;
 
 /// m/s² → mg.
 pub(crate) fn mg(mps2: f64) -> f64 {
@@ -31,227 +33,227 @@ pub(crate) fn deg_per_h_per_g(rad_s_per_mps2: f64) -> f64 {
     rad_s_per_mps2 * DEG_PER_H_PER_RAD_S * G0_MPS2
 }
 
-/// The current accelerometer and gyro sets, or a note that there are none.
-pub(super) fn sensor_tables(
-    accelerometer: Option<&SensorSetView<AccelerometerEstimateView>>,
-    gyro: Option<&SensorSetView<GyroEstimateView>>,
-) -> String {
-    let mut out = String::new();
-    match accelerometer {
-        Some(set) => out.push_str(&accelerometer_tables(set)),
-        None => out.push_str("<p class=\"empty\">No current accelerometer set.</p>\n"),
-    }
-    match gyro {
-        Some(set) => out.push_str(&gyro_tables(set)),
-        None => out.push_str("<p class=\"empty\">No current gyro set.</p>\n"),
-    }
-    let accel_verify = accelerometer.map(|s| verify(&s.estimate.residuals));
-    let gyro_verify = gyro.map(|s| verify(&s.estimate.residuals));
-    if accel_verify.as_ref().is_some_and(|r| !r.is_empty())
-        || gyro_verify.as_ref().is_some_and(|r| !r.is_empty())
-    {
-        out.push_str(&residual_table(
-            accel_verify.unwrap_or_default(),
-            gyro_verify.unwrap_or_default(),
-        ));
-    }
-    out
+/// A `value ± u` cell, formatted.
+#[derive(Debug, Serialize, PartialEq)]
+pub(super) struct Cell {
+    value: String,
+    u: String,
 }
 
-/// A one-line mention of the current sensor sets, for the overview page.
-pub(super) fn sensor_summary(
-    accelerometer: Option<&SensorSetView<AccelerometerEstimateView>>,
-    gyro: Option<&SensorSetView<GyroEstimateView>>,
-) -> String {
-    let mut parts = Vec::new();
-    if let Some(set) = accelerometer {
-        parts.push(format!(
-            "accelerometer set of run <a href=\"/api/runs/{run}\">#{run}</a>",
-            run = set.run_id
-        ));
-    }
-    if let Some(set) = gyro {
-        parts.push(format!(
-            "gyro set of run <a href=\"/api/runs/{run}\">#{run}</a>",
-            run = set.run_id
-        ));
-    }
-    if parts.is_empty() {
-        return String::new();
-    }
-    format!("<p class=\"meta\">Current {}.</p>\n", parts.join(" · "))
+fn cell(value: f64, u: f64) -> Option<Cell> {
+    Some(Cell {
+        value: format!("{value:+.DECIMALS$}"),
+        u: format!("{u:.DECIMALS$}"),
+    })
 }
 
-fn accelerometer_tables(set: &SensorSetView<AccelerometerEstimateView>) -> String {
+/// A row of a 3×3 matrix (`None`: a term the model does not have, shown as a dash).
+#[derive(Debug, Serialize)]
+pub(super) struct MatrixRow {
+    axis: &'static str,
+    cells: [Option<Cell>; 3],
+}
+
+/// A 3×3 matrix with its caption.
+#[derive(Debug, Serialize)]
+pub(super) struct Matrix {
+    caption: String,
+    rows: Vec<MatrixRow>,
+}
+
+/// One axis of a bias table.
+#[derive(Debug, Serialize)]
+pub(super) struct BiasRow {
+    axis: &'static str,
+    value: String,
+    u: String,
+    chi: String,
+    chi_u: String,
+}
+
+/// The current accelerometer set.
+#[derive(Debug, Serialize)]
+pub(super) struct AccelerometerTables {
+    run_id: i64,
+    calibrated_at: String,
+    model: String,
+    gravity_mps2: String,
+    noise: String,
+    has_pendulosity: bool,
+    bias: Vec<BiasRow>,
+    scale_misalignment: Matrix,
+}
+
+/// The current gyro set.
+#[derive(Debug, Serialize)]
+pub(super) struct GyroTables {
+    run_id: i64,
+    calibrated_at: String,
+    model: String,
+    latitude_deg: String,
+    height_m: String,
+    noise: String,
+    bias: Vec<BiasRow>,
+    scale_misalignment: Matrix,
+    g_sensitivity: Matrix,
+}
+
+/// One verification residual.
+#[derive(Debug, Serialize)]
+pub(super) struct ResidualRow {
+    segment: u32,
+    sensor: &'static str,
+    unit: &'static str,
+    cells: [Option<Cell>; 3],
+}
+
+pub(super) fn accelerometer_tables(
+    set: &SensorSetView<AccelerometerEstimateView>,
+) -> AccelerometerTables {
     let e = &set.estimate;
-    let mut out = format!(
-        "<table class=\"sensor accelerometer\">\n<caption>Current accelerometer set — run \
-         <a href=\"/api/runs/{run}\">#{run}</a>, calibrated {at}; model {model}, \
-         g = {g:.5} m/s², noise {noise}. f<sub>meas</sub> = S·a + b; u = uncertainty.</caption>\n\
-         <thead><tr><th>axis</th><th>bias (mg)</th><th>± u (mg)</th>{chi_head}</tr></thead>\n\
-         <tbody>\n",
-        run = set.run_id,
-        at = time(&set.calibrated_at),
-        model = text(&e.model),
-        g = e.gravity_mps2,
-        noise = text(&e.noise),
-        chi_head = if e.pendulosity_s2_per_m.is_some() {
-            "<th>χ (s²/m)</th><th>± u (s²/m)</th>"
-        } else {
-            ""
-        },
-    );
-    for (i, axis) in AXES.iter().enumerate() {
-        let chi = match (&e.pendulosity_s2_per_m, &e.pendulosity_u_s2_per_m) {
-            (Some(chi), u) => format!(
-                "<td class=\"num\">{:+.3e}</td><td class=\"num u\">{}</td>",
-                chi[i],
-                u.map(|u| format!("{:.3e}", u[i])).unwrap_or_default()
-            ),
-            (None, _) => String::new(),
-        };
-        out.push_str(&format!(
-            "<tr><td>{axis}</td><td class=\"num\">{:+.4}</td><td class=\"num u\">{:.4}</td>{chi}</tr>\n",
-            mg(e.bias_mps2[i]),
-            mg(e.bias_u_mps2[i]),
-        ));
-    }
-    out.push_str("</tbody>\n</table>\n");
-    out.push_str(&scale_misalignment_table(
-        "accelerometer",
-        &e.scale_misalignment,
-        &e.scale_misalignment_u,
-        "ppm",
-        1e6,
-    ));
-    out
-}
-
-fn gyro_tables(set: &SensorSetView<GyroEstimateView>) -> String {
-    let e = &set.estimate;
-    let mut out = format!(
-        "<table class=\"sensor gyro\">\n<caption>Current gyro set — run \
-         <a href=\"/api/runs/{run}\">#{run}</a>, calibrated {at}; g-sensitivity {model}, \
-         latitude {lat:.4}°, height {h:.1} m, noise {noise}. ω<sub>meas</sub> = M·ω + b + G·a; \
-         u = uncertainty.</caption>\n\
-         <thead><tr><th>axis</th><th>bias (°/h)</th><th>± u (°/h)</th></tr></thead>\n<tbody>\n",
-        run = set.run_id,
-        at = time(&set.calibrated_at),
-        model = text(&e.g_sensitivity_model),
-        lat = e.latitude_deg,
-        h = e.height_m,
-        noise = text(&e.noise),
-    );
-    for (i, axis) in AXES.iter().enumerate() {
-        out.push_str(&format!(
-            "<tr><td>{axis}</td><td class=\"num\">{:+.4}</td><td class=\"num u\">{:.4}</td></tr>\n",
-            deg_per_h(e.bias_rad_s[i]),
-            deg_per_h(e.bias_u_rad_s[i]),
-        ));
-    }
-    out.push_str("</tbody>\n</table>\n");
-    out.push_str(&scale_misalignment_table(
-        "gyro",
-        &e.scale_misalignment,
-        &e.scale_misalignment_u,
-        "%",
-        1e2,
-    ));
-    let per_axis = e.g_sensitivity_model == "per_axis";
-    let mut g = String::from(
-        "<table class=\"sensor matrix\">\n<caption>Gyro g-sensitivity G, (°/h)/g: row = gyro, \
-         column = acceleration axis; value ± u.</caption>\n\
-         <thead><tr><th></th><th>a<sub>x</sub></th><th>a<sub>y</sub></th><th>a<sub>z</sub></th>\
-         </tr></thead>\n<tbody>\n",
-    );
-    for (i, axis) in AXES.iter().enumerate() {
-        g.push_str(&format!("<tr><th>{axis}</th>"));
-        for j in 0..3 {
-            if per_axis && i != j {
-                g.push_str("<td class=\"num\">—</td>");
-            } else {
-                g.push_str(&cell(
-                    deg_per_h_per_g(e.g_sensitivity_rad_s_per_mps2[i][j]),
-                    deg_per_h_per_g(e.g_sensitivity_u_rad_s_per_mps2[i][j]),
-                    4,
-                ));
+    let bias = (0..3)
+        .map(|i| {
+            let (chi, chi_u) = match (&e.pendulosity_s2_per_m, &e.pendulosity_u_s2_per_m) {
+                (Some(chi), u) => (
+                    format!("{:+.3e}", chi[i]),
+                    u.map(|u| format!("{:.3e}", u[i])).unwrap_or_default(),
+                ),
+                (None, _) => Default::default(),
+            };
+            BiasRow {
+                axis: AXES[i],
+                value: format!("{:+.4}", mg(e.bias_mps2[i])),
+                u: format!("{:.4}", mg(e.bias_u_mps2[i])),
+                chi,
+                chi_u,
             }
-        }
-        g.push_str("</tr>\n");
+        })
+        .collect();
+    AccelerometerTables {
+        run_id: set.run_id,
+        calibrated_at: set.calibrated_at.clone(),
+        model: e.model.clone(),
+        gravity_mps2: format!("{:.5}", e.gravity_mps2),
+        noise: e.noise.clone(),
+        has_pendulosity: e.pendulosity_s2_per_m.is_some(),
+        bias,
+        scale_misalignment: scale_misalignment(
+            "accelerometer",
+            &e.scale_misalignment,
+            &e.scale_misalignment_u,
+            "ppm",
+            1e6,
+        ),
     }
-    g.push_str("</tbody>\n</table>\n");
-    out.push_str(&g);
-    out
 }
 
-/// S or M as a 3×3 table: scale error on the diagonal ((S_ii − 1) × `scale`, in
+pub(super) fn gyro_tables(set: &SensorSetView<GyroEstimateView>) -> GyroTables {
+    let e = &set.estimate;
+    let bias = (0..3)
+        .map(|i| BiasRow {
+            axis: AXES[i],
+            value: format!("{:+.4}", deg_per_h(e.bias_rad_s[i])),
+            u: format!("{:.4}", deg_per_h(e.bias_u_rad_s[i])),
+            chi: String::new(),
+            chi_u: String::new(),
+        })
+        .collect();
+    let per_axis = e.g_sensitivity_model == "per_axis";
+    let g_rows = (0..3)
+        .map(|i| MatrixRow {
+            axis: AXES[i],
+            cells: std::array::from_fn(|j| {
+                if per_axis && i != j {
+                    None
+                } else {
+                    cell(
+                        deg_per_h_per_g(e.g_sensitivity_rad_s_per_mps2[i][j]),
+                        deg_per_h_per_g(e.g_sensitivity_u_rad_s_per_mps2[i][j]),
+                    )
+                }
+            }),
+        })
+        .collect();
+    GyroTables {
+        run_id: set.run_id,
+        calibrated_at: set.calibrated_at.clone(),
+        model: e.g_sensitivity_model.clone(),
+        latitude_deg: format!("{:.4}", e.latitude_deg),
+        height_m: format!("{:.1}", e.height_m),
+        noise: e.noise.clone(),
+        bias,
+        scale_misalignment: scale_misalignment(
+            "gyro",
+            &e.scale_misalignment,
+            &e.scale_misalignment_u,
+            "%",
+            1e2,
+        ),
+        g_sensitivity: Matrix {
+            caption: "Gyro g-sensitivity G, (°/h)/g: row = gyro, column = acceleration axis; \
+                      value ± u."
+                .into(),
+            rows: g_rows,
+        },
+    }
+}
+
+/// S or M as a 3×3 matrix: scale error on the diagonal ((S_ii − 1) × `scale`, in
 /// `scale_unit`), misalignment off it (S_ij in mrad).
-fn scale_misalignment_table(
+fn scale_misalignment(
     sensor: &str,
     s: &[[f64; 3]; 3],
     u: &[[f64; 3]; 3],
     scale_unit: &str,
     scale: f64,
-) -> String {
-    let mut out = format!(
-        "<table class=\"sensor matrix\">\n<caption>{sensor} scale factor error ({scale_unit}, \
-         diagonal) and misalignment (mrad, off-diagonal): row = sensor, column = input axis; \
-         value ± u.</caption>\n\
-         <thead><tr><th></th><th>x</th><th>y</th><th>z</th></tr></thead>\n<tbody>\n",
-        sensor = text(sensor),
-        scale_unit = text(scale_unit),
-    );
-    for (i, axis) in AXES.iter().enumerate() {
-        out.push_str(&format!("<tr><th>{axis}</th>"));
-        for j in 0..3 {
-            out.push_str(&if i == j {
-                cell((s[i][i] - 1.0) * scale, u[i][i] * scale, 4)
-            } else {
-                cell(s[i][j] * 1e3, u[i][j] * 1e3, 4)
-            });
-        }
-        out.push_str("</tr>\n");
+) -> Matrix {
+    let rows = (0..3)
+        .map(|i| MatrixRow {
+            axis: AXES[i],
+            cells: std::array::from_fn(|j| {
+                if i == j {
+                    cell((s[i][i] - 1.0) * scale, u[i][i] * scale)
+                } else {
+                    cell(s[i][j] * 1e3, u[i][j] * 1e3)
+                }
+            }),
+        })
+        .collect();
+    Matrix {
+        caption: format!(
+            "{sensor} scale factor error ({scale_unit}, diagonal) and misalignment (mrad, \
+             off-diagonal): row = sensor, column = input axis; value ± u."
+        ),
+        rows,
     }
-    out.push_str("</tbody>\n</table>\n");
-    out
 }
 
-/// One `value ± u` cell.
-fn cell(value: f64, u: f64, decimals: usize) -> String {
-    format!("<td class=\"num\">{value:+.decimals$} <span class=\"u\">± {u:.decimals$}</span></td>")
-}
-
-fn verify(residuals: &[ResidualView]) -> Vec<&ResidualView> {
-    residuals.iter().filter(|r| r.use_ == "verify").collect()
-}
-
-/// The verification residuals (measured − predicted at segments kept out of the fit).
-fn residual_table(accel: Vec<&ResidualView>, gyro: Vec<&ResidualView>) -> String {
-    let mut out = String::from(
-        "<table class=\"sensor residuals\">\n<caption>Verification residuals (measured − \
-         predicted at segments kept out of the fit), value ± u.</caption>\n\
-         <thead><tr><th>segment</th><th>sensor</th><th>unit</th><th>x</th><th>y</th><th>z</th>\
-         </tr></thead>\n<tbody>\n",
-    );
-    let rows = accel
-        .into_iter()
-        .map(|r| (r, "accelerometer", "mg", mg as fn(f64) -> f64))
-        .chain(
-            gyro.into_iter()
-                .map(|r| (r, "gyro", "°/h", deg_per_h as fn(f64) -> f64)),
-        );
-    for (r, sensor, unit, convert) in rows {
-        out.push_str(&format!(
-            "<tr><td>{}</td><td>{sensor}</td><td>{unit}</td>",
-            r.segment
-        ));
-        for k in 0..3 {
-            out.push_str(&cell(convert(r.value[k]), convert(r.u[k]), 4));
-        }
-        out.push_str("</tr>\n");
+/// The verification residuals (measured − predicted at segments kept out of the fit) of
+/// both sets, accelerometer first.
+pub(super) fn residual_rows(
+    accelerometer: Option<&SensorSetView<AccelerometerEstimateView>>,
+    gyro: Option<&SensorSetView<GyroEstimateView>>,
+) -> Vec<ResidualRow> {
+    let verify = |residuals: &[ResidualView], sensor, unit, convert: fn(f64) -> f64| {
+        residuals
+            .iter()
+            .filter(|r| r.use_ == "verify")
+            .map(|r| ResidualRow {
+                segment: r.segment,
+                sensor,
+                unit,
+                cells: std::array::from_fn(|k| cell(convert(r.value[k]), convert(r.u[k]))),
+            })
+            .collect::<Vec<_>>()
+    };
+    let mut rows = Vec::new();
+    if let Some(set) = accelerometer {
+        rows.extend(verify(&set.estimate.residuals, "accelerometer", "mg", mg));
     }
-    out.push_str("</tbody>\n</table>\n");
-    out
+    if let Some(set) = gyro {
+        rows.extend(verify(&set.estimate.residuals, "gyro", "°/h", deg_per_h));
+    }
+    rows
 }
 
 #[cfg(test)]
@@ -265,8 +267,11 @@ mod tests {
         assert!((deg_per_h(7.292115e-5) - 15.0411).abs() < 1e-3);
         assert!((deg_per_h_per_g(1.0 / G0_MPS2) - DEG_PER_H_PER_RAD_S).abs() < 1e-6);
         assert_eq!(
-            cell(1.5, 0.25, 2),
-            "<td class=\"num\">+1.50 <span class=\"u\">± 0.25</span></td>"
+            cell(1.5, 0.25),
+            Some(Cell {
+                value: "+1.5000".into(),
+                u: "0.2500".into()
+            })
         );
     }
 }

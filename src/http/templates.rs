@@ -7,20 +7,14 @@ use serde::Serialize;
 use super::AppError;
 
 /// Every template, by name, as embedded.
+#[rustfmt::skip]
 const TEMPLATES: &[(&str, &str)] = &[
-    (
-        "layout.html",
-        include_str!("../../web/templates/layout.html"),
-    ),
-    (
-        "macros.html",
-        include_str!("../../web/templates/macros.html"),
-    ),
+    ("layout.html", include_str!("../../web/templates/layout.html")),
+    ("macros.html", include_str!("../../web/templates/macros.html")),
     ("index.html", include_str!("../../web/templates/index.html")),
-    (
-        "devices.html",
-        include_str!("../../web/templates/devices.html"),
-    ),
+    ("devices.html", include_str!("../../web/templates/devices.html")),
+    ("device.html", include_str!("../../web/templates/device.html")),
+    ("noise.html", include_str!("../../web/templates/noise.html")),
 ];
 
 /// The loaded templates; built once per server ([`super::AppState`]).
@@ -64,5 +58,17 @@ mod tests {
             .expect("render");
         assert!(html.contains("&lt;script&gt;"), "{html}");
         assert!(!html.contains("<script>"), "{html}");
+    }
+
+    #[test]
+    fn the_noise_page_renders() {
+        let templates = Templates::load().expect("templates");
+        let context = serde_json::json!({
+            "run_id": 3,
+            "serial": "SB-1",
+            "channels": [{ "name": "gz", "terms": [{ "term": "N", "value": "1e-6", "u": "1e-8", "unit": "V/√Hz" }] }],
+        });
+        let html = templates.render("noise.html", context).expect("render");
+        assert!(html.contains("/runs/3/allan/gz.svg"), "{html}");
     }
 }

@@ -352,7 +352,7 @@ async fn page_escapes_text_from_the_database() {
     assert!(page.contains("limit &lt;b&gt;&amp;&lt;"), "{page}");
     let (_, device_page) = server.get("/devices/SB-001").await;
     assert!(!device_page.contains("<script>") && !device_page.contains("<b>"));
-    assert!(device_page.contains("&lt;script&gt;alert(1)&lt;/script&gt;"));
+    assert!(device_page.contains("&lt;script&gt;alert(1)&lt;"));
 }
 
 #[tokio::test]

@@ -301,7 +301,7 @@ fn a_killed_run_is_interrupted_at_the_next_start_and_never_shown_running() {
     );
     assert!(run.ended_at.is_some() && !run.is_current);
     let devices: serde_json::Value = serde_json::from_str(&devices).unwrap();
-    let device = devices
+    let device = devices["devices"]
         .as_array()
         .unwrap()
         .iter()

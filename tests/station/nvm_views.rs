@@ -145,7 +145,7 @@ async fn the_api_and_the_device_page_say_when_the_nvm_does_not_hold_the_current_
 
     let (status, devices) = server.get_json("/api/devices").await;
     assert_eq!(status, 200);
-    let devices = devices.as_array().unwrap();
+    let devices = devices["devices"].as_array().unwrap();
     assert_eq!(devices[0]["serial"], "T-90");
     assert_eq!(devices[0]["nvm"]["state"], "unverified");
     assert_eq!(devices[1]["nvm"]["state"], "new");
@@ -168,6 +168,7 @@ async fn the_api_and_the_device_page_say_when_the_nvm_does_not_hold_the_current_
         !page.contains("nvm-warning") && page.contains("NVM: new"),
         "{page}"
     );
-    let (_, index) = server.get("/").await;
-    assert_eq!(index.matches("nvm-warning").count(), 1, "{index}");
+    // The device list marks the one whose NVM does not hold its current set.
+    let (_, list) = server.get("/devices").await;
+    assert_eq!(list.matches("class=\"nvm-warning\"").count(), 1, "{list}");
 }

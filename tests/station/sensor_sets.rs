@@ -474,6 +474,9 @@ async fn coefficients_json_and_device_page_carry_the_sensor_sets() {
 
     let (status, page) = server.get(&format!("/devices/{SERIAL}")).await;
     assert_eq!(status, 200);
+    // The template engine escapes "/" too; compare the text a browser shows.
+    assert!(!page.contains("<script>"));
+    let page = html_escape::decode_html_entities(&page).into_owned();
     // Bias x in mg, its uncertainty, the scale error in ppm and a misalignment in mrad.
     let mg = |x: f64| x / 9.80665 * 1e3;
     let expected = [
@@ -494,10 +497,8 @@ async fn coefficients_json_and_device_page_carry_the_sensor_sets() {
     for value in &expected {
         assert!(page.contains(value.as_str()), "device page lacks {value:?}");
     }
-    assert!(!page.contains("<script>"));
-    assert!(page.contains("&lt;script&gt;alert(1)&lt;/script&gt;"));
-    let (_, overview) = server.get("/").await;
-    assert!(overview.contains(&format!(
-        "accelerometer set of run <a href=\"/api/runs/{run_id}\">"
+    assert!(page.contains("<script>alert(1)</script>"));
+    assert!(page.contains(&format!(
+        "Current accelerometer set — run <a href=\"/api/runs/{run_id}\">"
     )));
 }
