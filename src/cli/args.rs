@@ -111,6 +111,12 @@ pub enum Command {
         #[command(subcommand)]
         what: crate::cli::fit::FitCommand,
     },
+    /// Developer tools: building test databases.
+    Dev {
+        /// Which tool.
+        #[command(subcommand)]
+        what: DevCommand,
+    },
     /// Print the default station configuration as TOML.
     DefaultConfig,
     /// Export a stored run's data.
@@ -153,6 +159,44 @@ pub enum Command {
         #[arg(long, value_enum, default_value_t = AllanFormat::Csv)]
         format: AllanFormat,
     },
+}
+
+/// `strapcal dev` tools.
+#[derive(Debug, Subcommand)]
+pub enum DevCommand {
+    /// Build a production-size database: a channel run and a `full` run of the simulated
+    /// block SIM-0000000 are stored for real, then copied by SQL for devices SIM-0000001 …
+    /// (docs/http.md, "Benchmark and production-size database").
+    Populate(PopulateArgs),
+}
+
+/// `strapcal dev populate` flags.
+#[derive(Debug, clap::Args)]
+pub struct PopulateArgs {
+    /// Database file (created if missing).
+    #[arg(long)]
+    pub db: PathBuf,
+    /// Devices to add (serials SIM-0000001 …, 7 digits, so that serial order is creation
+    /// order).
+    #[arg(long)]
+    pub devices: u64,
+    /// Mean runs per device, ≥ 1: a fractional K gives each device ⌊K⌋ or ⌊K⌋ + 1 runs (1.5:
+    /// half the devices have two).
+    #[arg(long, default_value_t = 1.0)]
+    pub runs_per_device: f64,
+    /// Every M-th device's last run is a copy of the `full` run (channel, accelerometer and
+    /// gyro sets, ~25 kB of estimates); 0: channel runs only.
+    #[arg(long, default_value_t = 50)]
+    pub full_every: u64,
+    /// Seed of the run counts and the gaps between runs.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Devices per transaction.
+    #[arg(long, default_value_t = crate::storage::DEFAULT_BATCH_DEVICES)]
+    pub batch: u64,
+    /// Add to a database that already has devices (numbering after its last SIM-NNNNNNN).
+    #[arg(long)]
+    pub append: bool,
 }
 
 /// Output format of `strapcal allan`.

@@ -2,11 +2,12 @@
 //! orchestration never sees raw strings.
 //!
 //! The room of the command line: the flags ([`args`]), this dispatcher, `strapcal fit`
-//! ([`fit`]) and `strapcal allan` ([`allan`]).
+//! ([`fit`]), `strapcal allan` ([`allan`]) and `strapcal dev populate` (`populate.rs`).
 
 pub mod allan;
 mod args;
 pub mod fit;
+mod populate;
 
 pub use args::*;
 
@@ -199,6 +200,9 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             format == AllanFormat::Json,
         ),
         Command::Fit { what } => crate::cli::fit::run(what),
+        Command::Dev {
+            what: DevCommand::Populate(args),
+        } => populate::run(&args).await,
         Command::DefaultConfig => {
             print!("{}", Config::default().toml);
             Ok(ExitCode::SUCCESS)

@@ -24,6 +24,7 @@ mod model;
 mod noise;
 mod noise_chunks;
 mod nvm;
+mod populate;
 mod read;
 mod segments;
 mod sensor_model;
@@ -45,6 +46,10 @@ pub use model::{
 pub use noise::{NoiseChannelRecord, NoiseChannelView, NoiseRecording, NoiseTermView};
 pub use noise_chunks::{CHUNK_SAMPLES, NoiseChunk, NoiseRecordingHeader, RecordedChannel};
 pub use nvm::{NvmState, NvmView};
+pub use populate::{
+    DEFAULT_BATCH_DEVICES, MAX_POPULATED_DEVICES, PopulateProgress, PopulateSpec, SERIAL_DIGITS,
+    populated_serial,
+};
 pub use read::SensorSetPair;
 pub use sensor_model::{
     AccelerometerEstimateView, GyroEstimateView, NewSensorSet, ParameterView, ResidualView,
