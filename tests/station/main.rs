@@ -16,6 +16,7 @@ mod noise;
 mod noise_stream;
 mod nvm;
 mod nvm_views;
+mod populate;
 mod procedure;
 mod run_lease;
 mod sensor_csv;
