@@ -4,6 +4,7 @@
 //! `strapcal_procedures::channel` computes it, [`storage`] stores it, [`http`] serves it.
 //! [`station`] wires boards (from `strapcal-drivers`) to procedures and storage.
 
+pub mod auth;
 pub mod cli;
 pub mod config;
 pub mod csv_input;

@@ -64,12 +64,25 @@ pub enum Command {
         /// Database file.
         #[arg(long, default_value = "strapcal.db")]
         db: PathBuf,
-        /// Address to listen on.
+        /// Address to listen on. A non-loopback address needs a user or a token in the
+        /// database (`strapcal user add`, `strapcal token create`).
         #[arg(long, default_value = "127.0.0.1:8080")]
         listen: SocketAddr,
         /// Station configuration (TOML) whose `[http]` section applies; defaults otherwise.
         #[arg(long)]
         config: Option<PathBuf>,
+    },
+    /// Manage the users who log in to the web pages (argon2id passwords, roles).
+    User {
+        /// What to do.
+        #[command(subcommand)]
+        what: crate::cli::users::UserCommand,
+    },
+    /// Manage the API tokens of machines (`Authorization: Bearer …`).
+    Token {
+        /// What to do.
+        #[command(subcommand)]
+        what: crate::cli::users::TokenCommand,
     },
     /// Serve a simulated block on a pseudo-terminal until stopped (Ctrl-C).
     MockBoard {

@@ -2,14 +2,17 @@
 //! orchestration never sees raw strings.
 //!
 //! The room of the command line: the flags ([`args`]), this dispatcher, `strapcal fit`
-//! ([`fit`]) and `strapcal allan` ([`allan`]).
+//! ([`fit`]), `strapcal allan` ([`allan`]) and `strapcal user` / `strapcal token`
+//! ([`users`]).
 
 pub mod allan;
 mod args;
 pub mod fit;
+pub mod users;
 
 pub use args::*;
 
+use std::net::SocketAddr;
 use std::path::Path;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -92,6 +95,7 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
                 None => crate::config::HttpConfig::default(),
             };
             let store = Store::open(&db).await?;
+            refuse_open_station(&store, listen, &db).await?;
             interrupt_dead_runs(&store).await?;
             let listener = tokio::net::TcpListener::bind(listen)
                 .await
@@ -112,10 +116,13 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
                 store.clone(),
                 SWEEP_INTERVAL,
             )));
-            let state = crate::http::AppState::with_config(store, http);
+            let state =
+                crate::http::AppState::with_config(store, http).listening_on(listener.local_addr()?);
             crate::http::serve(listener, state, shutdown).await?;
             Ok(ExitCode::SUCCESS)
         }
+        Command::User { what } => crate::cli::users::user(what).await,
+        Command::Token { what } => crate::cli::users::token(what).await,
         Command::MockBoard {
             pty: _,
             can_slcan_pty,
@@ -204,6 +211,26 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
     }
+}
+
+/// `strapcal serve` on a non-loopback address: refused while the database has no user and no
+/// live token (nobody could log in, and anonymous reads are off there); warned otherwise.
+async fn refuse_open_station(store: &Store, listen: SocketAddr, db: &Path) -> anyhow::Result<()> {
+    if listen.ip().is_loopback() {
+        return Ok(());
+    }
+    if !store.has_credentials().await? {
+        bail!(
+            "refusing to serve on the non-loopback address {listen}: {} has no user and no API              token, so nobody could log in. Either add a user with `strapcal user add NAME              --role viewer|operator|engineer --password-stdin --db {}` (or a token with              `strapcal token create`), or listen on loopback (`--listen 127.0.0.1:8080`) and              put the station behind a reverse proxy on 127.0.0.1",
+            db.display(),
+            db.display()
+        );
+    }
+    tracing::warn!(
+        %listen,
+        "serving on a non-loopback address: reachable from the network; anonymous reads are          off unless [http] anonymous_read = true"
+    );
+    Ok(())
 }
 
 /// How often `strapcal serve` looks for runs whose lease expired.

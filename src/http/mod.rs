@@ -19,6 +19,7 @@
 //! 404 (unknown device, run or route) or 500 (details only in the log).
 
 mod api;
+pub mod auth;
 mod error;
 mod extract;
 mod noise;
@@ -27,6 +28,7 @@ mod plot;
 mod sensors;
 
 use axum::Router;
+use axum::middleware::from_fn_with_state;
 use axum::routing::get;
 use tokio_util::sync::CancellationToken;
 
@@ -44,6 +46,9 @@ pub struct AppState {
     pub store: Store,
     /// The `[http]` settings the server was started with.
     pub http: Arc<HttpConfig>,
+    /// The login limiter and whether the listen address is loopback (set it with
+    /// [`AppState::listening_on`]; default: loopback).
+    pub auth: Arc<auth::AuthState>,
 }
 
 impl AppState {
@@ -57,6 +62,7 @@ impl AppState {
         Self {
             store,
             http: Arc::new(http),
+            auth: Arc::new(auth::AuthState::default()),
         }
     }
 }
@@ -74,6 +80,8 @@ pub fn router(state: AppState) -> Router {
         .route("/api/runs/{id}/noise", get(noise::noise_json))
         .route("/runs/{id}/noise", get(noise::noise_page))
         .route("/runs/{id}/allan/{file}", get(noise::allan_plot))
+        .route_layer(from_fn_with_state(state.clone(), auth::read_guard))
+        .merge(auth::routes())
         .fallback(api::no_route)
         .with_state(state)
 }
@@ -88,7 +96,8 @@ pub async fn serve(
     if let Ok(address) = listener.local_addr() {
         tracing::info!(%address, "HTTP server listening");
     }
-    axum::serve(listener, router(state))
+    let app = router(state).into_make_service_with_connect_info::<std::net::SocketAddr>();
+    axum::serve(listener, app)
         .with_graceful_shutdown(shutdown.cancelled_owned())
         .await?;
     tracing::info!("HTTP server stopped");

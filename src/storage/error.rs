@@ -42,6 +42,12 @@ pub enum StorageError {
         /// The serial asked for.
         serial: SerialNumber,
     },
+    /// A user name that is already taken.
+    #[error("a user named {name} already exists in the station database")]
+    UserExists {
+        /// The name asked for.
+        name: String,
+    },
     /// A run id that does not exist.
     #[error("no run with id {run_id} in the station database")]
     UnknownRun {

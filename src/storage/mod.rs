@@ -14,6 +14,9 @@
 //! set per kind (channel, accelerometer, gyro), moved by [`Store::finish_run`] when a run
 //! passes.
 //!
+//! Users, API tokens, sessions, device notes and the audit log are in `users.rs`; every
+//! mutation there writes its audit row in its own transaction.
+//!
 //! Every write that touches more than one row runs in one `BEGIN IMMEDIATE` transaction, so
 //! several boards can be calibrated concurrently against one database file (WAL journal, 5 s
 //! busy timeout).
@@ -27,6 +30,7 @@ mod nvm;
 mod read;
 mod segments;
 mod sensor_model;
+mod users;
 mod write;
 
 use std::path::Path;
@@ -49,6 +53,10 @@ pub use read::SensorSetPair;
 pub use sensor_model::{
     AccelerometerEstimateView, GyroEstimateView, NewSensorSet, ParameterView, ResidualView,
     SENSOR_SET_VERSION, SensorSetView, accel_model_name,
+};
+pub use users::{
+    AuditEntry, DeviceNote, MAX_NOTE_BYTES, NewAudit, RevokeOutcome, SessionRecord, TokenView,
+    UserRecord, UserView,
 };
 
 /// How long a connection waits for another writer before giving up.
