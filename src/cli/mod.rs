@@ -116,8 +116,8 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
                 store.clone(),
                 SWEEP_INTERVAL,
             )));
-            let state =
-                crate::http::AppState::with_config(store, http).listening_on(listener.local_addr()?);
+            let state = crate::http::AppState::with_config(store, http)
+                .listening_on(listener.local_addr()?);
             crate::http::serve(listener, state, shutdown).await?;
             Ok(ExitCode::SUCCESS)
         }

@@ -144,10 +144,11 @@ impl<'a> NewAudit<'a> {
 }
 
 fn parse_role(text: &str, what: impl FnOnce() -> String) -> Result<Role, StorageError> {
-    text.parse().map_err(|e: crate::auth::UnknownRole| StorageError::Corrupt {
-        what: what(),
-        problem: e.to_string(),
-    })
+    text.parse()
+        .map_err(|e: crate::auth::UnknownRole| StorageError::Corrupt {
+            what: what(),
+            problem: e.to_string(),
+        })
 }
 
 impl Store {
@@ -198,14 +199,15 @@ impl Store {
     ) -> Result<bool, StorageError> {
         let action = || format!("setting the password of user {name}");
         let mut tx = self.begin_write(&action).await?;
-        let changed = sqlx::query("UPDATE users SET password_hash = ?, updated_at = ? WHERE name = ?")
-            .bind(password_hash)
-            .bind(now_text())
-            .bind(name)
-            .execute(&mut *tx)
-            .await
-            .map_err(|e| StorageError::query(action(), e))?
-            .rows_affected();
+        let changed =
+            sqlx::query("UPDATE users SET password_hash = ?, updated_at = ? WHERE name = ?")
+                .bind(password_hash)
+                .bind(now_text())
+                .bind(name)
+                .execute(&mut *tx)
+                .await
+                .map_err(|e| StorageError::query(action(), e))?
+                .rows_affected();
         if changed == 0 {
             return Ok(false);
         }
@@ -536,7 +538,10 @@ impl Store {
     }
 
     /// The notes of device `serial`, oldest first.
-    pub async fn device_notes(&self, serial: &SerialNumber) -> Result<Vec<DeviceNote>, StorageError> {
+    pub async fn device_notes(
+        &self,
+        serial: &SerialNumber,
+    ) -> Result<Vec<DeviceNote>, StorageError> {
         sqlx::query_as(
             "SELECT id, serial, author, text, created_at FROM device_notes
              WHERE serial = ? ORDER BY id",

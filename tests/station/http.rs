@@ -20,16 +20,26 @@ pub(crate) struct Server {
 
 impl Server {
     pub(crate) async fn start(store: Store) -> Server {
+        Self::start_with(AppState::new(store)).await
+    }
+
+    /// A server over `state` (e.g. with `[http]` settings or a login limiter of its own).
+    pub(crate) async fn start_with(state: AppState) -> Server {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let base = format!("http://{}", listener.local_addr().unwrap());
         let shutdown = CancellationToken::new();
-        let task = tokio::spawn(serve(listener, AppState::new(store), shutdown.clone()));
+        let task = tokio::spawn(serve(listener, state, shutdown.clone()));
         Server {
             base,
             shutdown,
             task: Some(task),
             client: reqwest::Client::new(),
         }
+    }
+
+    /// The absolute URL of `path`.
+    pub(crate) fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
     }
 
     pub(crate) async fn get(&self, path: &str) -> (u16, String) {

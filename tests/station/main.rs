@@ -1,6 +1,7 @@
 //! Whole-station integration tests on the simulated block: one test binary, shared helpers.
 
 mod allan_cli;
+mod auth;
 mod board_state;
 mod campaign;
 mod cli;

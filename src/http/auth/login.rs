@@ -103,7 +103,10 @@ pub(super) async fn login(
 ) -> Result<Response, AppError> {
     check_origin(&headers)?;
     let Form(form) = form.map_err(|e| AppError::BadRequest(format!("invalid login form: {e}")))?;
-    check_csrf(&form.csrf, cookie(&headers, LOGIN_CSRF_COOKIE).unwrap_or(""))?;
+    check_csrf(
+        &form.csrf,
+        cookie(&headers, LOGIN_CSRF_COOKIE).unwrap_or(""),
+    )?;
     let name = form.name.trim().to_ascii_lowercase();
     let mut keys = vec![LimitKey::Name(name.clone())];
     keys.extend(ip.map(LimitKey::Ip));
@@ -201,7 +204,13 @@ pub(super) async fn logout(
     let mut response = Redirect::to("/login").into_response();
     response.headers_mut().append(
         header::SET_COOKIE,
-        set_cookie(SESSION_COOKIE, "", "/", Duration::ZERO, state.http.behind_tls),
+        set_cookie(
+            SESSION_COOKIE,
+            "",
+            "/",
+            Duration::ZERO,
+            state.http.behind_tls,
+        ),
     );
     Ok(response)
 }

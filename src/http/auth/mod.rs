@@ -101,7 +101,9 @@ pub(crate) async fn read_guard(
     next: Next,
 ) -> Response {
     let path = request.uri().path();
-    if matches!(caller, Caller::Anonymous) && !state.anonymous_read() && !path.starts_with("/static/")
+    if matches!(caller, Caller::Anonymous)
+        && !state.anonymous_read()
+        && !path.starts_with("/static/")
     {
         if path.starts_with("/api/") {
             return anonymous_refused().into_response();

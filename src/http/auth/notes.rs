@@ -22,7 +22,10 @@ const MAX_AUDIT_LIMIT: u32 = 1000;
 
 /// `GET /api/session`: the caller's actor and role (null when anonymous), a session's CSRF
 /// token and expiry, and whether anonymous reads are on.
-pub(super) async fn session(State(state): State<AppState>, caller: Caller) -> Json<serde_json::Value> {
+pub(super) async fn session(
+    State(state): State<AppState>,
+    caller: Caller,
+) -> Json<serde_json::Value> {
     let (csrf_token, expires_at) = match &caller {
         Caller::Session(session) => (
             Some(session.csrf_token.clone()),
@@ -77,7 +80,11 @@ pub(super) async fn add_note(
             body.text.len()
         )));
     }
-    match state.store.add_device_note(&serial, &body.text, &actor).await {
+    match state
+        .store
+        .add_device_note(&serial, &body.text, &actor)
+        .await
+    {
         Ok(note) => Ok((StatusCode::CREATED, Json(note))),
         Err(StorageError::UnknownDevice { serial }) => Err(unknown_device(&serial)),
         Err(e) => Err(e.into()),
@@ -107,8 +114,8 @@ pub(super) async fn audit(
     query: Result<Query<AuditQuery>, QueryRejection>,
 ) -> Result<Json<AuditPage>, AppError> {
     caller.require(Role::Engineer)?;
-    let Query(query) =
-        query.map_err(|e| AppError::BadRequest(format!("invalid audit query: {}", e.body_text())))?;
+    let Query(query) = query
+        .map_err(|e| AppError::BadRequest(format!("invalid audit query: {}", e.body_text())))?;
     let limit = query.limit.unwrap_or(DEFAULT_AUDIT_LIMIT);
     if !(1..=MAX_AUDIT_LIMIT).contains(&limit) {
         return Err(AppError::BadRequest(format!(
