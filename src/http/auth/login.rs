@@ -227,8 +227,9 @@ mod tests {
             .render(context! { csrf => "abc", error => "<b>bad</b>", name => "\"x" })
             .unwrap();
         assert!(html.contains(r#"name="csrf" value="abc""#), "{html}");
-        assert!(html.contains("&lt;b&gt;bad&lt;/b&gt;"), "{html}");
-        assert!(!html.contains("\"x\""), "{html}");
+        assert!(html.contains("&lt;b&gt;bad"), "{html}");
+        assert!(!html.contains("<b>"), "{html}");
+        assert!(html.contains(r#"value="&quot;x""#), "{html}");
     }
 
     #[test]
