@@ -41,6 +41,9 @@ WHEN OLD.revoked_at IS NOT NULL
   OR NEW.created_at IS NOT OLD.created_at
 BEGIN SELECT RAISE(ABORT, 'an API token changes only by being revoked, once'); END;
 
+-- `strapcal serve` asks whether any live token exists.
+CREATE INDEX api_tokens_live ON api_tokens (id) WHERE revoked_at IS NULL;
+
 CREATE TRIGGER api_tokens_no_delete BEFORE DELETE ON api_tokens
 BEGIN SELECT RAISE(ABORT, 'API tokens are revoked, never deleted'); END;
 

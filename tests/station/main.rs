@@ -2,6 +2,7 @@
 
 mod allan_cli;
 mod auth;
+mod auth_cli;
 mod board_state;
 mod campaign;
 mod cli;
