@@ -155,6 +155,13 @@ pub fn verify_against_dummy(password: &str) -> bool {
     false
 }
 
+/// Computes the dummy hash of [`verify_against_dummy`] now, so that the first login for an
+/// unknown name does not take longer than later ones (call it on the blocking pool when a
+/// server starts).
+pub fn warm_up() {
+    let _ = verify_against_dummy("");
+}
+
 /// `n` random bytes from the operating system.
 fn random_bytes<const N: usize>() -> Result<[u8; N], AuthError> {
     let mut bytes = [0u8; N];

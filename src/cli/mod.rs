@@ -116,6 +116,8 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
                 store.clone(),
                 SWEEP_INTERVAL,
             )));
+            // The dummy password hash, computed before the first login needs it.
+            tokio::task::spawn_blocking(crate::auth::warm_up);
             let state = crate::http::AppState::with_config(store, http)
                 .listening_on(listener.local_addr()?);
             crate::http::serve(listener, state, shutdown).await?;

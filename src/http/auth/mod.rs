@@ -53,7 +53,8 @@ pub struct AuthState {
 
 impl AppState {
     /// The same state for a server listening on `address`: anonymous reads default to off
-    /// when it is not a loopback address.
+    /// when it is not a loopback address. Starts a fresh default login limiter (call it
+    /// before [`AppState::with_login_limiter`]).
     pub fn listening_on(mut self, address: SocketAddr) -> Self {
         self.auth = std::sync::Arc::new(AuthState {
             limiter: LoginLimiter::default(),
