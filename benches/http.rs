@@ -249,7 +249,11 @@ async fn run(options: Options) -> anyhow::Result<()> {
     };
     pages.rows(&mut table, "GET /", fixed("/")).await;
     pages
-        .rows(&mut table, "GET /?q=SIM-00001", fixed("/?q=SIM-00001"))
+        .rows(
+            &mut table,
+            "GET /?q=SIM-00001",
+            fixed("/devices?q=SIM-00001"),
+        )
         .await;
     pages
         .rows(&mut table, "GET /devices/{serial}", device)

@@ -9,22 +9,38 @@ use crate::storage::StorageError;
 /// Seconds a client is told to wait (`Retry-After`) when the station is overloaded.
 pub const RETRY_AFTER_S: u32 = 1;
 
+/// What the client is told of a server-side failure; the details go to the log.
+const INTERNAL: &str = "internal error (see the station log)";
+
 /// A failed request, answered as JSON `{"error": "..."}`.
 #[derive(Debug)]
 pub enum AppError {
     /// 400: the request itself is wrong (e.g. an invalid serial in the URL).
     BadRequest(String),
-    /// 403: the request is refused as it stands (e.g. a `Host` not allowed).
+    /// 401 + `WWW-Authenticate: Bearer`: the caller is not authenticated (anonymous where
+    /// anonymous clients may not go, or a wrong or revoked token).
+    Unauthorized(String),
+    /// 403: refused as it stands: a `Host` or `Origin` not allowed, a role too low, or a
+    /// form post that failed its CSRF or `Origin` check.
     Forbidden(String),
     /// 404: no such device, run or route.
     NotFound(String),
     /// 405: the route exists, the method is not served on it.
     MethodNotAllowed(String),
-    /// 503 with `Retry-After`: the station is overloaded or the database is busy; retry.
+    /// 429 + `Retry-After`: too many failed logins; try again after `retry_after_s`.
+    TooManyRequests {
+        /// What is refused, and why.
+        message: String,
+        /// Seconds until the next attempt may be made.
+        retry_after_s: u64,
+    },
+    /// 503 + `Retry-After`: the station is overloaded or the database is busy; retry.
     Unavailable(String),
-    /// 500: the database failed; the details go to the log, not to the client.
+    /// 500: the database failed.
     Internal(StorageError),
-    /// 500: a page template failed to render (a defect); the details go to the log.
+    /// 500: hashing or the OS random number generator failed.
+    Auth(crate::auth::AuthError),
+    /// 500: a page template failed to render (a defect).
     Template(String),
 }
 
@@ -39,16 +55,26 @@ impl From<StorageError> for AppError {
     }
 }
 
+impl From<crate::auth::AuthError> for AppError {
+    fn from(error: crate::auth::AuthError) -> Self {
+        Self::Auth(error)
+    }
+}
+
 impl AppError {
     /// The status the error is answered with.
     pub fn status(&self) -> StatusCode {
         match self {
             Self::BadRequest(_) => StatusCode::BAD_REQUEST,
+            Self::Unauthorized(_) => StatusCode::UNAUTHORIZED,
             Self::Forbidden(_) => StatusCode::FORBIDDEN,
             Self::NotFound(_) => StatusCode::NOT_FOUND,
             Self::MethodNotAllowed(_) => StatusCode::METHOD_NOT_ALLOWED,
+            Self::TooManyRequests { .. } => StatusCode::TOO_MANY_REQUESTS,
             Self::Unavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
-            Self::Internal(_) | Self::Template(_) => StatusCode::INTERNAL_SERVER_ERROR,
+            Self::Internal(_) | Self::Auth(_) | Self::Template(_) => {
+                StatusCode::INTERNAL_SERVER_ERROR
+            }
         }
     }
 }
@@ -56,26 +82,44 @@ impl AppError {
 impl IntoResponse for AppError {
     fn into_response(self) -> Response {
         let status = self.status();
+        let mut retry_after = None;
         let message = match self {
             Self::BadRequest(message)
+            | Self::Unauthorized(message)
             | Self::Forbidden(message)
             | Self::NotFound(message)
-            | Self::MethodNotAllowed(message)
-            | Self::Unavailable(message) => message,
+            | Self::MethodNotAllowed(message) => message,
+            Self::TooManyRequests {
+                message,
+                retry_after_s,
+            } => {
+                retry_after = Some(HeaderValue::from(retry_after_s));
+                message
+            }
+            Self::Unavailable(message) => {
+                retry_after = Some(HeaderValue::from(RETRY_AFTER_S));
+                message
+            }
             Self::Internal(error) => {
                 tracing::error!(error = %error_chain(&error), "request failed");
-                "internal error (see the station log)".to_owned()
+                INTERNAL.to_owned()
+            }
+            Self::Auth(error) => {
+                tracing::error!(error = %error_chain(&error), "request failed");
+                INTERNAL.to_owned()
             }
             Self::Template(error) => {
-                tracing::error!(%error, "page failed");
-                "internal error (see the station log)".to_owned()
+                tracing::error!(%error, "rendering a page failed");
+                INTERNAL.to_owned()
             }
         };
         let mut response = (status, Json(serde_json::json!({ "error": message }))).into_response();
-        if status == StatusCode::SERVICE_UNAVAILABLE {
-            response
-                .headers_mut()
-                .insert(header::RETRY_AFTER, HeaderValue::from(RETRY_AFTER_S));
+        let headers = response.headers_mut();
+        if let Some(value) = retry_after {
+            headers.insert(header::RETRY_AFTER, value);
+        }
+        if status == StatusCode::UNAUTHORIZED {
+            headers.insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
         }
         response
     }

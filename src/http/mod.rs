@@ -26,6 +26,7 @@
 //! log). How the server bounds its work and what it sends: `docs/http.md`.
 
 mod api;
+pub mod auth;
 mod error;
 mod extract;
 mod guard;
@@ -43,6 +44,7 @@ use std::time::Duration;
 use axum::Router;
 use axum::error_handling::HandleErrorLayer;
 use axum::extract::DefaultBodyLimit;
+use axum::middleware::from_fn_with_state;
 use axum::routing::get;
 use tower::ServiceBuilder;
 use tower_http::compression::CompressionLayer;
@@ -68,6 +70,9 @@ pub struct AppState {
     allowed_hosts: Arc<Vec<String>>,
     /// The page templates.
     templates: Arc<Templates>,
+    /// The login limiter and whether the listen address is loopback (set it with
+    /// [`AppState::listening_on`]; default: loopback).
+    pub auth: Arc<auth::AuthState>,
 }
 
 impl AppState {
@@ -84,6 +89,7 @@ impl AppState {
             allowed_hosts: Arc::new(http.hosts()),
             http: Arc::new(http),
             templates: Arc::new(templates),
+            auth: Arc::new(auth::AuthState::default()),
         }
     }
 
@@ -109,6 +115,8 @@ pub fn router(state: AppState) -> Router {
         .route("/api/runs/{id}/noise", get(noise::noise_json))
         .route("/runs/{id}/noise", get(noise::noise_page))
         .route("/runs/{id}/allan/{file}", get(noise::allan_plot))
+        .route_layer(from_fn_with_state(state.clone(), auth::read_guard))
+        .merge(auth::routes())
         .fallback(api::no_route)
         .method_not_allowed_fallback(api::wrong_method)
         .layer(DefaultBodyLimit::max(MAX_REQUEST_BODY));

@@ -15,6 +15,7 @@ const TEMPLATES: &[(&str, &str)] = &[
     ("devices.html", include_str!("../../web/templates/devices.html")),
     ("device.html", include_str!("../../web/templates/device.html")),
     ("noise.html", include_str!("../../web/templates/noise.html")),
+    ("login.html", include_str!("../../web/templates/login.html")),
 ];
 
 /// The loaded templates; built once per server ([`super::AppState`]).

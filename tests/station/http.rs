@@ -23,7 +23,7 @@ impl Server {
         Self::start_with(AppState::new(store)).await
     }
 
-    /// A server over `state` (its own `[http]` settings).
+    /// A server over `state` (e.g. with `[http]` settings or a login limiter of its own).
     pub(crate) async fn start_with(state: AppState) -> Server {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let base = format!("http://{}", listener.local_addr().unwrap());
@@ -35,6 +35,11 @@ impl Server {
             task: Some(task),
             client: reqwest::Client::new(),
         }
+    }
+
+    /// The absolute URL of `path`.
+    pub(crate) fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
     }
 
     pub(crate) async fn get(&self, path: &str) -> (u16, String) {
