@@ -251,7 +251,7 @@ async fn run(options: Options) -> anyhow::Result<()> {
     pages
         .rows(
             &mut table,
-            "GET /?q=SIM-00001",
+            "GET /devices?q=SIM-00001 (search page)",
             fixed("/devices?q=SIM-00001"),
         )
         .await;
@@ -262,9 +262,9 @@ async fn run(options: Options) -> anyhow::Result<()> {
     pages
         .rows(&mut table, "GET /api/devices?limit=50", list)
         .await;
-    let search = fixed("/api/devices?q=SIM-00012&limit=50");
+    let search = fixed("/api/devices?q=SIM-00001&limit=50");
     pages
-        .rows(&mut table, "GET /api/devices?q=SIM-00012&limit=50", search)
+        .rows(&mut table, "GET /api/devices?q=SIM-00001&limit=50", search)
         .await;
 
     table.print();
@@ -274,12 +274,18 @@ async fn run(options: Options) -> anyhow::Result<()> {
         "- overload: p99 with 1000 idle + 200 slow clients / p99 alone: {overload_ratio} (goal ≤ 2)"
     );
     println!("- overload connections: {held}");
+    println!(
+        "- 503 + Retry-After (shed under overload): {} responses",
+        table.shed()
+    );
     let server_errors = table.server_errors();
     if server_errors > 0 {
         println!();
-        println!("**!!! {server_errors} responses with status 5xx (see the table) !!!**");
+        println!(
+            "**!!! {server_errors} responses with a 5xx status other than 503 (see the table) !!!**"
+        );
     } else {
-        println!("- no 5xx response in any phase");
+        println!("- no 5xx response other than 503 in any phase");
     }
     shutdown.cancel();
     let _ = tokio::time::timeout(Duration::from_secs(5), server).await;
@@ -350,6 +356,10 @@ impl Table {
 
     fn server_errors(&self) -> u64 {
         self.rows.iter().map(|(_, _, s)| s.server_errors()).sum()
+    }
+
+    fn shed(&self) -> u64 {
+        self.rows.iter().map(|(_, _, s)| s.shed()).sum()
     }
 
     fn print(&self) {

@@ -9,8 +9,10 @@
 use std::collections::BTreeSet;
 use std::sync::{Arc, Mutex};
 
+use serde_json::json;
 use sqlx::sqlite::SqliteConnectOptions;
 use sqlx::{ConnectOptions, Row};
+use strapcal::auth::{Role, format_token, new_token_secret, sha256};
 use strapcal::http::{AppState, serve};
 use strapcal::storage::{RunOutcome, Store};
 use tokio_util::sync::CancellationToken;
@@ -154,6 +156,35 @@ async fn every_query_of_the_server_uses_an_index() {
     tracing::subscriber::set_global_default(subscriber).unwrap();
 
     let store = Store::open(&db).await.unwrap();
+    // An engineer with a session and a token, and a note: the authenticated routes read too.
+    let serial = fixtures::serial("QP-1");
+    store
+        .add_device_note(&serial, "bracket replaced", "cli:test")
+        .await
+        .unwrap();
+    let phc = "$argon2id$v=19$m=19456,t=2,p=1$c2FsdHNhbHRzYWx0$2vRgUKK7kfMhrydV+/tcTKlyU5ONHiHeEpxTi6SkCKM";
+    store
+        .add_user("eng", Role::Engineer, phc, "cli:test")
+        .await
+        .unwrap();
+    let session_id = "0123456789abcdef0123456789abcdef0123456789abcdef0123456789abcdef";
+    let expires = chrono::Utc::now() + chrono::Duration::hours(1);
+    store
+        .create_session(
+            &sha256(session_id.as_bytes()),
+            "eng",
+            session_id,
+            expires,
+            json!({}),
+        )
+        .await
+        .unwrap();
+    let secret = new_token_secret().unwrap();
+    let token_id = store
+        .create_token(Role::Engineer, "qp", &sha256(secret.as_bytes()), "cli:test")
+        .await
+        .unwrap();
+    let token = format_token(token_id, &secret);
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let base = format!("http://{}", listener.local_addr().unwrap());
     let shutdown = CancellationToken::new();
@@ -181,19 +212,45 @@ async fn every_query_of_the_server_uses_an_index() {
         format!("/api/runs/{noise}/noise"),
         format!("/runs/{noise}/noise"),
         format!("/runs/{noise}/allan/ax.svg"),
+        "/api/devices/QP-1/notes".into(),
+        "/api/audit".into(),
+        "/api/audit?after=1&limit=2".into(),
+        "/api/session".into(),
+        "/login".into(),
     ];
+    let cookie = format!("strapcal_session={session_id}");
+    let bearer = format!("Bearer {token}");
     for path in &paths {
-        let status = client
-            .get(format!("{base}{path}"))
-            .send()
-            .await
-            .unwrap()
-            .status();
-        assert!(
-            status.is_success() || status.as_u16() == 404 || status.is_redirection(),
-            "{path}: {status}"
-        );
+        for (name, value) in [
+            ("x-none", ""),
+            ("cookie", cookie.as_str()),
+            ("authorization", bearer.as_str()),
+        ] {
+            let response = client
+                .get(format!("{base}{path}"))
+                .header(name, value)
+                .send()
+                .await
+                .unwrap();
+            let status = response.status();
+            assert!(
+                status.is_success()
+                    || status.as_u16() == 404
+                    || status.is_redirection()
+                    || (name == "x-none" && matches!(status.as_u16(), 401 | 403)),
+                "{path} with {name}: {status}"
+            );
+        }
     }
+    let posted = client
+        .post(format!("{base}/api/devices/QP-1/notes"))
+        .header("authorization", &bearer)
+        .json(&json!({ "text": "recalibrated" }))
+        .send()
+        .await
+        .unwrap()
+        .status();
+    assert_eq!(posted.as_u16(), 201, "POST a note");
     shutdown.cancel();
     server.await.unwrap().unwrap();
 

@@ -98,11 +98,21 @@ impl Stats {
             .sum()
     }
 
-    /// Responses with a 5xx status.
+    /// Responses with a 5xx status other than 503 (a 503 + `Retry-After` is the server's
+    /// intended answer to overload, counted by [`Stats::shed`]).
     pub fn server_errors(&self) -> u64 {
         self.statuses
             .iter()
-            .filter(|(k, _)| k.starts_with('5'))
+            .filter(|(k, _)| k.starts_with('5') && k.as_str() != "503")
+            .map(|(_, v)| v)
+            .sum()
+    }
+
+    /// Responses with status 503 (shed under overload).
+    pub fn shed(&self) -> u64 {
+        self.statuses
+            .iter()
+            .filter(|(k, _)| k.as_str() == "503")
             .map(|(_, v)| v)
             .sum()
     }

@@ -39,7 +39,7 @@ impl Default for HttpConfig {
             allowed_hosts: Vec::new(),
             anonymous_read: None,
             behind_tls: false,
-            max_connections: 1024,
+            max_connections: 4096,
             max_in_flight: 64,
             read_connections: 4,
             request_timeout_ms: 10_000,
