@@ -307,7 +307,7 @@ fn scan_problem(detail: &str, has_limit: bool) -> Option<String> {
     // Plans name the alias; map the common ones back to their tables.
     let table = match table {
         "d" | "devices" => "devices",
-        "r" | "latest" | "sr" | "runs" => "runs",
+        "r" | "n" | "latest" | "sr" | "runs" => "runs",
         "m" | "measurements" => "measurements",
         "cs" | "coefficient_sets" => "coefficient_sets",
         "cc" | "current_coefficients" => "current_coefficients",

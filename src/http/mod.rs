@@ -120,23 +120,26 @@ pub fn router(state: AppState) -> Router {
         .fallback(api::no_route)
         .method_not_allowed_fallback(api::wrong_method)
         .layer(DefaultBodyLimit::max(MAX_REQUEST_BODY));
-    let mut router = routes
+    let routes = routes
         .layer(axum::middleware::from_fn(guard::etag))
         .layer(CompressionLayer::new())
         .layer(axum::middleware::from_fn_with_state(
             state.clone(),
             guard::host_guard,
         ))
-        .layer(
-            ServiceBuilder::new()
-                .layer(HandleErrorLayer::new(guard::overloaded))
-                .load_shed()
-                .concurrency_limit(http.max_in_flight)
-                .timeout(Duration::from_millis(http.request_timeout_ms)),
-        );
+        .with_state(state);
+    // One in-flight limit and one timeout for the whole station: the routes wrapped once as
+    // a service (a `Router::layer` would give every route a limit of its own).
+    let limited = ServiceBuilder::new()
+        .layer(HandleErrorLayer::new(guard::overloaded))
+        .load_shed()
+        .concurrency_limit(http.max_in_flight)
+        .timeout(Duration::from_millis(http.request_timeout_ms))
+        .service(routes);
+    let mut router = Router::new().fallback_service(limited);
     // Outermost, so that a shed request's 503 carries them too.
     for layer in guard::security_headers() {
         router = router.layer(layer);
     }
-    router.with_state(state)
+    router
 }

@@ -12,11 +12,10 @@
 //! block reported.
 
 use serde::{Deserialize, Serialize};
-use sqlx::SqliteConnection;
 use strapcal_drivers::SerialNumber;
 
 use super::read::{CHANNEL_KIND, SUMMARY_SELECT, SummaryRow, stored_serial};
-use super::{DeviceSummary, RunStatus, RunSummary, StorageError, Store};
+use super::{DeviceSummary, NvmView, RunStatus, RunSummary, StorageError, Store};
 
 /// One page of the device list.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -200,7 +199,7 @@ impl Store {
         })
     }
 
-    /// The summaries of `rows`, each with its NVM view.
+    /// The summaries of `rows`, with their NVM views (two queries for all of them).
     async fn summaries(
         &self,
         rows: Vec<DeviceRow>,
@@ -211,20 +210,19 @@ impl Store {
             .acquire()
             .await
             .map_err(|e| StorageError::query(action, e))?;
-        let mut devices = Vec::with_capacity(rows.len());
-        for row in rows {
-            devices.push(summary(&mut conn, row).await?);
-        }
-        Ok(devices)
+        let serials: Vec<&str> = rows.iter().map(|row| row.serial.as_str()).collect();
+        let mut nvm = super::nvm::nvm_views(&mut conn, &serials).await?;
+        rows.into_iter()
+            .map(|row| {
+                let view = nvm.remove(&row.serial);
+                summary(row, view)
+            })
+            .collect()
     }
 }
 
-async fn summary(
-    conn: &mut SqliteConnection,
-    row: DeviceRow,
-) -> Result<DeviceSummary, StorageError> {
+fn summary(row: DeviceRow, nvm: Option<NvmView>) -> Result<DeviceSummary, StorageError> {
     let serial = stored_serial(&row.serial, || "serial of a device".into())?;
-    let nvm = super::nvm::nvm_view(conn, &serial).await?;
     Ok(DeviceSummary {
         serial,
         firmware_version: row.firmware_version,

@@ -11,6 +11,8 @@
 //! holds what it held before the run: the current set only if the run that wrote it is the
 //! one whose set is current (and no other station or tool wrote it since).
 
+use std::collections::HashMap;
+
 use serde::{Deserialize, Serialize};
 use sqlx::SqliteConnection;
 use strapcal_drivers::{ChannelCoefficients, SerialNumber};
@@ -66,6 +68,8 @@ pub struct NvmView {
 
 #[derive(sqlx::FromRow)]
 struct NvmRow {
+    #[sqlx(default)]
+    serial: String,
     id: i64,
     nvm_state: NvmState,
     nvm_contents: Option<String>,
@@ -73,6 +77,8 @@ struct NvmRow {
 
 #[derive(sqlx::FromRow)]
 struct CurrentRow {
+    #[sqlx(default)]
+    serial: String,
     run_id: i64,
     channel_index: i64,
     offset_v: f64,
@@ -160,6 +166,62 @@ pub(super) async fn nvm_view(
     .fetch_all(&mut *conn)
     .await
     .map_err(|e| StorageError::query(action(), e))?;
+    view_of(&latest, &current).map(Some)
+}
+
+/// The NVM views of `serials` (one page of the device list) in two queries, whatever their
+/// number; a device no run touched is absent.
+pub(super) async fn nvm_views(
+    conn: &mut SqliteConnection,
+    serials: &[&str],
+) -> Result<HashMap<String, NvmView>, StorageError> {
+    let action = || format!("reading the NVM state of {} devices", serials.len());
+    let list = serde_json::to_string(serials).map_err(|e| StorageError::InvalidRecord {
+        what: "a list of serials".into(),
+        problem: e.to_string(),
+    })?;
+    let latest: Vec<NvmRow> = sqlx::query_as(
+        "SELECT p.value AS serial, r.id, r.nvm_state, r.nvm_contents
+         FROM json_each(?) p
+         JOIN runs r ON r.id = (
+             SELECT n.id FROM runs n WHERE n.serial = p.value AND n.nvm_state IS NOT NULL
+             ORDER BY n.started_at DESC, n.id DESC LIMIT 1)",
+    )
+    .bind(&list)
+    .fetch_all(&mut *conn)
+    .await
+    .map_err(|e| StorageError::query(action(), e))?;
+    if latest.is_empty() {
+        return Ok(HashMap::new());
+    }
+    let current: Vec<CurrentRow> = sqlx::query_as(
+        "SELECT cc.serial, cs.run_id, o.channel_index, o.value AS offset_v, g.value AS gain
+         FROM json_each(?) p
+         JOIN current_coefficients cc ON cc.serial = p.value AND cc.kind = 'channel'
+         JOIN coefficient_sets cs ON cs.id = cc.set_id
+         JOIN coefficients o ON o.set_id = cs.id AND o.coefficient = 'offset'
+         JOIN coefficients g ON g.set_id = cs.id AND g.channel_index = o.channel_index
+                            AND g.coefficient = 'gain'
+         ORDER BY cc.serial, o.channel_index",
+    )
+    .bind(&list)
+    .fetch_all(&mut *conn)
+    .await
+    .map_err(|e| StorageError::query(action(), e))?;
+    let mut by_serial: HashMap<String, Vec<CurrentRow>> = HashMap::new();
+    for row in current {
+        by_serial.entry(row.serial.clone()).or_default().push(row);
+    }
+    let mut views = HashMap::with_capacity(latest.len());
+    for row in &latest {
+        let current = by_serial.get(&row.serial).map_or(&[][..], Vec::as_slice);
+        views.insert(row.serial.clone(), view_of(row, current)?);
+    }
+    Ok(views)
+}
+
+/// The view of the latest NVM run `latest` against the device's `current` channel set.
+fn view_of(latest: &NvmRow, current: &[CurrentRow]) -> Result<NvmView, StorageError> {
     let contents: Option<Vec<ChannelCoefficients>> = match &latest.nvm_contents {
         Some(text) => Some(
             serde_json::from_str(text).map_err(|e| StorageError::Corrupt {
@@ -182,12 +244,12 @@ pub(super) async fn nvm_view(
         }),
         _ => false,
     };
-    Ok(Some(NvmView {
+    Ok(NvmView {
         state: latest.nvm_state,
         run_id: latest.id,
         holds_current_set: holds,
         message: message(latest.nvm_state, latest.id, holds, current_run),
-    }))
+    })
 }
 
 /// The NVM state in words.

@@ -6,6 +6,7 @@
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
+use strapcal::auth::{self, Role};
 use strapcal::config::HttpConfig;
 use strapcal::http::AppState;
 use strapcal::storage::{RunOutcome, StorageError, Store};
@@ -393,57 +394,102 @@ async fn answers_are_compressed_when_asked() {
     }
 }
 
+/// An operator token of `store`.
+async fn operator_token(store: &Store) -> String {
+    let secret = auth::new_token_secret().unwrap();
+    let id = store
+        .create_token(
+            Role::Operator,
+            "t",
+            &auth::sha256(secret.as_bytes()),
+            "cli:test",
+        )
+        .await
+        .unwrap();
+    auth::format_token(id, &secret)
+}
+
+/// A connection to `base` holding one request in flight: a note post whose body never ends.
+async fn stalled_request(base: &str, token: &str) -> TcpStream {
+    let mut stream = TcpStream::connect(base.trim_start_matches("http://"))
+        .await
+        .unwrap();
+    let head = format!(
+        "POST /api/devices/SIM-0001/notes HTTP/1.1\r\nhost: localhost\r\n\
+         authorization: Bearer {token}\r\ncontent-type: application/json\r\n\
+         content-length: 40\r\n\r\n{{\"text\":"
+    );
+    stream.write_all(head.as_bytes()).await.unwrap();
+    stream
+}
+
+/// GETs `path` until it answers `status` (at most 10 s) and returns the last answer.
+async fn until_status(server: &Server, path: &str, status: u16) -> (u16, Value, Option<String>) {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let response = server
+            .client
+            .get(format!("{}{path}", server.base))
+            .send()
+            .await
+            .unwrap();
+        let got = response.status().as_u16();
+        let retry = response
+            .headers()
+            .get("retry-after")
+            .map(|v| v.to_str().unwrap().to_owned());
+        let body: Value = response.json().await.unwrap();
+        if got == status || Instant::now() > deadline {
+            return (got, body, retry);
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
 #[tokio::test]
 async fn overload_is_503_with_retry_after_never_500() {
     let config = HttpConfig {
         max_in_flight: 2,
         ..HttpConfig::default()
     };
-    let state = AppState::with_config(many_devices(60).await, config);
-    let server = Server::start_with(state).await;
-    let mut tasks = Vec::new();
-    for _ in 0..48 {
-        let client = reqwest::Client::new();
-        let url = format!("{}/api/devices?limit=200", server.base);
-        tasks.push(tokio::spawn(async move {
-            let response = client.get(url).send().await.unwrap();
-            let status = response.status().as_u16();
-            let retry = response.headers().get("retry-after").cloned();
-            let body: Value = response.json().await.unwrap();
-            (status, retry, body)
-        }));
-    }
-    let (mut ok, mut shed) = (0, 0);
-    for task in tasks {
-        let (status, retry, body) = task.await.unwrap();
-        match status {
-            200 => ok += 1,
-            503 => {
-                shed += 1;
-                assert_eq!(retry.unwrap(), "1");
-                assert!(body["error"].as_str().unwrap().contains("busy"), "{body}");
-            }
-            other => panic!("status {other}: {body}"),
-        }
-    }
-    assert!(ok >= 2 && shed >= 1, "{ok} served, {shed} shed");
+    let store = many_devices(3).await;
+    let token = operator_token(&store).await;
+    let server = Server::start_with(AppState::with_config(store, config)).await;
+    // Two requests in flight fill the station; the third is shed at once.
+    let stalled = [
+        stalled_request(&server.base, &token).await,
+        stalled_request(&server.base, &token).await,
+    ];
+    let (status, body, retry) = until_status(&server, "/api/devices", 503).await;
+    assert_eq!(status, 503, "{body}");
+    assert_eq!(retry.as_deref(), Some("1"));
+    assert!(body["error"].as_str().unwrap().contains("busy"), "{body}");
+    // When they go, the station answers again.
+    drop(stalled);
+    let (status, body, _) = until_status(&server, "/api/devices", 200).await;
+    assert_eq!(status, 200, "{body}");
 }
 
 #[tokio::test]
 async fn a_request_past_its_time_is_503() {
-    // 1 ms is less than any page of 200 devices takes to read.
+    // A request whose body never comes: the handler waits for it until the request timeout.
     let config = HttpConfig {
-        request_timeout_ms: 1,
+        request_timeout_ms: 300,
         ..HttpConfig::default()
     };
-    let state = AppState::with_config(many_devices(200).await, config);
-    let server = Server::start_with(state).await;
-    let (status, json) = server.get_json("/api/devices?limit=200").await;
-    assert_eq!(status, 503, "{json}");
-    assert!(
-        json["error"].as_str().unwrap().contains("too long"),
-        "{json}"
-    );
+    let store = many_devices(1).await;
+    let token = operator_token(&store).await;
+    let server = Server::start_with(AppState::with_config(store, config)).await;
+    let mut stream = stalled_request(&server.base, &token).await;
+    let mut answer = vec![0u8; 4096];
+    let n = tokio::time::timeout(Duration::from_secs(20), stream.read(&mut answer))
+        .await
+        .expect("answered before the client gave up")
+        .unwrap();
+    let answer = String::from_utf8_lossy(&answer[..n]).into_owned();
+    assert!(answer.starts_with("HTTP/1.1 503"), "{answer}");
+    assert!(answer.contains("retry-after: 1"), "{answer}");
+    assert!(answer.contains("took too long"), "{answer}");
 }
 
 /// Reads until the server closes `stream`; returns what it sent and how long it took.
@@ -530,11 +576,6 @@ async fn connections_beyond_the_cap_are_refused_with_503() {
     assert!(answer.contains("retry-after: 1") && answer.contains("too many open connections"));
     // Once the held ones go, the server answers again.
     drop(held);
-    tokio::time::sleep(Duration::from_millis(200)).await;
-    let answer = raw(
-        &server.base,
-        "GET /api/devices HTTP/1.1\r\nhost: localhost\r\nconnection: close\r\n\r\n",
-    )
-    .await;
-    assert!(answer.starts_with("HTTP/1.1 200"), "{answer}");
+    let (status, body, _) = until_status(&server, "/api/devices", 200).await;
+    assert_eq!(status, 200, "{body}");
 }

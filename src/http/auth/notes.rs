@@ -49,10 +49,10 @@ pub(super) async fn list_notes(
     SerialParam(serial): SerialParam,
 ) -> Result<Json<Vec<DeviceNote>>, AppError> {
     caller.require_read(&state)?;
-    if !state.store.device_exists(&serial).await? {
+    let Some(stored) = state.store.stored_serial(&serial).await? else {
         return Err(unknown_device(&serial));
-    }
-    Ok(Json(state.store.device_notes(&serial).await?))
+    };
+    Ok(Json(state.store.device_notes(&stored).await?))
 }
 
 /// The body of `POST /api/devices/{serial}/notes`.
@@ -80,6 +80,8 @@ pub(super) async fn add_note(
             body.text.len()
         )));
     }
+    // Serial identity ignores case: the note goes to the device as stored.
+    let serial = state.store.stored_serial(&serial).await?.unwrap_or(serial);
     match state
         .store
         .add_device_note(&serial, &body.text, &actor)
