@@ -10,6 +10,7 @@ pub mod config;
 pub mod csv_input;
 pub mod http;
 pub mod noise_export;
+pub mod panel;
 pub mod report;
 pub mod selector;
 pub mod sensor_csv;

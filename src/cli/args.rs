@@ -69,8 +69,13 @@ pub enum Command {
         #[arg(long, default_value = "127.0.0.1:8080")]
         listen: SocketAddr,
         /// Station configuration (TOML) whose `[http]` section applies; defaults otherwise.
+        /// The operator panel offers it (as `station`, the default) and the built-in one.
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Ask the panel's operator prompts on this terminal too (stdin/stdout): the first
+        /// answer, here or in a browser, wins.
+        #[arg(long)]
+        terminal_prompts: bool,
     },
     /// Manage the users who log in to the web pages (argon2id passwords, roles).
     User {

@@ -90,10 +90,26 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Serve { db, listen, config } => {
-            let http = match &config {
-                Some(path) => Config::load(path)?.station.http,
-                None => crate::config::HttpConfig::default(),
+        Command::Serve {
+            db,
+            listen,
+            config,
+            terminal_prompts,
+        } => {
+            let station = config.as_deref().map(Config::load).transpose()?;
+            let http = station
+                .as_ref()
+                .map_or_else(crate::config::HttpConfig::default, |c| c.station.http.clone());
+            // The panel's configurations: the station's file first (the default), then the
+            // built-in one.
+            let mut configs = Vec::new();
+            if let Some(station) = station {
+                configs.push(("station".to_owned(), station));
+            }
+            configs.push(("default".to_owned(), Config::default()));
+            let panel = crate::panel::PanelSettings {
+                configs,
+                terminal_prompts,
             };
             let store = Store::open_with_readers(&db, http.read_connections).await?;
             refuse_open_station(&store, listen, &db).await?;
@@ -108,8 +124,15 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             );
             let shutdown = tokio_util::sync::CancellationToken::new();
             let on_signal = shutdown.clone();
+            // SIGINT or SIGTERM: stop accepting, abort the panel's runs (stored `aborted`),
+            // finish what is in flight.
+            let mut terminate =
+                tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
             tokio::spawn(async move {
-                let _ = tokio::signal::ctrl_c().await;
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {}
+                    _ = terminate.recv() => {}
+                }
                 on_signal.cancel();
             });
             // Runs of stations that die while this server runs: marked as their leases expire.
@@ -120,6 +143,7 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             // The dummy password hash, computed before the first login needs it.
             tokio::task::spawn_blocking(crate::auth::warm_up);
             let state = crate::http::AppState::with_config(store, http)
+                .with_panel(panel)
                 .listening_on(listener.local_addr()?);
             crate::http::serve(listener, state, shutdown).await?;
             Ok(ExitCode::SUCCESS)

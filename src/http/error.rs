@@ -27,6 +27,9 @@ pub enum AppError {
     NotFound(String),
     /// 405: the route exists, the method is not served on it.
     MethodNotAllowed(String),
+    /// 409: it cannot be done in the current state (a board already running, a question
+    /// already answered).
+    Conflict(String),
     /// 429 + `Retry-After`: too many failed logins; try again after `retry_after_s`.
     TooManyRequests {
         /// What is refused, and why.
@@ -70,6 +73,7 @@ impl AppError {
             Self::Forbidden(_) => StatusCode::FORBIDDEN,
             Self::NotFound(_) => StatusCode::NOT_FOUND,
             Self::MethodNotAllowed(_) => StatusCode::METHOD_NOT_ALLOWED,
+            Self::Conflict(_) => StatusCode::CONFLICT,
             Self::TooManyRequests { .. } => StatusCode::TOO_MANY_REQUESTS,
             Self::Unavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
             Self::Internal(_) | Self::Auth(_) | Self::Template(_) => {
@@ -88,7 +92,8 @@ impl IntoResponse for AppError {
             | Self::Unauthorized(message)
             | Self::Forbidden(message)
             | Self::NotFound(message)
-            | Self::MethodNotAllowed(message) => message,
+            | Self::MethodNotAllowed(message)
+            | Self::Conflict(message) => message,
             Self::TooManyRequests {
                 message,
                 retry_after_s,

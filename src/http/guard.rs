@@ -5,7 +5,7 @@
 //! - [`etag`]: a weak `ETag` on every successful read and `304 Not Modified` for a matching
 //!   `If-None-Match`, with `Cache-Control: no-cache` (revalidate every time: the data changes
 //!   as runs land) unless the handler set its own;
-//! - [`security_headers`]: CSP without any script, `nosniff`, no framing, no referrer;
+//! - [`security_headers`]: CSP without inline script, `nosniff`, no framing, no referrer;
 //! - [`overloaded`]: the answer of the load shedder and the request timeout, `503` +
 //!   `Retry-After`.
 
@@ -126,10 +126,11 @@ fn matches_etag(if_none_match: &HeaderValue, tag: &str) -> bool {
     list.trim() == "*" || list.split(',').any(|t| bare(t) == bare(tag))
 }
 
-/// The content security policy: nothing but this origin's style sheet and images, no script
-/// at all, no framing, forms only to this origin.
-const CSP: &str = "default-src 'none'; style-src 'self'; img-src 'self'; form-action 'self'; \
-                   frame-ancestors 'none'; base-uri 'none'";
+/// The content security policy: nothing but this origin's style sheet, images, script
+/// files (the panel's, `/static/panel.js`) and requests back to it; no inline script, no
+/// framing, forms only to this origin.
+const CSP: &str = "default-src 'none'; script-src 'self'; connect-src 'self'; style-src 'self'; \
+                   img-src 'self'; form-action 'self'; frame-ancestors 'none'; base-uri 'none'";
 
 /// The security headers, each added when the handler did not set it.
 pub(super) fn security_headers() -> [SetResponseHeaderLayer<HeaderValue>; 5] {

@@ -33,6 +33,7 @@ mod guard;
 mod noise;
 mod overview;
 mod page;
+mod panel;
 mod plot;
 mod sensors;
 mod server;
@@ -45,11 +46,12 @@ use axum::Router;
 use axum::error_handling::HandleErrorLayer;
 use axum::extract::DefaultBodyLimit;
 use axum::middleware::from_fn_with_state;
-use axum::routing::get;
+use axum::routing::{get, post};
 use tower::ServiceBuilder;
 use tower_http::compression::CompressionLayer;
 
 use crate::config::HttpConfig;
+use crate::panel::{Panel, PanelSettings};
 use crate::storage::Store;
 
 pub use error::AppError;
@@ -73,6 +75,8 @@ pub struct AppState {
     /// The login limiter and whether the listen address is loopback (set it with
     /// [`AppState::listening_on`]; default: loopback).
     pub auth: Arc<auth::AuthState>,
+    /// The operator panel's runs (`src/panel/`).
+    pub panel: Panel,
 }
 
 impl AppState {
@@ -85,12 +89,19 @@ impl AppState {
     pub fn with_config(store: Store, http: HttpConfig) -> Self {
         let templates = Templates::load().expect("the embedded templates are valid");
         Self {
+            panel: Panel::new(store.clone(), PanelSettings::default()),
             store,
             allowed_hosts: Arc::new(http.hosts()),
             http: Arc::new(http),
             templates: Arc::new(templates),
             auth: Arc::new(auth::AuthState::default()),
         }
+    }
+
+    /// The same state with the panel's settings (configurations, terminal prompts).
+    pub fn with_panel(mut self, settings: PanelSettings) -> Self {
+        self.panel = Panel::new(self.store.clone(), settings);
+        self
     }
 
     /// Whether `host` (a bare, lower-case host name) may be asked for.
@@ -115,6 +126,13 @@ pub fn router(state: AppState) -> Router {
         .route("/api/runs/{id}/noise", get(noise::noise_json))
         .route("/runs/{id}/noise", get(noise::noise_page))
         .route("/runs/{id}/allan/{file}", get(noise::allan_plot))
+        .route("/panel", get(panel::page))
+        .route("/static/panel.js", get(panel::panel_js))
+        .route("/api/panel", get(panel::snapshot))
+        .route("/api/panel/runs", post(panel::start))
+        .route("/api/panel/runs/{id}/abort", post(panel::abort))
+        .route("/api/panel/runs/{id}/answer", post(panel::answer))
+        .route("/panel/runs/{id}/prompt/{file}", get(panel::prompt_svg))
         .route_layer(from_fn_with_state(state.clone(), auth::read_guard))
         .merge(auth::routes())
         .fallback(api::no_route)
@@ -127,7 +145,7 @@ pub fn router(state: AppState) -> Router {
             state.clone(),
             guard::host_guard,
         ))
-        .with_state(state);
+        .with_state(state.clone());
     // One in-flight limit and one timeout for the whole station: the routes wrapped once as
     // a service (a `Router::layer` would give every route a limit of its own).
     let limited = ServiceBuilder::new()
@@ -136,7 +154,17 @@ pub fn router(state: AppState) -> Router {
         .concurrency_limit(http.max_in_flight)
         .timeout(Duration::from_millis(http.request_timeout_ms))
         .service(routes);
-    let mut router = Router::new().fallback_service(limited);
+    // The panel's event stream stays open: outside the in-flight limit and the timeout
+    // (bounded by its own stream count), behind the same host guard.
+    let streams = Router::new()
+        .route("/api/panel/events", get(panel::events))
+        .method_not_allowed_fallback(api::wrong_method)
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            guard::host_guard,
+        ))
+        .with_state(state);
+    let mut router = streams.fallback_service(limited);
     // Outermost, so that a shed request's 503 carries them too.
     for layer in guard::security_headers() {
         router = router.layer(layer);

@@ -35,8 +35,9 @@ const ACCEPT_BACKOFF: Duration = Duration::from_millis(100);
 /// Largest read buffer of a connection (request line and headers must fit), bytes.
 const MAX_HEADER_BYTES: usize = 16 * 1024;
 
-/// Serves [`router`](super::router) on `listener` until `shutdown` is cancelled, then lets
-/// in-flight requests finish and returns.
+/// Serves [`router`](super::router) on `listener` until `shutdown` is cancelled, then ends
+/// the panel's event streams, aborts its runs, lets in-flight requests finish, waits for
+/// the runs to be stored and returns.
 pub async fn serve(
     listener: tokio::net::TcpListener,
     state: AppState,
@@ -46,6 +47,7 @@ pub async fn serve(
         tracing::info!(%address, "HTTP server listening");
     }
     let http = state.http.clone();
+    let panel = state.panel.clone();
     let app = super::router(state);
     let connections = Arc::new(Semaphore::new(http.max_connections));
     let graceful = GracefulShutdown::new();
@@ -86,11 +88,16 @@ pub async fn serve(
         });
     }
     drop(listener);
+    // Event streams end and panel runs are aborted (stored `aborted`) before the wait.
+    let runs_stopped = tokio::spawn(async move { panel.shutdown().await });
     tokio::select! {
         () = graceful.shutdown() => {}
         () = tokio::time::sleep(SHUTDOWN_GRACE) => {
             tracing::warn!("HTTP server stopped with requests still in flight");
         }
+    }
+    if runs_stopped.await.is_err() {
+        tracing::warn!("stopping the panel's runs failed");
     }
     tracing::info!("HTTP server stopped");
     Ok(())

@@ -16,6 +16,8 @@ const TEMPLATES: &[(&str, &str)] = &[
     ("device.html", include_str!("../../web/templates/device.html")),
     ("noise.html", include_str!("../../web/templates/noise.html")),
     ("login.html", include_str!("../../web/templates/login.html")),
+    ("panel.html", include_str!("../../web/templates/panel.html")),
+    ("block.svg", include_str!("../../web/templates/block.svg")),
 ];
 
 /// The loaded templates; built once per server ([`super::AppState`]).
@@ -29,6 +31,14 @@ impl Templates {
     /// the unit test below.
     pub fn load() -> Result<Self, minijinja::Error> {
         let mut env = Environment::new();
+        // Pages and drawings alike are escaped as markup.
+        env.set_auto_escape_callback(|name| {
+            if name.ends_with(".html") || name.ends_with(".svg") {
+                minijinja::AutoEscape::Html
+            } else {
+                minijinja::AutoEscape::None
+            }
+        });
         for (name, source) in TEMPLATES {
             env.add_template(name, source)?;
         }

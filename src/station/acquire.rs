@@ -166,6 +166,9 @@ async fn collect(
             each(&sample.codes, &volts)?;
         }
         progress.advance(batch.len() as u64);
+        if seen > what.settle {
+            progress.observe(&ctx.names, &volts);
+        }
     }
     if let Some((i, &count)) = saturated.iter().enumerate().find(|(_, c)| **c > 0) {
         return Err(RunError::Saturated {

@@ -62,15 +62,26 @@ pub fn mock_site(config: &Config) -> MotionSite {
     }
 }
 
+/// What moves a simulated block: a `--rig` choice, or a rig the simulated block follows
+/// (the browser panel's prompts).
+enum MockRig<'a> {
+    Choice(&'a RigChoice),
+    Lead(Box<dyn Rig>),
+}
+
 /// Attaches the rig `choice` names to the simulated `device`; a pty server it needs is
 /// returned to be kept alive.
 async fn mock_rig(
-    choice: &RigChoice,
+    choice: MockRig<'_>,
     device: &mut SimDevice,
     config: &Config,
 ) -> anyhow::Result<(Box<dyn Rig>, Option<KeepAlive>)> {
     let sim = SimRig::new(mock_site(config));
     sim.attach(device);
+    let choice = match choice {
+        MockRig::Lead(lead) => return Ok((Box::new(Tandem::new(lead, sim)), None)),
+        MockRig::Choice(choice) => choice,
+    };
     Ok(match choice {
         RigChoice::Auto | RigChoice::Sim => (Box::new(sim), None),
         RigChoice::Prompt => (Box::new(Tandem::new(PromptRig::stdio(), sim)), None),
@@ -174,6 +185,38 @@ pub async fn open_mock_with_rig(
     config: &Config,
     pacing: mock::Pacing,
     rig: &RigChoice,
+) -> anyhow::Result<OpenedBoard> {
+    open_mock_inner(spec, transport, config, pacing, MockRig::Choice(rig)).await
+}
+
+/// Opens the board `selector` names with `lead` moving the block (for a simulated block,
+/// the simulated rig follows it; `None`: the simulated rig alone, or no rig for a real
+/// board).
+pub async fn open_with_lead(
+    selector: &BoardSelector,
+    config: &Config,
+    pacing: mock::Pacing,
+    lead: Option<Box<dyn Rig>>,
+) -> anyhow::Result<OpenedBoard> {
+    if let BoardSelector::Mock { source, transport } = selector {
+        let spec = mock_spec(source)?;
+        let rig = match lead {
+            Some(lead) => MockRig::Lead(lead),
+            None => MockRig::Choice(&RigChoice::Auto),
+        };
+        return open_mock_inner(spec, *transport, config, pacing, rig).await;
+    }
+    let mut opened = open_real(selector, config).await?;
+    opened.rig = lead;
+    Ok(opened)
+}
+
+async fn open_mock_inner(
+    spec: BlockSpec,
+    transport: MockTransport,
+    config: &Config,
+    pacing: mock::Pacing,
+    rig: MockRig<'_>,
 ) -> anyhow::Result<OpenedBoard> {
     let mut device = SimDevice::new(spec.clone());
     let (rig, rig_server) = mock_rig(rig, &mut device, config).await?;

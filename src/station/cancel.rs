@@ -19,12 +19,24 @@ use tokio_util::sync::CancellationToken;
 pub struct Cancel {
     token: CancellationToken,
     reason: Arc<OnceLock<String>>,
+    /// The station-wide cancel this one is a child of ([`Cancel::child`]).
+    parent: Option<Box<Cancel>>,
 }
 
 impl Cancel {
     /// A token nobody has cancelled yet.
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// A cancel of one run: cancelled with this one (then with this one's reason), or on its
+    /// own (an operator aborting one board from the panel) without touching the others.
+    pub fn child(&self) -> Self {
+        Self {
+            token: self.token.child_token(),
+            reason: Arc::default(),
+            parent: Some(Box::new(self.clone())),
+        }
     }
 
     /// Cancels every run holding a clone, with `reason` (e.g. "interrupted by SIGINT"); the
@@ -46,10 +58,11 @@ impl Cancel {
 
     /// Why it was cancelled (`"cancelled"` if not told, or not cancelled yet).
     pub fn reason(&self) -> String {
-        self.reason
-            .get()
-            .cloned()
-            .unwrap_or_else(|| "cancelled".to_owned())
+        match (self.reason.get(), &self.parent) {
+            (Some(reason), _) => reason.clone(),
+            (None, Some(parent)) if parent.is_cancelled() => parent.reason(),
+            (None, _) => "cancelled".to_owned(),
+        }
     }
 
     /// The underlying token, e.g. for a graceful server shutdown.

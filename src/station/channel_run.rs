@@ -33,17 +33,16 @@ pub struct RunLog {
     pub segments: Vec<super::sensor_run::RecordedSegment>,
     /// What the run left in the block's NVM (`None`: it never wrote the NVM).
     pub nvm_state: Option<NvmState>,
+    /// Who hears of events as they are recorded (the browser panel).
+    pub tap: super::progress::EventTap,
 }
 
 impl RunLog {
     pub(crate) fn event(&mut self, step: &str, channel: Option<&str>, kind: &str, message: String) {
         tracing::info!(step, channel, kind, "{message}");
-        self.events.push(RunEvent::new(
-            step,
-            channel.map(str::to_owned),
-            kind,
-            message,
-        ));
+        let event = RunEvent::new(step, channel.map(str::to_owned), kind, message);
+        self.tap.send(&event);
+        self.events.push(event);
     }
 
     pub(crate) fn measurement(&mut self, m: &Measurement, names: &[String]) {

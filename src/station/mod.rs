@@ -106,6 +106,10 @@ pub struct RunContext {
     pub procedure: Procedure,
     /// Stops every run of this station when cancelled (SIGINT / SIGTERM in the CLI).
     pub cancel: Cancel,
+    /// The serial the operator typed or scanned: a board that identifies otherwise is not
+    /// calibrated (nothing is stored). Compared ignoring ASCII case, as serials are looked
+    /// up.
+    pub expected_serial: Option<SerialNumber>,
 }
 
 impl Default for RunContext {
@@ -115,6 +119,7 @@ impl Default for RunContext {
             software_version: crate::SOFTWARE_VERSION.into(),
             procedure: Procedure::Channels,
             cancel: Cancel::new(),
+            expected_serial: None,
         }
     }
 }
@@ -333,6 +338,22 @@ pub async fn calibrate_with_rig(
     };
     let serial = identity.serial.clone();
     report.serial = Some(serial.clone());
+    if let Some(expected) = &run.expected_serial
+        && !expected.as_str().eq_ignore_ascii_case(serial.as_str())
+    {
+        let e = RunError::BadData {
+            step: "identify".into(),
+            message: format!(
+                "the board identifies as {serial}, not {expected} as entered: wrong block on \
+                 this board? Nothing was stored"
+            ),
+        };
+        report.status = e.status();
+        report.reason = Some(e.to_string());
+        progress.finish(&format!("{describe}: {e}"));
+        return Ok(report);
+    }
+    report.log.tap = progress.event_tap();
     store
         .upsert_device(&DeviceInfo {
             serial: serial.clone(),
@@ -366,6 +387,7 @@ pub async fn calibrate_with_rig(
         )
         .await?;
     report.run_id = Some(run_id);
+    progress.run_begun(serial.as_str(), run_id);
     let _heartbeat = AbortOnDropHandle::new(tokio::spawn(heartbeat(
         store.clone(),
         run_id,

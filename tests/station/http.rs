@@ -37,6 +37,14 @@ impl Server {
         }
     }
 
+    /// Shuts the server down and waits until it has stopped.
+    pub(crate) async fn stop(&mut self) {
+        self.shutdown.cancel();
+        if let Some(task) = self.task.take() {
+            task.await.expect("server task").expect("server stopped cleanly");
+        }
+    }
+
     /// The absolute URL of `path`.
     pub(crate) fn url(&self, path: &str) -> String {
         format!("{}{path}", self.base)

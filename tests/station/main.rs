@@ -19,6 +19,7 @@ mod noise;
 mod noise_stream;
 mod nvm;
 mod nvm_views;
+mod panel;
 mod populate;
 mod procedure;
 mod run_lease;

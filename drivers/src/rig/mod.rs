@@ -7,7 +7,9 @@
 //! - [`SerialRig`]: a motorized positioner / rate table over a serial port, line-based ASCII
 //!   protocol (`docs/rig.md`);
 //! - [`SimRig`]: drives the simulated block's motion state directly;
-//! - [`Tandem`]: two rigs in step (an operator prompt leading the simulated block).
+//! - [`Tandem`]: two rigs in step (an operator prompt leading the simulated block);
+//! - [`FirstAnswer`]: two rigs asked at once, the first answer wins (terminal and browser
+//!   prompts).
 //!
 //! # Frames and units
 //!
@@ -25,6 +27,7 @@
 
 mod orientation;
 mod prompt;
+mod race;
 mod serial;
 mod sim;
 mod tandem;
@@ -34,7 +37,8 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 pub use orientation::Orientation;
-pub use prompt::PromptRig;
+pub use prompt::{PromptRig, Question};
+pub use race::FirstAnswer;
 pub use serial::{RigStatus, SerialRig, SerialRigSettings, open_serial_rig};
 pub use sim::SimRig;
 pub use tandem::Tandem;
@@ -189,6 +193,27 @@ pub trait Rig: Send {
     async fn rotate(&mut self, command: &RateCommand) -> Result<()> {
         self.set_rate(command).await?;
         self.wait_settled().await
+    }
+}
+
+/// A boxed rig is a rig (so that rigs chosen at run time can be combined: [`Tandem`],
+/// [`FirstAnswer`]).
+#[async_trait]
+impl<R: Rig + ?Sized> Rig for Box<R> {
+    async fn move_to(&mut self, orientation: &Orientation) -> Result<()> {
+        (**self).move_to(orientation).await
+    }
+    async fn set_rate(&mut self, command: &RateCommand) -> Result<()> {
+        (**self).set_rate(command).await
+    }
+    async fn stop(&mut self) -> Result<()> {
+        (**self).stop().await
+    }
+    async fn wait_settled(&mut self) -> Result<()> {
+        (**self).wait_settled().await
+    }
+    fn describe(&self) -> String {
+        (**self).describe()
     }
 }
 

@@ -22,6 +22,8 @@ use tokio::io::{
     AsyncBufRead, AsyncBufReadExt, AsyncWrite, AsyncWriteExt, BufReader, Stdin, Stdout,
 };
 
+use serde::Serialize;
+
 use super::{Orientation, RateCommand, Rig};
 use crate::{Error, ErrorKind, Result};
 
@@ -124,6 +126,52 @@ fn rate_text(command: &RateCommand) -> String {
     )
 }
 
+/// What an operator is asked to do, and the condition they confirm — the same words on
+/// the terminal ([`PromptRig`]) and in the station's browser panel.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Question {
+    /// What to do ("Position the block: +X up, Y east (...)").
+    pub instruction: String,
+    /// What the operator confirms ("the block rests with +X up, Y east").
+    pub condition: String,
+}
+
+impl Question {
+    /// Put the block in `orientation` (Euler angles to 0.0001°).
+    pub fn position(orientation: &Orientation) -> Self {
+        let place = orientation.describe();
+        let (roll, pitch, yaw) = orientation.euler_zyx_deg();
+        Self {
+            instruction: format!(
+                "Position the block: {place} (roll {roll:.4}°, pitch {pitch:.4}°, yaw {yaw:.4}°; \
+                 intrinsic Z-Y-X, block ← NED). Stop the table first if it turns."
+            ),
+            condition: format!("the block rests with {place}"),
+        }
+    }
+
+    /// Set the table turning at `command` (refused when the rate is not finite).
+    pub fn rate(command: &RateCommand) -> Result<Self> {
+        let command = RateCommand::new(command.axis, command.rate_rad_s)?;
+        let rate = rate_text(&command);
+        Ok(Self {
+            instruction: format!("Set the table turning at {rate}."),
+            condition: format!("the table turns steadily at {rate}"),
+        })
+    }
+
+    /// Stop the table, holding `orientation` if known.
+    pub fn stop(orientation: Option<&Orientation>) -> Self {
+        let hold = orientation
+            .map(|o| format!(" with {}", o.describe()))
+            .unwrap_or_default();
+        Self {
+            instruction: "Stop the table.".to_owned(),
+            condition: format!("the table has stopped and the block rests{hold}"),
+        }
+    }
+}
+
 #[async_trait]
 impl<R, W> Rig for PromptRig<R, W>
 where
@@ -131,38 +179,20 @@ where
     W: AsyncWrite + Unpin + Send,
 {
     async fn move_to(&mut self, orientation: &Orientation) -> Result<()> {
-        let place = orientation.describe();
-        let (roll, pitch, yaw) = orientation.euler_zyx_deg();
-        let instruction = format!(
-            "Position the block: {place} (roll {roll:.4}°, pitch {pitch:.4}°, yaw {yaw:.4}°; \
-             intrinsic Z-Y-X, block ← NED). Stop the table first if it turns."
-        );
-        self.confirm(&instruction, &format!("the block rests with {place}"))
-            .await?;
+        let q = Question::position(orientation);
+        self.confirm(&q.instruction, &q.condition).await?;
         self.orientation = Some(*orientation);
         Ok(())
     }
 
     async fn set_rate(&mut self, command: &RateCommand) -> Result<()> {
-        let command = RateCommand::new(command.axis, command.rate_rad_s)?;
-        let rate = rate_text(&command);
-        self.confirm(
-            &format!("Set the table turning at {rate}."),
-            &format!("the table turns steadily at {rate}"),
-        )
-        .await
+        let q = Question::rate(command)?;
+        self.confirm(&q.instruction, &q.condition).await
     }
 
     async fn stop(&mut self) -> Result<()> {
-        let hold = self
-            .orientation
-            .map(|o| format!(" with {}", o.describe()))
-            .unwrap_or_default();
-        self.confirm(
-            "Stop the table.",
-            &format!("the table has stopped and the block rests{hold}"),
-        )
-        .await
+        let q = Question::stop(self.orientation.as_ref());
+        self.confirm(&q.instruction, &q.condition).await
     }
 
     async fn wait_settled(&mut self) -> Result<()> {

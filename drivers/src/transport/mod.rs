@@ -7,5 +7,7 @@
 pub mod serial;
 mod stream_board;
 
-pub use serial::{LineFull, SerialSettings, open_serial, serial_bridge, serial_bridge_with};
+pub use serial::{
+    LineFull, SerialSettings, open_serial, serial_bridge, serial_bridge_with, serial_ports,
+};
 pub use stream_board::{LinkSettings, StreamBoard};

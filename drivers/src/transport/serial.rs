@@ -41,6 +41,23 @@ impl Default for SerialSettings {
 
 const POLL: Duration = Duration::from_millis(20);
 
+/// The serial ports present on this machine (paths, sorted), as the operating system lists
+/// them; empty when it cannot list them (the error is logged, not fatal: a port can still be
+/// named by hand).
+pub fn serial_ports() -> Vec<String> {
+    match serialport::available_ports() {
+        Ok(ports) => {
+            let mut paths: Vec<String> = ports.into_iter().map(|p| p.port_name).collect();
+            paths.sort();
+            paths
+        }
+        Err(e) => {
+            tracing::debug!("listing serial ports: {e}");
+            Vec::new()
+        }
+    }
+}
+
 /// Opens the serial port at `path` (8N1, no flow control) as a protocol v1 board.
 ///
 /// Must be called inside a tokio runtime.

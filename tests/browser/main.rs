@@ -1,0 +1,271 @@
+//! The operator panel in a real browser: headless Chromium over WebDriver (Debian's
+//! `chromium` and `chromium-driver`), driven by fantoccini, against the real `strapcal serve`
+//! binary on loopback with a real SQLite file.
+//!
+//! One walk through the station as its users have it: an anonymous visitor and a viewer
+//! cannot start a run; an operator logs in, starts a `full` calibration of the simulated
+//! block with operator prompts, answers every prompt on the page (one Repeat), watches it
+//! pass live; the serial is searched, the device page and the run page open, the
+//! certificate's PDF is downloaded and checked (pdftoppm renders it, pdftotext finds the
+//! serial and every coefficient); a second run is aborted from the page and shows
+//! `aborted`. Screenshots of every page go to `target/screenshots/`; the latency from a
+//! sample reaching the station to its figures on the page is written to
+//! `target/screenshots/latency.json` and printed.
+//!
+//! Chromium missing: the test installs it with apt-get when it runs as root, else fails
+//! saying how to install it. It never passes by skipping.
+
+mod support;
+
+use std::time::{Duration, Instant};
+
+use fantoccini::{Client, Locator};
+use serde_json::Value;
+
+use support::{Browser, Station, screenshot, wait_until};
+
+/// How long a whole prompted `full` calibration may take in the browser.
+const RUN_TIMEOUT: Duration = Duration::from_secs(300);
+
+async fn text(client: &Client, css: &str) -> String {
+    client
+        .find(Locator::Css(css))
+        .await
+        .unwrap_or_else(|e| panic!("{css}: {e}"))
+        .text()
+        .await
+        .unwrap()
+}
+
+/// Logs in on the login form as `name`.
+async fn log_in(client: &Client, station: &Station, name: &str) {
+    client.goto(&station.url("/login")).await.unwrap();
+    client
+        .find(Locator::Css("input[name=name]"))
+        .await
+        .unwrap()
+        .send_keys(name)
+        .await
+        .unwrap();
+    client
+        .find(Locator::Css("input[name=password]"))
+        .await
+        .unwrap()
+        .send_keys(support::PASSWORD)
+        .await
+        .unwrap();
+    client
+        .find(Locator::Css("form button[type=submit]"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_until("the login redirect", Duration::from_secs(10), || async {
+        !client.current_url().await.unwrap().path().starts_with("/login")
+    })
+    .await;
+}
+
+/// Fills and submits the start form; the new card's live id.
+async fn start_run(client: &Client, station: &Station, serial: &str) -> u64 {
+    client.goto(&station.url("/panel")).await.unwrap();
+    let serial_box = client.find(Locator::Css("#serial")).await.unwrap();
+    serial_box.clear().await.unwrap();
+    serial_box.send_keys(serial).await.unwrap();
+    client
+        .find(Locator::Css("#procedure option[value=full]"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    client
+        .find(Locator::Css("#rig option[value=prompt]"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    client
+        .find(Locator::Css("#start-button"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_until("the start answer", Duration::from_secs(10), || async {
+        text(client, "#start-result").await.starts_with("Started")
+    })
+    .await;
+    let result = text(client, "#start-result").await;
+    result
+        .trim_start_matches("Started (live run ")
+        .trim_end_matches(").")
+        .parse()
+        .unwrap_or_else(|_| panic!("start result {result:?}"))
+}
+
+/// The card's state text.
+async fn state(client: &Client, id: u64) -> String {
+    text(client, &format!("#run-{id} [data-field=state]")).await
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_operator_calibrates_a_block_from_the_browser() {
+    let station = Station::start().await;
+    let browser = Browser::start().await;
+    let client = browser.client.clone();
+
+    // Anonymous: the panel shows the runs but no start form.
+    client.goto(&station.url("/panel")).await.unwrap();
+    let refused = text(&client, "#start-refused").await;
+    assert!(refused.contains("needs the role operator"), "{refused}");
+    assert!(client.find(Locator::Css("#start")).await.is_err());
+    screenshot(&client, "panel-anonymous").await;
+
+    // A viewer: signed in, still no start form; the API refuses a start with the session.
+    log_in(&client, &station, "vera").await;
+    client.goto(&station.url("/panel")).await.unwrap();
+    let refused = text(&client, "#start-refused").await;
+    assert!(refused.contains("user:vera (viewer)"), "{refused}");
+    let status = station
+        .post_with_cookies(&client, "/api/panel/runs", r#"{"board":"sim","procedure":"full","serial":"BR-0001"}"#)
+        .await;
+    assert_eq!(status, 403, "a viewer's start is refused");
+    client.delete_all_cookies().await.unwrap();
+
+    // The operator starts a prompted full calibration of the simulated block.
+    log_in(&client, &station, "otto").await;
+    client.goto(&station.url("/panel")).await.unwrap();
+    screenshot(&client, "panel-operator").await;
+    let id = start_run(&client, &station, "BR-0001").await;
+    let deadline = Instant::now() + RUN_TIMEOUT;
+    let mut answered = 0;
+    let mut repeated = false;
+    let mut last_instruction = String::new();
+    loop {
+        assert!(Instant::now() < deadline, "the run did not end in {RUN_TIMEOUT:?}");
+        let now = state(&client, id).await;
+        if now != "running" && now != "starting" {
+            break;
+        }
+        let button = client
+            .find(Locator::Css(&format!("#run-{id} [data-answer=continue]")))
+            .await;
+        let Ok(button) = button else {
+            tokio::time::sleep(Duration::from_millis(50)).await;
+            continue;
+        };
+        let instruction = text(&client, &format!("#run-{id} [data-field=instruction]")).await;
+        if answered == 0 && !repeated {
+            // The first prompt: its drawing is on the page; Repeat asks it again.
+            let img = client
+                .find(Locator::Css(&format!("#run-{id} .prompt img")))
+                .await
+                .expect("a position prompt has its drawing");
+            let alt = img.attr("alt").await.unwrap().unwrap_or_default();
+            assert!(alt.contains("body axes"), "{alt}");
+            screenshot(&client, "panel-prompt").await;
+            client
+                .find(Locator::Css(&format!("#run-{id} [data-answer=repeat]")))
+                .await
+                .unwrap()
+                .click()
+                .await
+                .unwrap();
+            repeated = true;
+            last_instruction = instruction;
+            tokio::time::sleep(Duration::from_millis(300)).await;
+            continue;
+        }
+        if answered == 0 {
+            assert_eq!(instruction, last_instruction, "Repeat asks the same again");
+        }
+        if button.click().await.is_ok() {
+            answered += 1;
+            // The answered prompt leaves before the next one comes.
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
+    assert_eq!(state(&client, id).await, "passed", "{}", text(&client, &format!("#run-{id}")).await);
+    assert!(answered >= 6, "answered {answered} prompts");
+    screenshot(&client, "panel-passed").await;
+    let latency: Vec<f64> = client
+        .execute("return window.strapcalLatencyMs;", vec![])
+        .await
+        .unwrap()
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(Value::as_f64)
+        .collect();
+    support::report_latency(&latency);
+    let run_link = client
+        .find(Locator::Css(&format!("#run-{id} [data-field=run] a")))
+        .await
+        .unwrap();
+    let run_path = run_link.attr("href").await.unwrap().unwrap();
+    let run_id: i64 = run_path.trim_start_matches("/runs/").parse().unwrap();
+
+    // Search the serial from the overview, open the device page.
+    client.goto(&station.url("/")).await.unwrap();
+    client
+        .find(Locator::Css("#q"))
+        .await
+        .unwrap()
+        .send_keys("br-00")
+        .await
+        .unwrap();
+    client
+        .find(Locator::Css("form.search button"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    client
+        .wait()
+        .for_element(Locator::LinkText("BR-0001"))
+        .await
+        .expect("the search finds the serial, ignoring case")
+        .click()
+        .await
+        .unwrap();
+    wait_until("the device page", Duration::from_secs(10), || async {
+        client.current_url().await.unwrap().path() == "/devices/BR-0001"
+    })
+    .await;
+    screenshot(&client, "device").await;
+
+    // The run page, and the certificate's PDF.
+    client.goto(&station.url(&run_path)).await.unwrap();
+    let body = text(&client, "main").await;
+    assert!(body.contains("BR-0001"), "the run page names the serial");
+    screenshot(&client, "run").await;
+    support::check_certificate(&client, &station, run_id, "BR-0001").await;
+
+    // A second run, aborted from the page.
+    let second = start_run(&client, &station, "BR-0002").await;
+    client
+        .wait()
+        .at_most(Duration::from_secs(60))
+        .for_element(Locator::Css(&format!("#run-{second} [data-answer=continue]")))
+        .await
+        .expect("the second run prompts");
+    client
+        .find(Locator::Css(&format!("#run-{second} [data-action=abort]")))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    client.accept_alert().await.expect("the abort asks to confirm");
+    wait_until("the aborted state", Duration::from_secs(30), || async {
+        state(&client, second).await == "aborted"
+    })
+    .await;
+    screenshot(&client, "panel-aborted").await;
+    station.check_stored(run_id, "BR-0002").await;
+    browser.close().await;
+}
