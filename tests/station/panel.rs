@@ -62,6 +62,8 @@ async fn post(server: &Server, token: Option<&str>, path: &str, body: Value) -> 
 struct Events {
     response: reqwest::Response,
     buffer: String,
+    /// The newest snapshot received.
+    latest: Value,
 }
 
 impl Events {
@@ -78,6 +80,7 @@ impl Events {
         Events {
             response,
             buffer: String::new(),
+            latest: Value::Null,
         }
     }
 
@@ -91,7 +94,8 @@ impl Events {
                     .filter_map(|l| l.strip_prefix("data: "))
                     .collect();
                 if event.lines().any(|l| l == "event: snapshot") {
-                    return Some(serde_json::from_str(&data).expect("snapshot JSON"));
+                    self.latest = serde_json::from_str(&data).expect("snapshot JSON");
+                    return Some(self.latest.clone());
                 }
                 continue;
             }
@@ -100,26 +104,29 @@ impl Events {
         }
     }
 
-    /// The first snapshot in which live run `id` satisfies `done`.
+    /// Live run `id` in the newest snapshot, or in the first after it, that satisfies
+    /// `done` (the stream sends a snapshot only when something changes).
     async fn until(&mut self, id: u64, mut done: impl FnMut(&Value) -> bool) -> Value {
         let deadline = Instant::now() + RUN_TIMEOUT;
-        let mut last = Value::Null;
+        let mut snapshot = self.latest.clone();
         loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            let Ok(snapshot) = tokio::time::timeout(left, self.next()).await else {
-                panic!("live run {id} did not get there in {RUN_TIMEOUT:?}; last seen: {last}");
-            };
-            let snapshot = snapshot.expect("the stream stays open");
-            last = snapshot.clone();
             if let Some(run) = snapshot["runs"]
                 .as_array()
-                .unwrap()
-                .iter()
+                .into_iter()
+                .flatten()
                 .find(|r| r["id"] == id)
                 && done(run)
             {
                 return run.clone();
             }
+            let left = deadline.saturating_duration_since(Instant::now());
+            let Ok(next) = tokio::time::timeout(left, self.next()).await else {
+                panic!(
+                    "live run {id} did not get there in {RUN_TIMEOUT:?}; last seen: {}",
+                    self.latest
+                );
+            };
+            snapshot = next.expect("the stream stays open");
         }
     }
 }
