@@ -17,7 +17,18 @@
 //! - `GET /api/runs/{id}` — `RunDetail`;
 //! - `GET /api/runs/{id}/noise` — `Vec<NoiseChannelView>` of a noise run;
 //! - `GET /runs/{id}/noise` — a noise run's plots and terms (HTML);
-//! - `GET /runs/{id}/allan/{channel}.svg` — one channel's Allan-deviation plot (SVG).
+//! - `GET /runs/{id}/allan/{channel}.svg` — one channel's Allan-deviation plot (SVG);
+//! - `GET /runs/{id}` — one run: header, measurements with limits and verdicts, events,
+//!   configuration, reference, coefficients, residual plots, downloads (HTML);
+//! - `GET /runs/{id}/residuals/{accelerometer|gyro}.svg` — verification residuals ± u (SVG);
+//! - `GET /runs/{id}/samples.csv` — the run's recorded samples (the sensor CSV of
+//!   `strapcal export RUN --samples`; 404 without recorded segments);
+//! - `GET /runs/{id}/segments.csv` — one row per recorded segment with its sample means;
+//! - `GET /devices/{serial}/drift/{coefficient}.svg` — one coefficient (`offset.ax`,
+//!   `gain.ax`, `accelerometer.b_x`, `gyro.M_xy`, …) across the device's at most 100 most
+//!   recent calibrations, ± u bars (SVG);
+//! - `GET /devices/{serial}/compare?a=RUN&b=RUN` — two of the device's runs side by side:
+//!   each coefficient, the difference and z = diff / √(u_a² + u_b²) (HTML).
 //!
 //! Errors are JSON `{"error": "..."}` with status 400 (bad serial, run id or query in the
 //! URL), 403 (a `Host` or `Origin` not allowed), 404 (unknown device, run or route), 405
@@ -27,6 +38,9 @@
 
 mod api;
 pub mod auth;
+mod coefficient_list;
+mod drift;
+mod errorbars;
 mod error;
 mod extract;
 mod guard;
@@ -34,6 +48,7 @@ mod noise;
 mod overview;
 mod page;
 mod plot;
+mod run_page;
 mod sensors;
 mod server;
 mod templates;
@@ -115,6 +130,12 @@ pub fn router(state: AppState) -> Router {
         .route("/api/runs/{id}/noise", get(noise::noise_json))
         .route("/runs/{id}/noise", get(noise::noise_page))
         .route("/runs/{id}/allan/{file}", get(noise::allan_plot))
+        .route("/runs/{id}", get(run_page::run_page))
+        .route("/runs/{id}/samples.csv", get(run_page::samples_csv))
+        .route("/runs/{id}/segments.csv", get(run_page::segments_csv))
+        .route("/runs/{id}/residuals/{file}", get(run_page::residual_plot))
+        .route("/devices/{serial}/drift/{file}", get(drift::drift_plot))
+        .route("/devices/{serial}/compare", get(drift::compare))
         .route_layer(from_fn_with_state(state.clone(), auth::read_guard))
         .merge(auth::routes())
         .fallback(api::no_route)

@@ -1,6 +1,9 @@
 //! One device's page (`web/templates/device.html`): its NVM state, current channel
-//! coefficients, the accelerometer and gyro tables of [`super::sensors`] and its whole run
-//! history. The overview and the device list are in [`super::overview`].
+//! coefficients, the accelerometer and gyro tables of [`super::sensors`] (a set fitted
+//! against a channel set that is no longer current is marked stale), one drift plot per
+//! coefficient of the current sets ([`super::drift`]), a form comparing two of its
+//! calibrations, and its whole run history. The overview and the device list are in
+//! [`super::overview`].
 
 use axum::extract::State;
 use axum::http::header;
@@ -8,6 +11,8 @@ use axum::response::{Html, IntoResponse, Redirect, Response};
 use serde::Serialize;
 use serde_json::json;
 
+use super::coefficient_list::{coefficients as coefficient_list, parse_id};
+use super::drift::DRIFT_POINTS;
 use super::extract::SerialParam;
 use super::sensors::{accelerometer_tables, gyro_tables, residual_rows};
 use super::{AppError, AppState, api::unknown_device};
@@ -55,6 +60,9 @@ pub(super) async fn device(
             "accelerometer": accelerometer.map(accelerometer_tables),
             "gyro": gyro.map(gyro_tables),
             "residuals": residual_rows(accelerometer, gyro),
+            "drift": drift_groups(coefficients.as_ref()),
+            "drift_limit": DRIFT_POINTS,
+            "compare_runs": history.iter().filter(|r| r.coefficient_set_id.is_some() || !r.sensor_sets.is_empty()).collect::<Vec<_>>(),
             "history": history,
         }),
     )?;
@@ -63,7 +71,7 @@ pub(super) async fn device(
 
 /// The current channel set, offsets in µV and gains as ppm deviation from 1.
 #[derive(Serialize)]
-struct ChannelTable {
+pub(super) struct ChannelTable {
     run_id: i64,
     calibrated_at: String,
     rows: Vec<ChannelRow>,
@@ -80,7 +88,7 @@ struct ChannelRow {
     gain_u_ppm: String,
 }
 
-fn channel_table(view: &CoefficientsView) -> Option<ChannelTable> {
+pub(super) fn channel_table(view: &CoefficientsView) -> Option<ChannelTable> {
     if view.channels.is_empty() {
         return None;
     }
@@ -119,4 +127,61 @@ pub(crate) fn format_gain(gain: f64) -> String {
 /// A dimensionless ratio shown in ppm: `+12.30`.
 pub(crate) fn format_ppm(ratio: f64) -> String {
     format!("{:+.2}", ratio * 1e6)
+}
+
+/// One group of drift plots on the device page.
+#[derive(Serialize)]
+struct DriftGroup {
+    title: &'static str,
+    coefficients: Vec<DriftEntry>,
+}
+
+#[derive(Serialize)]
+struct DriftEntry {
+    id: String,
+    label: String,
+    unit: &'static str,
+}
+
+/// The drift plots of every coefficient of the current sets, by group.
+fn drift_groups(view: Option<&CoefficientsView>) -> Vec<DriftGroup> {
+    let Some(view) = view else {
+        return Vec::new();
+    };
+    let list = coefficient_list(
+        &view.channels,
+        view.accelerometer.as_ref(),
+        view.gyro.as_ref(),
+    );
+    let groups = [
+        ("offset", "Channel offsets"),
+        ("gain", "Channel gains"),
+        ("accelerometer", "Accelerometers"),
+        ("gyro", "Gyros"),
+    ];
+    groups
+        .into_iter()
+        .filter_map(|(group, title)| {
+            let coefficients: Vec<DriftEntry> = list
+                .iter()
+                .filter_map(|c| {
+                    let (g, name) = c.id.split_once('.')?;
+                    if g != group {
+                        return None;
+                    }
+                    // Only ids a URL can carry (a channel name of other characters has none).
+                    let (_, shown) = parse_id(&c.id)?;
+                    Some(DriftEntry {
+                        id: c.id.clone(),
+                        label: format!("{} {name}", shown.quantity),
+                        unit: shown.unit,
+                    })
+                })
+                .collect();
+            (!coefficients.is_empty()).then_some(DriftGroup {
+                title,
+                coefficients,
+            })
+        })
+        .collect()
 }

@@ -1,6 +1,8 @@
 //! The device page's accelerometer and gyro tables as display rows: the current sensor sets
 //! in datasheet units (mg, ppm, mrad, °/h, %, (°/h)/g) with their uncertainties, and the
-//! verification residuals, formatted here and laid out by `web/templates/device.html`.
+//! verification residuals, formatted here and laid out by `web/templates/device.html` and
+//! `web/templates/run.html` (each set says whether it is stale: fitted against a channel set
+//! that is no longer the device's current one).
 //!
 //! The stored estimates are SI (m/s², rad/s, dimensionless S and M); conversions happen only
 //! here.
@@ -76,6 +78,10 @@ pub(super) struct BiasRow {
 pub(super) struct AccelerometerTables {
     run_id: i64,
     calibrated_at: String,
+    /// Fitted against a channel set that is no longer the device's current one.
+    stale: bool,
+    /// The run of the channel set it was fitted against.
+    channel_run_id: Option<i64>,
     model: String,
     gravity_mps2: String,
     noise: String,
@@ -89,6 +95,10 @@ pub(super) struct AccelerometerTables {
 pub(super) struct GyroTables {
     run_id: i64,
     calibrated_at: String,
+    /// Fitted against a channel set that is no longer the device's current one.
+    stale: bool,
+    /// The run of the channel set it was fitted against.
+    channel_run_id: Option<i64>,
     model: String,
     latitude_deg: String,
     height_m: String,
@@ -132,6 +142,8 @@ pub(super) fn accelerometer_tables(
     AccelerometerTables {
         run_id: set.run_id,
         calibrated_at: set.calibrated_at.clone(),
+        stale: set.stale,
+        channel_run_id: set.channel_run_id,
         model: e.model.clone(),
         gravity_mps2: format!("{:.5}", e.gravity_mps2),
         noise: e.noise.clone(),
@@ -177,6 +189,8 @@ pub(super) fn gyro_tables(set: &SensorSetView<GyroEstimateView>) -> GyroTables {
     GyroTables {
         run_id: set.run_id,
         calibrated_at: set.calibrated_at.clone(),
+        stale: set.stale,
+        channel_run_id: set.channel_run_id,
         model: e.g_sensitivity_model.clone(),
         latitude_deg: format!("{:.4}", e.latitude_deg),
         height_m: format!("{:.1}", e.height_m),

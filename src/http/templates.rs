@@ -16,6 +16,8 @@ const TEMPLATES: &[(&str, &str)] = &[
     ("device.html", include_str!("../../web/templates/device.html")),
     ("noise.html", include_str!("../../web/templates/noise.html")),
     ("login.html", include_str!("../../web/templates/login.html")),
+    ("run.html", include_str!("../../web/templates/run.html")),
+    ("compare.html", include_str!("../../web/templates/compare.html")),
 ];
 
 /// The loaded templates; built once per server ([`super::AppState`]).

@@ -35,6 +35,7 @@ use strapcal_procedures::sensor::segments::{SegmentSpec, SegmentUse};
 use crate::csv_input::{csv_reader, error_line, skip_bom};
 
 pub mod duplicates;
+pub mod export;
 pub mod metadata;
 mod write;
 

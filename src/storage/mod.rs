@@ -22,6 +22,7 @@
 //! busy timeout).
 
 mod devices;
+mod drift;
 mod error;
 mod lease;
 mod model;
@@ -42,6 +43,7 @@ use std::time::Duration;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions};
 
 pub use devices::{DevicePage, DeviceQuery, StationStatus};
+pub use drift::{DriftCoefficient, DriftPoint, MAX_DRIFT_POINTS};
 pub use error::StorageError;
 pub use lease::{DEFAULT_HEARTBEAT_INTERVAL, DEFAULT_LEASE_EXPIRY, InterruptedRun, RunLease};
 pub use model::{

@@ -526,6 +526,13 @@ fn batch_statements() -> Vec<String> {
          JOIN sensor_parameters sp ON sp.set_id = ss.id
          ORDER BY 1, sp.idx"
     ));
+    // The templates' sensor sets come from a `full` run: fitted against its own channel set.
+    s.push(format!(
+        "INSERT INTO sensor_set_channel_sets (set_id, channel_set_id)
+         SELECT {sensor_id}, p.channel_set
+         FROM populate_plan p JOIN sensor_sets ss ON ss.run_id = p.template
+         ORDER BY 1"
+    ));
     s.push(format!(
         "UPDATE runs SET status = t.status, reason = t.reason, ended_at = {}
          FROM populate_plan p JOIN runs t ON t.id = p.template

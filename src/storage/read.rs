@@ -108,6 +108,9 @@ struct SensorRow {
     run_id: i64,
     calibrated_at: Option<String>,
     estimate: String,
+    channel_set_id: Option<i64>,
+    channel_run_id: Option<i64>,
+    current_channel_set_id: Option<i64>,
 }
 
 impl SensorRow {
@@ -115,6 +118,9 @@ impl SensorRow {
         let set_id = self.set_id;
         Ok(SensorSetView {
             run_id: self.run_id,
+            channel_set_id: self.channel_set_id,
+            channel_run_id: self.channel_run_id,
+            stale: self.current_channel_set_id != self.channel_set_id,
             calibrated_at: self.calibrated_at.ok_or_else(|| StorageError::Corrupt {
                 what: format!("{} set {set_id}", self.kind),
                 problem: format!("its run {} has no end time", self.run_id),
@@ -127,10 +133,16 @@ impl SensorRow {
     }
 }
 
-/// Columns of [`SensorRow`], selected from `sensor_sets s` joined with `runs r`.
+/// Columns of [`SensorRow`], selected from `sensor_sets s` joined with `runs r`, the channel
+/// set it was fitted against (`fit`, `fcs`) and the device's current channel set.
 const SENSOR_SELECT: &str = "
-    SELECT s.id AS set_id, s.kind, s.run_id, r.ended_at AS calibrated_at, s.estimate
-    FROM sensor_sets s JOIN runs r ON r.id = s.run_id";
+    SELECT s.id AS set_id, s.kind, s.run_id, r.ended_at AS calibrated_at, s.estimate,
+           fit.channel_set_id, fcs.run_id AS channel_run_id,
+           (SELECT cc.set_id FROM current_coefficients cc
+            WHERE cc.serial = s.serial AND cc.kind = 'channel') AS current_channel_set_id
+    FROM sensor_sets s JOIN runs r ON r.id = s.run_id
+    LEFT JOIN sensor_set_channel_sets fit ON fit.set_id = s.id
+    LEFT JOIN coefficient_sets fcs ON fcs.id = fit.channel_set_id";
 
 impl Store {
     /// The current coefficients of `serial`: its channel set and its accelerometer and gyro

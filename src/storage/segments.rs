@@ -102,7 +102,7 @@ impl Store {
              FROM sensor_segments WHERE run_id = ? ORDER BY segment",
         )
         .bind(run_id)
-        .fetch_all(&self.pool)
+        .fetch_all(&self.reader)
         .await
         .map_err(|e| StorageError::query(action(), e))?;
         rows.into_iter().map(|row| decode(run_id, row)).collect()

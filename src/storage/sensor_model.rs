@@ -243,6 +243,19 @@ pub struct SensorSetView<T> {
     pub run_id: i64,
     /// When that run ended (RFC 3339 UTC).
     pub calibrated_at: String,
+    /// The channel coefficient set the fit was made against (the device's current channel
+    /// set when the set was stored; in a `full` run the run's own); `None` if the device had
+    /// no channel set then.
+    #[serde(default)]
+    pub channel_set_id: Option<i64>,
+    /// The run that produced that channel set.
+    #[serde(default)]
+    pub channel_run_id: Option<i64>,
+    /// Whether the device's current channel set is no longer `channel_set_id` (the set was
+    /// fitted on readings corrected by another channel set than the block now holds): the
+    /// set should be recalibrated.
+    #[serde(default)]
+    pub stale: bool,
     /// The estimate.
     #[serde(flatten)]
     pub estimate: T,

@@ -363,6 +363,18 @@ async fn insert_sensor_set(
     .fetch_one(&mut **tx)
     .await
     .map_err(|e| StorageError::query(action(), e))?;
+    // The channel set the fit was made against: the device's current one (in a `full` run,
+    // the run's own set, made current just before).
+    sqlx::query(
+        "INSERT INTO sensor_set_channel_sets (set_id, channel_set_id)
+         VALUES (?, (SELECT set_id FROM current_coefficients WHERE serial = ? AND kind = ?))",
+    )
+    .bind(set_id)
+    .bind(serial)
+    .bind(super::read::CHANNEL_KIND)
+    .execute(&mut **tx)
+    .await
+    .map_err(|e| StorageError::query(action(), e))?;
     for (idx, p) in set.parameters().iter().enumerate() {
         sqlx::query(
             "INSERT INTO sensor_parameters (set_id, idx, name, unit, value, u)

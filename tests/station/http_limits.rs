@@ -163,7 +163,7 @@ async fn overview_work_does_not_grow_with_the_devices() {
     let (status, page) = server.get("/").await;
     assert_eq!(status, 200);
     // The 20 most recent runs, newest first, and the counts: not one section per device.
-    assert_eq!(page.matches("<tr><td><a href=\"/api/runs/").count(), 20);
+    assert_eq!(page.matches("<tr><td><a href=\"/runs/").count(), 20);
     assert!(page.contains("/devices/SIM-0001") && !page.contains("/devices/D-000"));
     assert!(
         page.contains("41 device(s) · 41 run(s) · 0 running now"),

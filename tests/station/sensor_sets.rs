@@ -164,11 +164,17 @@ async fn full_run_round_trips_through_a_reopened_file() {
     let expected_a = SensorSetView {
         run_id,
         calibrated_at: ended_at.clone(),
+        channel_set_id: a.as_ref().and_then(|a| a.channel_set_id),
+        channel_run_id: Some(run_id),
+        stale: false,
         estimate: accel,
     };
     let expected_g = SensorSetView {
         run_id,
         calibrated_at: ended_at.clone(),
+        channel_set_id: a.as_ref().and_then(|a| a.channel_set_id),
+        channel_run_id: Some(run_id),
+        stale: false,
         estimate: gyro,
     };
     assert_eq!(
@@ -499,6 +505,6 @@ async fn coefficients_json_and_device_page_carry_the_sensor_sets() {
     }
     assert!(page.contains("<script>alert(1)</script>"));
     assert!(page.contains(&format!(
-        "Current accelerometer set — run <a href=\"/api/runs/{run_id}\">"
+        "Current accelerometer set — run <a href=\"/runs/{run_id}\">"
     )));
 }

@@ -34,6 +34,7 @@ use strapcal_procedures::sensor::{
 
 use self::checks::{Segments, check_residual_noise, chi_squared_finding, settle};
 use self::table::{header, parameter_table, residual_table};
+use crate::sensor_csv::export::{RunSegments, run_samples};
 use crate::sensor_csv::{CsvMetadata, SensorCsv, read_segments, write_segments};
 use crate::storage::{AccelerometerEstimateView, GyroEstimateView, ResidualView, Store};
 
@@ -427,17 +428,9 @@ pub async fn export_samples(
     path: &Path,
     db: &Path,
 ) -> anyhow::Result<ExitCode> {
-    let segments = store.sensor_segments(run_id).await?;
-    if segments.is_empty() {
+    let Some(RunSegments { metadata, segments }) = run_samples(store, run_id).await? else {
         return crate::noise_export::export_samples(store, run_id, path, db).await;
-    }
-    let detail = store
-        .run_detail(run_id)
-        .await?
-        .with_context(|| format!("run {run_id} in {} does not exist", db.display()))?;
-    let mut metadata = site_metadata(&detail.config_toml);
-    metadata.serial = Some(detail.run.serial.to_string());
-    metadata.run_id = Some(run_id);
+    };
     let file =
         std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
     write_segments(std::io::BufWriter::new(file), &metadata, &segments)
@@ -449,34 +442,4 @@ pub async fn export_samples(
         path.display()
     );
     Ok(ExitCode::SUCCESS)
-}
-
-/// latitude_deg, height_m, gravity_mps2, sample_rate_hz, dwell_samples (dwell_s × rate) and
-/// table_rate_u_ppm of a `[sensors]` section, where present and numeric (anything else is
-/// left out).
-fn site_metadata(config_toml: &str) -> CsvMetadata {
-    let mut meta = CsvMetadata::default();
-    let Ok(table) = config_toml.parse::<toml::Table>() else {
-        return meta;
-    };
-    let Some(sensors) = table.get("sensors").and_then(toml::Value::as_table) else {
-        return meta;
-    };
-    let number = |key: &str| {
-        sensors
-            .get(key)
-            .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
-            .filter(|v| v.is_finite())
-    };
-    meta.latitude_deg = number("latitude_deg");
-    meta.height_m = number("height_m");
-    meta.gravity_mps2 = number("gravity_mps2");
-    meta.sample_rate_hz = number("sample_rate_hz").filter(|&r| r > 0.0);
-    meta.dwell_samples = meta
-        .sample_rate_hz
-        .zip(number("dwell_s"))
-        .map(|(rate, dwell)| (rate * dwell).round() as u64)
-        .filter(|&n| n >= 2);
-    meta.table_rate_u_ppm = number("table_rate_u_ppm");
-    meta
 }
