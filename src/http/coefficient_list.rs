@@ -151,7 +151,11 @@ pub(super) fn format_number(value: f64, significant: usize) -> String {
     if a != 0.0 && !(1e-3..1e6).contains(&a) {
         return format!("{:.*e}", significant.saturating_sub(1), value);
     }
-    let digits_before = if a < 1.0 { 1 } else { a.log10().floor() as usize + 1 };
+    let digits_before = if a < 1.0 {
+        1
+    } else {
+        a.log10().floor() as usize + 1
+    };
     let decimals = if a == 0.0 {
         significant.saturating_sub(1)
     } else if a < 1.0 {

@@ -122,8 +122,8 @@ pub(super) async fn compare(
     Path(serial): Path<String>,
     query: Result<Query<CompareParams>, axum::extract::rejection::QueryRejection>,
 ) -> Result<Html<String>, AppError> {
-    let Query(params) = query
-        .map_err(|e| AppError::BadRequest(format!("invalid query string in the URL: {e}")))?;
+    let Query(params) =
+        query.map_err(|e| AppError::BadRequest(format!("invalid query string in the URL: {e}")))?;
     let a = run_param("a", params.a.as_deref())?;
     let b = run_param("b", params.b.as_deref())?;
     let serial = stored_device(&state, &serial).await?;
@@ -147,7 +147,10 @@ pub(super) async fn compare(
                 (Some(ca), Some(cb)) => z_score(ca, cb),
                 _ => None,
             };
-            let diff = ca.as_ref().zip(cb.as_ref()).map(|(ca, cb)| cb.value - ca.value);
+            let diff = ca
+                .as_ref()
+                .zip(cb.as_ref())
+                .map(|(ca, cb)| cb.value - ca.value);
             Some(CompareRow {
                 id: id.to_string(),
                 unit: shown.unit,
@@ -233,7 +236,11 @@ fn run_coefficients(detail: &RunDetail) -> Vec<Coefficient> {
         .as_ref()
         .map(|c| c.channels.as_slice())
         .unwrap_or_default();
-    coefficients(channels, detail.accelerometer.as_ref(), detail.gyro.as_ref())
+    coefficients(
+        channels,
+        detail.accelerometer.as_ref(),
+        detail.gyro.as_ref(),
+    )
 }
 
 #[cfg(test)]

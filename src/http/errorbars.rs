@@ -70,10 +70,12 @@ pub(super) fn chart_svg(chart: &Chart) -> String {
         return out;
     }
     let reach = if chart.zero_band { 2.0 } else { 1.0 };
-    let (mut lo, mut hi) = finite.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
-        let u = p.u.abs() * reach;
-        (a.min(p.value - u), b.max(p.value + u))
-    });
+    let (mut lo, mut hi) = finite
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+            let u = p.u.abs() * reach;
+            (a.min(p.value - u), b.max(p.value + u))
+        });
     if chart.zero_band {
         lo = lo.min(0.0);
         hi = hi.max(0.0);

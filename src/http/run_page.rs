@@ -7,11 +7,13 @@
 //! docs/sensor-csv.md) and `GET /runs/{id}/segments.csv` (one row per segment). Handlers are
 //! thin: the data come from the store, the layout from the template.
 
+use axum::body::Body;
 use axum::extract::{Path, State};
 use axum::http::header;
 use axum::response::{Html, IntoResponse, Response};
 use serde::Serialize;
 use serde_json::json;
+use tokio_util::io::ReaderStream;
 
 use super::coefficient_list::format_number;
 use super::errorbars::{Chart, Point, chart_svg};
@@ -20,8 +22,11 @@ use super::page::channel_table;
 use super::sensors::{accelerometer_tables, deg_per_h, gyro_tables, mg, residual_rows};
 use super::{AppError, AppState};
 use crate::sensor_csv::export::{RunSegments, run_samples, write_segment_summary};
-use crate::sensor_csv::write_segments;
+use crate::sensor_csv::{segment_rows, write_segments};
 use crate::storage::{MeasurementRecord, ResidualView, RunDetail};
+
+/// Bytes of CSV text buffered between the writer and the connection.
+const CSV_CHUNK_BYTES: usize = 64 * 1024;
 
 /// Significant digits of the measurement table.
 const DIGITS: usize = 6;
@@ -119,19 +124,38 @@ pub(super) async fn run_page(
 }
 
 /// `GET /runs/{id}/samples.csv`: every recorded sample, as `strapcal export RUN --samples`
-/// writes it.
+/// writes it, streamed segment by segment (a run's CSV can be far larger than its stored
+/// segments: ~17 numbers of text per sample).
 pub(super) async fn samples_csv(
     State(state): State<AppState>,
     RunIdParam(run_id): RunIdParam,
 ) -> Result<Response, AppError> {
     let run = recorded(&state, run_id).await?;
-    let body = tokio::task::spawn_blocking(move || {
-        let mut out = Vec::new();
-        write_segments(&mut out, &run.metadata, &run.segments).map(|()| out)
-    })
-    .await
-    .map_err(|e| AppError::Template(format!("writing samples.csv of run {run_id}: {e}")))?
-    .map_err(|e| AppError::Template(format!("writing samples.csv of run {run_id}: {e}")))?;
+    let mut preamble = Vec::new();
+    write_segments(&mut preamble, &run.metadata, &[])
+        .map_err(|e| AppError::Template(format!("writing samples.csv of run {run_id}: {e}")))?;
+    let (mut writer, reader) = tokio::io::duplex(CSV_CHUNK_BYTES);
+    tokio::spawn(async move {
+        use tokio::io::AsyncWriteExt as _;
+        if writer.write_all(&preamble).await.is_err() {
+            return;
+        }
+        for segment in &run.segments {
+            let rows = match segment_rows(segment) {
+                Ok(rows) => rows,
+                Err(e) => {
+                    tracing::error!(%e, run_id, "writing samples.csv failed");
+                    return;
+                }
+            };
+            // The client went away: stop.
+            if writer.write_all(&rows).await.is_err() {
+                return;
+            }
+        }
+        let _ = writer.shutdown().await;
+    });
+    let body = Body::from_stream(ReaderStream::with_capacity(reader, CSV_CHUNK_BYTES));
     Ok(csv_response(run_id, "samples", body))
 }
 
@@ -159,7 +183,9 @@ async fn recorded(state: &AppState, run_id: i64) -> Result<RunSegments, AppError
             detail.run.procedure,
             detail.run.serial,
             if detail.run.procedure == "noise" {
-                format!("; a noise recording is exported with `strapcal export {run_id} --samples FILE`")
+                format!(
+                    "; a noise recording is exported with `strapcal export {run_id} --samples FILE`"
+                )
             } else {
                 String::new()
             }
@@ -167,7 +193,7 @@ async fn recorded(state: &AppState, run_id: i64) -> Result<RunSegments, AppError
     }
 }
 
-fn csv_response(run_id: i64, what: &str, body: Vec<u8>) -> Response {
+fn csv_response(run_id: i64, what: &str, body: impl Into<Body>) -> Response {
     (
         [
             (header::CONTENT_TYPE, "text/csv; charset=utf-8".to_owned()),
@@ -176,7 +202,7 @@ fn csv_response(run_id: i64, what: &str, body: Vec<u8>) -> Response {
                 format!("attachment; filename=\"run-{run_id}-{what}.csv\""),
             ),
         ],
-        body,
+        body.into(),
     )
         .into_response()
 }
@@ -198,11 +224,15 @@ pub(super) async fn residual_plot(
         })?;
     let (accelerometer, gyro) = state.store.run_sensor_sets(run_id).await?;
     let residuals = match kind {
-        "accelerometer" => accelerometer.map(|s| (s.estimate.residuals, "mg", mg as fn(f64) -> f64)),
+        "accelerometer" => {
+            accelerometer.map(|s| (s.estimate.residuals, "mg", mg as fn(f64) -> f64))
+        }
         _ => gyro.map(|s| (s.estimate.residuals, "°/h", deg_per_h as fn(f64) -> f64)),
     };
     let Some((residuals, unit, convert)) = residuals else {
-        return Err(AppError::NotFound(format!("run {run_id} has no {kind} set")));
+        return Err(AppError::NotFound(format!(
+            "run {run_id} has no {kind} set"
+        )));
     };
     let points = residuals
         .iter()

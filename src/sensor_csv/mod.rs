@@ -39,7 +39,7 @@ pub mod export;
 pub mod metadata;
 mod write;
 
-pub use write::{push_number, write_segments};
+pub use write::{push_number, segment_rows, write_segments};
 
 /// The header line, exactly.
 pub const HEADER: &str = "segment,use,down_x,down_y,down_z,north_x,north_y,north_z,\

@@ -45,32 +45,49 @@ pub fn write_segments<W: Write>(
     }
     let mut csv = csv::Writer::from_writer(out);
     csv.write_record(column_names())?;
-    let mut prefix: Vec<String> = Vec::with_capacity(11);
-    let mut cell = String::new();
     for segment in segments {
-        let spec = &segment.spec;
-        let down = spec.down_block();
-        let north = spec.north_block();
-        let rate = spec.table_rate_block_rad_per_s;
-        prefix.clear();
-        prefix.push(spec.id.to_string());
-        prefix.push(spec.use_.as_str().to_owned());
-        for v in down.iter().chain(north.iter()).chain(rate.iter()) {
-            prefix.push(number(*v));
-        }
-        for sample in &segment.samples {
-            for p in &prefix {
-                csv.write_field(p)?;
-            }
-            for v in sample {
-                cell.clear();
-                push_number(&mut cell, *v);
-                csv.write_field(&cell)?;
-            }
-            csv.write_record(None::<&[u8]>)?;
-        }
+        write_rows(&mut csv, segment)?;
     }
     csv.flush()
+}
+
+/// The rows of one segment (no header), as [`write_segments`] writes them: a streamed
+/// writer sends [`write_segments`] of no segment first, then this per segment.
+pub fn segment_rows(segment: &SegmentRecording) -> std::io::Result<Vec<u8>> {
+    let mut csv = csv::WriterBuilder::new()
+        .has_headers(false)
+        .from_writer(Vec::new());
+    write_rows(&mut csv, segment)?;
+    csv.into_inner().map_err(|e| e.into_error())
+}
+
+fn write_rows<W: Write>(
+    csv: &mut csv::Writer<W>,
+    segment: &SegmentRecording,
+) -> std::io::Result<()> {
+    let spec = &segment.spec;
+    let down = spec.down_block();
+    let north = spec.north_block();
+    let rate = spec.table_rate_block_rad_per_s;
+    let mut prefix: Vec<String> = Vec::with_capacity(11);
+    prefix.push(spec.id.to_string());
+    prefix.push(spec.use_.as_str().to_owned());
+    for v in down.iter().chain(north.iter()).chain(rate.iter()) {
+        prefix.push(number(*v));
+    }
+    let mut cell = String::new();
+    for sample in &segment.samples {
+        for p in &prefix {
+            csv.write_field(p)?;
+        }
+        for v in sample {
+            cell.clear();
+            push_number(&mut cell, *v);
+            csv.write_field(&cell)?;
+        }
+        csv.write_record(None::<&[u8]>)?;
+    }
+    Ok(())
 }
 
 fn number(v: f64) -> String {

@@ -50,7 +50,10 @@ async fn sensor_sets_go_stale_with_a_new_channel_set_and_drift_and_compare_show_
     let channel_set_1 = view["accelerometer"]["channel_set_id"].as_i64().unwrap();
     for kind in ["accelerometer", "gyro"] {
         assert_eq!(view[kind]["stale"], false, "{kind} after a full run");
-        assert_eq!(view[kind]["channel_run_id"], full_1, "{kind}: fitted with its run's set");
+        assert_eq!(
+            view[kind]["channel_run_id"], full_1,
+            "{kind}: fitted with its run's set"
+        );
         assert_eq!(view[kind]["channel_set_id"], channel_set_1);
     }
     let (_, page) = server.get(&format!("/devices/{serial}")).await;
@@ -67,7 +70,12 @@ async fn sensor_sets_go_stale_with_a_new_channel_set_and_drift_and_compare_show_
         assert_eq!(view[kind]["channel_run_id"], full_1);
     }
     let (_, page) = server.get(&format!("/devices/{serial}")).await;
-    assert_eq!(page.matches("<span class=\"stale-badge\">stale</span>").count(), 2, "{page}");
+    assert_eq!(
+        page.matches("<span class=\"stale-badge\">stale</span>")
+            .count(),
+        2,
+        "{page}"
+    );
     assert!(page.contains(&format!(
         "<strong>Stale:</strong> this set was fitted against the channel set of run <a href=\"/runs/{full_1}\">"
     )));
@@ -79,7 +87,10 @@ async fn sensor_sets_go_stale_with_a_new_channel_set_and_drift_and_compare_show_
     let full_2 = sim_run(&spec, Procedure::Full, &config, &store).await;
     let (_, view) = server.get_json(&coefficients).await;
     for kind in ["accelerometer", "gyro"] {
-        assert_eq!(view[kind]["stale"], false, "{kind} after the second full run");
+        assert_eq!(
+            view[kind]["stale"], false,
+            "{kind} after the second full run"
+        );
         assert_eq!(view[kind]["channel_run_id"], full_2);
         assert_ne!(view[kind]["channel_set_id"], channel_set_1);
     }
@@ -103,11 +114,23 @@ async fn sensor_sets_go_stale_with_a_new_channel_set_and_drift_and_compare_show_
         let path = format!("/devices/{serial}/drift/{id}.svg");
         let response = server.client.get(server.url(&path)).send().await.unwrap();
         assert_eq!(response.status(), 200, "{path}");
-        assert!(response.headers()["content-type"].to_str().unwrap().starts_with("image/svg+xml"));
+        assert!(
+            response.headers()["content-type"]
+                .to_str()
+                .unwrap()
+                .starts_with("image/svg+xml")
+        );
         let svg = response.text().await.unwrap();
-        assert_eq!(svg.matches("class=\"point\"").count(), points, "{path}: {svg}");
+        assert_eq!(
+            svg.matches("class=\"point\"").count(),
+            points,
+            "{path}: {svg}"
+        );
         assert_eq!(svg.matches("class=\"u-bar\"").count(), points, "{path}");
-        assert!(svg.contains(&format!(">#{full_1}</text>")) && svg.contains(&format!(">#{full_2}</text>")));
+        assert!(
+            svg.contains(&format!(">#{full_1}</text>"))
+                && svg.contains(&format!(">#{full_2}</text>"))
+        );
     }
 
     // Compare the two full runs: z from the stored sets.
@@ -122,17 +145,28 @@ async fn sensor_sets_go_stale_with_a_new_channel_set_and_drift_and_compare_show_
         let (vb, ub) = parameter(&b["accelerometer"], name);
         let expected = (vb - va) / (ua * ua + ub * ub).sqrt();
         let z = z_of(&page, &format!("accelerometer.{name}"));
-        assert!((z - expected).abs() <= 1e-9 * expected.abs().max(1.0), "{name}: {z} vs {expected}");
+        assert!(
+            (z - expected).abs() <= 1e-9 * expected.abs().max(1.0),
+            "{name}: {z} vs {expected}"
+        );
     }
     let ca = &a["coefficients"]["channels"][0];
     let cb = &b["coefficients"]["channels"][0];
     let expected = (cb["gain"].as_f64().unwrap() - ca["gain"].as_f64().unwrap())
-        / ca["gain_u"].as_f64().unwrap().hypot(cb["gain_u"].as_f64().unwrap());
+        / ca["gain_u"]
+            .as_f64()
+            .unwrap()
+            .hypot(cb["gain_u"].as_f64().unwrap());
     let z = z_of(&page, &format!("gain.{channel}"));
-    assert!((z - expected).abs() <= 1e-9 * expected.abs().max(1.0), "gain: {z} vs {expected}");
+    assert!(
+        (z - expected).abs() <= 1e-9 * expected.abs().max(1.0),
+        "gain: {z} vs {expected}"
+    );
     // A channel run against a full run: the sensor coefficients are in one run only.
     let (status, page) = server
-        .get(&format!("/devices/{serial}/compare?a={channels}&b={full_2}"))
+        .get(&format!(
+            "/devices/{serial}/compare?a={channels}&b={full_2}"
+        ))
         .await;
     assert_eq!(status, 200);
     assert!(page.contains("<tr data-coefficient=\"gyro.b_x\""));
@@ -182,9 +216,15 @@ async fn compare_is_exact_and_refuses_what_it_cannot_compare() {
         &b.coefficients.as_ref().unwrap().channels[1],
     );
     let expected = (cb.offset_v - ca.offset_v) / ca.offset_u_v.hypot(cb.offset_u_v);
-    assert!((z_of(&page, "offset.ay") - expected).abs() < 1e-9, "{expected}");
+    assert!(
+        (z_of(&page, "offset.ay") - expected).abs() < 1e-9,
+        "{expected}"
+    );
     let expected = (cb.gain - ca.gain) / ca.gain_u.hypot(cb.gain_u);
-    assert!((z_of(&page, "gain.ax") - expected).abs() < 1e-9, "{expected}");
+    assert!(
+        (z_of(&page, "gain.ax") - expected).abs() < 1e-9,
+        "{expected}"
+    );
     assert!(page.contains("class=\"flagged\""), "|z| > 2 is flagged");
     // A run with itself: z = 0.
     let (_, page) = server
@@ -199,23 +239,77 @@ async fn compare_is_exact_and_refuses_what_it_cannot_compare() {
     for (path, status, needle) in [
         (compare(String::new()), 400, "?a= is missing"),
         (compare(format!("?a={passed}")), 400, "?b= is missing"),
-        (compare(format!("?a=01&b={passed}")), 400, "invalid ?a=\"01\""),
-        (compare(format!("?a={passed}&b=-3")), 400, "invalid ?b=\"-3\""),
-        (compare(format!("?a=999&b={passed}")), 404, "no run with id 999 (?a=)"),
-        (compare(format!("?a={passed}&b={other}")), 400, "is a run of device SB-003, not of SB-001"),
-        (compare(format!("?a={passed}&b={failed}")), 404, "produced no coefficients"),
-        (format!("/devices/NOPE/compare?a={passed}&b={second}"), 404, "no device with serial NOPE"),
-        (format!("/devices/.x/compare?a={passed}&b={second}"), 400, "invalid serial"),
-        ("/devices/SB-001/drift/bogus.svg".into(), 404, "no coefficient \"bogus\""),
-        ("/devices/SB-001/drift/gyro.Q_x.svg".into(), 404, "no coefficient"),
-        ("/devices/SB-001/drift/gyro.b_x.svg".into(), 404, "has no calibration with coefficient gyro.b_x"),
-        ("/devices/SB-002/drift/offset.ax.svg".into(), 404, "has no calibration"),
-        ("/devices/NOPE/drift/offset.ax.svg".into(), 404, "no device with serial NOPE"),
-        ("/devices/-rf/drift/offset.ax.svg".into(), 400, "invalid serial"),
+        (
+            compare(format!("?a=01&b={passed}")),
+            400,
+            "invalid ?a=\"01\"",
+        ),
+        (
+            compare(format!("?a={passed}&b=-3")),
+            400,
+            "invalid ?b=\"-3\"",
+        ),
+        (
+            compare(format!("?a=999&b={passed}")),
+            404,
+            "no run with id 999 (?a=)",
+        ),
+        (
+            compare(format!("?a={passed}&b={other}")),
+            400,
+            "is a run of device SB-003, not of SB-001",
+        ),
+        (
+            compare(format!("?a={passed}&b={failed}")),
+            404,
+            "produced no coefficients",
+        ),
+        (
+            format!("/devices/NOPE/compare?a={passed}&b={second}"),
+            404,
+            "no device with serial NOPE",
+        ),
+        (
+            format!("/devices/.x/compare?a={passed}&b={second}"),
+            400,
+            "invalid serial",
+        ),
+        (
+            "/devices/SB-001/drift/bogus.svg".into(),
+            404,
+            "no coefficient \"bogus\"",
+        ),
+        (
+            "/devices/SB-001/drift/gyro.Q_x.svg".into(),
+            404,
+            "no coefficient",
+        ),
+        (
+            "/devices/SB-001/drift/gyro.b_x.svg".into(),
+            404,
+            "has no calibration with coefficient gyro.b_x",
+        ),
+        (
+            "/devices/SB-002/drift/offset.ax.svg".into(),
+            404,
+            "has no calibration",
+        ),
+        (
+            "/devices/NOPE/drift/offset.ax.svg".into(),
+            404,
+            "no device with serial NOPE",
+        ),
+        (
+            "/devices/-rf/drift/offset.ax.svg".into(),
+            400,
+            "invalid serial",
+        ),
     ] {
         let (got, json) = server.get_json(&path).await;
         assert_eq!(got, status, "{path}: {json}");
-        let error = json["error"].as_str().unwrap_or_else(|| panic!("{path}: {json}"));
+        let error = json["error"]
+            .as_str()
+            .unwrap_or_else(|| panic!("{path}: {json}"));
         assert!(error.contains(needle), "{path}: {error}");
     }
     // Drift of the channel runs: two points, oldest first; a serial in another case works.

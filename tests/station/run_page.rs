@@ -100,16 +100,25 @@ async fn the_run_page_shows_a_full_run_and_its_downloads_parse() {
     let (status, page) = server.get(&format!("/runs/{run_id}")).await;
     assert_eq!(status, 200, "{page}");
     let serial = detail.run.serial.to_string();
-    assert!(page.contains(&format!("Run #{run_id} of <a href=\"/devices/{serial}\">{serial}</a>")));
+    assert!(page.contains(&format!(
+        "Run #{run_id} of <a href=\"/devices/{serial}\">{serial}</a>"
+    )));
     assert!(page.contains("{% block") == false);
     // Times in UTC with the zone written out, and machine-readable for the browser.
     assert!(page.contains(&format!("<time datetime=\"{}\">", detail.run.started_at)));
-    assert!(page.contains(&format!("<time datetime=\"{}\">", detail.run.ended_at.clone().unwrap())));
+    assert!(page.contains(&format!(
+        "<time datetime=\"{}\">",
+        detail.run.ended_at.clone().unwrap()
+    )));
     assert!(page.contains(" UTC</time>"));
     // Every measurement with its verdict.
     assert!(!detail.measurements.is_empty());
     for m in &detail.measurements {
-        assert!(page.contains(&format!("<td>{}</td>", escaped(&m.name))), "lacks {}", m.name);
+        assert!(
+            page.contains(&format!("<td>{}</td>", escaped(&m.name))),
+            "lacks {}",
+            m.name
+        );
     }
     for verdict in ["pass", "marginal", "fail"] {
         let expected = detail
@@ -118,7 +127,8 @@ async fn the_run_page_shows_a_full_run_and_its_downloads_parse() {
             .filter(|m| m.verdict.as_deref() == Some(verdict))
             .count();
         assert_eq!(
-            page.matches(&format!("class=\"verdict verdict-{verdict}\"")).count(),
+            page.matches(&format!("class=\"verdict verdict-{verdict}\""))
+                .count(),
             expected,
             "{verdict} verdicts"
         );
@@ -126,14 +136,21 @@ async fn the_run_page_shows_a_full_run_and_its_downloads_parse() {
     // Every event, the configuration, the reference.
     assert!(!detail.events.is_empty());
     for e in &detail.events {
-        assert!(page.contains(&escaped(&e.event.message)), "lacks event {:?}", e.event.message);
+        assert!(
+            page.contains(&escaped(&e.event.message)),
+            "lacks event {:?}",
+            e.event.message
+        );
     }
     assert_eq!(
         page.matches("<tr><td><time datetime=").count(),
         detail.events.len(),
         "one row per event"
     );
-    assert!(page.contains(&format!("<pre class=\"config\">{}</pre>", escaped(&detail.config_toml))));
+    assert!(page.contains(&format!(
+        "<pre class=\"config\">{}</pre>",
+        escaped(&detail.config_toml)
+    )));
     assert!(page.contains(&escaped(&detail.run.reference_instrument)));
     assert!(page.contains(&escaped(&detail.run.reference_certificate)));
     // The coefficients it produced and the residual plots.
@@ -151,7 +168,12 @@ async fn the_run_page_shows_a_full_run_and_its_downloads_parse() {
         .await
         .unwrap();
     assert_eq!(response.status(), 200);
-    assert!(response.headers()["content-type"].to_str().unwrap().starts_with("image/svg+xml"));
+    assert!(
+        response.headers()["content-type"]
+            .to_str()
+            .unwrap()
+            .starts_with("image/svg+xml")
+    );
     let svg = response.text().await.unwrap();
     let verify = detail
         .accelerometer
@@ -173,8 +195,23 @@ async fn the_run_page_shows_a_full_run_and_its_downloads_parse() {
         .send()
         .await
         .unwrap();
-    assert_eq!(response.status(), 200);
-    assert!(response.headers()["content-type"].to_str().unwrap().starts_with("text/csv"));
+    let status = response.status();
+    assert_eq!(
+        status,
+        200,
+        "{:?}",
+        if status == 200 {
+            String::new()
+        } else {
+            response.text().await.unwrap()
+        }
+    );
+    assert!(
+        response.headers()["content-type"]
+            .to_str()
+            .unwrap()
+            .starts_with("text/csv")
+    );
     assert!(
         response.headers()["content-disposition"]
             .to_str()
@@ -183,13 +220,21 @@ async fn the_run_page_shows_a_full_run_and_its_downloads_parse() {
     );
     let body = response.text().await.unwrap();
     let mut reader = csv_reader(&body);
-    let header: Vec<String> = reader.headers().unwrap().iter().map(str::to_owned).collect();
+    let header: Vec<String> = reader
+        .headers()
+        .unwrap()
+        .iter()
+        .map(str::to_owned)
+        .collect();
     assert_eq!(header, strapcal::sensor_csv::column_names());
     let rows = reader.records().map(|r| r.unwrap()).count();
     let total: usize = segments.iter().map(|s| s.samples.len()).sum();
     assert_eq!(rows, total, "one row per sample");
     let parsed = strapcal::sensor_csv::parse(body.as_bytes()).unwrap();
-    assert_eq!(parsed.segments, segments, "the samples read back bit for bit");
+    assert_eq!(
+        parsed.segments, segments,
+        "the samples read back bit for bit"
+    );
     assert_eq!(parsed.metadata.run_id, Some(run_id));
     assert_eq!(parsed.metadata.serial.as_deref(), Some(serial.as_str()));
 
@@ -197,7 +242,12 @@ async fn the_run_page_shows_a_full_run_and_its_downloads_parse() {
     let (status, body) = server.get(&format!("/runs/{run_id}/segments.csv")).await;
     assert_eq!(status, 200);
     let mut reader = csv_reader(&body);
-    let header: Vec<String> = reader.headers().unwrap().iter().map(str::to_owned).collect();
+    let header: Vec<String> = reader
+        .headers()
+        .unwrap()
+        .iter()
+        .map(str::to_owned)
+        .collect();
     assert_eq!(header, SUMMARY_HEADER.split(',').collect::<Vec<_>>());
     let records: Vec<csv::StringRecord> = reader.records().map(|r| r.unwrap()).collect();
     assert_eq!(records.len(), segments.len());
@@ -205,8 +255,11 @@ async fn the_run_page_shows_a_full_run_and_its_downloads_parse() {
         assert_eq!(record[0].parse::<u32>().unwrap(), segment.spec.id);
         assert_eq!(&record[1], segment.spec.use_.as_str());
         assert_eq!(record[11].parse::<usize>().unwrap(), segment.samples.len());
-        let mean_fz = segment.samples.iter().map(|s| s[2]).sum::<f64>() / segment.samples.len() as f64;
-        assert!((record[14].parse::<f64>().unwrap() - mean_fz).abs() <= 1e-12 * mean_fz.abs().max(1.0));
+        let mean_fz =
+            segment.samples.iter().map(|s| s[2]).sum::<f64>() / segment.samples.len() as f64;
+        assert!(
+            (record[14].parse::<f64>().unwrap() - mean_fz).abs() <= 1e-12 * mean_fz.abs().max(1.0)
+        );
     }
     // The device page and the overview link the run page.
     let (_, device_page) = server.get(&format!("/devices/{serial}")).await;
@@ -236,17 +289,47 @@ async fn run_routes_refuse_malformed_and_unknown_ids_and_runs_without_samples() 
         ("/runs/x".to_owned(), 400, "invalid run id"),
         ("/runs/999".to_owned(), 404, "no run with id 999"),
         ("/runs/01/samples.csv".to_owned(), 400, "invalid run id"),
-        ("/runs/999/samples.csv".to_owned(), 404, "no run with id 999"),
-        ("/runs/999/segments.csv".to_owned(), 404, "no run with id 999"),
-        (format!("/runs/{passed}/samples.csv"), 404, "no recorded sensor segments"),
-        (format!("/runs/{passed}/segments.csv"), 404, "no recorded sensor segments"),
-        (format!("/runs/{passed}/residuals/accelerometer.svg"), 404, "has no accelerometer set"),
-        (format!("/runs/{passed}/residuals/magnetometer.svg"), 404, "accelerometer.svg or gyro.svg"),
-        ("/runs/01/residuals/gyro.svg".to_owned(), 400, "invalid run id"),
+        (
+            "/runs/999/samples.csv".to_owned(),
+            404,
+            "no run with id 999",
+        ),
+        (
+            "/runs/999/segments.csv".to_owned(),
+            404,
+            "no run with id 999",
+        ),
+        (
+            format!("/runs/{passed}/samples.csv"),
+            404,
+            "no recorded sensor segments",
+        ),
+        (
+            format!("/runs/{passed}/segments.csv"),
+            404,
+            "no recorded sensor segments",
+        ),
+        (
+            format!("/runs/{passed}/residuals/accelerometer.svg"),
+            404,
+            "has no accelerometer set",
+        ),
+        (
+            format!("/runs/{passed}/residuals/magnetometer.svg"),
+            404,
+            "accelerometer.svg or gyro.svg",
+        ),
+        (
+            "/runs/01/residuals/gyro.svg".to_owned(),
+            400,
+            "invalid run id",
+        ),
     ] {
         let (got, json) = server.get_json(&path).await;
         assert_eq!(got, status, "{path}: {json}");
-        let error = json["error"].as_str().unwrap_or_else(|| panic!("{path}: {json}"));
+        let error = json["error"]
+            .as_str()
+            .unwrap_or_else(|| panic!("{path}: {json}"));
         assert!(error.contains(needle), "{path}: {error}");
     }
 }
@@ -260,7 +343,15 @@ async fn a_channel_run_of_the_simulated_block_has_no_sample_downloads() {
     assert_eq!(status, 200);
     assert!(page.contains("Channel coefficients — run"));
     assert!(!page.contains("segments.csv"));
-    let (status, json) = server.get_json(&format!("/runs/{run_id}/segments.csv")).await;
+    let (status, json) = server
+        .get_json(&format!("/runs/{run_id}/segments.csv"))
+        .await;
     assert_eq!(status, 404);
-    assert!(json["error"].as_str().unwrap().contains("(channels of T-4102)"), "{json}");
+    assert!(
+        json["error"]
+            .as_str()
+            .unwrap()
+            .contains("(channels of T-4102)"),
+        "{json}"
+    );
 }
