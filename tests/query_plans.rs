@@ -283,6 +283,19 @@ async fn every_query_of_the_server_uses_an_index() {
         "too few statements captured: {captured:#?}"
     );
 
+    // The run page's, the drift plots' and the stale flag's statements are among them.
+    for needle in [
+        "JOIN sensor_parameters p ON p.set_id = s.id",
+        "JOIN coefficients c ON c.set_id = cs.id",
+        "FROM sensor_segments WHERE run_id = ?",
+        "LEFT JOIN sensor_set_channel_sets fit",
+    ] {
+        assert!(
+            captured.iter().any(|sql| sql.contains(needle)),
+            "no statement with {needle:?} captured"
+        );
+    }
+
     let mut explain = SqliteConnectOptions::new()
         .filename(&db)
         .read_only(true)
@@ -315,6 +328,10 @@ async fn every_query_of_the_server_uses_an_index() {
 /// index is bounded by its predicate.
 fn scan_problem(detail: &str, has_limit: bool) -> Option<String> {
     let rest = detail.strip_prefix("SCAN ")?;
+    // A table-valued function (`json_each(?)`) walks its argument, not a table.
+    if rest.contains("VIRTUAL TABLE") {
+        return None;
+    }
     let table = rest.split_whitespace().next()?;
     let alias_of = |name: &str| GROWING.iter().find(|t| **t == name).copied();
     // Plans name the alias; map the common ones back to their tables.
@@ -368,4 +385,6 @@ fn the_scan_rule_catches_what_it_must() {
         .is_none()
     );
     assert!(scan_problem("SCAN json_each", false).is_none());
+    assert!(scan_problem("SCAN p VIRTUAL TABLE INDEX 1:", false).is_none());
+    assert!(scan_problem("SCAN p", false).is_some());
 }
