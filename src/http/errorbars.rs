@@ -185,7 +185,7 @@ pub(super) fn chart_svg(chart: &Chart) -> String {
 /// A tick label with as many decimals as the span needs.
 fn tick(v: f64, span: f64) -> String {
     let decimals = (2.0 - span.log10().floor()).clamp(0.0, 12.0) as usize;
-    if span < 1e-6 || span > 1e7 {
+    if !(1e-6..=1e7).contains(&span) {
         format!("{v:.3e}")
     } else {
         format!("{v:.decimals$}")

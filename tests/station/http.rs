@@ -328,7 +328,7 @@ async fn page_shows_serials_coefficients_and_history() {
     assert!(page.contains("/devices/SB-001") && !page.contains("SB-002"));
     assert!(page.contains("status-passed") && page.contains("status-failed"));
     assert!(page.contains("offset out of limits"));
-    assert!(page.contains(&format!("/api/runs/{passed}")));
+    assert!(page.contains(&format!("href=\"/runs/{passed}\"")));
     // The device list has both.
     let (status, list) = server.get("/devices").await;
     assert_eq!(status, 200);

@@ -103,7 +103,7 @@ async fn the_run_page_shows_a_full_run_and_its_downloads_parse() {
     assert!(page.contains(&format!(
         "Run #{run_id} of <a href=\"/devices/{serial}\">{serial}</a>"
     )));
-    assert!(page.contains("{% block") == false);
+    assert!(!page.contains("{% block"), "no template text left");
     // Times in UTC with the zone written out, and machine-readable for the browser.
     assert!(page.contains(&format!("<time datetime=\"{}\">", detail.run.started_at)));
     assert!(page.contains(&format!(
@@ -227,7 +227,11 @@ async fn the_run_page_shows_a_full_run_and_its_downloads_parse() {
         .map(str::to_owned)
         .collect();
     assert_eq!(header, strapcal::sensor_csv::column_names());
-    let rows = reader.records().map(|r| r.unwrap()).count();
+    let rows = reader
+        .records()
+        .collect::<Result<Vec<csv::StringRecord>, _>>()
+        .expect("every row parses")
+        .len();
     let total: usize = segments.iter().map(|s| s.samples.len()).sum();
     assert_eq!(rows, total, "one row per sample");
     let parsed = strapcal::sensor_csv::parse(body.as_bytes()).unwrap();
