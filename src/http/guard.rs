@@ -4,7 +4,7 @@
 //!   under its own host name, is refused;
 //! - [`etag`]: a weak `ETag` on every successful read and `304 Not Modified` for a matching
 //!   `If-None-Match`, with `Cache-Control: no-cache` (revalidate every time: the data changes
-//!   as runs land) unless the handler set its own;
+//!   as runs land) unless the handler set its own; a streamed body passes without one;
 //! - [`security_headers`]: CSP without any script, `nosniff`, no framing, no referrer;
 //! - [`overloaded`]: the answer of the load shedder and the request timeout, `503` +
 //!   `Retry-After`.
