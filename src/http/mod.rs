@@ -17,7 +17,7 @@
 //! - `GET /api/runs/{id}` — `RunDetail`;
 //! - `GET /api/runs/{id}/noise` — `Vec<NoiseChannelView>` of a noise run;
 //! - `GET /runs/{id}/noise` — a noise run's plots and terms (HTML);
-//! - `GET /runs/{id}/allan/{channel}.svg` — one channel's Allan-deviation plot (SVG);
+//! - `GET /runs/{id}/allan/{channel}.svg` — one channel's Allan-deviation plot (SVG).
 //! - `GET /runs/{id}` — one run: header, measurements with limits and verdicts, events,
 //!   configuration, reference, coefficients, residual plots, downloads (HTML);
 //! - `GET /runs/{id}/residuals/{accelerometer|gyro}.svg` — verification residuals ± u (SVG);
