@@ -34,6 +34,7 @@ const GROWING: &[&str] = &[
     "sensor_sets",
     "sensor_parameters",
     "current_sensor_sets",
+    "sensor_set_channel_sets",
     "sensor_segments",
     "noise_recordings",
     "noise_chunks",
@@ -212,6 +213,18 @@ async fn every_query_of_the_server_uses_an_index() {
         format!("/api/runs/{noise}/noise"),
         format!("/runs/{noise}/noise"),
         format!("/runs/{noise}/allan/ax.svg"),
+        format!("/runs/{passed}"),
+        format!("/runs/{noise}"),
+        "/runs/999".into(),
+        format!("/runs/{passed}/samples.csv"),
+        format!("/runs/{passed}/segments.csv"),
+        format!("/runs/{passed}/residuals/accelerometer.svg"),
+        format!("/runs/{passed}/residuals/gyro.svg"),
+        "/devices/QP-1/drift/offset.ax.svg".into(),
+        "/devices/QP-1/drift/gain.ay.svg".into(),
+        "/devices/QP-1/drift/accelerometer.b_x.svg".into(),
+        "/devices/QP-1/drift/gyro.M_xy.svg".into(),
+        format!("/devices/QP-1/compare?a={passed}&b={passed}"),
         "/api/devices/QP-1/notes".into(),
         "/api/audit".into(),
         "/api/audit?after=1&limit=2".into(),
@@ -270,6 +283,19 @@ async fn every_query_of_the_server_uses_an_index() {
         "too few statements captured: {captured:#?}"
     );
 
+    // The run page's, the drift plots' and the stale flag's statements are among them.
+    for needle in [
+        "JOIN sensor_parameters p ON p.set_id = s.id",
+        "JOIN coefficients c ON c.set_id = cs.id",
+        "FROM sensor_segments WHERE run_id = ?",
+        "LEFT JOIN sensor_set_channel_sets fit",
+    ] {
+        assert!(
+            captured.iter().any(|sql| sql.contains(needle)),
+            "no statement with {needle:?} captured"
+        );
+    }
+
     let mut explain = SqliteConnectOptions::new()
         .filename(&db)
         .read_only(true)
@@ -302,6 +328,10 @@ async fn every_query_of_the_server_uses_an_index() {
 /// index is bounded by its predicate.
 fn scan_problem(detail: &str, has_limit: bool) -> Option<String> {
     let rest = detail.strip_prefix("SCAN ")?;
+    // A table-valued function (`json_each(?)`) walks its argument, not a table.
+    if rest.contains("VIRTUAL TABLE") {
+        return None;
+    }
     let table = rest.split_whitespace().next()?;
     let alias_of = |name: &str| GROWING.iter().find(|t| **t == name).copied();
     // Plans name the alias; map the common ones back to their tables.
@@ -313,6 +343,9 @@ fn scan_problem(detail: &str, has_limit: bool) -> Option<String> {
         "cc" | "current_coefficients" => "current_coefficients",
         "o" | "g" | "coefficients" => "coefficients",
         "s" | "ss" | "sensor_sets" => "sensor_sets",
+        "p" | "sensor_parameters" => "sensor_parameters",
+        "fcs" => "coefficient_sets",
+        "fit" | "sensor_set_channel_sets" => "sensor_set_channel_sets",
         "c" | "cur" | "current_sensor_sets" => "current_sensor_sets",
         other => alias_of(other).unwrap_or(other),
     };
@@ -352,4 +385,6 @@ fn the_scan_rule_catches_what_it_must() {
         .is_none()
     );
     assert!(scan_problem("SCAN json_each", false).is_none());
+    assert!(scan_problem("SCAN p VIRTUAL TABLE INDEX 1:", false).is_none());
+    assert!(scan_problem("SCAN p", false).is_some());
 }

@@ -18,6 +18,8 @@ const TEMPLATES: &[(&str, &str)] = &[
     ("login.html", include_str!("../../web/templates/login.html")),
     ("panel.html", include_str!("../../web/templates/panel.html")),
     ("block.svg", include_str!("../../web/templates/block.svg")),
+    ("run.html", include_str!("../../web/templates/run.html")),
+    ("compare.html", include_str!("../../web/templates/compare.html")),
 ];
 
 /// The loaded templates; built once per server ([`super::AppState`]).
