@@ -5,7 +5,8 @@
 //! - [`etag`]: a weak `ETag` on every successful read and `304 Not Modified` for a matching
 //!   `If-None-Match`, with `Cache-Control: no-cache` (revalidate every time: the data changes
 //!   as runs land) unless the handler set its own; a streamed body passes without one;
-//! - [`security_headers`]: CSP without inline script, `nosniff`, no framing, no referrer;
+//! - [`security_headers`]: CSP without inline script, `nosniff`, no framing, no referrer
+//!   to other sites;
 //! - [`overloaded`]: the answer of the load shedder and the request timeout, `503` +
 //!   `Retry-After`.
 
@@ -146,7 +147,9 @@ pub(super) fn security_headers() -> [SetResponseHeaderLayer<HeaderValue>; 5] {
         header(header::CONTENT_SECURITY_POLICY, CSP),
         header(header::X_CONTENT_TYPE_OPTIONS, "nosniff"),
         header(header::X_FRAME_OPTIONS, "DENY"),
-        header(header::REFERRER_POLICY, "no-referrer"),
+        // `same-origin`, not `no-referrer`: under `no-referrer` Chromium sends `Origin: null`
+        // with the station's own form posts, and the Origin check refuses them.
+        header(header::REFERRER_POLICY, "same-origin"),
         header(
             HeaderName::from_static("cross-origin-resource-policy"),
             "same-origin",

@@ -15,7 +15,7 @@ const HALF: [f64; 3] = [1.0, 0.7, 0.45];
 const AXIS: f64 = 1.7;
 /// Pixels per drawing unit, and the picture's centre.
 const SCALE: f64 = 70.0;
-const CENTER: (f64, f64) = (160.0, 150.0);
+const CENTER: (f64, f64) = (160.0, 160.0);
 
 /// A line of the drawing, pixels.
 #[derive(Debug, Clone, Serialize)]

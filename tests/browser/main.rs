@@ -25,7 +25,7 @@ use serde_json::Value;
 use support::{Browser, Station, screenshot, wait_until};
 
 /// How long a whole prompted `full` calibration may take in the browser.
-const RUN_TIMEOUT: Duration = Duration::from_secs(300);
+const RUN_TIMEOUT: Duration = Duration::from_secs(60);
 
 async fn text(client: &Client, css: &str) -> String {
     client
@@ -61,10 +61,14 @@ async fn log_in(client: &Client, station: &Station, name: &str) {
         .click()
         .await
         .unwrap();
-    wait_until("the login redirect", Duration::from_secs(10), || async {
-        !client.current_url().await.unwrap().path().starts_with("/login")
-    })
-    .await;
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while client.current_url().await.unwrap().path().starts_with("/login") {
+        if Instant::now() > deadline {
+            screenshot(client, &format!("login-{name}-failed")).await;
+            panic!("log in as {name}: still on the login page: {}", text(client, "main").await);
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
 }
 
 /// Fills and submits the start form; the new card's live id.
@@ -106,9 +110,16 @@ async fn start_run(client: &Client, station: &Station, serial: &str) -> u64 {
         .unwrap_or_else(|_| panic!("start result {result:?}"))
 }
 
-/// The card's state text.
+/// The card's state (`data-state`: the badge's text is shown upper case).
 async fn state(client: &Client, id: u64) -> String {
-    text(client, &format!("#run-{id} [data-field=state]")).await
+    client
+        .find(Locator::Css(&format!("#run-{id}")))
+        .await
+        .unwrap()
+        .attr("data-state")
+        .await
+        .unwrap()
+        .unwrap_or_default()
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -145,7 +156,16 @@ async fn an_operator_calibrates_a_block_from_the_browser() {
     let mut repeated = false;
     let mut last_instruction = String::new();
     loop {
-        assert!(Instant::now() < deadline, "the run did not end in {RUN_TIMEOUT:?}");
+        if Instant::now() > deadline {
+            screenshot(&client, "panel-timeout").await;
+            let (_, _, panel) = station.get_with_cookies(&client, "/api/panel").await;
+            panic!(
+                "the run did not end in {RUN_TIMEOUT:?}: {} / {} / {}",
+                String::from_utf8_lossy(&panel),
+                text(&client, "#stream-state").await,
+                text(&client, &format!("#run-{id}")).await
+            );
+        }
         let now = state(&client, id).await;
         if now != "running" && now != "starting" {
             break;

@@ -325,12 +325,15 @@ async fn every_answer_carries_the_security_headers() {
         let h = response.headers();
         let csp = h["content-security-policy"].to_str().unwrap();
         assert!(csp.contains("default-src 'none'") && csp.contains("frame-ancestors 'none'"));
+        // Scripts from this origin only (the panel's file), never inline.
         assert!(
-            !csp.contains("script-src") && !csp.contains("unsafe-inline"),
+            csp.contains("script-src 'self'") && !csp.contains("unsafe-inline"),
             "{csp}"
         );
         assert_eq!(h["x-content-type-options"], "nosniff", "{path}");
-        assert_eq!(h["referrer-policy"], "no-referrer", "{path}");
+        // Not `no-referrer`: with it, Chromium sends `Origin: null` on the station's own
+        // form posts (the login), which the Origin check must refuse.
+        assert_eq!(h["referrer-policy"], "same-origin", "{path}");
         assert_eq!(h["x-frame-options"], "DENY", "{path}");
     }
 }

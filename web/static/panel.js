@@ -8,7 +8,7 @@
   const runsBox = document.getElementById("runs");
   const streamState = document.getElementById("stream-state");
   const form = document.getElementById("start");
-  const canOperate = runsBox && runsBox.dataset.canOperate === "true";
+  const canOperate = runsBox && runsBox.dataset.canOperate === "yes";
   const csrf = form ? form.dataset.csrf : "";
   const cards = new Map();
   // Milliseconds from a batch of samples reaching the station to its figures on this page
@@ -110,7 +110,7 @@
       c.prompt.append(el("img", {
         src: "/panel/runs/" + run.id + "/prompt/" + p.seq + ".svg",
         alt: "The block with " + p.condition.replace(/^the block rests with /, "") + ", body axes and the local vertical",
-        width: "320", height: "300",
+        width: "320", height: "330",
       }));
     } else if (p.rate) {
       c.prompt.append(el("p", { class: "rate" }, "Table: " + p.rate[1].toFixed(3) + " °/s about block " + p.rate[0]));
@@ -192,7 +192,15 @@
     }
   }
 
+  // Elapsed time of running runs goes on between snapshots.
+  let latest = null;
+  setInterval(() => { if (latest) for (const run of latest.runs) {
+    const c = cards.get(run.id);
+    if (c && !run.ended_unix_ms) c.fields.elapsed.textContent = duration((Date.now() - run.started_unix_ms) / 1000);
+  } }, 1000);
+
   function apply(snapshot) {
+    latest = snapshot;
     const now = Date.now();
     const seen = new Set();
     for (const run of snapshot.runs) { seen.add(run.id); render(run, now); }
@@ -206,7 +214,10 @@
 
   if (runsBox) {
     const source = new EventSource("/api/panel/events");
-    source.addEventListener("snapshot", (e) => apply(JSON.parse(e.data)));
+    source.addEventListener("snapshot", (e) => {
+      try { apply(JSON.parse(e.data)); }
+      catch (err) { streamState.textContent = "Cannot show the station's state: " + err; }
+    });
     source.addEventListener("error", () => {
       streamState.textContent = "Connection to the station lost; reconnecting…";
     });
