@@ -5,6 +5,7 @@
 //! [`station`] wires boards (from `strapcal-drivers`) to procedures and storage.
 
 pub mod auth;
+pub mod certificate;
 pub mod cli;
 pub mod config;
 pub mod csv_input;

@@ -18,6 +18,10 @@
 //! - `GET /api/runs/{id}/noise` — `Vec<NoiseChannelView>` of a noise run;
 //! - `GET /runs/{id}/noise` — a noise run's plots and terms (HTML);
 //! - `GET /runs/{id}/allan/{channel}.svg` — one channel's Allan-deviation plot (SVG).
+//! - `GET /runs/{id}/certificate`, `GET /runs/{id}/certificate.pdf`,
+//!   `GET /api/runs/{id}/certificate` — a passed run's calibration certificate (HTML for
+//!   print, PDF, JSON), `POST /runs/{id}/certificate/signoff` — an engineer authorizes it
+//!   (`certificate.rs`); `GET /static/certificate.css` — its print style sheet.
 //!
 //! Errors are JSON `{"error": "..."}` with status 400 (bad serial, run id or query in the
 //! URL), 403 (a `Host` or `Origin` not allowed), 404 (unknown device, run or route), 405
@@ -27,6 +31,7 @@
 
 mod api;
 pub mod auth;
+mod certificate;
 mod error;
 mod extract;
 mod guard;
@@ -115,8 +120,16 @@ pub fn router(state: AppState) -> Router {
         .route("/api/runs/{id}/noise", get(noise::noise_json))
         .route("/runs/{id}/noise", get(noise::noise_page))
         .route("/runs/{id}/allan/{file}", get(noise::allan_plot))
+        .route("/runs/{id}/certificate", get(certificate::certificate_page))
+        .route("/runs/{id}/certificate.pdf", get(certificate::certificate_pdf))
+        .route("/api/runs/{id}/certificate", get(certificate::certificate_json))
+        .route("/static/certificate.css", get(certificate::certificate_css))
         .route_layer(from_fn_with_state(state.clone(), auth::read_guard))
         .merge(auth::routes())
+        .route(
+            "/runs/{id}/certificate/signoff",
+            axum::routing::post(certificate::signoff),
+        )
         .fallback(api::no_route)
         .method_not_allowed_fallback(api::wrong_method)
         .layer(DefaultBodyLimit::max(MAX_REQUEST_BODY));

@@ -16,6 +16,7 @@ const TEMPLATES: &[(&str, &str)] = &[
     ("device.html", include_str!("../../web/templates/device.html")),
     ("noise.html", include_str!("../../web/templates/noise.html")),
     ("login.html", include_str!("../../web/templates/login.html")),
+    ("certificate.html", include_str!("../../web/templates/certificate.html")),
 ];
 
 /// The loaded templates; built once per server ([`super::AppState`]).

@@ -15,7 +15,8 @@
 //! passes.
 //!
 //! Users, API tokens, sessions, device notes and the audit log are in `users.rs`; every
-//! mutation there writes its audit row in its own transaction.
+//! mutation there writes its audit row in its own transaction. Certificate sign-offs are in
+//! `signoff.rs`, audited the same way.
 //!
 //! Every write that touches more than one row runs in one `BEGIN IMMEDIATE` transaction, so
 //! several boards can be calibrated concurrently against one database file (WAL journal, 5 s
@@ -32,6 +33,7 @@ mod populate;
 mod read;
 mod segments;
 mod sensor_model;
+mod signoff;
 mod users;
 mod write;
 
@@ -61,6 +63,7 @@ pub use sensor_model::{
     AccelerometerEstimateView, GyroEstimateView, NewSensorSet, ParameterView, ResidualView,
     SENSOR_SET_VERSION, SensorSetView, accel_model_name,
 };
+pub use signoff::{SignOff, SignOffOutcome};
 pub use users::{
     AuditEntry, DeviceNote, MAX_NOTE_BYTES, NewAudit, RevokeOutcome, SessionRecord, TokenView,
     UserRecord, UserView,

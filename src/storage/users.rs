@@ -554,7 +554,7 @@ impl Store {
 }
 
 /// Appends `entry` inside `tx`; returns its id.
-async fn insert_audit(
+pub(super) async fn insert_audit(
     tx: &mut Transaction<'static, Sqlite>,
     entry: &NewAudit<'_>,
     action: &(dyn Fn() -> String + Sync),
@@ -573,7 +573,7 @@ async fn insert_audit(
     .map_err(|e| StorageError::query(format!("{} (audit row)", action()), e))
 }
 
-async fn commit(
+pub(super) async fn commit(
     tx: Transaction<'static, Sqlite>,
     action: &(dyn Fn() -> String + Sync),
 ) -> Result<(), StorageError> {

@@ -5,6 +5,7 @@ mod auth;
 mod auth_cli;
 mod board_state;
 mod campaign;
+mod certificate;
 mod cli;
 mod concurrent;
 mod faults;

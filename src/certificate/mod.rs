@@ -1,0 +1,773 @@
+//! The calibration certificate of a passed run (issue 12, item 6): what ISO/IEC 17025 §7.8.2
+//! and §7.8.4 ask of it, built from the stored run, and the SHA-256 that ties it to the stored
+//! coefficient sets. No HTTP here (`crate::http::certificate` serves it), no PDF
+//! ([`pdf`] draws it).
+//!
+//! **The hash.** [`set_document`] is the run's stored sets as one JSON object
+//!
+//! ```text
+//! {"accelerometer": <estimate>|null, "channel_set_id": <id>|null, "channels": [...],
+//!  "format": "strapcal-certificate-sets/1", "gyro": <estimate>|null, "run_id": <id>,
+//!  "serial": "<serial>"}
+//! ```
+//!
+//! where `channels` are the channel set's rows as `GET /api/runs/{id}` serves them
+//! (`coefficients.channels`: `index`, `name`, `offset_v`, `offset_u_v`, `gain`, `gain_u`, by
+//! index; empty without a channel set) and `<estimate>` is a sensor set's stored estimate
+//! (`accelerometer.estimate` / `gyro.estimate` of the same answer). [`canonical_json`] writes
+//! it with object keys sorted (byte order), no whitespace, strings and numbers as serde_json
+//! writes them (the shortest text that reads back to the same f64); the certificate's
+//! `sha256` is the lower-case hex SHA-256 of those UTF-8 bytes. Anyone can recompute it from
+//! `GET /api/runs/{id}`.
+
+pub mod pdf;
+
+use serde::Serialize;
+use serde_json::{Value, json};
+
+use crate::storage::{RunDetail, RunStatus, SignOff};
+
+/// The identifier of the hashed document's layout (its `format` key).
+pub const SET_DOCUMENT_FORMAT: &str = "strapcal-certificate-sets/1";
+
+/// Coverage factor of every expanded uncertainty on the certificate.
+pub const COVERAGE_K: f64 = 2.0;
+
+/// Why a run has no certificate.
+#[derive(Debug, Clone, PartialEq)]
+pub enum NoCertificate {
+    /// The run has not passed (running, failed, aborted, interrupted).
+    NotPassed {
+        /// Its status.
+        status: RunStatus,
+        /// Its reason, if any.
+        reason: Option<String>,
+    },
+    /// The run passed without producing a coefficient set (a noise characterization).
+    NoCoefficients {
+        /// Its procedure.
+        procedure: String,
+    },
+}
+
+impl std::fmt::Display for NoCertificate {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::NotPassed { status, reason } => {
+                write!(
+                    f,
+                    "no certificate: the run is {status}; only a passed run has one"
+                )?;
+                if let Some(reason) = reason {
+                    write!(f, " (reason: {reason})")?;
+                }
+                Ok(())
+            }
+            Self::NoCoefficients { procedure } => write!(
+                f,
+                "no certificate: the {procedure} run passed without producing a coefficient set \
+                 (a noise characterization is reported by its Allan-deviation page)"
+            ),
+        }
+    }
+}
+
+/// What is known of the device besides the run.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct DeviceFacts {
+    /// Firmware version last reported by the block.
+    pub firmware_version: Option<String>,
+    /// Ids of the run's sensor sets, `(kind, id)`.
+    pub sensor_set_ids: Vec<(String, i64)>,
+}
+
+/// The certificate, as the HTML page, the PDF and `GET /api/runs/{id}/certificate` show it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Certificate {
+    /// "Calibration certificate".
+    pub title: String,
+    /// Unique identification: `SC-<STATION>-<run id, 6 digits>` ([`certificate_number`]).
+    pub number: String,
+    /// The laboratory: the station id (the configuration has no laboratory name or address).
+    pub laboratory: String,
+    /// The station id the run recorded.
+    pub station_id: String,
+    /// The device calibrated.
+    pub device: DeviceBlock,
+    /// The method.
+    pub method: MethodBlock,
+    /// Calibration start and end, and the issue date.
+    pub dates: DatesBlock,
+    /// Environmental conditions, as recorded (or said not to be).
+    pub conditions: Vec<Line>,
+    /// Results with expanded uncertainties.
+    pub results: Vec<ResultTable>,
+    /// The coverage factor k of every U.
+    pub coverage_k: f64,
+    /// How the values and U are rounded.
+    pub rounding: String,
+    /// The references the results are traceable to.
+    pub references: Vec<ReferenceRow>,
+    /// The decision rule behind the verdicts, in words.
+    pub decision_rule: String,
+    /// The verification results the decision was taken on.
+    pub checks: Vec<CheckRow>,
+    /// The station software that produced the results.
+    pub software_version: String,
+    /// The record: run and set ids.
+    pub record: RecordBlock,
+    /// SHA-256 of the stored sets (module docs).
+    pub sha256: String,
+    /// How `sha256` is computed, in one sentence.
+    pub hash_definition: String,
+    /// Who authorized it, or that it is a draft.
+    pub authorization: Authorization,
+}
+
+/// One labelled line.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Line {
+    /// The label.
+    pub label: String,
+    /// The text.
+    pub text: String,
+}
+
+/// The device section.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DeviceBlock {
+    /// "strapdown inertial sensor block".
+    pub description: String,
+    /// The block model, if the run's configuration names one.
+    pub model: String,
+    /// The block's serial.
+    pub serial: String,
+    /// Firmware version.
+    pub firmware: String,
+    /// Where the board was connected.
+    pub board: String,
+    /// Who ran the calibration.
+    pub operator: String,
+}
+
+/// The method section.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MethodBlock {
+    /// The procedure as stored (`channels`, `accel`, `gyro`, `full`).
+    pub procedure: String,
+    /// The method in words, with its reference.
+    pub description: String,
+}
+
+/// The dates section.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DatesBlock {
+    /// Run start (RFC 3339 UTC).
+    pub started_at: String,
+    /// Date of calibration: run end (RFC 3339 UTC).
+    pub calibrated_at: String,
+    /// Date of issue: the authorization's time; `None` for a draft.
+    pub issued_at: Option<String>,
+}
+
+/// One table of results.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ResultTable {
+    /// What the table holds.
+    pub caption: String,
+    /// The rows.
+    pub rows: Vec<ResultRow>,
+}
+
+/// One coefficient with its expanded uncertainty.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ResultRow {
+    /// The quantity, e.g. `offset ax`, `S_xy`.
+    pub quantity: String,
+    /// The value, rounded as printed.
+    pub value: String,
+    /// U = k·u, two significant digits, as printed.
+    pub expanded_u: String,
+    /// The unit of both.
+    pub unit: String,
+}
+
+/// One reference the results are traceable to.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ReferenceRow {
+    /// What it is used for.
+    pub quantity: String,
+    /// The instrument (or the model that gives the value).
+    pub instrument: String,
+    /// Its calibration certificate.
+    pub certificate: String,
+    /// Its value, as recorded.
+    pub value: String,
+    /// Its standard uncertainty u (k = 1), as recorded.
+    pub u: String,
+}
+
+/// One verification result with its limits and verdict.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CheckRow {
+    /// Step and quantity, e.g. `verification: zero_error ax`.
+    pub quantity: String,
+    /// The value.
+    pub value: String,
+    /// U = k·u.
+    pub expanded_u: String,
+    /// `[lower, upper]`.
+    pub limits: String,
+    /// The unit.
+    pub unit: String,
+    /// `pass`, `marginal` or `fail`.
+    pub verdict: String,
+}
+
+/// The record section.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RecordBlock {
+    /// The run id.
+    pub run_id: i64,
+    /// The channel coefficient set id, if any.
+    pub channel_set_id: Option<i64>,
+    /// The sensor set ids, `kind id`.
+    pub sensor_sets: Vec<Line>,
+}
+
+/// Whether and by whom the certificate is authorized.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Authorization {
+    /// `draft`, `authorized` or `invalid` (signed, but the stored sets no longer hash to the
+    /// signed value).
+    pub state: String,
+    /// What the certificate says about it, e.g. `DRAFT — not authorized`.
+    pub text: String,
+    /// The stored sign-off, if any.
+    pub signoff: Option<SignOff>,
+}
+
+/// The certificate number of run `run_id` of station `station_id`: `SC-`, the station id
+/// upper-cased with every character outside `A-Z 0-9` replaced by `-`, `-`, the run id in at
+/// least 6 digits. Unique per station database (run ids are).
+pub fn certificate_number(station_id: &str, run_id: i64) -> String {
+    let station: String = station_id
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() {
+                c.to_ascii_uppercase()
+            } else {
+                '-'
+            }
+        })
+        .collect();
+    format!("SC-{station}-{run_id:06}")
+}
+
+/// The document whose canonical JSON is hashed (module docs), from a run's detail.
+pub fn set_document(detail: &RunDetail) -> Value {
+    let channels = detail
+        .coefficients
+        .as_ref()
+        .map(|c| serde_json::to_value(&c.channels))
+        .transpose()
+        .ok()
+        .flatten()
+        .unwrap_or_else(|| json!([]));
+    let estimate = |v: Option<Value>| v.unwrap_or(Value::Null);
+    json!({
+        "format": SET_DOCUMENT_FORMAT,
+        "run_id": detail.run.id,
+        "serial": detail.run.serial.as_str(),
+        "channel_set_id": detail.run.coefficient_set_id,
+        "channels": channels,
+        "accelerometer": estimate(
+            detail.accelerometer.as_ref().and_then(|s| serde_json::to_value(&s.estimate).ok())
+        ),
+        "gyro": estimate(detail.gyro.as_ref().and_then(|s| serde_json::to_value(&s.estimate).ok())),
+    })
+}
+
+/// `value` as canonical JSON: object keys sorted by their UTF-8 bytes, no whitespace,
+/// strings and numbers as serde_json writes them.
+pub fn canonical_json(value: &Value) -> String {
+    let mut out = String::new();
+    write_canonical(value, &mut out);
+    out
+}
+
+fn write_canonical(value: &Value, out: &mut String) {
+    match value {
+        Value::Object(map) => {
+            let mut keys: Vec<&String> = map.keys().collect();
+            keys.sort();
+            out.push('{');
+            for (i, key) in keys.into_iter().enumerate() {
+                if i > 0 {
+                    out.push(',');
+                }
+                out.push_str(&Value::String(key.clone()).to_string());
+                out.push(':');
+                write_canonical(&map[key], out);
+            }
+            out.push('}');
+        }
+        Value::Array(items) => {
+            out.push('[');
+            for (i, item) in items.iter().enumerate() {
+                if i > 0 {
+                    out.push(',');
+                }
+                write_canonical(item, out);
+            }
+            out.push(']');
+        }
+        other => out.push_str(&other.to_string()),
+    }
+}
+
+/// The lower-case hex SHA-256 of the canonical JSON of the run's stored sets.
+pub fn set_hash(detail: &RunDetail) -> String {
+    hex(&crate::auth::sha256(
+        canonical_json(&set_document(detail)).as_bytes(),
+    ))
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// The certificate of `detail`'s run, or why it has none. `signoff` is the stored sign-off,
+/// if any.
+pub fn build(
+    detail: &RunDetail,
+    device: &DeviceFacts,
+    signoff: Option<SignOff>,
+) -> Result<Certificate, NoCertificate> {
+    let run = &detail.run;
+    if run.status != RunStatus::Passed {
+        return Err(NoCertificate::NotPassed {
+            status: run.status,
+            reason: run.reason.clone(),
+        });
+    }
+    let channels = detail
+        .coefficients
+        .as_ref()
+        .map(|c| c.channels.as_slice())
+        .unwrap_or(&[]);
+    if channels.is_empty() && detail.accelerometer.is_none() && detail.gyro.is_none() {
+        return Err(NoCertificate::NoCoefficients {
+            procedure: run.procedure.clone(),
+        });
+    }
+    let config = RunConfig::parse(&detail.config_toml);
+    let number = certificate_number(&run.station_id, run.id);
+    let sha256 = set_hash(detail);
+    let mut results = Vec::new();
+    if !channels.is_empty() {
+        let mut rows = Vec::new();
+        for c in channels {
+            let (value, u) = format_with_u(c.offset_v * 1e6, COVERAGE_K * c.offset_u_v * 1e6);
+            rows.push(row(format!("offset {}", c.name), value, u, "µV"));
+            let (value, u) = format_with_u(c.gain, COVERAGE_K * c.gain_u);
+            rows.push(row(format!("gain {}", c.name), value, u, "1"));
+        }
+        results.push(ResultTable {
+            caption: "Measurement channels: offset and gain (corrected reading = \
+                      (v_nominal − offset) / gain)"
+                .into(),
+            rows,
+        });
+    }
+    if let Some(set) = &detail.accelerometer {
+        let e = &set.estimate;
+        results.push(parameter_table(
+            &format!(
+                "Accelerometer triad ({} model): f = S·a + b, block frame",
+                e.model
+            ),
+            e.parameters.iter().map(|p| (&p.name, &p.unit, p.value, p.u)),
+        ));
+    }
+    if let Some(set) = &detail.gyro {
+        let e = &set.estimate;
+        results.push(parameter_table(
+            &format!(
+                "Gyro triad (g-sensitivity {}): ω = M·Ω + b + G·a, block frame",
+                e.g_sensitivity_model
+            ),
+            e.parameters.iter().map(|p| (&p.name, &p.unit, p.value, p.u)),
+        ));
+    }
+    let authorization = authorization(signoff, &sha256);
+    Ok(Certificate {
+        title: "Calibration certificate".into(),
+        number,
+        laboratory: format!(
+            "calibration station {} (no laboratory name or address is configured)",
+            run.station_id
+        ),
+        station_id: run.station_id.clone(),
+        device: DeviceBlock {
+            description: "strapdown inertial sensor block".into(),
+            model: config
+                .model
+                .clone()
+                .unwrap_or_else(|| "not recorded".into()),
+            serial: run.serial.to_string(),
+            firmware: device
+                .firmware_version
+                .clone()
+                .unwrap_or_else(|| "not recorded".into()),
+            board: run.board.clone(),
+            operator: run.operator.clone(),
+        },
+        method: MethodBlock {
+            procedure: run.procedure.clone(),
+            description: method_text(&run.procedure),
+        },
+        dates: DatesBlock {
+            started_at: run.started_at.clone(),
+            calibrated_at: run.ended_at.clone().unwrap_or_default(),
+            issued_at: authorization.signoff.as_ref().map(|s| s.signed_at.clone()),
+        },
+        conditions: conditions(&config, detail),
+        results,
+        coverage_k: COVERAGE_K,
+        rounding: "U = k·u with k = 2 (about 95 % coverage for a normal distribution), \
+                   rounded to two significant digits; each value is rounded to the same \
+                   decimal place. u is the stored standard uncertainty (GUM)."
+            .into(),
+        references: references(detail, &config),
+        decision_rule: decision_rule(&config),
+        checks: checks(detail),
+        software_version: run.software_version.clone(),
+        record: RecordBlock {
+            run_id: run.id,
+            channel_set_id: run.coefficient_set_id,
+            sensor_sets: device
+                .sensor_set_ids
+                .iter()
+                .map(|(kind, id)| Line {
+                    label: format!("{kind} set"),
+                    text: id.to_string(),
+                })
+                .collect(),
+        },
+        sha256,
+        hash_definition: format!(
+            "SHA-256 of the canonical JSON (keys sorted, no whitespace) of the stored sets: \
+             {{format: {SET_DOCUMENT_FORMAT}, run_id, serial, channel_set_id, channels, \
+             accelerometer, gyro}}, recomputable from GET /api/runs/{} (docs/http.md)",
+            run.id
+        ),
+        authorization,
+    })
+}
+
+fn row(quantity: String, value: String, expanded_u: String, unit: &str) -> ResultRow {
+    ResultRow {
+        quantity,
+        value,
+        expanded_u,
+        unit: unit.to_owned(),
+    }
+}
+
+fn parameter_table<'a>(
+    caption: &str,
+    parameters: impl Iterator<Item = (&'a String, &'a String, f64, f64)>,
+) -> ResultTable {
+    ResultTable {
+        caption: caption.to_owned(),
+        rows: parameters
+            .map(|(name, unit, value, u)| {
+                let (value, u) = format_with_u(value, COVERAGE_K * u);
+                row(name.clone(), value, u, unit)
+            })
+            .collect(),
+    }
+}
+
+fn authorization(signoff: Option<SignOff>, sha256: &str) -> Authorization {
+    match signoff {
+        None => Authorization {
+            state: "draft".into(),
+            text: "DRAFT — not authorized".into(),
+            signoff: None,
+        },
+        Some(s) if s.sha256 == sha256 => Authorization {
+            state: "authorized".into(),
+            text: format!(
+                "Authorized by {} ({}) at {}",
+                s.signed_by.strip_prefix("user:").unwrap_or(&s.signed_by),
+                s.signed_role,
+                utc_text(&s.signed_at)
+            ),
+            signoff: Some(s),
+        },
+        Some(s) => Authorization {
+            state: "invalid".into(),
+            text: format!(
+                "INVALID — the stored sets no longer match what {} signed at {} (signed \
+                 SHA-256 {})",
+                s.signed_by,
+                utc_text(&s.signed_at),
+                s.sha256
+            ),
+            signoff: Some(s),
+        },
+    }
+}
+
+/// `2026-12-16T10:24:25.123456Z` → `2026-12-16 10:24:25 UTC`.
+pub fn utc_text(rfc3339: &str) -> String {
+    let head: String = rfc3339.chars().take(19).collect();
+    format!("{} UTC", head.replace('T', " "))
+}
+
+/// The method of `procedure`, with its reference.
+fn method_text(procedure: &str) -> String {
+    const CHANNELS: &str = "two-stage channel calibration: zero and full-scale stages against \
+        the reference voltage, all channels at once, averaged over cycles and stages, the \
+        number of cycles computed from the measured noise, then verified on a fresh zero and \
+        reference measurement (strapcal method notes §3)";
+    const ACCEL: &str = "accelerometer triad calibration from static positions with local \
+        gravity as the reference: scale factors, misalignment and bias by least squares \
+        (12 parameters, 15 with pendulosity), verified at positions kept out of the fit \
+        (strapcal method notes §2, §3)";
+    const GYRO: &str = "gyro triad calibration from static positions (Earth rate) and rate-table \
+        rotations: bias, scale, misalignment and g-sensitivity by least squares, verified at \
+        positions and rates kept out of the fit (strapcal method notes §2, §3)";
+    match procedure {
+        "channels" => format!("Procedure channels: {CHANNELS}."),
+        "accel" => format!("Procedure accel: {ACCEL}."),
+        "gyro" => format!("Procedure gyro: {GYRO}."),
+        "full" => format!("Procedure full: {CHANNELS}; then {ACCEL}; then {GYRO}."),
+        other => format!("Procedure {other} (strapcal method notes)."),
+    }
+}
+
+/// What the certificate needs from the run's stored configuration (TOML); absent keys stay
+/// `None` and are said to be not recorded.
+#[derive(Debug, Default)]
+struct RunConfig {
+    model: Option<String>,
+    zero_limit_v: Option<f64>,
+    reference_limit_v: Option<f64>,
+    coverage_k: Option<f64>,
+    latitude_deg: Option<f64>,
+    height_m: Option<f64>,
+    gravity_mps2: Option<f64>,
+    table_rate_u_ppm: Option<f64>,
+}
+
+impl RunConfig {
+    fn parse(text: &str) -> Self {
+        let Ok(table) = text.parse::<toml::Table>() else {
+            return Self::default();
+        };
+        let get = |section: &str, key: &str| table.get(section).and_then(|s| s.get(key));
+        let num = |section: &str, key: &str| {
+            get(section, key).and_then(|v| v.as_float().or(v.as_integer().map(|i| i as f64)))
+        };
+        Self {
+            model: get("sensors", "limits")
+                .and_then(|l| l.get("model"))
+                .and_then(|m| m.as_str())
+                .map(str::to_owned),
+            zero_limit_v: num("verification", "zero_limit_v"),
+            reference_limit_v: num("verification", "reference_limit_v"),
+            coverage_k: num("verification", "coverage_k"),
+            latitude_deg: num("sensors", "latitude_deg"),
+            height_m: num("sensors", "height_m"),
+            gravity_mps2: num("sensors", "gravity_mps2"),
+            table_rate_u_ppm: num("sensors", "table_rate_u_ppm"),
+        }
+    }
+}
+
+fn conditions(config: &RunConfig, detail: &RunDetail) -> Vec<Line> {
+    let mut lines = vec![Line {
+        label: "ambient temperature".into(),
+        text: "not recorded (the station records no temperature)".into(),
+    }];
+    if detail.accelerometer.is_some() || detail.gyro.is_some() {
+        let site = match (config.latitude_deg, config.height_m) {
+            (Some(lat), Some(h)) => format!("latitude {lat}°, height {h} m"),
+            _ => "not recorded in the run's configuration".into(),
+        };
+        lines.push(Line {
+            label: "site".into(),
+            text: site,
+        });
+    }
+    lines
+}
+
+fn references(detail: &RunDetail, config: &RunConfig) -> Vec<ReferenceRow> {
+    let run = &detail.run;
+    let mut rows = vec![ReferenceRow {
+        quantity: "reference voltage U_ref (channel gains)".into(),
+        instrument: run.reference_instrument.clone(),
+        certificate: run.reference_certificate.clone(),
+        value: format!("{} V", run.reference_value_v),
+        u: format!("{} V", run.reference_u_v),
+    }];
+    if let Some(set) = &detail.accelerometer {
+        let source = if config.gravity_mps2.is_some() {
+            "measured local gravity, from the station configuration"
+        } else {
+            "WGS-84 normal gravity at the site (computed)"
+        };
+        rows.push(ReferenceRow {
+            quantity: "local gravity g (accelerometers)".into(),
+            instrument: source.into(),
+            certificate: "none recorded".into(),
+            value: format!("{} m/s²", set.estimate.gravity_mps2),
+            u: "not recorded".into(),
+        });
+    }
+    if let Some(set) = &detail.gyro {
+        rows.push(ReferenceRow {
+            quantity: "Earth rate at the site; table rate (gyros)".into(),
+            instrument: format!(
+                "WGS-84 Earth rate at latitude {}°; rate table",
+                set.estimate.latitude_deg
+            ),
+            certificate: "none recorded".into(),
+            value: "rates of the run's configuration".into(),
+            u: match config.table_rate_u_ppm {
+                Some(ppm) => format!("table rate {ppm} ppm"),
+                None => "not recorded".into(),
+            },
+        });
+    }
+    rows
+}
+
+fn decision_rule(config: &RunConfig) -> String {
+    let k = config
+        .coverage_k
+        .map(|k| k.to_string())
+        .unwrap_or_else(|| "k (not recorded)".into());
+    let limits = match (config.zero_limit_v, config.reference_limit_v) {
+        (Some(z), Some(r)) => format!(
+            " Channel verification limits of this run: corrected zero within ±{z} V, corrected \
+             reference within U_ref ±{r} V; sensor parameters and residuals against the block \
+             model's datasheet limits, listed with each check."
+        ),
+        _ => " The limits are listed with each check.".into(),
+    };
+    format!(
+        "Each verification result is judged with a guard band equal to its expanded uncertainty \
+         U = k·u, k = {k} (ILAC-G8:09/2019, guard band w = U): pass when value ± U lies within \
+         the limits, fail when value ± U lies entirely outside them, marginal when it straddles \
+         a limit. The run fails, and gets no certificate, when any result is fail; marginal \
+         results do not fail the run and are reported below as marginal.{limits}"
+    )
+}
+
+fn checks(detail: &RunDetail) -> Vec<CheckRow> {
+    detail
+        .measurements
+        .iter()
+        .filter(|m| m.lower_limit.is_some() || m.upper_limit.is_some())
+        .map(|m| {
+            let (value, u) = format_with_u(m.value, COVERAGE_K * m.u);
+            let bound = |b: Option<f64>| b.map(|b| format!("{b:e}")).unwrap_or_else(|| "-".into());
+            let channel = m.channel.as_deref().map(|c| format!(" {c}")).unwrap_or_default();
+            CheckRow {
+                quantity: format!("{}: {}{channel}", m.step, m.name),
+                value,
+                expanded_u: u,
+                limits: format!("[{}, {}]", bound(m.lower_limit), bound(m.upper_limit)),
+                unit: m.unit.clone(),
+                verdict: m.verdict.clone().unwrap_or_else(|| "-".into()),
+            }
+        })
+        .collect()
+}
+
+/// `value` and its expanded uncertainty `u` as printed: U with two significant digits,
+/// the value to the same decimal place; in fixed notation down to 10⁻⁹, else both scaled by
+/// the same power of ten (`123.4e-12`).
+pub fn format_with_u(value: f64, u: f64) -> (String, String) {
+    if !(u.is_finite() && u > 0.0) {
+        return (format!("{value}"), format!("{u}"));
+    }
+    let decimals = 1 - u.log10().floor() as i32;
+    // Rounding may carry U to the next decade (9.96 → 10): one digit fewer then.
+    let decimals = if round_to(u, decimals) >= 10f64.powi(2 - decimals) {
+        decimals - 1
+    } else {
+        decimals
+    };
+    if (0..=9).contains(&decimals) {
+        let d = decimals as usize;
+        (format!("{value:.d$}"), format!("{u:.d$}"))
+    } else if decimals < 0 {
+        (
+            format!("{:.0}", round_to(value, decimals)),
+            format!("{:.0}", round_to(u, decimals)),
+        )
+    } else {
+        let exponent = -decimals + 1;
+        let scale = 10f64.powi(exponent);
+        (
+            format!("{:.1}e{exponent}", value / scale),
+            format!("{:.1}e{exponent}", u / scale),
+        )
+    }
+}
+
+fn round_to(x: f64, decimals: i32) -> f64 {
+    let scale = 10f64.powi(decimals);
+    (x * scale).round() / scale
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_are_rounded_to_two_digits_of_u() {
+        assert_eq!(
+            format_with_u(125.0, 3.0),
+            ("125.0".to_owned(), "3.0".to_owned())
+        );
+        assert_eq!(
+            format_with_u(1.0000123, 6e-6),
+            ("1.0000123".to_owned(), "0.0000060".to_owned())
+        );
+        assert_eq!(
+            format_with_u(0.0123456, 0.000996),
+            ("0.0123".to_owned(), "0.0010".to_owned())
+        );
+        assert_eq!(
+            format_with_u(1.2346e-9, 2.3e-11),
+            ("123.5e-11".to_owned(), "2.3e-11".to_owned())
+        );
+        assert_eq!(
+            format_with_u(1234.0, 56.0),
+            ("1234".to_owned(), "56".to_owned())
+        );
+        assert_eq!(
+            format_with_u(12344.0, 567.0),
+            ("12340".to_owned(), "570".to_owned())
+        );
+    }
+
+    #[test]
+    fn canonical_json_sorts_keys_and_has_no_whitespace() {
+        let v = json!({"b": [1, 2.5, {"z": null, "a": "x"}], "a": -0.0});
+        assert_eq!(canonical_json(&v), r#"{"a":-0.0,"b":[1,2.5,{"a":"x","z":null}]}"#);
+    }
+
+    #[test]
+    fn certificate_numbers_are_ascii() {
+        assert_eq!(certificate_number("line-2 bench/A", 12), "SC-LINE-2-BENCH-A-000012");
+        assert_eq!(certificate_number("s", 1234567), "SC-S-1234567");
+    }
+}
