@@ -6,15 +6,16 @@
 //! **The hash.** [`set_document`] is the run's stored sets as one JSON object
 //!
 //! ```text
-//! {"accelerometer": <estimate>|null, "channel_set_id": <id>|null, "channels": [...],
-//!  "format": "strapcal-certificate-sets/1", "gyro": <estimate>|null, "run_id": <id>,
+//! {"accelerometer": <set>|null, "channel_set_id": <id>|null, "channels": [...],
+//!  "format": "strapcal-certificate-sets/1", "gyro": <set>|null, "run_id": <id>,
 //!  "serial": "<serial>"}
 //! ```
 //!
 //! where `channels` are the channel set's rows as `GET /api/runs/{id}` serves them
 //! (`coefficients.channels`: `index`, `name`, `offset_v`, `offset_u_v`, `gain`, `gain_u`, by
-//! index; empty without a channel set) and `<estimate>` is a sensor set's stored estimate
-//! (`accelerometer.estimate` / `gyro.estimate` of the same answer). [`canonical_json`] writes
+//! index; empty without a channel set), `channel_set_id` is `run.coefficient_set_id`, and
+//! `<set>` is a sensor set as the same answer serves it (`accelerometer` / `gyro`: its
+//! `run_id`, `calibrated_at` and the stored estimate's fields). [`canonical_json`] writes
 //! it with object keys sorted (byte order), no whitespace, strings and numbers as serde_json
 //! writes them (the shortest text that reads back to the same f64); the certificate's
 //! `sha256` is the lower-case hex SHA-256 of those UTF-8 bytes. Anyone can recompute it from
@@ -282,9 +283,9 @@ pub fn set_document(detail: &RunDetail) -> Value {
         "channel_set_id": detail.run.coefficient_set_id,
         "channels": channels,
         "accelerometer": estimate(
-            detail.accelerometer.as_ref().and_then(|s| serde_json::to_value(&s.estimate).ok())
+            detail.accelerometer.as_ref().and_then(|s| serde_json::to_value(s).ok())
         ),
-        "gyro": estimate(detail.gyro.as_ref().and_then(|s| serde_json::to_value(&s.estimate).ok())),
+        "gyro": estimate(detail.gyro.as_ref().and_then(|s| serde_json::to_value(s).ok())),
     })
 }
 

@@ -7,7 +7,7 @@
 //! Layout is done first (text positions from the Helvetica metrics), pages are written after,
 //! when their count is known.
 
-use pdf_writer::{Content, Name, Pdf, Rect, Ref, Str, TextStr};
+use pdf_writer::{Content, Finish, Name, Pdf, Rect, Ref, Str, TextStr};
 
 use super::{Certificate, utc_text};
 
@@ -424,9 +424,10 @@ fn write(cert: &Certificate, pages: Vec<Vec<Op>>) -> Vec<u8> {
         page.media_box(Rect::new(0.0, 0.0, PAGE_W, PAGE_H))
             .parent(tree)
             .contents(content_ref(i));
-        let mut fonts = page.resources().fonts();
-        fonts.pair(REGULAR, regular).pair(BOLD, bold);
-        fonts.finish();
+        page.resources()
+            .fonts()
+            .pair(REGULAR, regular)
+            .pair(BOLD, bold);
         page.finish();
         let mut content = Content::new();
         let mut all = page_frame(cert, i + 1, n);
@@ -621,7 +622,6 @@ pub fn winansi(text: &str) -> Vec<u8> {
             '…' => out.push(0x85),
             '•' => out.push(0x95),
             '⁻' => out.push(b'-'),
-            '¹' => out.push(0xb9),
             _ => {
                 let spelled = match c {
                     'ω' => "omega",

@@ -116,7 +116,6 @@ fn canonical(value: &Value) -> String {
 
 /// The certificate hash recomputed from `GET /api/runs/{id}` alone.
 fn recomputed_hash(detail: &Value) -> String {
-    let estimate = |kind: &str| detail[kind]["estimate"].clone();
     let channels = match &detail["coefficients"] {
         Value::Null => json!([]),
         c => c["channels"].clone(),
@@ -127,8 +126,8 @@ fn recomputed_hash(detail: &Value) -> String {
         "serial": detail["run"]["serial"],
         "channel_set_id": detail["run"]["coefficient_set_id"],
         "channels": channels,
-        "accelerometer": estimate("accelerometer"),
-        "gyro": estimate("gyro"),
+        "accelerometer": detail["accelerometer"],
+        "gyro": detail["gyro"],
     });
     let hash = auth::sha256(canonical(&document).as_bytes());
     hash.iter().map(|b| format!("{b:02x}")).collect()
@@ -183,7 +182,7 @@ async fn a_full_run_has_a_certificate_in_html_json_and_pdf_with_a_recomputable_h
     assert_eq!(cert["coverage_k"], 2.0);
     // Every stored coefficient is on it: offset and gain per channel, every sensor parameter.
     let channels = detail["coefficients"]["channels"].as_array().unwrap().len();
-    let parameters = |kind: &str| detail[kind]["estimate"]["parameters"].as_array().unwrap().len();
+    let parameters = |kind: &str| detail[kind]["parameters"].as_array().unwrap().len();
     assert!(channels >= 6);
     let rows = result_rows(&cert);
     assert_eq!(
