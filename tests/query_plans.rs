@@ -40,6 +40,7 @@ const GROWING: &[&str] = &[
     "noise_channels",
     "noise_curve_points",
     "noise_terms",
+    "certificate_signoffs",
 ];
 
 /// Partial indexes whose size does not grow with the history (runs running now).
@@ -87,7 +88,7 @@ impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for Statements {
 
 /// The station database the routes read: two devices with channel runs (one passed, one
 /// failed) and a noise run through the real binary.
-async fn station(dir: &std::path::Path) -> (std::path::PathBuf, i64, i64) {
+async fn station(dir: &std::path::Path) -> (std::path::PathBuf, i64, i64, i64) {
     let db = dir.join("station.db");
     let config = dir.join("station.toml");
     std::fs::write(&config, "[noise]\nduration_s = 2.0\n").unwrap();
@@ -138,13 +139,13 @@ async fn station(dir: &std::path::Path) -> (std::path::PathBuf, i64, i64) {
         .await
         .unwrap();
     store.close().await;
-    (db, passed, noise)
+    (db, passed, failed, noise)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn every_query_of_the_server_uses_an_index() {
     let dir = tempfile::tempdir().unwrap();
-    let (db, passed, noise) = station(dir.path()).await;
+    let (db, passed, failed, noise) = station(dir.path()).await;
 
     let statements = Statements::default();
     let subscriber = tracing_subscriber::registry()
@@ -217,6 +218,12 @@ async fn every_query_of_the_server_uses_an_index() {
         "/api/audit?after=1&limit=2".into(),
         "/api/session".into(),
         "/login".into(),
+        format!("/runs/{passed}/certificate"),
+        format!("/runs/{passed}/certificate.pdf"),
+        format!("/api/runs/{passed}/certificate"),
+        format!("/api/runs/{failed}/certificate"),
+        format!("/api/runs/{noise}/certificate"),
+        "/api/runs/999/certificate".into(),
     ];
     let cookie = format!("strapcal_session={session_id}");
     let bearer = format!("Bearer {token}");
@@ -251,6 +258,24 @@ async fn every_query_of_the_server_uses_an_index() {
         .unwrap()
         .status();
     assert_eq!(posted.as_u16(), 201, "POST a note");
+    let signed = client
+        .post(format!("{base}/runs/{passed}/certificate/signoff"))
+        .header("authorization", &bearer)
+        .json(&json!({}))
+        .send()
+        .await
+        .unwrap()
+        .status();
+    assert_eq!(signed.as_u16(), 200, "sign off a certificate");
+    // Read again once signed (the sign-off row is read back with the certificate).
+    let (page, pdf) = (
+        format!("{base}/runs/{passed}/certificate"),
+        format!("{base}/runs/{passed}/certificate.pdf"),
+    );
+    for url in [page, pdf] {
+        let status = client.get(&url).send().await.unwrap().status();
+        assert!(status.is_success(), "{url}: {status}");
+    }
     shutdown.cancel();
     server.await.unwrap().unwrap();
 

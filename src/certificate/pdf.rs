@@ -478,8 +478,10 @@ fn page_frame(cert: &Certificate, i: i32, n: i32) -> Vec<Op> {
             bold: false,
             size: SMALL,
             text: winansi(&format!(
-                "{} · run {} · SHA-256 {}",
-                cert.software_version, cert.record.run_id, cert.sha256
+                "{} · run {} · SHA-256 {}…",
+                cert.software_version,
+                cert.record.run_id,
+                &cert.sha256[..cert.sha256.len().min(16)]
             )),
             color: BLACK,
         },
@@ -491,8 +493,8 @@ fn page_frame(cert: &Certificate, i: i32, n: i32) -> Vec<Op> {
             "DRAFT - not authorized"
         };
         ops.push(Op::Text {
-            x: PAGE_W / 2.0 - text_width(text, BODY, true) / 2.0,
-            y: PAGE_H - 36.0,
+            x: PAGE_W - MARGIN - text_width(text, BODY, true),
+            y: 34.0,
             bold: true,
             size: BODY,
             text: winansi(text),
