@@ -146,7 +146,10 @@ pub(super) async fn certificate_pdf(
         .map_err(|e| AppError::Template(format!("the PDF file name: {e}")))?;
     Ok((
         [
-            (header::CONTENT_TYPE, HeaderValue::from_static("application/pdf")),
+            (
+                header::CONTENT_TYPE,
+                HeaderValue::from_static("application/pdf"),
+            ),
             (header::CONTENT_DISPOSITION, disposition),
         ],
         bytes,
@@ -238,5 +241,6 @@ fn already_signed(cert: &Certificate) -> CertError {
 
 /// A form body's fields.
 fn serde_urlencoded_form(body: &[u8]) -> Result<SignOffBody, AppError> {
-    serde_urlencoded::from_bytes(body).map_err(|e| AppError::BadRequest(format!("invalid sign-off form: {e}")))
+    serde_urlencoded::from_bytes(body)
+        .map_err(|e| AppError::BadRequest(format!("invalid sign-off form: {e}")))
 }

@@ -121,8 +121,14 @@ pub fn router(state: AppState) -> Router {
         .route("/runs/{id}/noise", get(noise::noise_page))
         .route("/runs/{id}/allan/{file}", get(noise::allan_plot))
         .route("/runs/{id}/certificate", get(certificate::certificate_page))
-        .route("/runs/{id}/certificate.pdf", get(certificate::certificate_pdf))
-        .route("/api/runs/{id}/certificate", get(certificate::certificate_json))
+        .route(
+            "/runs/{id}/certificate.pdf",
+            get(certificate::certificate_pdf),
+        )
+        .route(
+            "/api/runs/{id}/certificate",
+            get(certificate::certificate_json),
+        )
         .route("/static/certificate.css", get(certificate::certificate_css))
         .route_layer(from_fn_with_state(state.clone(), auth::read_guard))
         .merge(auth::routes())

@@ -47,7 +47,10 @@ impl Store {
             .fetch_optional(&self.reader)
             .await
             .map_err(|e| {
-                StorageError::query(format!("reading the certificate sign-off of run {run_id}"), e)
+                StorageError::query(
+                    format!("reading the certificate sign-off of run {run_id}"),
+                    e,
+                )
             })
     }
 
@@ -105,7 +108,10 @@ impl Store {
     }
 
     /// The ids of the sensor sets run `run_id` produced, as `(kind, id)` sorted by kind.
-    pub async fn run_sensor_set_ids(&self, run_id: i64) -> Result<Vec<(String, i64)>, StorageError> {
+    pub async fn run_sensor_set_ids(
+        &self,
+        run_id: i64,
+    ) -> Result<Vec<(String, i64)>, StorageError> {
         sqlx::query_as("SELECT kind, id FROM sensor_sets WHERE run_id = ? ORDER BY kind")
             .bind(run_id)
             .fetch_all(&self.reader)

@@ -177,7 +177,11 @@ async fn a_full_run_has_a_certificate_in_html_json_and_pdf_with_a_recomputable_h
         .await;
     assert_eq!(status, 200, "{cert}");
     assert_eq!(cert["title"], "Calibration certificate");
-    assert_eq!(cert["sha256"], recomputed_hash(&detail), "the hash is recomputable");
+    assert_eq!(
+        cert["sha256"],
+        recomputed_hash(&detail),
+        "the hash is recomputable"
+    );
     assert_eq!(cert["authorization"]["state"], "draft");
     assert_eq!(cert["coverage_k"], 2.0);
     // Every stored coefficient is on it: offset and gain per channel, every sensor parameter.
@@ -243,7 +247,10 @@ async fn a_full_run_has_a_certificate_in_html_json_and_pdf_with_a_recomputable_h
         .and_then(|rest| rest.split_whitespace().next())
         .and_then(|n| n.parse().ok())
         .expect("page 1 of n");
-    assert!(n >= 2, "the results and checks of a full run take more than a page");
+    assert!(
+        n >= 2,
+        "the results and checks of a full run take more than a page"
+    );
     for i in 1..=n {
         assert!(text.contains(&format!("page {i} of {n}")), "page {i}");
     }
@@ -252,7 +259,10 @@ async fn a_full_run_has_a_certificate_in_html_json_and_pdf_with_a_recomputable_h
         text.matches(number).count() >= n,
         "the certificate number is on every page"
     );
-    assert!(text.contains("±") || text.contains("µV"), "WinAnsi signs survive");
+    assert!(
+        text.contains("±") || text.contains("µV"),
+        "WinAnsi signs survive"
+    );
 
     let png_prefix = screenshots.join("certificate-page1");
     let mut to_png = poppler("pdftoppm");
@@ -262,7 +272,10 @@ async fn a_full_run_has_a_certificate_in_html_json_and_pdf_with_a_recomputable_h
         .arg(&png_prefix);
     run(to_png);
     let png = std::fs::read(screenshots.join("certificate-page1.png")).unwrap();
-    assert!(png.len() > 1000 && png.starts_with(b"\x89PNG"), "a rendered page 1");
+    assert!(
+        png.len() > 1000 && png.starts_with(b"\x89PNG"),
+        "a rendered page 1"
+    );
 }
 
 /// A store with a passed channel run, a failed run and a running run of SB-001, and users
@@ -350,14 +363,24 @@ async fn sign_form(server: &Server, run_id: i64, cookie: Option<&str>, csrf: Opt
         request = request.header(COOKIE, cookie);
     }
     let fields: Vec<(&str, &str)> = csrf.map(|c| ("csrf", c)).into_iter().collect();
-    request.form(&fields).send().await.unwrap().status().as_u16()
+    request
+        .form(&fields)
+        .send()
+        .await
+        .unwrap()
+        .status()
+        .as_u16()
 }
 
 #[tokio::test]
 async fn signoff_takes_an_engineer_with_csrf_is_audited_and_happens_once() {
     let (store, passed, _, _) = seeded().await;
     let server = Server::start(store.clone()).await;
-    assert_eq!(sign_form(&server, passed, None, None).await, 401, "anonymous");
+    assert_eq!(
+        sign_form(&server, passed, None, None).await,
+        401,
+        "anonymous"
+    );
     for name in ["vera", "otto"] {
         let (cookie, csrf) = login(&server, name).await;
         assert_eq!(
@@ -397,7 +420,11 @@ async fn signoff_takes_an_engineer_with_csrf_is_audited_and_happens_once() {
         .send()
         .await
         .unwrap();
-    assert_eq!(stale.status().as_u16(), 409, "a hash other than the stored sets'");
+    assert_eq!(
+        stale.status().as_u16(),
+        409,
+        "a hash other than the stored sets'"
+    );
     assert_eq!(
         sign_form(&server, passed, Some(&cookie), Some(&csrf)).await,
         303
@@ -408,7 +435,10 @@ async fn signoff_takes_an_engineer_with_csrf_is_audited_and_happens_once() {
         .await;
     assert_eq!(cert["authorization"]["state"], "authorized", "{cert}");
     let text = cert["authorization"]["text"].as_str().unwrap();
-    assert!(text.starts_with("Authorized by erin (engineer) at "), "{text}");
+    assert!(
+        text.starts_with("Authorized by erin (engineer) at "),
+        "{text}"
+    );
     assert!(text.ends_with(" UTC"), "{text}");
     assert_eq!(cert["authorization"]["signoff"]["sha256"], cert["sha256"]);
     let (_, html) = server.get(&format!("/runs/{passed}/certificate")).await;
@@ -443,7 +473,12 @@ async fn an_engineer_token_signs_with_json_and_no_csrf() {
     let (store, passed, failed, _) = seeded().await;
     let secret = auth::new_token_secret().unwrap();
     let id = store
-        .create_token(Role::Engineer, "mes", &auth::sha256(secret.as_bytes()), "cli:test")
+        .create_token(
+            Role::Engineer,
+            "mes",
+            &auth::sha256(secret.as_bytes()),
+            "cli:test",
+        )
         .await
         .unwrap();
     let token = auth::format_token(id, &secret);
@@ -475,7 +510,10 @@ async fn runs_that_did_not_pass_have_no_certificate_and_say_why() {
         let (status, body) = server.get_json(&path).await;
         assert_eq!(status, 404, "{path}");
         let error = body["error"].as_str().unwrap();
-        assert!(error.contains("failed") && error.contains("passed"), "{error}");
+        assert!(
+            error.contains("failed") && error.contains("passed"),
+            "{error}"
+        );
     }
     let (status, body) = server
         .get_json(&format!("/api/runs/{running}/certificate"))
@@ -485,7 +523,9 @@ async fn runs_that_did_not_pass_have_no_certificate_and_say_why() {
     let (status, _) = server.get_json("/api/runs/999/certificate").await;
     assert_eq!(status, 404);
     for id in ["01", "+1", "0", "-1"] {
-        let (status, _) = server.get_json(&format!("/runs/{id}/certificate.pdf")).await;
+        let (status, _) = server
+            .get_json(&format!("/runs/{id}/certificate.pdf"))
+            .await;
         assert_eq!(status, 400, "run id {id:?}");
     }
 }
