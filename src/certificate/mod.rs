@@ -579,6 +579,28 @@ mod tests {
     }
 
     #[test]
+    fn a_signoff_of_another_hash_is_invalid() {
+        let signoff = SignOff {
+            run_id: 1,
+            certificate_number: "SC-S-000001".into(),
+            signed_by: "user:erin".into(),
+            signed_role: "engineer".into(),
+            signed_at: "2026-12-16T10:24:25.123456Z".into(),
+            sha256: "a".repeat(64),
+        };
+        let ok = authorization(Some(signoff.clone()), &"a".repeat(64));
+        assert_eq!(ok.state, "authorized");
+        assert_eq!(
+            ok.text,
+            "Authorized by erin (engineer) at 2026-12-16 10:24:25 UTC"
+        );
+        let changed = authorization(Some(signoff), &"b".repeat(64));
+        assert_eq!(changed.state, "invalid");
+        assert!(changed.text.starts_with("INVALID"), "{}", changed.text);
+        assert_eq!(authorization(None, "x").text, "DRAFT — not authorized");
+    }
+
+    #[test]
     fn certificate_numbers_are_ascii() {
         assert_eq!(
             certificate_number("line-2 bench/A", 12),
