@@ -29,6 +29,10 @@
 //!   recent calibrations, ± u bars (SVG);
 //! - `GET /devices/{serial}/compare?a=RUN&b=RUN` — two of the device's runs side by side:
 //!   each coefficient, the difference and z = diff / √(u_a² + u_b²) (HTML).
+//! - `GET /runs/{id}/certificate`, `GET /runs/{id}/certificate.pdf`,
+//!   `GET /api/runs/{id}/certificate` — a passed run's calibration certificate (HTML for
+//!   print, PDF, JSON), `POST /runs/{id}/certificate/signoff` — an engineer authorizes it
+//!   (`certificate.rs`); `GET /static/certificate.css` — its print style sheet.
 //!
 //! Errors are JSON `{"error": "..."}` with status 400 (bad serial, run id or query in the
 //! URL), 403 (a `Host` or `Origin` not allowed), 404 (unknown device, run or route), 405
@@ -40,6 +44,7 @@ mod api;
 pub mod auth;
 mod coefficient_list;
 mod drift;
+mod certificate;
 mod error;
 mod errorbars;
 mod extract;
@@ -154,8 +159,22 @@ pub fn router(state: AppState) -> Router {
         .route("/runs/{id}/residuals/{file}", get(run_page::residual_plot))
         .route("/devices/{serial}/drift/{file}", get(drift::drift_plot))
         .route("/devices/{serial}/compare", get(drift::compare))
+        .route("/runs/{id}/certificate", get(certificate::certificate_page))
+        .route(
+            "/runs/{id}/certificate.pdf",
+            get(certificate::certificate_pdf),
+        )
+        .route(
+            "/api/runs/{id}/certificate",
+            get(certificate::certificate_json),
+        )
+        .route("/static/certificate.css", get(certificate::certificate_css))
         .route_layer(from_fn_with_state(state.clone(), auth::read_guard))
         .merge(auth::routes())
+        .route(
+            "/runs/{id}/certificate/signoff",
+            axum::routing::post(certificate::signoff),
+        )
         .fallback(api::no_route)
         .method_not_allowed_fallback(api::wrong_method)
         .layer(DefaultBodyLimit::max(MAX_REQUEST_BODY));

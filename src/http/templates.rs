@@ -20,6 +20,7 @@ const TEMPLATES: &[(&str, &str)] = &[
     ("block.svg", include_str!("../../web/templates/block.svg")),
     ("run.html", include_str!("../../web/templates/run.html")),
     ("compare.html", include_str!("../../web/templates/compare.html")),
+    ("certificate.html", include_str!("../../web/templates/certificate.html")),
 ];
 
 /// The loaded templates; built once per server ([`super::AppState`]).

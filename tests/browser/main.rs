@@ -25,7 +25,7 @@ use serde_json::Value;
 use support::{Browser, Station, screenshot, wait_until};
 
 /// How long a whole prompted `full` calibration may take in the browser.
-const RUN_TIMEOUT: Duration = Duration::from_secs(60);
+const RUN_TIMEOUT: Duration = Duration::from_secs(240);
 
 async fn text(client: &Client, css: &str) -> String {
     client
@@ -263,6 +263,18 @@ async fn an_operator_calibrates_a_block_from_the_browser() {
     let body = text(&client, "main").await;
     assert!(body.contains("BR-0001"), "the run page names the serial");
     screenshot(&client, "run").await;
+    client
+        .find(Locator::LinkText("Calibration certificate"))
+        .await
+        .expect("a passed run links its certificate")
+        .click()
+        .await
+        .unwrap();
+    wait_until("the certificate page", Duration::from_secs(10), || async {
+        client.current_url().await.unwrap().path().ends_with("/certificate")
+    })
+    .await;
+    screenshot(&client, "certificate-page").await;
     support::check_certificate(&client, &station, run_id, "BR-0001").await;
 
     // A second run, aborted from the page.

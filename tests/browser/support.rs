@@ -346,6 +346,12 @@ pub async fn check_certificate(client: &Client, station: &Station, run_id: i64, 
 
 /// The printed values of every result of a certificate's JSON.
 fn certificate_values(certificate: &Value) -> Vec<String> {
-    let _ = certificate;
-    Vec::new()
+    certificate["results"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .flat_map(|table| table["rows"].as_array().into_iter().flatten())
+        .flat_map(|row| [&row["value"], &row["expanded_u"]])
+        .filter_map(|v| v.as_str().map(str::to_owned))
+        .collect()
 }
