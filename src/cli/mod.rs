@@ -99,7 +99,9 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             let station = config.as_deref().map(Config::load).transpose()?;
             let http = station
                 .as_ref()
-                .map_or_else(crate::config::HttpConfig::default, |c| c.station.http.clone());
+                .map_or_else(crate::config::HttpConfig::default, |c| {
+                    c.station.http.clone()
+                });
             // The panel's configurations: the station's file first (the default), then the
             // built-in one.
             let mut configs = Vec::new();

@@ -42,9 +42,9 @@
 
 mod api;
 pub mod auth;
+mod certificate;
 mod coefficient_list;
 mod drift;
-mod certificate;
 mod error;
 mod errorbars;
 mod extract;

@@ -64,7 +64,10 @@ pub(super) async fn panel_js() -> impl IntoResponse {
 const PROCEDURES: [(&str, &str); 5] = [
     ("full", "full — channels, accelerometers and gyros"),
     ("channels", "channels — two-stage channel calibration"),
-    ("accel", "accel — accelerometers (needs a current channel set)"),
+    (
+        "accel",
+        "accel — accelerometers (needs a current channel set)",
+    ),
     ("gyro", "gyro — gyros (needs a current channel set)"),
     ("noise", "noise — Allan deviation and noise terms"),
 ];
@@ -224,7 +227,9 @@ pub(super) async fn abort(
     let board = state.panel.run(id)?.view().board;
     state
         .store
-        .append_audit(&NewAudit::new(&actor, "panel.abort", board).with_detail(json!({ "live_id": id })))
+        .append_audit(
+            &NewAudit::new(&actor, "panel.abort", board).with_detail(json!({ "live_id": id })),
+        )
         .await?;
     Ok(Json(json!({ "id": id, "aborting": true })))
 }
@@ -260,12 +265,14 @@ pub(super) async fn answer(
     let board = state.panel.run(id)?.view().board;
     state
         .store
-        .append_audit(&NewAudit::new(&actor, "panel.answer", board).with_detail(json!({
-            "live_id": id,
-            "prompt": body.prompt,
-            "answer": body.answer,
-            "condition": condition,
-        })))
+        .append_audit(
+            &NewAudit::new(&actor, "panel.answer", board).with_detail(json!({
+                "live_id": id,
+                "prompt": body.prompt,
+                "answer": body.answer,
+                "condition": condition,
+            })),
+        )
         .await?;
     Ok(Json(json!({ "id": id, "prompt": body.prompt })))
 }
@@ -292,7 +299,9 @@ pub(super) async fn prompt_svg(
             AppError::NotFound(format!("question {seq} of live run {id} is not open"))
         })?;
     let rows = prompt.c_block_from_ned.ok_or_else(|| {
-        AppError::NotFound(format!("question {seq} of live run {id} has no orientation"))
+        AppError::NotFound(format!(
+            "question {seq} of live run {id} has no orientation"
+        ))
     })?;
     let svg = state.templates.render(
         "block.svg",

@@ -227,7 +227,11 @@ pub struct LiveProgress(pub Arc<LiveRun>);
 
 impl Progress for LiveProgress {
     fn begin(&self, step: &str, total_samples: u64) {
-        *self.0.step_started.lock().unwrap_or_else(|p| p.into_inner()) = Some(Instant::now());
+        *self
+            .0
+            .step_started
+            .lock()
+            .unwrap_or_else(|p| p.into_inner()) = Some(Instant::now());
         self.0.update(|v| {
             v.state = LiveState::Running;
             v.step = Some(step.to_owned());

@@ -98,7 +98,10 @@ pub struct Panel {
 impl std::fmt::Debug for Panel {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Panel")
-            .field("runs", &self.inner.runs.lock().map(|r| r.len()).unwrap_or(0))
+            .field(
+                "runs",
+                &self.inner.runs.lock().map(|r| r.len()).unwrap_or(0),
+            )
             .finish()
     }
 }
@@ -241,9 +244,12 @@ impl Panel {
     pub fn abort(&self, id: u64, actor: &str) -> Result<(), PanelError> {
         let run = self.run(id)?;
         if run.view().state.ended() {
-            return Err(PanelError::Conflict(format!("live run {id} has already ended")));
+            return Err(PanelError::Conflict(format!(
+                "live run {id} has already ended"
+            )));
         }
-        run.cancel.cancel(format!("aborted from the panel by {actor}"));
+        run.cancel
+            .cancel(format!("aborted from the panel by {actor}"));
         Ok(())
     }
 

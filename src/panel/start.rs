@@ -131,17 +131,15 @@ pub(super) fn plan(request: &StartRequest, settings: &PanelSettings) -> Result<P
     })?;
     let expected_serial = match request.serial.as_deref().map(str::trim) {
         None | Some("") => None,
-        Some(text) => Some(
-            SerialNumber::parse(text).map_err(|e| invalid(format!("serial {text:?}: {e}")))?,
-        ),
+        Some(text) => {
+            Some(SerialNumber::parse(text).map_err(|e| invalid(format!("serial {text:?}: {e}")))?)
+        }
     };
     let prompt = match request.rig.as_deref().unwrap_or("auto") {
         "auto" | "" => false,
         "prompt" => true,
         other => {
-            return Err(invalid(format!(
-                "rig {other:?}: expected auto or prompt"
-            )));
+            return Err(invalid(format!("rig {other:?}: expected auto or prompt")));
         }
     };
     let board = request.board.trim();
@@ -166,8 +164,8 @@ pub(super) fn plan(request: &StartRequest, settings: &PanelSettings) -> Result<P
             }
         }
         (text, None) => {
-            let selector =
-                BoardSelector::parse(text).map_err(|e| invalid(format!("board {text:?}: {e:#}")))?;
+            let selector = BoardSelector::parse(text)
+                .map_err(|e| invalid(format!("board {text:?}: {e:#}")))?;
             match &selector {
                 BoardSelector::Serial { path, .. } if !path.starts_with("/dev/") => {
                     return Err(invalid(format!(
@@ -231,7 +229,13 @@ pub(super) async fn run(
         .await;
     let mut opened = match opened {
         Some(Ok(opened)) => opened,
-        Some(Err(e)) => return end(&live, LiveState::Failed, format!("opening the board: {e:#}")),
+        Some(Err(e)) => {
+            return end(
+                &live,
+                LiveState::Failed,
+                format!("opening the board: {e:#}"),
+            );
+        }
         None => return end(&live, LiveState::Aborted, live.cancel.reason()),
     };
     let context = RunContext {

@@ -34,13 +34,16 @@ impl Progress for NoProgress {
     fn finish(&self, _message: &str) {}
 }
 
+/// Hears of one event.
+pub type EventListener = Arc<dyn Fn(&RunEvent) + Send + Sync>;
+
 /// A listener for a run's events as they are recorded (none by default).
 #[derive(Clone, Default)]
-pub struct EventTap(Option<Arc<dyn Fn(&RunEvent) + Send + Sync>>);
+pub struct EventTap(Option<EventListener>);
 
 impl EventTap {
     /// Sends every event to `listener`.
-    pub fn new(listener: Arc<dyn Fn(&RunEvent) + Send + Sync>) -> Self {
+    pub fn new(listener: EventListener) -> Self {
         Self(Some(listener))
     }
 

@@ -62,10 +62,19 @@ async fn log_in(client: &Client, station: &Station, name: &str) {
         .await
         .unwrap();
     let deadline = Instant::now() + Duration::from_secs(10);
-    while client.current_url().await.unwrap().path().starts_with("/login") {
+    while client
+        .current_url()
+        .await
+        .unwrap()
+        .path()
+        .starts_with("/login")
+    {
         if Instant::now() > deadline {
             screenshot(client, &format!("login-{name}-failed")).await;
-            panic!("log in as {name}: still on the login page: {}", text(client, "main").await);
+            panic!(
+                "log in as {name}: still on the login page: {}",
+                text(client, "main").await
+            );
         }
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
@@ -141,7 +150,11 @@ async fn an_operator_calibrates_a_block_from_the_browser() {
     let refused = text(&client, "#start-refused").await;
     assert!(refused.contains("user:vera (viewer)"), "{refused}");
     let status = station
-        .post_with_cookies(&client, "/api/panel/runs", r#"{"board":"sim","procedure":"full","serial":"BR-0001"}"#)
+        .post_with_cookies(
+            &client,
+            "/api/panel/runs",
+            r#"{"board":"sim","procedure":"full","serial":"BR-0001"}"#,
+        )
         .await;
     assert_eq!(status, 403, "a viewer's start is refused");
     client.delete_all_cookies().await.unwrap();
@@ -208,7 +221,12 @@ async fn an_operator_calibrates_a_block_from_the_browser() {
             tokio::time::sleep(Duration::from_millis(100)).await;
         }
     }
-    assert_eq!(state(&client, id).await, "passed", "{}", text(&client, &format!("#run-{id}")).await);
+    assert_eq!(
+        state(&client, id).await,
+        "passed",
+        "{}",
+        text(&client, &format!("#run-{id}")).await
+    );
     assert!(answered >= 6, "answered {answered} prompts");
     screenshot(&client, "panel-passed").await;
     let latency: Vec<f64> = client
@@ -271,7 +289,12 @@ async fn an_operator_calibrates_a_block_from_the_browser() {
         .await
         .unwrap();
     wait_until("the certificate page", Duration::from_secs(10), || async {
-        client.current_url().await.unwrap().path().ends_with("/certificate")
+        client
+            .current_url()
+            .await
+            .unwrap()
+            .path()
+            .ends_with("/certificate")
     })
     .await;
     screenshot(&client, "certificate-page").await;
@@ -282,7 +305,9 @@ async fn an_operator_calibrates_a_block_from_the_browser() {
     client
         .wait()
         .at_most(Duration::from_secs(60))
-        .for_element(Locator::Css(&format!("#run-{second} [data-answer=continue]")))
+        .for_element(Locator::Css(&format!(
+            "#run-{second} [data-answer=continue]"
+        )))
         .await
         .expect("the second run prompts");
     client
@@ -292,7 +317,10 @@ async fn an_operator_calibrates_a_block_from_the_browser() {
         .click()
         .await
         .unwrap();
-    client.accept_alert().await.expect("the abort asks to confirm");
+    client
+        .accept_alert()
+        .await
+        .expect("the abort asks to confirm");
     wait_until("the aborted state", Duration::from_secs(30), || async {
         state(&client, second).await == "aborted"
     })

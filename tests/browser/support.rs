@@ -80,9 +80,21 @@ impl Station {
     pub async fn start() -> Station {
         let dir = tempfile::tempdir().unwrap();
         let db = dir.path().join("strapcal.db");
-        for (name, role) in [("vera", "viewer"), ("otto", "operator"), ("erin", "engineer")] {
+        for (name, role) in [
+            ("vera", "viewer"),
+            ("otto", "operator"),
+            ("erin", "engineer"),
+        ] {
             let mut add = strapcal()
-                .args(["user", "add", name, "--role", role, "--password-stdin", "--db"])
+                .args([
+                    "user",
+                    "add",
+                    name,
+                    "--role",
+                    role,
+                    "--password-stdin",
+                    "--db",
+                ])
                 .arg(&db)
                 .stdin(Stdio::piped())
                 .stdout(Stdio::null())
@@ -215,7 +227,10 @@ fn ensure_chromium() {
         ])
         .status()
         .is_ok_and(|s| s.success());
-    assert!(installed && Path::new(CHROMEDRIVER).exists(), "apt-get failed; {how}");
+    assert!(
+        installed && Path::new(CHROMEDRIVER).exists(),
+        "apt-get failed; {how}"
+    );
 }
 
 /// Headless Chromium behind chromedriver.
@@ -291,7 +306,11 @@ fn tracing_free_log(message: &str) {
 /// Writes and prints the median and p99 of `latency_ms` (sample at the station → figures
 /// on the page).
 pub fn report_latency(latency_ms: &[f64]) {
-    assert!(latency_ms.len() >= 10, "too few live updates: {}", latency_ms.len());
+    assert!(
+        latency_ms.len() >= 10,
+        "too few live updates: {}",
+        latency_ms.len()
+    );
     let mut sorted = latency_ms.to_vec();
     sorted.sort_by(f64::total_cmp);
     let at = |q: f64| sorted[((sorted.len() - 1) as f64 * q).round() as usize];
@@ -338,7 +357,10 @@ pub async fn check_certificate(client: &Client, station: &Station, run_id: i64, 
         .await;
     let certificate: Value = serde_json::from_slice(&body).expect("certificate JSON");
     let values = certificate_values(&certificate);
-    assert!(!values.is_empty(), "the certificate has results: {certificate}");
+    assert!(
+        !values.is_empty(),
+        "the certificate has results: {certificate}"
+    );
     for value in values {
         assert!(text.contains(&value), "the PDF shows {value:?}");
     }

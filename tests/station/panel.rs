@@ -144,7 +144,10 @@ async fn only_operators_start_runs() {
     let viewer = bearer(&store, Role::Viewer).await;
     let (status, error) = post(&server, Some(&viewer), "/api/panel/runs", body.clone()).await;
     assert_eq!(status, 403, "{error}");
-    assert!(error["error"].as_str().unwrap().contains("operator"), "{error}");
+    assert!(
+        error["error"].as_str().unwrap().contains("operator"),
+        "{error}"
+    );
     let (status, _) = post(&server, Some("Bearer sct_1_wrong"), "/api/panel/runs", body).await;
     assert_eq!(status, 401);
     // Nobody started anything: the panel is empty and the audit has no start.
@@ -180,7 +183,8 @@ async fn a_prompted_run_is_answered_from_the_panel_and_passes_live() {
     let run = loop {
         let run = events
             .until(id, |r| {
-                r["prompt"].is_object() || !matches!(r["state"].as_str(), Some("running" | "starting"))
+                r["prompt"].is_object()
+                    || !matches!(r["state"].as_str(), Some("running" | "starting"))
             })
             .await;
         if run["state"] != "running" && run["state"] != "starting" {
@@ -234,7 +238,10 @@ async fn a_prompted_run_is_answered_from_the_panel_and_passes_live() {
             .await;
     };
     assert_eq!(run["state"], "passed", "{run}");
-    assert!(answered >= 6, "a full calibration asks for positions and rates: {answered}");
+    assert!(
+        answered >= 6,
+        "a full calibration asks for positions and rates: {answered}"
+    );
     assert!(progress_seen || run["steps_begun"].as_u64().unwrap() > 0);
     assert!(run["channels"].as_array().unwrap().len() == 6, "{run}");
     assert!(run["event_count"].as_u64().unwrap() > 0);
@@ -246,7 +253,10 @@ async fn a_prompted_run_is_answered_from_the_panel_and_passes_live() {
     let current = store.current_coefficients(&serial("P-7")).await.unwrap();
     assert!(current.is_some_and(|c| c.accelerometer.is_some() && c.gyro.is_some()));
     let audit = store.audit(0, 1000).await.unwrap();
-    assert_eq!(audit.iter().filter(|a| a.action == "panel.start").count(), 1);
+    assert_eq!(
+        audit.iter().filter(|a| a.action == "panel.start").count(),
+        1
+    );
     assert_eq!(
         audit.iter().filter(|a| a.action == "panel.answer").count(),
         answered + 1
@@ -278,16 +288,30 @@ async fn an_abort_from_the_panel_stores_the_run_aborted_with_nothing_current() {
         .until(id, |r| r["state"] != "running" && r["state"] != "starting")
         .await;
     assert_eq!(run["state"], "aborted", "{run}");
-    assert!(run["message"].as_str().unwrap().contains("aborted from the panel by token:"));
+    assert!(
+        run["message"]
+            .as_str()
+            .unwrap()
+            .contains("aborted from the panel by token:")
+    );
     let stored = store
         .run_detail(run["run_id"].as_i64().unwrap())
         .await
         .unwrap()
         .unwrap();
     assert_eq!(stored.run.status, RunStatus::Aborted);
-    assert!(store.current_coefficients(&serial("P-8")).await.unwrap().is_none());
+    assert!(
+        store
+            .current_coefficients(&serial("P-8"))
+            .await
+            .unwrap()
+            .is_none()
+    );
     // An ended run cannot be aborted again.
-    assert_eq!(post(&server, Some(&operator), &path, json!({})).await.0, 409);
+    assert_eq!(
+        post(&server, Some(&operator), &path, json!({})).await.0,
+        409
+    );
     let audit = store.audit(0, 100).await.unwrap();
     assert!(audit.iter().any(|a| a.action == "panel.abort"));
 }
@@ -321,9 +345,15 @@ async fn bad_start_requests_and_answers_are_refused_with_what_is_wrong() {
     let operator = bearer(&store, Role::Operator).await;
     let op = Some(operator.as_str());
     for (body, needle) in [
-        (json!({ "board": "sim", "procedure": "bake" }), "procedure \"bake\""),
+        (
+            json!({ "board": "sim", "procedure": "bake" }),
+            "procedure \"bake\"",
+        ),
         (start_body("channels", "auto", ".."), "serial \"..\""),
-        (json!({ "board": "sim", "procedure": "channels" }), "needs the serial"),
+        (
+            json!({ "board": "sim", "procedure": "channels" }),
+            "needs the serial",
+        ),
         (
             json!({ "board": "mock:block=/etc/passwd", "procedure": "channels" }),
             "listed in a configuration",
@@ -340,7 +370,10 @@ async fn bad_start_requests_and_answers_are_refused_with_what_is_wrong() {
             json!({ "board": "sim", "procedure": "channels", "serial": "A", "rig": "robot" }),
             "rig \"robot\"",
         ),
-        (json!({ "board": "sim", "procedure": "channels", "extra": 1 }), "extra"),
+        (
+            json!({ "board": "sim", "procedure": "channels", "extra": 1 }),
+            "extra",
+        ),
     ] {
         let (status, error) = post(&server, op, "/api/panel/runs", body.clone()).await;
         assert_eq!(status, 400, "{body}: {error}");
@@ -362,7 +395,10 @@ async fn bad_start_requests_and_answers_are_refused_with_what_is_wrong() {
     assert_eq!(server.get("/panel/runs/1/prompt/x.svg").await.0, 400);
     // The same board twice at once is a conflict.
     let body = json!({ "board": "mock:seed=3,serial=T-3", "procedure": "full", "rig": "prompt" });
-    assert_eq!(post(&server, op, "/api/panel/runs", body.clone()).await.0, 201);
+    assert_eq!(
+        post(&server, op, "/api/panel/runs", body.clone()).await.0,
+        201
+    );
     let (status, error) = post(&server, op, "/api/panel/runs", body).await;
     assert_eq!(status, 409, "{error}");
 }

@@ -31,9 +31,11 @@ impl<A: Rig, B: Rig> FirstAnswer<A, B> {
 
 /// The first of `a` and `b` to finish with anything but `Disconnected`; if one side is
 /// disconnected, the other side's answer; both disconnected: `a`'s error.
-async fn first(a: impl Future<Output = Result<()>>, b: impl Future<Output = Result<()>>) -> Result<()> {
-    let disconnected =
-        |r: &Result<()>| matches!(r, Err(e) if e.kind() == ErrorKind::Disconnected);
+async fn first(
+    a: impl Future<Output = Result<()>>,
+    b: impl Future<Output = Result<()>>,
+) -> Result<()> {
+    let disconnected = |r: &Result<()>| matches!(r, Err(e) if e.kind() == ErrorKind::Disconnected);
     tokio::pin!(a, b);
     tokio::select! {
         ra = &mut a => match ra {
@@ -82,7 +84,12 @@ mod tests {
     use crate::rig::PromptRig;
     use tokio::io::{AsyncWriteExt, BufReader};
 
-    fn prompt(name: &str) -> (PromptRig<BufReader<tokio::io::DuplexStream>, tokio::io::Sink>, tokio::io::DuplexStream) {
+    fn prompt(
+        name: &str,
+    ) -> (
+        PromptRig<BufReader<tokio::io::DuplexStream>, tokio::io::Sink>,
+        tokio::io::DuplexStream,
+    ) {
         let (answers, operator) = tokio::io::duplex(256);
         (
             PromptRig::new(BufReader::new(answers), tokio::io::sink(), name),
