@@ -37,30 +37,33 @@ async fn text(client: &Client, css: &str) -> String {
         .unwrap()
 }
 
+/// Clicks the element `css` selects.
+async fn click(client: &Client, css: &str) {
+    client
+        .find(Locator::Css(css))
+        .await
+        .unwrap_or_else(|e| panic!("{css}: {e}"))
+        .click()
+        .await
+        .unwrap_or_else(|e| panic!("clicking {css}: {e}"));
+}
+
+/// Types `keys` into the (emptied) field `css` selects.
+async fn fill(client: &Client, css: &str, keys: &str) {
+    let field = client
+        .find(Locator::Css(css))
+        .await
+        .unwrap_or_else(|e| panic!("{css}: {e}"));
+    field.clear().await.unwrap();
+    field.send_keys(keys).await.unwrap();
+}
+
 /// Logs in on the login form as `name`.
 async fn log_in(client: &Client, station: &Station, name: &str) {
     client.goto(&station.url("/login")).await.unwrap();
-    client
-        .find(Locator::Css("input[name=name]"))
-        .await
-        .unwrap()
-        .send_keys(name)
-        .await
-        .unwrap();
-    client
-        .find(Locator::Css("input[name=password]"))
-        .await
-        .unwrap()
-        .send_keys(support::PASSWORD)
-        .await
-        .unwrap();
-    client
-        .find(Locator::Css("form button[type=submit]"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    fill(client, "input[name=name]", name).await;
+    fill(client, "input[name=password]", support::PASSWORD).await;
+    click(client, "form button[type=submit]").await;
     let deadline = Instant::now() + Duration::from_secs(10);
     while client
         .current_url()
@@ -83,30 +86,10 @@ async fn log_in(client: &Client, station: &Station, name: &str) {
 /// Fills and submits the start form; the new card's live id.
 async fn start_run(client: &Client, station: &Station, serial: &str) -> u64 {
     client.goto(&station.url("/panel")).await.unwrap();
-    let serial_box = client.find(Locator::Css("#serial")).await.unwrap();
-    serial_box.clear().await.unwrap();
-    serial_box.send_keys(serial).await.unwrap();
-    client
-        .find(Locator::Css("#procedure option[value=full]"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
-    client
-        .find(Locator::Css("#rig option[value=prompt]"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
-    client
-        .find(Locator::Css("#start-button"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    fill(client, "#serial", serial).await;
+    click(client, "#procedure option[value=full]").await;
+    click(client, "#rig option[value=prompt]").await;
+    click(client, "#start-button").await;
     wait_until("the start answer", Duration::from_secs(10), || async {
         text(client, "#start-result").await.starts_with("Started")
     })
@@ -200,13 +183,7 @@ async fn an_operator_calibrates_a_block_from_the_browser() {
             let alt = img.attr("alt").await.unwrap().unwrap_or_default();
             assert!(alt.contains("body axes"), "{alt}");
             screenshot(&client, "panel-prompt").await;
-            client
-                .find(Locator::Css(&format!("#run-{id} [data-answer=repeat]")))
-                .await
-                .unwrap()
-                .click()
-                .await
-                .unwrap();
+            click(&client, &format!("#run-{id} [data-answer=repeat]")).await;
             repeated = true;
             last_instruction = instruction;
             tokio::time::sleep(Duration::from_millis(300)).await;
@@ -248,20 +225,8 @@ async fn an_operator_calibrates_a_block_from_the_browser() {
 
     // Search the serial from the overview, open the device page.
     client.goto(&station.url("/")).await.unwrap();
-    client
-        .find(Locator::Css("#q"))
-        .await
-        .unwrap()
-        .send_keys("br-00")
-        .await
-        .unwrap();
-    client
-        .find(Locator::Css("form.search button"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    fill(&client, "#q", "br-00").await;
+    click(&client, "form.search button").await;
     client
         .wait()
         .for_element(Locator::LinkText("BR-0001"))
@@ -310,13 +275,7 @@ async fn an_operator_calibrates_a_block_from_the_browser() {
         )))
         .await
         .expect("the second run prompts");
-    client
-        .find(Locator::Css(&format!("#run-{second} [data-action=abort]")))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(&client, &format!("#run-{second} [data-action=abort]")).await;
     client
         .accept_alert()
         .await

@@ -434,3 +434,35 @@ async fn shutting_down_ends_the_event_streams_and_aborts_the_runs() {
     assert_eq!(stored.run.status, RunStatus::Aborted);
     assert!(stored.run.reason.unwrap().contains("shutting down"));
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn several_boards_run_at_once_each_on_its_own_card() {
+    let (_dir, server, store) = panel_station().await;
+    let operator = bearer(&store, Role::Operator).await;
+    let mut events = Events::open(&server).await;
+    let mut ids = Vec::new();
+    for serial in ["P-21", "P-22", "P-23"] {
+        let (status, started) = post(
+            &server,
+            Some(&operator),
+            "/api/panel/runs",
+            start_body("channels", "auto", serial),
+        )
+        .await;
+        assert_eq!(status, 201, "{started}");
+        ids.push(started["id"].as_u64().unwrap());
+    }
+    for (&id, sn) in ids.iter().zip(["P-21", "P-22", "P-23"]) {
+        let run = events.until(id, |r| r["state"] == "passed").await;
+        assert_eq!(run["serial"], sn);
+        assert!(
+            store
+                .current_coefficients(&serial(sn))
+                .await
+                .unwrap()
+                .is_some()
+        );
+    }
+    let (_, panel) = server.get_json("/api/panel").await;
+    assert_eq!(panel["runs"].as_array().unwrap().len(), 3);
+}

@@ -46,10 +46,7 @@ async fn first(
             ra => ra,
         },
         rb = &mut b => match rb {
-            rb if disconnected(&rb) => match a.await {
-                ra if disconnected(&ra) => rb,
-                ra => ra,
-            },
+            rb if disconnected(&rb) => a.await,
             rb => rb,
         },
     }
@@ -122,6 +119,9 @@ mod tests {
         drop(b_operator);
         let err = rig.move_to(&Orientation::z_up_x_north()).await.unwrap_err();
         assert_eq!(err.kind(), ErrorKind::Disconnected);
-        assert!(err.to_string().starts_with("a:"), "{err}");
+        assert!(
+            err.to_string().contains(": a: operator input closed"),
+            "{err}"
+        );
     }
 }
