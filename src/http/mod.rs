@@ -34,6 +34,11 @@
 //!   print, PDF, JSON), `POST /runs/{id}/certificate/signoff` — an engineer authorizes it
 //!   (`certificate.rs`); `GET /static/certificate.css` — its print style sheet.
 //!
+//! - `GET /panel`, `GET /static/panel.js`, `GET /api/panel`, `GET /api/panel/events`
+//!   (server-sent events), `POST /api/panel/runs`, `POST /api/panel/runs/{id}/abort`,
+//!   `POST /api/panel/runs/{id}/answer`, `GET /panel/runs/{id}/prompt/{seq}.svg` — the
+//!   operator panel (`panel.rs`; start, follow, answer and abort runs; docs/panel.md).
+//!
 //! Errors are JSON `{"error": "..."}` with status 400 (bad serial, run id or query in the
 //! URL), 403 (a `Host` or `Origin` not allowed), 404 (unknown device, run or route), 405
 //! (a method the route does not serve), 503 + `Retry-After` (overloaded: too many requests
