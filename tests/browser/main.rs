@@ -191,6 +191,31 @@ async fn an_operator_calibrates_a_block_from_the_browser() {
         }
         if answered == 0 {
             assert_eq!(instruction, last_instruction, "Repeat asks the same again");
+            // A reload shows the same state: the same question, still open.
+            client.refresh().await.unwrap();
+            client
+                .wait()
+                .for_element(Locator::Css(&format!("#run-{id} [data-answer=continue]")))
+                .await
+                .expect("the open question survives a reload");
+            let again = text(&client, &format!("#run-{id} [data-field=instruction]")).await;
+            assert_eq!(again, instruction, "after a reload");
+            // The keyboard alone: Continue has the focus, Enter answers.
+            let focused = client
+                .execute("return document.activeElement.dataset.answer || '';", vec![])
+                .await
+                .unwrap();
+            assert_eq!(focused, "continue", "the new question's Continue has the focus");
+            client
+                .active_element()
+                .await
+                .unwrap()
+                .send_keys("\u{E007}")
+                .await
+                .unwrap();
+            answered += 1;
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            continue;
         }
         if button.click().await.is_ok() {
             answered += 1;
@@ -240,6 +265,11 @@ async fn an_operator_calibrates_a_block_from_the_browser() {
     })
     .await;
     screenshot(&client, "device").await;
+    let drift = client
+        .find_all(Locator::Css("section.drift img"))
+        .await
+        .unwrap();
+    assert!(!drift.is_empty(), "the device page plots the coefficients' drift");
 
     // The run page, and the certificate's PDF.
     client.goto(&station.url(&run_path)).await.unwrap();
