@@ -202,10 +202,16 @@ async fn an_operator_calibrates_a_block_from_the_browser() {
             assert_eq!(again, instruction, "after a reload");
             // The keyboard alone: Continue has the focus, Enter answers.
             let focused = client
-                .execute("return document.activeElement.dataset.answer || '';", vec![])
+                .execute(
+                    "return document.activeElement.dataset.answer || '';",
+                    vec![],
+                )
                 .await
                 .unwrap();
-            assert_eq!(focused, "continue", "the new question's Continue has the focus");
+            assert_eq!(
+                focused, "continue",
+                "the new question's Continue has the focus"
+            );
             client
                 .active_element()
                 .await
@@ -269,7 +275,10 @@ async fn an_operator_calibrates_a_block_from_the_browser() {
         .find_all(Locator::Css("section.drift img"))
         .await
         .unwrap();
-    assert!(!drift.is_empty(), "the device page plots the coefficients' drift");
+    assert!(
+        !drift.is_empty(),
+        "the device page plots the coefficients' drift"
+    );
 
     // The run page, and the certificate's PDF.
     client.goto(&station.url(&run_path)).await.unwrap();

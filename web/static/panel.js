@@ -186,9 +186,11 @@
     }
     renderPrompt(c, run);
     if (c.abort) c.abort.hidden = run.state !== "running" && run.state !== "starting";
+    // Only a batch newer than one this page has already shown is timed: the first snapshot
+    // after a (re)load carries the last batch of a run that may be waiting at a prompt.
     if (run.sample_unix_ms && lastSample.get(run.id) !== run.sample_unix_ms) {
+      if (lastSample.has(run.id)) window.strapcalLatencyMs.push(Date.now() - run.sample_unix_ms);
       lastSample.set(run.id, run.sample_unix_ms);
-      window.strapcalLatencyMs.push(Date.now() - run.sample_unix_ms);
     }
   }
 
