@@ -85,10 +85,21 @@ async fn log_in(client: &Client, station: &Station, name: &str) {
 
 /// Fills and submits the start form; the new card's live id.
 async fn start_run(client: &Client, station: &Station, serial: &str) -> u64 {
+    start(client, station, serial, "full", "prompt").await
+}
+
+/// Starts `procedure` on the simulated block `serial`, moved by `rig`: the live id.
+async fn start(
+    client: &Client,
+    station: &Station,
+    serial: &str,
+    procedure: &str,
+    rig: &str,
+) -> u64 {
     client.goto(&station.url("/panel")).await.unwrap();
     fill(client, "#serial", serial).await;
-    click(client, "#procedure option[value=full]").await;
-    click(client, "#rig option[value=prompt]").await;
+    click(client, &format!("#procedure option[value={procedure}]")).await;
+    click(client, &format!("#rig option[value={rig}]")).await;
     click(client, "#start-button").await;
     wait_until("the start answer", Duration::from_secs(10), || async {
         text(client, "#start-result").await.starts_with("Started")
@@ -324,6 +335,54 @@ async fn an_operator_calibrates_a_block_from_the_browser() {
     })
     .await;
     screenshot(&client, "panel-aborted").await;
+
+    // An engineer authorizes the certificate from its page.
+    client.delete_all_cookies().await.unwrap();
+    log_in(&client, &station, "erin").await;
+    client
+        .goto(&station.url(&format!("/runs/{run_id}/certificate")))
+        .await
+        .unwrap();
+    click(&client, "section.signoff button").await;
+    wait_until("the sign-off", Duration::from_secs(10), || async {
+        text(&client, "section.signoff")
+            .await
+            .contains("Authorized by erin")
+    })
+    .await;
+    screenshot(&client, "certificate-signed").await;
+
+    // A new channel calibration leaves the sensor sets stale; the two runs compared.
+    let channels = start(&client, &station, "BR-0001", "channels", "auto").await;
+    wait_until(
+        "the channel run passing",
+        Duration::from_secs(60),
+        || async { state(&client, channels).await == "passed" },
+    )
+    .await;
+    let link = client
+        .find(Locator::Css(&format!("#run-{channels} [data-field=run] a")))
+        .await
+        .unwrap();
+    let channel_run = link.attr("href").await.unwrap().unwrap();
+    let channel_run = channel_run.trim_start_matches("/runs/");
+    client.goto(&station.url("/devices/BR-0001")).await.unwrap();
+    client
+        .find(Locator::Css(".stale-badge"))
+        .await
+        .expect("the sensor sets are marked stale");
+    client
+        .goto(&station.url(&format!(
+            "/devices/BR-0001/compare?a={run_id}&b={channel_run}"
+        )))
+        .await
+        .unwrap();
+    let compared = text(&client, "main").await;
+    assert!(
+        compared.contains("B − A") && compared.contains("z"),
+        "{compared}"
+    );
+    screenshot(&client, "compare").await;
     station.check_stored(run_id, "BR-0002").await;
     browser.close().await;
 }
