@@ -280,7 +280,7 @@ impl Browser {
             {
                 Ok(client) => break client,
                 Err(e) if Instant::now() < deadline => {
-                    tracing_free_log(&format!("chromedriver not ready: {e}"));
+                    eprintln!("chromedriver not ready: {e}");
                     tokio::time::sleep(Duration::from_millis(200)).await;
                 }
                 Err(e) => panic!("no WebDriver session from {CHROMEDRIVER}: {e}"),
@@ -297,10 +297,6 @@ impl Browser {
     pub async fn close(self) {
         let _ = self.client.clone().close().await;
     }
-}
-
-fn tracing_free_log(message: &str) {
-    eprintln!("{message}");
 }
 
 /// Writes and prints the median and p99 of `latency_ms` (sample at the station → figures

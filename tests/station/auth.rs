@@ -29,6 +29,12 @@ fn client() -> reqwest::Client {
 async fn seeded_store() -> Store {
     let store = Store::open_in_memory().await.unwrap();
     store.upsert_device(&device("SB-001")).await.unwrap();
+    add_users(&store).await;
+    store
+}
+
+/// Users vera (viewer), otto (operator), erin (engineer), each with [`PASSWORD`].
+pub(crate) async fn add_users(store: &Store) {
     let phc = auth::hash_password(PASSWORD).unwrap();
     for (name, role) in [
         ("vera", Role::Viewer),
@@ -37,7 +43,6 @@ async fn seeded_store() -> Store {
     ] {
         store.add_user(name, role, &phc, "cli:test").await.unwrap();
     }
-    store
 }
 
 async fn station(http: HttpConfig) -> (Server, Store) {
@@ -47,7 +52,7 @@ async fn station(http: HttpConfig) -> (Server, Store) {
 }
 
 /// A new token with `role`, as `strapcal token create` makes it: (id, token).
-async fn token(store: &Store, role: Role) -> (i64, String) {
+pub(crate) async fn token(store: &Store, role: Role) -> (i64, String) {
     let secret = auth::new_token_secret().unwrap();
     let id = store
         .create_token(role, "test", &auth::sha256(secret.as_bytes()), "cli:test")

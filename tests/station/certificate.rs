@@ -18,7 +18,7 @@ use strapcal::storage::{RunOutcome, Store};
 use crate::fixtures::{coefficient_set, device, measurement, new_run};
 use crate::http::Server;
 
-const PASSWORD: &str = "correct horse battery";
+use crate::auth::PASSWORD;
 
 /// A quick station configuration (as `strapcal dev populate`'s templates use).
 const QUICK_CONFIG: &str = "\
@@ -283,14 +283,7 @@ async fn a_full_run_has_a_certificate_in_html_json_and_pdf_with_a_recomputable_h
 async fn seeded() -> (Store, i64, i64, i64) {
     let store = Store::open_in_memory().await.unwrap();
     store.upsert_device(&device("SB-001")).await.unwrap();
-    let phc = auth::hash_password(PASSWORD).unwrap();
-    for (name, role) in [
-        ("vera", Role::Viewer),
-        ("otto", Role::Operator),
-        ("erin", Role::Engineer),
-    ] {
-        store.add_user(name, role, &phc, "cli:test").await.unwrap();
-    }
+    crate::auth::add_users(&store).await;
     let passed = store.begin_run(&new_run("SB-001", "ada")).await.unwrap();
     store
         .add_measurements(passed, &[measurement("zero_error", "pass")])
@@ -471,17 +464,7 @@ async fn signoff_takes_an_engineer_with_csrf_is_audited_and_happens_once() {
 #[tokio::test]
 async fn an_engineer_token_signs_with_json_and_no_csrf() {
     let (store, passed, failed, _) = seeded().await;
-    let secret = auth::new_token_secret().unwrap();
-    let id = store
-        .create_token(
-            Role::Engineer,
-            "mes",
-            &auth::sha256(secret.as_bytes()),
-            "cli:test",
-        )
-        .await
-        .unwrap();
-    let token = auth::format_token(id, &secret);
+    let (id, token) = crate::auth::token(&store, Role::Engineer).await;
     let server = Server::start(store).await;
     let post = |run_id: i64| {
         client()

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use reqwest::header::AUTHORIZATION;
 use serde_json::{Value, json};
-use strapcal::auth::{self, Role};
+use strapcal::auth::Role;
 use strapcal::config::{Config, StationConfig};
 use strapcal::http::AppState;
 use strapcal::panel::PanelSettings;
@@ -38,14 +38,9 @@ async fn panel_station() -> (tempfile::TempDir, Server, Store) {
     (dir, Server::start_with(state).await, store)
 }
 
-/// A bearer token with `role`.
+/// A bearer token with `role` (`Authorization` header value).
 async fn bearer(store: &Store, role: Role) -> String {
-    let secret = auth::new_token_secret().unwrap();
-    let id = store
-        .create_token(role, "test", &auth::sha256(secret.as_bytes()), "cli:test")
-        .await
-        .unwrap();
-    format!("Bearer {}", auth::format_token(id, &secret))
+    format!("Bearer {}", crate::auth::token(store, role).await.1)
 }
 
 async fn post(server: &Server, token: Option<&str>, path: &str, body: Value) -> (u16, Value) {
@@ -131,6 +126,13 @@ impl Events {
     }
 }
 
+/// Starts `body` as `token`'s caller: the live run's id (the start must be accepted).
+async fn start(server: &Server, token: &str, body: Value) -> u64 {
+    let (status, started) = post(server, Some(token), "/api/panel/runs", body).await;
+    assert_eq!(status, 201, "{started}");
+    started["id"].as_u64().unwrap()
+}
+
 fn start_body(procedure: &str, rig: &str, serial: &str) -> Value {
     json!({ "board": "sim", "procedure": procedure, "rig": rig, "serial": serial })
 }
@@ -167,15 +169,7 @@ async fn a_prompted_run_is_answered_from_the_panel_and_passes_live() {
     let (_dir, server, store) = panel_station().await;
     let operator = bearer(&store, Role::Operator).await;
     let mut events = Events::open(&server).await;
-    let (status, started) = post(
-        &server,
-        Some(&operator),
-        "/api/panel/runs",
-        start_body("full", "prompt", "P-7"),
-    )
-    .await;
-    assert_eq!(status, 201, "{started}");
-    let id = started["id"].as_u64().unwrap();
+    let id = start(&server, &operator, start_body("full", "prompt", "P-7")).await;
     let mut answered = 0;
     let mut repeated = false;
     let mut progress_seen = false;
@@ -268,14 +262,7 @@ async fn an_abort_from_the_panel_stores_the_run_aborted_with_nothing_current() {
     let (_dir, server, store) = panel_station().await;
     let operator = bearer(&store, Role::Operator).await;
     let mut events = Events::open(&server).await;
-    let (_, started) = post(
-        &server,
-        Some(&operator),
-        "/api/panel/runs",
-        start_body("full", "prompt", "P-8"),
-    )
-    .await;
-    let id = started["id"].as_u64().unwrap();
+    let id = start(&server, &operator, start_body("full", "prompt", "P-8")).await;
     // Waiting at the first prompt (after the channel stage) is where it is aborted.
     events.until(id, |r| r["prompt"].is_object()).await;
     let viewer = bearer(&store, Role::Viewer).await;
@@ -321,15 +308,12 @@ async fn a_serial_that_is_not_the_boards_stops_the_run_before_anything_is_stored
     let (_dir, server, store) = panel_station().await;
     let operator = bearer(&store, Role::Operator).await;
     let mut events = Events::open(&server).await;
-    let (status, started) = post(
+    let id = start(
         &server,
-        Some(&operator),
-        "/api/panel/runs",
+        &operator,
         json!({ "board": "mock:seed=3,serial=T-3", "procedure": "channels", "serial": "T-4" }),
     )
     .await;
-    assert_eq!(status, 201, "{started}");
-    let id = started["id"].as_u64().unwrap();
     let run = events.until(id, |r| r["state"] == "failed").await;
     let message = run["message"].as_str().unwrap();
     assert!(message.contains("identifies as T-3, not T-4"), "{message}");
@@ -409,14 +393,7 @@ async fn shutting_down_ends_the_event_streams_and_aborts_the_runs() {
     let operator = bearer(&store, Role::Operator).await;
     let mut events = Events::open(&server).await;
     let mut second = Events::open(&server).await;
-    let (_, started) = post(
-        &server,
-        Some(&operator),
-        "/api/panel/runs",
-        start_body("full", "prompt", "P-9"),
-    )
-    .await;
-    let id = started["id"].as_u64().unwrap();
+    let id = start(&server, &operator, start_body("full", "prompt", "P-9")).await;
     let waiting = events.until(id, |r| r["prompt"].is_object()).await;
     // A second browser sees the same state.
     let same = second.until(id, |r| r["prompt"].is_object()).await;
