@@ -39,11 +39,17 @@ impl<S: Send + Sync> FromRequestParts<S> for RunIdParam {
 /// A run id in its one canonical spelling: a positive decimal integer without sign or
 /// leading zeros (`+1` and `01` are not aliases of `1`), within `i64`.
 pub(super) fn parse_run_id(text: &str) -> Result<i64, AppError> {
+    parse_id(text, "run id")
+}
+
+/// A positive id in canonical form (digits only, no leading zero), or `400` naming `what`
+/// (`run id`, `live run id`, …).
+pub(super) fn parse_id(text: &str, what: &str) -> Result<i64, AppError> {
     let canonical = text.bytes().all(|b| b.is_ascii_digit()) && !text.starts_with('0');
     match text.parse::<i64>() {
         Ok(id) if canonical && id > 0 => Ok(id),
         _ => Err(AppError::BadRequest(format!(
-            "invalid run id in the URL: {text:?} is not a positive integer written without sign or leading zeros"
+            "invalid {what} in the URL: {text:?} is not a positive integer written without sign or leading zeros"
         ))),
     }
 }

@@ -206,12 +206,7 @@ pub(super) async fn start(
 }
 
 fn live_id(text: &str) -> Result<u64, AppError> {
-    match text.parse::<u64>() {
-        Ok(id) if id > 0 && id.to_string() == text => Ok(id),
-        _ => Err(AppError::BadRequest(format!(
-            "live run id {text:?} is not a positive integer in canonical form"
-        ))),
-    }
+    super::extract::parse_id(text, "live run id").map(|id| id.unsigned_abs())
 }
 
 /// `POST /api/panel/runs/{id}/abort`
