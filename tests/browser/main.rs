@@ -27,14 +27,26 @@ use support::{Browser, Station, screenshot, wait_until};
 /// How long a whole prompted `full` calibration may take in the browser.
 const RUN_TIMEOUT: Duration = Duration::from_secs(240);
 
+/// The text of the element `css` selects.
+///
+/// A page that navigates between the find and the read leaves the element
+/// stale; the read is then tried again on the new page.
 async fn text(client: &Client, css: &str) -> String {
-    client
-        .find(Locator::Css(css))
-        .await
-        .unwrap_or_else(|e| panic!("{css}: {e}"))
-        .text()
-        .await
-        .unwrap()
+    let mut tries = 0;
+    loop {
+        let element = client
+            .find(Locator::Css(css))
+            .await
+            .unwrap_or_else(|e| panic!("{css}: {e}"));
+        match element.text().await {
+            Ok(text) => return text,
+            Err(e) if tries < 20 && e.to_string().contains("stale") => {
+                tries += 1;
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+            Err(e) => panic!("{css}: {e}"),
+        }
+    }
 }
 
 /// Clicks the element `css` selects.
@@ -269,6 +281,12 @@ async fn an_operator_calibrates_a_block_from_the_browser() {
     client.goto(&station.url("/")).await.unwrap();
     fill(&client, "#q", "br-00").await;
     click(&client, "form.search button").await;
+    // The overview may list BR-0001 itself: wait for the search page, so
+    // the link clicked is not one on the page being left.
+    wait_until("the search page", Duration::from_secs(10), || async {
+        client.current_url().await.unwrap().path() == "/devices"
+    })
+    .await;
     client
         .wait()
         .for_element(Locator::LinkText("BR-0001"))
