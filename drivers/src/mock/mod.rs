@@ -1,6 +1,7 @@
 //! The simulated sensor block: a first-class product feature (`strapcal calibrate --mock`).
 //!
 //! - [`block`]: what a block is (TOML description or seeded draw within datasheet ranges);
+//! - [`air`]: a simulated temperature chamber's air, shared by the chamber and the block;
 //! - [`analog`]: its analog front end and 24-bit ADC, sample by sample;
 //! - [`noise`]: extra noise processes (bias instability, rate ramp, channel ripple);
 //! - [`device`]: its firmware logic, sans-I/O;
@@ -19,6 +20,7 @@
 //! - [`tap`]: a recording tap between a host and the firmware (requests kept, answers
 //!   rewritten), for tests of how a host treats a board.
 
+pub mod air;
 pub mod analog;
 pub mod block;
 mod can_block;
@@ -35,6 +37,7 @@ pub mod table;
 pub mod tap;
 pub mod truth;
 
+pub use air::{AirHandle, AirSettings, AirSnapshot};
 pub use block::BlockSpec;
 pub use can_block::{SlcanBlockServer, can_in_process};
 pub use device::SimDevice;
