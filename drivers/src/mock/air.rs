@@ -132,7 +132,8 @@ impl AirHandle {
     /// latest). Called by the device the air surrounds.
     pub fn advance_to(&self, time_s: f64) {
         let mut s = self.lock();
-        if !(time_s > s.time_s) {
+        // Also refuses NaN.
+        if time_s.is_nan() || time_s <= s.time_s {
             return;
         }
         let max_ramp = s.settings.max_ramp_c_per_min.abs();
