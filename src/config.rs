@@ -21,12 +21,14 @@ mod http;
 mod lease;
 mod noise;
 mod sensors;
+mod thermal;
 
 pub use can::CanConfig;
 pub use http::HttpConfig;
 pub use lease::LeaseConfig;
 pub use noise::{NoiseConfig, NoiseInput};
 pub use sensors::{AccelModelChoice, GSensitivityChoice, SensorLimitsConfig, SensorsConfig};
+pub use thermal::{ACCEL_OPERATING_C, GYRO_OPERATING_C, OrderCriterion, ThermalConfig};
 
 /// The station configuration as written in TOML.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -50,6 +52,8 @@ pub struct StationConfig {
     pub can: CanConfig,
     /// The sensor-level procedures (`--procedure accel|gyro|full`).
     pub sensors: SensorsConfig,
+    /// The thermal calibration (`--procedure thermal`).
+    pub thermal: ThermalConfig,
     /// Run leases: heartbeat interval and expiry.
     pub lease: LeaseConfig,
     /// The HTTP server (`strapcal serve`).
@@ -147,6 +151,7 @@ impl Default for StationConfig {
             noise: NoiseConfig::default(),
             can: CanConfig::default(),
             sensors: SensorsConfig::default(),
+            thermal: ThermalConfig::default(),
             lease: LeaseConfig::default(),
             http: HttpConfig::default(),
             boards: Vec::new(),
@@ -321,6 +326,7 @@ impl Config {
         }
         station.can.validate()?;
         station.sensors.validate()?;
+        station.thermal.validate()?;
         let boards = station
             .boards
             .iter()

@@ -328,6 +328,28 @@ pub fn coefficients_table(view: &CoefficientsView) -> String {
             );
         }
     }
+    if let Some(t) = &view.thermal {
+        let orders = |g: &crate::storage::ThermalGroupView| {
+            let max = g.model.parameters.iter().map(|p| p.order).max();
+            max.unwrap_or(0)
+        };
+        let _ = writeln!(
+            out,
+            "
+thermal  run {}  calibrated {}  ({} method, {:.2} … {:.2} °C, T0 = {} °C, \
+             orders ≤ {}/{}/{}; `strapcal compensate {} --temperature T`)",
+            t.run_id,
+            t.calibrated_at,
+            t.set.method,
+            t.set.range_c[0],
+            t.set.range_c[1],
+            t.set.t0_c,
+            orders(&t.set.accelerometer),
+            orders(&t.set.gyro),
+            orders(&t.set.channels),
+            view.serial
+        );
+    }
     out
 }
 

@@ -93,26 +93,96 @@ impl RigChoice {
                          serial:PATH[@BAUD]"
                     );
                 };
-                let (path, baud) = match rest.rsplit_once('@') {
-                    Some((p, b)) => (
-                        p,
-                        Some(
-                            b.parse::<u32>()
-                                .with_context(|| format!("rig {text:?}: baud rate {b:?}"))?,
-                        ),
-                    ),
-                    None => (rest, None),
-                };
-                if path.is_empty() {
-                    bail!("rig {text:?}: empty port path");
-                }
-                Self::Serial {
-                    path: path.to_owned(),
-                    baud,
-                }
+                let (path, baud) = port_and_baud(rest, "rig", text)?;
+                Self::Serial { path, baud }
             }
         })
     }
+}
+
+/// What holds the block at temperature for procedure `thermal` (`--chamber`).
+///
+/// - `auto` (default): a simulated block brings its simulated chamber; a real board has none;
+/// - `sim`: the simulated chamber (simulated blocks only);
+/// - `sim-serial`: the simulated chamber served on a pseudo-terminal, spoken to by the serial
+///   chamber driver (`docs/chamber.md`) — simulated blocks only;
+/// - `prompt`: a manual chamber: the operator sets it and types the probe's reading;
+/// - `serial:/dev/ttyUSB2[@BAUD]`: a chamber controller on a serial port.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum ChamberChoice {
+    /// The simulated chamber for simulated blocks, none otherwise.
+    #[default]
+    Auto,
+    /// The simulated chamber.
+    Sim,
+    /// The simulated chamber over a pty and the serial chamber driver.
+    SimSerial,
+    /// A manual chamber, operator prompts on stdin/stdout.
+    Prompt,
+    /// A chamber controller on a serial port.
+    Serial {
+        /// Port path.
+        path: String,
+        /// Baud rate, if not the driver's default.
+        baud: Option<u32>,
+    },
+}
+
+impl fmt::Display for ChamberChoice {
+    /// The `--chamber` spelling.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Auto => f.write_str("auto"),
+            Self::Sim => f.write_str("sim"),
+            Self::SimSerial => f.write_str("sim-serial"),
+            Self::Prompt => f.write_str("prompt"),
+            Self::Serial { path, baud: None } => write!(f, "serial:{path}"),
+            Self::Serial {
+                path,
+                baud: Some(b),
+            } => write!(f, "serial:{path}@{b}"),
+        }
+    }
+}
+
+impl ChamberChoice {
+    /// Parses `auto`, `sim`, `sim-serial`, `prompt` or `serial:PATH[@BAUD]`.
+    pub fn parse(text: &str) -> anyhow::Result<Self> {
+        Ok(match text {
+            "auto" => Self::Auto,
+            "sim" => Self::Sim,
+            "sim-serial" => Self::SimSerial,
+            "prompt" => Self::Prompt,
+            _ => {
+                let Some(rest) = text.strip_prefix("serial:") else {
+                    bail!(
+                        "unknown chamber {text:?}: expected auto, sim, sim-serial, prompt or \
+                         serial:PATH[@BAUD]"
+                    );
+                };
+                let (path, baud) = port_and_baud(rest, "chamber", text)?;
+                Self::Serial { path, baud }
+            }
+        })
+    }
+}
+
+/// `PATH[@BAUD]` of a `serial:` selector named `what`.
+fn port_and_baud(rest: &str, what: &str, text: &str) -> anyhow::Result<(String, Option<u32>)> {
+    let (path, baud) = match rest.rsplit_once('@') {
+        Some((p, b)) => (
+            p,
+            Some(
+                b.parse::<u32>()
+                    .with_context(|| format!("{what} {text:?}: baud rate {b:?}"))?,
+            ),
+        ),
+        None => (rest, None),
+    };
+    if path.is_empty() {
+        bail!("{what} {text:?}: empty port path");
+    }
+    Ok((path.to_owned(), baud))
 }
 
 /// Where a simulated block's description comes from.
@@ -350,6 +420,17 @@ mod tests {
     #[test]
     fn parses_rig_choices() {
         assert_eq!(RigChoice::parse("prompt").unwrap(), RigChoice::Prompt);
+        for text in ["auto", "sim", "sim-serial", "prompt", "serial:/dev/ttyUSB2", "serial:/dev/x@9600"] {
+            assert_eq!(ChamberChoice::parse(text).unwrap().to_string(), text);
+        }
+        for (text, needle) in [
+            ("oven", "unknown chamber \"oven\""),
+            ("serial:", "empty port path"),
+            ("serial:/dev/x@fast", "baud rate \"fast\""),
+        ] {
+            let e = format!("{:#}", ChamberChoice::parse(text).unwrap_err());
+            assert!(e.contains(needle), "{text}: {e}");
+        }
         for text in [
             "auto",
             "sim",

@@ -5,10 +5,14 @@ use std::path::PathBuf;
 
 use clap::{Parser, Subcommand, ValueEnum};
 
-use crate::selector::{MockTransport, RigChoice};
+use crate::selector::{ChamberChoice, MockTransport, RigChoice};
 
 fn parse_rig(text: &str) -> Result<RigChoice, String> {
     RigChoice::parse(text).map_err(|e| format!("{e:#}"))
+}
+
+fn parse_chamber(text: &str) -> Result<ChamberChoice, String> {
+    ChamberChoice::parse(text).map_err(|e| format!("{e:#}"))
 }
 
 /// strapcal: calibration station for strapdown inertial sensor blocks.
@@ -46,6 +50,21 @@ pub enum Command {
         db: PathBuf,
         /// Output format.
         #[arg(long, value_enum, default_value_t = Format::Json)]
+        format: Format,
+    },
+    /// Print a block's parameters at a temperature, with their uncertainties, from its
+    /// current thermal set (procedure `thermal`).
+    Compensate {
+        /// Block serial number.
+        serial: String,
+        /// The temperature, °C (as the block's calibrated temperature sensors read it).
+        #[arg(long, allow_negative_numbers = true)]
+        temperature: f64,
+        /// Database file.
+        #[arg(long, default_value = "strapcal.db")]
+        db: PathBuf,
+        /// Output format.
+        #[arg(long, value_enum, default_value_t = Format::Table)]
         format: Format,
     },
     /// Print the run history of a block, newest first.
@@ -240,6 +259,10 @@ pub enum ProcedureArg {
     Gyro,
     /// Channels, then accelerometers and gyros.
     Full,
+    /// Channels, accelerometers and gyros at every `[thermal]` setpoint of a temperature
+    /// chamber, then each parameter as a polynomial in temperature (needs a rig and a
+    /// chamber, docs/thermal.md).
+    Thermal,
 }
 
 /// `strapcal calibrate` flags.
@@ -253,6 +276,12 @@ pub struct CalibrateArgs {
     /// the terminal), serial:PATH[@BAUD] (a motorized positioner, docs/rig.md).
     #[arg(long, default_value = "auto", value_parser = parse_rig)]
     pub rig: RigChoice,
+    /// What holds the block at temperature for thermal: auto (a simulated block's simulated
+    /// chamber), sim, sim-serial (the simulated chamber over a pty), prompt (a manual
+    /// chamber, the operator types the probe's reading), serial:PATH[@BAUD] (a chamber
+    /// controller, docs/chamber.md).
+    #[arg(long, default_value = "auto", value_parser = parse_chamber)]
+    pub chamber: ChamberChoice,
     /// Calibrate a simulated block.
     #[arg(long, conflicts_with = "port")]
     pub mock: bool,

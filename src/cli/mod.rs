@@ -9,6 +9,7 @@ pub mod allan;
 mod args;
 pub mod fit;
 mod populate;
+pub mod thermal;
 pub mod users;
 
 pub use args::*;
@@ -25,7 +26,7 @@ use strapcal_drivers::mock::{Pacing, PtyBoardServer, SimDevice, SlcanBlockServer
 
 use crate::config::Config;
 use crate::report;
-use crate::selector::{BoardSelector, MockSource, RigChoice, seed_for_serial};
+use crate::selector::{BoardSelector, ChamberChoice, MockSource, RigChoice, seed_for_serial};
 use crate::station::{self, NoProgress, Progress, RunContext, boards};
 use crate::storage::{RunStatus, Store};
 
@@ -73,6 +74,16 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
                     Ok(ExitCode::from(1))
                 }
             }
+        }
+        Command::Compensate {
+            serial,
+            temperature,
+            db,
+            format,
+        } => {
+            let serial = parse_serial(&serial)?;
+            let store = open_existing(&db).await?;
+            crate::cli::thermal::compensate(&store, &serial, temperature, format, &db).await
         }
         Command::History { serial, db, format } => {
             let serial = parse_serial(&serial)?;
@@ -418,6 +429,7 @@ async fn calibrate(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
             ProcedureArg::Accel => station::Procedure::Accel,
             ProcedureArg::Gyro => station::Procedure::Gyro,
             ProcedureArg::Full => station::Procedure::Full,
+            ProcedureArg::Thermal => station::Procedure::Thermal,
         },
         cancel: cancel.clone(),
         ..RunContext::default()
@@ -435,8 +447,19 @@ async fn calibrate(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
             args.rig
         );
     }
+    let real_chamber = matches!(
+        args.chamber,
+        ChamberChoice::Prompt | ChamberChoice::Serial { .. }
+    );
+    if real_chamber && selectors.len() > 1 {
+        bail!(
+            "--chamber {} is opened per block: calibrate one board at a time with it",
+            args.chamber
+        );
+    }
     for selector in &selectors {
-        let board = boards::open_with_rig(selector, &config, pacing, &args.rig).await;
+        let board =
+            boards::open_with_fixtures(selector, &config, pacing, &args.rig, &args.chamber).await;
         opened.push(board.with_context(|| format!("opening board {selector}"))?);
     }
     let bars = (!args.quiet).then(report::Bars::new);

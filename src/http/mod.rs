@@ -63,6 +63,7 @@ mod run_page;
 mod sensors;
 mod server;
 mod templates;
+mod thermal;
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -147,6 +148,7 @@ pub fn router(state: AppState) -> Router {
         .route("/api/devices", get(api::devices))
         .route("/api/devices/{serial}/coefficients", get(api::coefficients))
         .route("/api/devices/{serial}/runs", get(api::runs))
+        .route("/api/devices/{serial}/thermal", get(thermal::compensate))
         .route("/api/runs/{id}", get(api::run))
         .route("/api/runs/{id}/noise", get(noise::noise_json))
         .route("/runs/{id}/noise", get(noise::noise_page))

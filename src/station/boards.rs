@@ -1,5 +1,6 @@
 //! Opening the board a [`BoardSelector`] names — a serial port, a CAN bus, or a simulated
-//! block on the transport it asks for — and the rig a [`RigChoice`] names.
+//! block on the transport it asks for — the rig a [`RigChoice`] names and the chamber a
+//! [`ChamberChoice`] names (`super::chambers`).
 
 use anyhow::Context;
 use strapcal_drivers::Board;
@@ -13,7 +14,8 @@ use strapcal_drivers::mock::{MotionSite, PtyPositionerServer, SimPositioner};
 use strapcal_drivers::rig::{PromptRig, Rig, SerialRigSettings, SimRig, Tandem, open_serial_rig};
 
 use crate::config::Config;
-use crate::selector::{BoardSelector, MockSource, MockTransport, RigChoice};
+use crate::selector::{BoardSelector, ChamberChoice, MockSource, MockTransport, RigChoice};
+use strapcal_drivers::chamber::Chamber;
 
 /// Whatever serves a simulated block (a pty server, an slcan adapter); dropping it stops it.
 pub type KeepAlive = Box<dyn Send>;
@@ -24,6 +26,8 @@ pub struct OpenedBoard {
     pub board: Box<dyn Board>,
     /// What moves the block for the sensor procedures, if anything.
     pub rig: Option<Box<dyn Rig>>,
+    /// What holds it at temperature for procedure `thermal`, if anything.
+    pub chamber: Option<Box<dyn Chamber>>,
     /// For a simulated block, its description (the truth behind the estimates).
     pub truth: Option<BlockSpec>,
     /// For a simulated block on a pty, its servers (stop when dropped).
@@ -128,12 +132,25 @@ pub async fn open_with_rig(
     pacing: mock::Pacing,
     rig: &RigChoice,
 ) -> anyhow::Result<OpenedBoard> {
+    open_with_fixtures(selector, config, pacing, rig, &ChamberChoice::Auto).await
+}
+
+/// Opens the board `selector` names, the rig `rig` names and the chamber `chamber` names.
+pub async fn open_with_fixtures(
+    selector: &BoardSelector,
+    config: &Config,
+    pacing: mock::Pacing,
+    rig: &RigChoice,
+    chamber: &ChamberChoice,
+) -> anyhow::Result<OpenedBoard> {
     if let BoardSelector::Mock { source, transport } = selector {
         let spec = mock_spec(source)?;
-        return open_mock_with_rig(spec, *transport, config, pacing, rig).await;
+        let rig = MockRig::Choice(rig);
+        return open_mock_inner(spec, *transport, config, pacing, rig, chamber).await;
     }
     let mut opened = open_real(selector, config).await?;
     opened.rig = open_rig(rig).await?;
+    opened.chamber = super::chambers::open_chamber(chamber, config).await?;
     Ok(opened)
 }
 
@@ -146,6 +163,7 @@ async fn open_real(selector: &BoardSelector, config: &Config) -> anyhow::Result<
             Ok(OpenedBoard {
                 board: Box::new(board),
                 rig: None,
+                chamber: None,
                 truth: None,
                 server: None,
             })
@@ -159,6 +177,7 @@ async fn open_real(selector: &BoardSelector, config: &Config) -> anyhow::Result<
             Ok(OpenedBoard {
                 board: Box::new(board),
                 rig: None,
+                chamber: None,
                 truth: None,
                 server: None,
             })
@@ -186,7 +205,8 @@ pub async fn open_mock_with_rig(
     pacing: mock::Pacing,
     rig: &RigChoice,
 ) -> anyhow::Result<OpenedBoard> {
-    open_mock_inner(spec, transport, config, pacing, MockRig::Choice(rig)).await
+    let rig = MockRig::Choice(rig);
+    open_mock_inner(spec, transport, config, pacing, rig, &ChamberChoice::Auto).await
 }
 
 /// Opens the board `selector` names with `lead` moving the block (for a simulated block,
@@ -204,7 +224,8 @@ pub async fn open_with_lead(
             Some(lead) => MockRig::Lead(lead),
             None => MockRig::Choice(&RigChoice::Auto),
         };
-        return open_mock_inner(spec, *transport, config, pacing, rig).await;
+        return open_mock_inner(spec, *transport, config, pacing, rig, &ChamberChoice::Auto)
+            .await;
     }
     let mut opened = open_real(selector, config).await?;
     opened.rig = lead;
@@ -217,9 +238,12 @@ async fn open_mock_inner(
     config: &Config,
     pacing: mock::Pacing,
     rig: MockRig<'_>,
+    chamber: &ChamberChoice,
 ) -> anyhow::Result<OpenedBoard> {
     let mut device = SimDevice::new(spec.clone());
     let (rig, rig_server) = mock_rig(rig, &mut device, config).await?;
+    let (chamber, chamber_server) =
+        super::chambers::mock_chamber(chamber, &mut device, config).await?;
     let (board, server): (Box<dyn Board>, _) = match transport {
         MockTransport::Direct => (Box::new(SimBoard::new(device)), None),
         MockTransport::InProcess => (
@@ -248,13 +272,15 @@ async fn open_mock_inner(
             (Box::new(board), Some(Box::new(server) as KeepAlive))
         }
     };
-    let server: Option<KeepAlive> = match (server, rig_server) {
-        (Some(a), Some(b)) => Some(Box::new((a, b))),
-        (a, b) => a.or(b),
-    };
+    let servers: Vec<KeepAlive> = [server, rig_server, chamber_server]
+        .into_iter()
+        .flatten()
+        .collect();
+    let server = (!servers.is_empty()).then(|| Box::new(servers) as KeepAlive);
     Ok(OpenedBoard {
         board,
         rig: Some(rig),
+        chamber: Some(chamber),
         truth: Some(spec),
         server,
     })

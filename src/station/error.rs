@@ -84,6 +84,26 @@ pub enum RunError {
         #[source]
         source: strapcal_drivers::Error,
     },
+    /// The temperature chamber failed, refused, raised an alarm or went away.
+    #[error("step {step}: chamber {chamber}: {source}")]
+    Chamber {
+        /// Procedure step.
+        step: String,
+        /// Which chamber.
+        chamber: String,
+        /// Driver error.
+        #[source]
+        source: strapcal_drivers::Error,
+    },
+    /// A setpoint did not soak in time: the chamber never got there, or the block never
+    /// settled.
+    #[error("step {step}: {message}")]
+    Soak {
+        /// Procedure step.
+        step: String,
+        /// What was measured when the time ran out.
+        message: String,
+    },
     /// A step that should be static (or turning steadily) kept moving.
     #[error("step {step}: {message}")]
     Moving {
@@ -185,12 +205,14 @@ impl RunError {
     /// How the run ends: aborted when the board or its link failed (gone, silent, refused a
     /// request, broke the protocol, lost samples: the measurement could not be completed),
     /// failed when the measurement completed and its result is not acceptable. An
-    /// interrupted run is aborted.
+    /// interrupted run is aborted, and so is one whose chamber failed or never soaked.
     pub fn status(&self) -> RunStatus {
         match self {
             Self::Board { .. }
             | Self::LinkLoss { .. }
             | Self::Rig { .. }
+            | Self::Chamber { .. }
+            | Self::Soak { .. }
             | Self::NvmJournal { .. }
             | Self::Interrupted { .. } => RunStatus::Aborted,
             Self::NvmNotCommitted { cause, .. } => cause.status(),

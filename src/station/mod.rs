@@ -15,11 +15,14 @@
 pub mod acquire;
 pub mod boards;
 pub mod cancel;
+pub mod chambers;
 pub mod channel_run;
 pub mod error;
 mod lifecycle;
 pub mod noise_run;
+pub mod procedure;
 pub mod progress;
+pub mod thermal_run;
 pub mod sensor_run;
 
 use std::sync::Arc;
@@ -40,95 +43,17 @@ use channel_run::{
 };
 pub use error::RunError;
 use lifecycle::{heartbeat, stop_interrupted};
+pub use procedure::{Fixtures, Procedure, RunContext};
 pub use progress::{NoProgress, Progress};
-use sensor_run::{SensorRunOutput, SensorScope, run_sensors};
+use sensor_run::{Datasheet, SensorRunOutput, SensorScope, run_sensors};
 use strapcal_drivers::rig::Rig;
-
-/// Which procedure a run carries out.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub enum Procedure {
-    /// The two-stage channel calibration (makes a coefficient set).
-    #[default]
-    Channels,
-    /// Noise characterization: Allan analysis of one recording (no coefficients).
-    Noise,
-    /// Accelerometer calibration (static positions; needs a current channel set).
-    Accel,
-    /// Gyro calibration (static positions and table rates; needs a current channel set).
-    Gyro,
-    /// Channels, then accelerometers and gyros from one set of steps.
-    Full,
-}
-
-impl Procedure {
-    /// The name stored with the run.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Self::Channels => "channels",
-            Self::Noise => "noise",
-            Self::Accel => "accel",
-            Self::Gyro => "gyro",
-            Self::Full => "full",
-        }
-    }
-
-    /// Parses a procedure name (`channels`, `noise`, `accel`, `gyro`, `full`).
-    pub fn parse(text: &str) -> Option<Self> {
-        [
-            Self::Channels,
-            Self::Noise,
-            Self::Accel,
-            Self::Gyro,
-            Self::Full,
-        ]
-        .into_iter()
-        .find(|p| p.as_str() == text)
-    }
-
-    fn sensor_scope(self) -> Option<SensorScope> {
-        match self {
-            Self::Accel => Some(SensorScope::Accelerometers),
-            Self::Gyro => Some(SensorScope::Gyros),
-            Self::Full => Some(SensorScope::Both),
-            Self::Channels | Self::Noise => None,
-        }
-    }
-}
-
-/// Who runs the station and what, stored with every run.
-#[derive(Debug, Clone)]
-pub struct RunContext {
-    /// Operator name.
-    pub operator: String,
-    /// strapcal version.
-    pub software_version: String,
-    /// The procedure to run.
-    pub procedure: Procedure,
-    /// Stops every run of this station when cancelled (SIGINT / SIGTERM in the CLI).
-    pub cancel: Cancel,
-    /// The serial the operator typed or scanned: a board that identifies otherwise is not
-    /// calibrated (nothing is stored). Compared ignoring ASCII case, as serials are looked
-    /// up.
-    pub expected_serial: Option<SerialNumber>,
-}
-
-impl Default for RunContext {
-    fn default() -> Self {
-        Self {
-            operator: "operator".into(),
-            software_version: crate::SOFTWARE_VERSION.into(),
-            procedure: Procedure::Channels,
-            cancel: Cancel::new(),
-            expected_serial: None,
-        }
-    }
-}
 
 /// What a procedure produced.
 enum Produced {
     Channels(ChannelRunOutput),
     Noise(Vec<crate::storage::NoiseChannelRecord>),
     Sensors(Option<ChannelRunOutput>, Box<SensorRunOutput>),
+    Thermal(Box<crate::storage::ThermalSetView>),
 }
 
 /// What happened on one board.
@@ -229,7 +154,7 @@ struct Job<'a> {
 /// Runs the procedure `job.run` names on one board and its rig.
 async fn run_procedure(
     board: &mut dyn Board,
-    rig: Option<&mut dyn Rig>,
+    fixtures: Fixtures<'_>,
     ctx: &BoardContext,
     job: &Job<'_>,
     log: &mut RunLog,
@@ -242,6 +167,10 @@ async fn run_procedure(
         run_id,
     } = *job;
     let nvm = NvmJournal { store, run_id };
+    let Fixtures { rig, chamber } = fixtures;
+    if run.procedure == Procedure::Thermal {
+        return Ok(thermal(board, rig, chamber, ctx, job, log).await);
+    }
     let Some(scope) = run.procedure.sensor_scope() else {
         return Ok(match run.procedure {
             Procedure::Noise => {
@@ -281,7 +210,19 @@ async fn run_procedure(
         (None, set)
     };
     let sensors =
-        match run_sensors(board, ctx, rig, config, &channel_set, scope, progress, log).await {
+        match run_sensors(
+            board,
+            ctx,
+            rig,
+            config,
+            &channel_set,
+            scope,
+            Datasheet::Judge,
+            progress,
+            log,
+        )
+        .await
+        {
             Ok(s) => s,
             Err(e) => return Ok(Err(e)),
         };
@@ -291,6 +232,28 @@ async fn run_procedure(
         return Ok(Err(e));
     }
     Ok(Ok(Produced::Sensors(channels, Box::new(sensors))))
+}
+
+/// Procedure `thermal`: needs a rig and a chamber.
+async fn thermal(
+    board: &mut dyn Board,
+    rig: Option<&mut dyn Rig>,
+    chamber: Option<&mut dyn strapcal_drivers::chamber::Chamber>,
+    ctx: &BoardContext,
+    job: &Job<'_>,
+    log: &mut RunLog,
+) -> Result<Produced, RunError> {
+    let (Some(rig), Some(chamber)) = (rig, chamber) else {
+        return Err(RunError::BadData {
+            step: "chamber".into(),
+            message: "procedure thermal needs a rig and a temperature chamber (--chamber sim | \
+                      serial:PATH | prompt; a simulated block brings both)"
+                .into(),
+        });
+    };
+    thermal_run::run_thermal(board, ctx, rig, chamber, job.config, job.progress, log)
+        .await
+        .map(|set| Produced::Thermal(Box::new(set)))
 }
 
 /// Calibrates one board end to end with `rig` moving the block (the sensor procedures) and
@@ -303,6 +266,21 @@ pub async fn calibrate_with_rig(
     run: &RunContext,
     progress: &dyn Progress,
 ) -> anyhow::Result<RunReport> {
+    let fixtures = Fixtures { rig, chamber: None };
+    calibrate_with(board, fixtures, config, store, run, progress).await
+}
+
+/// Calibrates one board end to end with the rig and the chamber of `fixtures` and stores
+/// the run.
+pub async fn calibrate_with(
+    board: &mut dyn Board,
+    fixtures: Fixtures<'_>,
+    config: &Config,
+    store: &Store,
+    run: &RunContext,
+    progress: &dyn Progress,
+) -> anyhow::Result<RunReport> {
+    let Fixtures { rig, mut chamber } = fixtures;
     let describe = board.describe();
     let mut report = RunReport {
         board: describe.clone(),
@@ -413,8 +391,11 @@ pub async fn calibrate_with_rig(
                 progress,
                 run_id,
             };
-            let rig = rig.as_mut().map(|r| r as &mut dyn Rig);
-            run_procedure(board, rig, &ctx, &job, &mut report.log).await?
+            let fixtures = Fixtures {
+                rig: rig.as_mut().map(|r| r as &mut dyn Rig),
+                chamber: chamber.as_deref_mut(),
+            };
+            run_procedure(board, fixtures, &ctx, &job, &mut report.log).await?
         }
         Err(e) => Err(e),
     };
@@ -452,6 +433,13 @@ pub async fn calibrate_with_rig(
         store.add_event(run_id, event).await?;
     }
     match result {
+        Ok(Produced::Thermal(set)) => {
+            store
+                .finish_run(run_id, RunOutcome::PassedThermal(set))
+                .await?;
+            report.status = RunStatus::Passed;
+            progress.finish(&format!("{serial}: thermal set stored (run {run_id})"));
+        }
         Ok(Produced::Noise(channels)) => {
             store.add_noise(run_id, &channels).await?;
             store.finish_run(run_id, RunOutcome::Measured).await?;
@@ -527,18 +515,26 @@ pub async fn calibrate_all(
             let OpenedBoard {
                 mut board,
                 mut rig,
+                mut chamber,
                 truth,
                 server,
             } = opened;
-            let report = calibrate_with_rig(
+            let fixtures = Fixtures {
+                rig: rig.as_deref_mut().map(|r| r as &mut dyn Rig),
+                chamber: chamber
+                    .as_deref_mut()
+                    .map(|c| c as &mut dyn strapcal_drivers::chamber::Chamber),
+            };
+            let report = calibrate_with(
                 board.as_mut(),
-                rig.as_deref_mut().map(|r| r as &mut dyn Rig),
+                fixtures,
                 &config,
                 &store,
                 &run,
                 progress.as_ref(),
             )
             .await;
+            drop(chamber);
             drop(rig);
             drop(board);
             drop(server);

@@ -14,6 +14,10 @@
 //! set per kind (channel, accelerometer, gyro), moved by [`Store::finish_run`] when a run
 //! passes.
 //!
+//! Thermal sets (procedure `thermal`: every parameter as a polynomial in temperature, the
+//! versioned JSON of [`ThermalSetView`]) are in `thermal_sets`, one per run, with a current
+//! one per device (`thermal.rs`).
+//!
 //! Users, API tokens, sessions, device notes and the audit log are in `users.rs`; every
 //! mutation there writes its audit row in its own transaction. Certificate sign-offs are in
 //! `signoff.rs`, audited the same way.
@@ -35,6 +39,8 @@ mod read;
 mod segments;
 mod sensor_model;
 mod signoff;
+mod thermal;
+mod thermal_model;
 mod users;
 mod write;
 
@@ -66,6 +72,11 @@ pub use sensor_model::{
     SENSOR_SET_VERSION, SensorSetView, accel_model_name,
 };
 pub use signoff::{SignOff, SignOffOutcome};
+pub use thermal::ThermalSetRecord;
+pub use thermal_model::{
+    CompensationView, NamedEvaluation, SetpointView, THERMAL_SET_VERSION, TemperatureSensorView,
+    ThermalGroupView, ThermalSetView,
+};
 pub use users::{
     AuditEntry, DeviceNote, MAX_NOTE_BYTES, NewAudit, RevokeOutcome, SessionRecord, TokenView,
     UserRecord, UserView,

@@ -215,6 +215,9 @@ pub enum RunOutcome {
         /// The accelerometer and/or gyro sets.
         sensors: Vec<NewSensorSet>,
     },
+    /// Passed with a thermal set (procedure `thermal`): it is stored and becomes the device's
+    /// current thermal set; the channel and sensor sets are untouched.
+    PassedThermal(Box<super::ThermalSetView>),
     /// Passed without producing coefficients (a noise characterization); the current set is
     /// untouched.
     Measured,
@@ -240,7 +243,8 @@ pub enum RunOutcome {
 /// sets but no current channel set has empty `channels`, and `run_id` / `calibrated_at` of its
 /// newest current sensor set. Each sensor set carries its own `run_id` and `calibrated_at`
 /// (normally the same run: procedure `full` produces all three). `accelerometer` and `gyro`
-/// are always serialized, `null` when the device has no such set.
+/// are always serialized, `null` when the device has no such set; so is `thermal`. A device
+/// with only a thermal set has `run_id` / `calibrated_at` of its run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CoefficientsView {
     /// The block's serial number.
@@ -255,6 +259,10 @@ pub struct CoefficientsView {
     pub accelerometer: Option<SensorSetView<AccelerometerEstimateView>>,
     /// The current gyro set, if any.
     pub gyro: Option<SensorSetView<GyroEstimateView>>,
+    /// The current thermal set (procedure `thermal`), if any; always `null` in a run's
+    /// [`RunDetail::coefficients`] (see `Store::run_thermal_set`).
+    #[serde(default)]
+    pub thermal: Option<super::ThermalSetRecord>,
     /// The block's NVM as the station knows it: the state the latest run that touched it
     /// recorded and whether it holds this channel set (`null` if no run touched it; always
     /// `null` in a run's [`RunDetail::coefficients`]).

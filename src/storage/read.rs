@@ -176,10 +176,25 @@ impl Store {
             None => None,
         };
         let nvm = super::nvm::nvm_view(&mut tx, serial).await?;
+        let thermal = super::thermal::current_thermal(&mut tx, serial).await?;
         tx.commit()
             .await
             .map_err(|e| StorageError::query(action(), e))?;
-        Ok(combine(serial, view, sensors)?.map(|view| CoefficientsView { nvm, ..view }))
+        let view = match (combine(serial, view, sensors)?, thermal) {
+            (Some(view), thermal) => Some(CoefficientsView { thermal, ..view }),
+            (None, Some(thermal)) => Some(CoefficientsView {
+                serial: serial.clone(),
+                run_id: thermal.run_id,
+                calibrated_at: thermal.calibrated_at.clone(),
+                channels: Vec::new(),
+                accelerometer: None,
+                gyro: None,
+                thermal: Some(thermal),
+                nvm: None,
+            }),
+            (None, None) => None,
+        };
+        Ok(view.map(|view| CoefficientsView { nvm, ..view }))
     }
 
     /// The current accelerometer and gyro sets of `serial` (each `None` if it has none).
@@ -326,6 +341,7 @@ async fn channel_view(
         channels,
         accelerometer: None,
         gyro: None,
+        thermal: None,
         nvm: None,
     })
 }
@@ -403,6 +419,7 @@ fn combine(
             channels: Vec::new(),
             accelerometer: None,
             gyro: None,
+            thermal: None,
             nvm: None,
         },
         (None, None) => return Ok(None),

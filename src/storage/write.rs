@@ -182,6 +182,7 @@ impl Store {
     /// `Passed` stores its coefficient set and makes it the device's current set of that kind,
     /// returning the set id; `PassedSensors` stores its optional channel set and every sensor
     /// set, makes each current for its kind and returns the channel set's id (if any);
+    /// `PassedThermal` stores the thermal set and makes it current (returns `None`);
     /// `Failed` and `Aborted` record the reason and leave the current sets alone. Every set
     /// is checked before anything is written ([`StorageError::InvalidRecord`] naming the run,
     /// the kind and the field). A run that is not running is refused with
@@ -199,6 +200,7 @@ impl Store {
                 }
                 check_sensor_sets(run_id, channel.is_some(), sensors)?;
             }
+            RunOutcome::PassedThermal(set) => super::thermal::check_thermal_set(run_id, set)?,
             _ => {}
         }
         let action = || format!("finishing run {run_id}");
@@ -221,6 +223,10 @@ impl Store {
                     insert_sensor_set(&mut tx, run_id, &serial, set, &now).await?;
                 }
                 (RunStatus::Passed, None, set_id)
+            }
+            RunOutcome::PassedThermal(set) => {
+                super::thermal::insert_thermal_set(&mut tx, run_id, &serial, set, &now).await?;
+                (RunStatus::Passed, None, None)
             }
             RunOutcome::Measured => (RunStatus::Passed, None, None),
             RunOutcome::Failed { reason } => (RunStatus::Failed, Some(reason.as_str()), None),

@@ -1,6 +1,7 @@
 //! `strapcal fit accel|gyro --input FILE.csv`: the sensor-level fits, offline, from recorded
 //! segments in the CSV of [`crate::sensor_csv`] (`docs/sensor-csv.md`); and the sensor half
-//! of `strapcal export RUN_ID --samples FILE.csv`.
+//! of `strapcal export RUN_ID --samples FILE.csv`. (`strapcal fit thermal` is in
+//! [`crate::cli::thermal`].)
 //!
 //! Every segment's rows are averaged ([`SegmentAccumulator`] → [`SegmentMean`]); the
 //! segments marked `fit` are fitted; residuals are computed for every segment the fit can
@@ -60,6 +61,9 @@ pub enum FitCommand {
         #[arg(long, value_enum, default_value_t = GSensitivityArg::Full)]
         g_sensitivity: GSensitivityArg,
     },
+    /// Re-fit a thermal set's models from its points (JSON of `strapcal coefficients` or a
+    /// stored set; docs/thermal.md).
+    Thermal(crate::cli::thermal::FitThermalArgs),
 }
 
 /// Options of both fits.
@@ -142,6 +146,7 @@ struct GyroOutput<'a> {
 /// Runs `strapcal fit …` and prints the result to stdout.
 pub fn run(command: FitCommand) -> anyhow::Result<ExitCode> {
     match command {
+        FitCommand::Thermal(args) => crate::cli::thermal::fit_thermal_file(&args),
         FitCommand::Accel {
             common,
             pendulosity,

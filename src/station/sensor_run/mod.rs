@@ -57,6 +57,19 @@ use crate::storage::{
 use plan::plan;
 use record::{allan_pilot, check_face, record_step, sensor_channels};
 
+/// Whether a sensor run's estimates are judged against the block model's datasheet limits.
+///
+/// The datasheet limits (bias, scale factor, misalignment) hold at the reference
+/// temperature: a thermal run records the estimates at every other setpoint but judges only
+/// there. Verification residuals are judged either way.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Datasheet {
+    /// A value outside the datasheet limits fails the run.
+    Judge,
+    /// The measurements are recorded with their verdicts; none fails the run.
+    RecordOnly,
+}
+
 /// Which sensors a run calibrates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SensorScope {
@@ -99,7 +112,8 @@ pub struct SensorRunOutput {
 
 /// Runs the sensor procedure for `scope` on an identified board, with the channel
 /// coefficients `channel_set` (from this run's channel calibration or the stored current
-/// set); `log` collects measurements and events either way.
+/// set), judging the datasheet limits or not (`datasheet`); `log` collects measurements and
+/// events either way.
 #[allow(clippy::too_many_arguments)]
 pub async fn run_sensors(
     board: &mut dyn Board,
@@ -108,6 +122,7 @@ pub async fn run_sensors(
     config: &Config,
     channel_set: &[ChannelCoefficientRecord],
     scope: SensorScope,
+    datasheet: Datasheet,
     progress: &dyn Progress,
     log: &mut RunLog,
 ) -> Result<SensorRunOutput, RunError> {
@@ -306,7 +321,12 @@ pub async fn run_sensors(
             .map(|m| (m.spec.use_, accel_residual(&est, m, g)))
             .collect();
         add_to_accel(&mut est, &ch.accel_uncertainty);
-        record_all(log, &accel_measurements(&est, &model), &mut failures);
+        record_all(
+            log,
+            &accel_measurements(&est, &model),
+            datasheet,
+            &mut failures,
+        );
         let to_mg = strapcal_procedures::sensor::MG_PER_M_PER_S2;
         let limits = Limits::symmetric(s.verify_accel_limit_mg);
         for (_, r) in residuals.iter().filter(|(u, _)| *u == SegmentUse::Verify) {
@@ -351,7 +371,12 @@ pub async fn run_sensors(
             .map(|m| (m.spec.use_, gyro_residual(&est, m, &site, g)))
             .collect();
         add_to_gyro(&mut est, &ch.gyro_uncertainty);
-        record_all(log, &gyro_measurements(&est, &model), &mut failures);
+        record_all(
+            log,
+            &gyro_measurements(&est, &model),
+            datasheet,
+            &mut failures,
+        );
         let to_deg_h = strapcal_procedures::sensor::DEG_PER_H_PER_RAD_PER_S;
         let limits = Limits::symmetric(s.verify_gyro_limit_deg_h);
         for (_, r) in residuals.iter().filter(|(u, _)| *u == SegmentUse::Verify) {
@@ -387,10 +412,15 @@ pub async fn run_sensors(
     Ok(out)
 }
 
-fn record_all(log: &mut RunLog, measurements: &[Measurement], failures: &mut Vec<String>) {
+fn record_all(
+    log: &mut RunLog,
+    measurements: &[Measurement],
+    datasheet: Datasheet,
+    failures: &mut Vec<String>,
+) {
     for m in measurements {
         log.measurement(m, &[]);
-        if m.verdict == Some(Verdict::Fail) {
+        if datasheet == Datasheet::Judge && m.verdict == Some(Verdict::Fail) {
             failures.push(format!(
                 "{} = {:.4} {} ± {:.1e}",
                 m.name, m.value, m.unit, m.u

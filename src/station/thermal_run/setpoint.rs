@@ -1,0 +1,182 @@
+//! One setpoint of the soak method: soak, read the temperatures and the chamber's probe,
+//! calibrate the channels and the sensors there, read the temperatures again.
+//!
+//! What a setpoint yields is a [`SetpointResult`]: the channel estimates, the accelerometer
+//! and gyro estimates (with the channel set's uncertainty, as a `full` run has them), and the
+//! temperature sensors' nominal volts with the probe's reading, before and after, so the
+//! drift over the calibration is in the temperature's uncertainty.
+
+use strapcal_drivers::chamber::Chamber;
+use strapcal_drivers::rig::Rig;
+use strapcal_drivers::{Board, InputSource};
+use strapcal_procedures::ChannelEstimate;
+use strapcal_procedures::sensor::{AccelEstimate, GyroEstimate};
+use strapcal_procedures::stats::RunningStats;
+
+use super::channels::MonitorChannels;
+use super::soak::{Soaked, chamber_error, soak_at};
+use crate::config::Config;
+use crate::station::acquire::{BoardContext, Stream, stream};
+use crate::station::channel_run::{RunLog, run_channel_calibration};
+use crate::station::error::RunError;
+use crate::station::progress::Progress;
+use crate::station::sensor_run::{Datasheet, SensorScope, run_sensors};
+
+/// A temperature sensor's reading and the chamber probe's, at one moment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TemperatureReading {
+    /// Mean nominal volts of the accelerometers' and the gyros' temperature sensor.
+    pub sensor_v: [f64; 2],
+    /// Standard uncertainty of those means (scatter/√n), V.
+    pub sensor_u_v: [f64; 2],
+    /// The chamber's reference probe, °C.
+    pub probe_c: f64,
+    /// Its standard uncertainty, °C.
+    pub probe_u_c: f64,
+}
+
+/// What one setpoint produced.
+#[derive(Debug, Clone)]
+pub struct SetpointResult {
+    /// The chamber setpoint, °C.
+    pub setpoint_c: f64,
+    /// Whether it only verifies.
+    pub held_out: bool,
+    /// How its soak ended.
+    pub soaked: Soaked,
+    /// Before the calibration at it.
+    pub before: TemperatureReading,
+    /// After.
+    pub after: TemperatureReading,
+    /// The channel estimates, in the board context's channel order.
+    pub channels: Vec<ChannelEstimate>,
+    /// The accelerometer estimate (channel uncertainty included).
+    pub accel: AccelEstimate,
+    /// The gyro estimate (channel uncertainty included).
+    pub gyro: GyroEstimate,
+}
+
+/// Calibrates at `setpoint_c`; the steps recorded there carry the setpoint in their names.
+#[allow(clippy::too_many_arguments)]
+pub async fn calibrate_at(
+    board: &mut dyn Board,
+    ctx: &BoardContext,
+    rig: &mut dyn Rig,
+    chamber: &mut dyn Chamber,
+    config: &Config,
+    setpoint_c: f64,
+    channels: &MonitorChannels,
+    progress: &dyn Progress,
+    log: &mut RunLog,
+) -> Result<SetpointResult, RunError> {
+    let t = &config.station.thermal;
+    let held_out = t.is_held_out(setpoint_c);
+    let soaked = soak_at(
+        board, ctx, chamber, config, setpoint_c, channels, progress, log,
+    )
+    .await?;
+    let before = read_temperatures(board, ctx, chamber, config, channels, progress).await?;
+    let (m0, e0) = (log.measurements.len(), log.events.len());
+    let channel_out = run_channel_calibration(board, ctx, config, progress, log, None).await?;
+    // The datasheet limits hold at the reference temperature only.
+    let datasheet = if (setpoint_c - t.t0_c).abs() < 1e-9 {
+        Datasheet::Judge
+    } else {
+        Datasheet::RecordOnly
+    };
+    let sensors = run_sensors(
+        board,
+        ctx,
+        rig,
+        config,
+        &channel_out.coefficients,
+        SensorScope::Both,
+        datasheet,
+        progress,
+        log,
+    )
+    .await;
+    let label = format!("@{setpoint_c} °C ");
+    for m in &mut log.measurements[m0..] {
+        m.step.insert_str(0, &label);
+    }
+    for e in &mut log.events[e0..] {
+        e.step.insert_str(0, &label);
+    }
+    let sensors = sensors?;
+    let after = read_temperatures(board, ctx, chamber, config, channels, progress).await?;
+    let (Some(accel), Some(gyro)) = (sensors.accel, sensors.gyro) else {
+        return Err(RunError::BadData {
+            step: format!("{label}sensors"),
+            message: "the sensor run produced no accelerometer or no gyro estimate".into(),
+        });
+    };
+    Ok(SetpointResult {
+        setpoint_c,
+        held_out,
+        soaked,
+        before,
+        after,
+        channels: channel_out.estimates,
+        accel,
+        gyro,
+    })
+}
+
+/// Streams `thermal.status_interval_s` of the temperature sensors and reads the probe.
+async fn read_temperatures(
+    board: &mut dyn Board,
+    ctx: &BoardContext,
+    chamber: &mut dyn Chamber,
+    config: &Config,
+    channels: &MonitorChannels,
+    progress: &dyn Progress,
+) -> Result<TemperatureReading, RunError> {
+    let t = &config.station.thermal;
+    const STEP: &str = "temperature reading";
+    board
+        .configure(t.monitor_rate_hz, ctx.mask)
+        .await
+        .map_err(RunError::board(STEP))?;
+    let samples = ((t.status_interval_s * f64::from(t.monitor_rate_hz)).round() as usize).max(2);
+    let mut stats = [RunningStats::new(), RunningStats::new()];
+    let mut failure = None;
+    stream(
+        board,
+        ctx,
+        &Stream {
+            step: STEP,
+            input: InputSource::Sensor,
+            settle: 0,
+            samples,
+            max_lost_fraction: config.station.channels.max_lost_fraction,
+        },
+        progress,
+        &mut |_, volts| {
+            for (k, w) in stats.iter_mut().enumerate() {
+                if let Err(e) = channels.nominal_c(k, volts) {
+                    failure.get_or_insert(e);
+                }
+                w.push(volts[channels.temperature[k]]);
+            }
+            Ok(())
+        },
+    )
+    .await?;
+    if let Some(message) = failure {
+        return Err(RunError::BadData {
+            step: STEP.into(),
+            message,
+        });
+    }
+    let status = chamber
+        .status()
+        .await
+        .map_err(chamber_error(STEP, chamber.describe()))?;
+    Ok(TemperatureReading {
+        sensor_v: [stats[0].mean(), stats[1].mean()],
+        sensor_u_v: [stats[0].std_error(), stats[1].std_error()],
+        probe_c: status.air_c,
+        probe_u_c: status.probe_u_c.max(t.probe_u_c),
+    })
+}
