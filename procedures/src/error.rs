@@ -80,4 +80,51 @@ pub enum ProcedureError {
         /// What is wrong with them.
         reason: &'static str,
     },
+    /// An entry of an input list is unusable: a non-finite value, a vector of the wrong
+    /// length, a covariance that is not square, symmetric and positive definite.
+    #[error("{what} #{index}: invalid {quantity}: {reason}")]
+    InvalidEntry {
+        /// Which input list, e.g. "thermal point" or "probe point".
+        what: &'static str,
+        /// 0-based index of the entry in that list.
+        index: usize,
+        /// Which quantity of the entry, e.g. "covariance" or "temperature_c".
+        quantity: &'static str,
+        /// What is wrong with it (names the offending element).
+        reason: String,
+    },
+    /// Too few distinct temperatures (or reference points) for a polynomial of this order.
+    #[error("{what}: {got} distinct temperature(s), need at least {need} for order {order}")]
+    TooFewTemperatures {
+        /// Which fit, e.g. the parameter's name.
+        what: String,
+        /// Distinct temperatures found.
+        got: usize,
+        /// Distinct temperatures needed (order + 2).
+        need: usize,
+        /// The (largest) polynomial order asked for.
+        order: usize,
+    },
+    /// A model was asked for a value outside the range it was calibrated over.
+    #[error("{quantity} {value} {unit} is outside the calibrated range [{min}, {max}] {unit}")]
+    OutsideCalibratedRange {
+        /// The argument, e.g. "temperature" or "probe reading".
+        quantity: &'static str,
+        /// The value asked for.
+        value: f64,
+        /// Lower end of the usable range (calibrated range minus margin).
+        min: f64,
+        /// Upper end of the usable range (calibrated range plus margin).
+        max: f64,
+        /// Unit of all three numbers.
+        unit: &'static str,
+    },
+    /// The data do not determine the model (singular design, no degrees of freedom).
+    #[error("{what}: degenerate: {reason}")]
+    Degenerate {
+        /// Which fit.
+        what: &'static str,
+        /// What is not determined.
+        reason: String,
+    },
 }

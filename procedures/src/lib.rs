@@ -29,6 +29,15 @@
 //! estimates into guard-banded measurements against the datasheet limits
 //! ([`sensor::SensorModel`]).
 //!
+//! # Thermal calibration
+//!
+//! [`thermal`] turns per-temperature parameter estimates (soak setpoints or heating and
+//! cooling ramps, full covariances) into a polynomial in T per parameter with a measured
+//! hysteresis term, by joint generalized least squares with errors in the temperature; it
+//! evaluates the model with its covariance inside the calibrated range only, verifies
+//! held-out temperatures, calibrates the block's temperature sensor against the reference
+//! probe, and detects soak from the temperature and bias trends.
+//!
 //! # Design goals
 //!
 //! * No I/O, no async, no dependency on other strapcal crates (only `serde`, `thiserror`,
@@ -48,6 +57,7 @@ pub mod plan;
 pub mod robust;
 pub mod sensor;
 pub mod stats;
+pub mod thermal;
 pub mod verdict;
 pub mod verify;
 

@@ -44,7 +44,7 @@ pub mod channel_errors;
 pub mod earth;
 pub mod gyro;
 pub mod limits;
-mod lsq;
+pub(crate) mod lsq;
 pub mod plausibility;
 pub mod positions;
 pub mod segments;

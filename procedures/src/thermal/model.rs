@@ -1,0 +1,267 @@
+//! The fitted temperature model: evaluation at a temperature (values, covariance, slopes),
+//! compensated residuals of a point, and the verification of held-out points.
+
+use super::poly::{Leg, OrderChoice, ThermalPoint, check_point};
+use super::scalar;
+use crate::error::{ProcedureError, Result};
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+/// The serialized form's version ([`ThermalModel::version`]).
+pub const THERMAL_MODEL_VERSION: u32 = 1;
+
+/// A fitted hysteresis h_k (heating minus cooling), in the parameter's unit.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Hysteresis {
+    /// h_k.
+    pub value: f64,
+    /// Its standard uncertainty.
+    pub u: f64,
+}
+
+/// One parameter's polynomial.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ThermalParameter {
+    /// The parameter's name.
+    pub name: String,
+    /// Its unit; c_kj is in unit/°C^j.
+    pub unit: String,
+    /// The polynomial order q_k.
+    pub order: usize,
+    /// c_k0..c_kq (expansion about [`ThermalModel::t0_c`]).
+    pub coefficients: Vec<f64>,
+    /// Their standard uncertainties (the covariance's diagonal).
+    pub u_coefficients: Vec<f64>,
+    /// h_k, present when the fitted points had both heating and cooling legs.
+    pub hysteresis: Option<Hysteresis>,
+    /// The criterion's score of orders 1, 2, … (lower is better); empty for a fixed order.
+    pub order_scores: Vec<f64>,
+}
+
+/// The thermal model of a block: [`super::fit_thermal`]'s result, stored with the
+/// calibration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ThermalModel {
+    /// Format version, [`THERMAL_MODEL_VERSION`].
+    pub version: u32,
+    /// The expansion temperature T0, °C.
+    pub t0_c: f64,
+    /// The fitted points' temperature range [min, max], °C.
+    pub range_c: [f64; 2],
+    /// Accepted margin beyond the range, °C.
+    pub margin_c: f64,
+    /// How the orders were chosen.
+    pub order_choice: OrderChoice,
+    /// The parameters, in the order of the fit's configuration.
+    pub parameters: Vec<ThermalParameter>,
+    /// Full covariance of all coefficients, rows. Order: parameter by parameter,
+    /// c_k0, c_k1, …, c_kq_k, then h_k if fitted.
+    pub covariance: Vec<Vec<f64>>,
+    /// rᵀV⁻¹r at the solution.
+    pub chi_squared: f64,
+    /// Observations (points × parameters) minus coefficients.
+    pub degrees_of_freedom: usize,
+    /// √(χ²/ν); reported, never applied to the covariance.
+    pub birge_ratio: f64,
+    /// χ² above its 99 % quantile: more scatter than the covariances explain.
+    pub excess_scatter: bool,
+    /// Passes of the errors-in-variables iteration.
+    pub passes: usize,
+}
+
+/// The model at one temperature (mid curve: hysteresis term 0).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ThermalEvaluation {
+    /// The temperature, °C.
+    pub temperature_c: f64,
+    /// p_k(T).
+    pub values: Vec<f64>,
+    /// Their n×n covariance from the coefficients' covariance.
+    pub covariance: Vec<Vec<f64>>,
+    /// √ of its diagonal.
+    pub u: Vec<f64>,
+    /// ∂p_k/∂T, unit/°C.
+    pub slope_per_c: Vec<f64>,
+    /// Its standard uncertainty.
+    pub u_slope_per_c: Vec<f64>,
+}
+
+/// A point compared with the model: r = values − p(T) on the point's leg.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HeldOutResidual {
+    /// The point's index in the list given.
+    pub point_index: usize,
+    /// Its temperature, °C.
+    pub temperature_c: f64,
+    /// Its leg.
+    pub leg: Leg,
+    /// r_k.
+    pub residuals: Vec<f64>,
+    /// V = Σ_point + G·C·Gᵀ + J·Jᵀ·u_T², rows.
+    pub covariance: Vec<Vec<f64>>,
+    /// z_k = r_k/√V_kk.
+    pub z: Vec<f64>,
+    /// rᵀV⁻¹r (χ² with n degrees of freedom if model and point are right).
+    pub chi_squared: f64,
+}
+
+fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
+    (0..m.nrows())
+        .map(|r| (0..m.ncols()).map(|c| m[(r, c)]).collect())
+        .collect()
+}
+
+impl ThermalModel {
+    /// The columns' offsets, after checking that a (possibly deserialized) model is
+    /// consistent.
+    fn layout(&self) -> Result<(Vec<usize>, usize, DMatrix<f64>)> {
+        let bad = |reason| {
+            Err(ProcedureError::InvalidArgument {
+                field: "thermal model",
+                reason,
+            })
+        };
+        if self.version != THERMAL_MODEL_VERSION {
+            return bad("unsupported version (expected 1)");
+        }
+        let mut offsets = Vec::with_capacity(self.parameters.len());
+        let mut p = 0;
+        for par in &self.parameters {
+            if par.coefficients.len() != par.order + 1 {
+                return bad("a parameter's coefficient count is not its order + 1");
+            }
+            offsets.push(p);
+            p += par.order + 1 + usize::from(par.hysteresis.is_some());
+        }
+        if self.covariance.len() != p || self.covariance.iter().any(|r| r.len() != p) {
+            return bad("the covariance is not square over all coefficients");
+        }
+        let c = DMatrix::from_fn(p, p, |r, k| self.covariance[r][k]);
+        if !c.iter().all(|x| x.is_finite()) || !(self.t0_c.is_finite()) {
+            return bad("non-finite coefficient covariance or t0_c");
+        }
+        Ok((offsets, p, c))
+    }
+
+    /// Values, gradient rows (n×p) over the coefficients for hysteresis sign s, and slopes.
+    fn at(
+        &self,
+        t_c: f64,
+        s: f64,
+        offsets: &[usize],
+        p: usize,
+    ) -> (DVector<f64>, DMatrix<f64>, DVector<f64>, DMatrix<f64>) {
+        let n = self.parameters.len();
+        let d = t_c - self.t0_c;
+        let mut g = DMatrix::zeros(n, p);
+        let mut gs = DMatrix::zeros(n, p);
+        let mut values = DVector::zeros(n);
+        let mut slopes = DVector::zeros(n);
+        for (k, par) in self.parameters.iter().enumerate() {
+            let c = DVector::from_column_slice(&par.coefficients);
+            let row = scalar::row(d, par.order, par.hysteresis.is_some(), s);
+            for (j, v) in row.iter().enumerate() {
+                g[(k, offsets[k] + j)] = *v;
+            }
+            // ∂/∂c_kj of dp/dT = j·d^(j−1).
+            for j in 1..=par.order {
+                gs[(k, offsets[k] + j)] = j as f64 * d.powi(j as i32 - 1);
+            }
+            values[k] =
+                row.rows(0, par.order + 1).dot(&c) + par.hysteresis.map_or(0.0, |h| h.value * s);
+            slopes[k] = scalar::slope(&c, par.order, d);
+        }
+        (values, g, slopes, gs)
+    }
+
+    /// The usable range [min − margin, max + margin], °C.
+    pub fn usable_range_c(&self) -> [f64; 2] {
+        [
+            self.range_c[0] - self.margin_c,
+            self.range_c[1] + self.margin_c,
+        ]
+    }
+
+    fn check_temperature(&self, t_c: f64) -> Result<()> {
+        let [lo, hi] = self.usable_range_c();
+        if t_c.is_finite() && t_c >= lo && t_c <= hi {
+            Ok(())
+        } else {
+            Err(ProcedureError::OutsideCalibratedRange {
+                quantity: "temperature",
+                value: t_c,
+                min: lo,
+                max: hi,
+                unit: "°C",
+            })
+        }
+    }
+
+    /// Every parameter at `t_c` on the mid curve (hysteresis term 0), with the full n×n
+    /// covariance G·C·Gᵀ and the slopes ∂p/∂T. Refuses temperatures outside
+    /// [`Self::usable_range_c`] (module docs: range policy) and NaN.
+    pub fn evaluate(&self, t_c: f64) -> Result<ThermalEvaluation> {
+        let (offsets, p, c) = self.layout()?;
+        self.check_temperature(t_c)?;
+        let (values, g, slopes, gs) = self.at(t_c, 0.0, &offsets, p);
+        let cov = &g * &c * g.transpose();
+        let cov_slope = &gs * &c * gs.transpose();
+        Ok(ThermalEvaluation {
+            temperature_c: t_c,
+            values: values.iter().copied().collect(),
+            u: cov.diagonal().iter().map(|v| v.max(0.0).sqrt()).collect(),
+            covariance: rows(&cov),
+            slope_per_c: slopes.iter().copied().collect(),
+            u_slope_per_c: cov_slope
+                .diagonal()
+                .iter()
+                .map(|v| v.max(0.0).sqrt())
+                .collect(),
+        })
+    }
+
+    /// The compensated residual of one point: r = values − p(T, s(leg)), with
+    /// V = Σ_point + G·C·Gᵀ + J·Jᵀ·u_T² (J = ∂p/∂T at T), z_k = r_k/√V_kk and χ² = rᵀV⁻¹r.
+    /// `point_index` is reported as given. The point must be in the usable range.
+    pub fn residual(&self, point: &ThermalPoint, point_index: usize) -> Result<HeldOutResidual> {
+        let (offsets, p, c) = self.layout()?;
+        let n = self.parameters.len();
+        let sigma = check_point(point, n, point_index)?;
+        self.check_temperature(point.temperature_c)?;
+        let (pred, g, slopes, _) = self.at(point.temperature_c, point.leg.sign(), &offsets, p);
+        let r = DVector::from_column_slice(&point.values) - pred;
+        let v = sigma
+            + &g * &c * g.transpose()
+            + &slopes * slopes.transpose() * point.u_temperature_c.powi(2);
+        let chol =
+            nalgebra::Cholesky::new(v.clone()).ok_or_else(|| ProcedureError::InvalidEntry {
+                what: "thermal point",
+                index: point_index,
+                quantity: "residual covariance",
+                reason: "not positive definite".into(),
+            })?;
+        let chi_squared = r.dot(&chol.solve(&r));
+        Ok(HeldOutResidual {
+            point_index,
+            temperature_c: point.temperature_c,
+            leg: point.leg,
+            z: (0..n).map(|k| r[k] / v[(k, k)].sqrt()).collect(),
+            residuals: r.iter().copied().collect(),
+            covariance: rows(&v),
+            chi_squared,
+        })
+    }
+}
+
+/// [`ThermalModel::residual`] of every held-out point of `points` (indexed in `points`).
+pub fn verify_held_out(
+    model: &ThermalModel,
+    points: &[ThermalPoint],
+) -> Result<Vec<HeldOutResidual>> {
+    points
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| p.held_out)
+        .map(|(i, p)| model.residual(p, i))
+        .collect()
+}
