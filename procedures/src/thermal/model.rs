@@ -127,6 +127,9 @@ impl ThermalModel {
         let mut offsets = Vec::with_capacity(self.parameters.len());
         let mut p = 0;
         for par in &self.parameters {
+            if !(1..=super::MAX_ORDER).contains(&par.order) {
+                return bad("a parameter's order is not 1..=3");
+            }
             if par.coefficients.len() != par.order + 1 {
                 return bad("a parameter's coefficient count is not its order + 1");
             }

@@ -178,14 +178,11 @@ fn monte_carlo(ramp: bool, seeds: u64) -> (Tally, Tally, Tally, f64) {
         for j in 0..p {
             coef.add(d[j] / c[(j, j)].sqrt());
         }
-        for par in &model.parameters {
-            if let (Some(h), Some(k)) = (
-                par.hysteresis,
-                names().iter().position(|n| n.name == par.name),
-            ) {
-                if HYSTERESIS[k] != 0.0 {
-                    hyst.add((h.value - HYSTERESIS[k]) / h.u);
-                }
+        for (par, truth) in model.parameters.iter().zip(HYSTERESIS) {
+            if let Some(h) = par.hysteresis
+                && truth != 0.0
+            {
+                hyst.add((h.value - truth) / h.u);
             }
         }
         for r in verify_held_out(&model, &pts).unwrap() {
@@ -317,9 +314,9 @@ fn evaluation_gives_values_slopes_and_refuses_outside_the_range() {
     let pts = data(&mut rng, &QUADRATIC, false);
     let model = fit_thermal(&pts, &config(OrderChoice::Fixed(2))).unwrap();
     let e = model.evaluate(20.0).unwrap();
-    for k in 0..4 {
-        assert!((e.values[k] - QUADRATIC[k][0]).abs() < 5.0 * e.u[k]);
-        assert!((e.slope_per_c[k] - QUADRATIC[k][1]).abs() < 5.0 * e.u_slope_per_c[k]);
+    for (k, c) in QUADRATIC.iter().enumerate() {
+        assert!((e.values[k] - c[0]).abs() < 5.0 * e.u[k]);
+        assert!((e.slope_per_c[k] - c[1]).abs() < 5.0 * e.u_slope_per_c[k]);
         assert!((e.covariance[k][k].sqrt() - e.u[k]).abs() < 1e-12 * e.u[k].max(1e-300));
     }
     let [lo, hi] = model.range_c;
@@ -363,6 +360,13 @@ fn evaluation_gives_values_slopes_and_refuses_outside_the_range() {
     let (e0, e1) = (model.evaluate(33.0).unwrap(), back.evaluate(33.0).unwrap());
     assert!(e0.values.iter().zip(&e1.values).all(|(a, b)| close(*a, *b)));
     assert_eq!(serde_json::to_string(&Leg::Heating).unwrap(), "\"heating\"");
+    // A corrupted stored model is refused, not a panic.
+    let mut broken = model.clone();
+    broken.parameters[1].order = usize::MAX;
+    assert!(broken.evaluate(20.0).is_err());
+    let mut broken = model.clone();
+    broken.covariance.pop();
+    assert!(broken.evaluate(20.0).is_err());
 }
 
 #[test]

@@ -191,8 +191,9 @@ impl ProbeModel {
     /// (P2): the temperature of reading `v` (standard uncertainty `u_v`) and its standard
     /// uncertainty, both °C. Refuses readings outside the calibrated range ± margin.
     pub fn to_celsius(&self, v: f64, u_v: f64) -> Result<(f64, f64)> {
-        let p = self.order + 1;
+        let p = self.order.min(2) + 1;
         if self.version != PROBE_MODEL_VERSION
+            || !(1..=2).contains(&self.order)
             || self.coefficients.len() != p
             || self.covariance.len() != p
             || self.covariance.iter().any(|r| r.len() != p)
