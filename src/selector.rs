@@ -420,7 +420,14 @@ mod tests {
     #[test]
     fn parses_rig_choices() {
         assert_eq!(RigChoice::parse("prompt").unwrap(), RigChoice::Prompt);
-        for text in ["auto", "sim", "sim-serial", "prompt", "serial:/dev/ttyUSB2", "serial:/dev/x@9600"] {
+        for text in [
+            "auto",
+            "sim",
+            "sim-serial",
+            "prompt",
+            "serial:/dev/ttyUSB2",
+            "serial:/dev/x@9600",
+        ] {
             assert_eq!(ChamberChoice::parse(text).unwrap().to_string(), text);
         }
         for (text, needle) in [

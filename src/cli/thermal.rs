@@ -143,9 +143,8 @@ pub fn fit_thermal_file(args: &FitThermalArgs) -> anyhow::Result<ExitCode> {
         ("gyro", &mut set.gyro),
         ("channels", &mut set.channels),
     ] {
-        refit(group, t0_c, order).with_context(|| {
-            format!("{}: re-fitting the {what} model", args.input.display())
-        })?;
+        refit(group, t0_c, order)
+            .with_context(|| format!("{}: re-fitting the {what} model", args.input.display()))?;
     }
     let out = serde_json::to_string_pretty(&set)?;
     match &args.output {

@@ -153,7 +153,10 @@ impl ThermalConfig {
             );
         }
         if !(self.ramp_c_per_min.is_finite() && self.ramp_c_per_min >= 0.0) {
-            bail!("thermal.ramp_c_per_min = {} must be ≥ 0", self.ramp_c_per_min);
+            bail!(
+                "thermal.ramp_c_per_min = {} must be ≥ 0",
+                self.ramp_c_per_min
+            );
         }
         if !self.t0_c.is_finite() {
             bail!("thermal.t0_c = {} is not a temperature", self.t0_c);
@@ -187,7 +190,10 @@ impl ThermalConfig {
             );
         }
         if !self.sensor_offset_v.is_finite() {
-            bail!("thermal.sensor_offset_v = {} must be finite", self.sensor_offset_v);
+            bail!(
+                "thermal.sensor_offset_v = {} must be finite",
+                self.sensor_offset_v
+            );
         }
         if !(1..=1000).contains(&self.monitor_rate_hz) {
             bail!(
@@ -195,8 +201,7 @@ impl ThermalConfig {
                 self.monitor_rate_hz
             );
         }
-        if self.accel_temperature_channel.is_empty() || self.gyro_temperature_channel.is_empty()
-        {
+        if self.accel_temperature_channel.is_empty() || self.gyro_temperature_channel.is_empty() {
             bail!("thermal.accel_temperature_channel / gyro_temperature_channel: empty");
         }
         Ok(())
@@ -224,7 +229,10 @@ mod tests {
     #[test]
     fn setpoints_outside_the_operating_ranges_are_refused_naming_the_key() {
         let e = refused(|c| c.setpoints_c.push(70.0));
-        assert!(e.contains("thermal.setpoints_c[7] = 70") && e.contains("A-30"), "{e}");
+        assert!(
+            e.contains("thermal.setpoints_c[7] = 70") && e.contains("A-30"),
+            "{e}"
+        );
         let e = refused(|c| c.setpoints_c[1] = -45.0);
         assert!(e.contains("setpoints_c[1] = -45"), "{e}");
         let e = refused(|c| c.setpoints_c.push(f64::NAN));

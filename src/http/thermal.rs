@@ -37,7 +37,9 @@ pub(super) async fn compensate(
             ))
         })?;
     let Some(stored) = state.store.stored_serial(&serial).await? else {
-        return Err(AppError::NotFound(format!("no device with serial {serial}")));
+        return Err(AppError::NotFound(format!(
+            "no device with serial {serial}"
+        )));
     };
     let Some(record) = state.store.current_thermal_set(&stored).await? else {
         return Err(AppError::NotFound(format!(

@@ -224,8 +224,7 @@ pub async fn open_with_lead(
             Some(lead) => MockRig::Lead(lead),
             None => MockRig::Choice(&RigChoice::Auto),
         };
-        return open_mock_inner(spec, *transport, config, pacing, rig, &ChamberChoice::Auto)
-            .await;
+        return open_mock_inner(spec, *transport, config, pacing, rig, &ChamberChoice::Auto).await;
     }
     let mut opened = open_real(selector, config).await?;
     opened.rig = lead;

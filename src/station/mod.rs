@@ -22,8 +22,8 @@ mod lifecycle;
 pub mod noise_run;
 pub mod procedure;
 pub mod progress;
-pub mod thermal_run;
 pub mod sensor_run;
+pub mod thermal_run;
 
 use std::sync::Arc;
 
@@ -209,23 +209,22 @@ async fn run_procedure(
             .unwrap_or_default();
         (None, set)
     };
-    let sensors =
-        match run_sensors(
-            board,
-            ctx,
-            rig,
-            config,
-            &channel_set,
-            scope,
-            Datasheet::Judge,
-            progress,
-            log,
-        )
-        .await
-        {
-            Ok(s) => s,
-            Err(e) => return Ok(Err(e)),
-        };
+    let sensors = match run_sensors(
+        board,
+        ctx,
+        rig,
+        config,
+        &channel_set,
+        scope,
+        Datasheet::Judge,
+        progress,
+        log,
+    )
+    .await
+    {
+        Ok(s) => s,
+        Err(e) => return Ok(Err(e)),
+    };
     if let Some(out) = &channels
         && let Err(e) = write_and_read_back(board, ctx, &out.estimates, nvm, log).await
     {

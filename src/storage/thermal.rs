@@ -7,7 +7,7 @@ use sqlx::{Sqlite, SqliteConnection, Transaction};
 use strapcal_drivers::SerialNumber;
 
 use super::thermal_model::ThermalSetView;
-use super::{Store, StorageError};
+use super::{StorageError, Store};
 
 /// A stored thermal set: the model and where it came from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -116,9 +116,10 @@ impl Store {
         &self,
         serial: &SerialNumber,
     ) -> Result<Option<ThermalSetRecord>, StorageError> {
-        let mut conn = self.reader.acquire().await.map_err(|e| {
-            StorageError::query(format!("reading the thermal set of {serial}"), e)
-        })?;
+        let mut conn =
+            self.reader.acquire().await.map_err(|e| {
+                StorageError::query(format!("reading the thermal set of {serial}"), e)
+            })?;
         current_thermal(&mut conn, serial).await
     }
 

@@ -178,7 +178,9 @@ impl ThermalSetView {
                     .flat_map(|p| p.coefficients.iter().chain(&p.u_coefficients))
                     .all(|x| x.is_finite());
             if !finite {
-                return Err(format!("{what} model: a coefficient or covariance is not finite"));
+                return Err(format!(
+                    "{what} model: a coefficient or covariance is not finite"
+                ));
             }
             if m.parameters.is_empty() {
                 return Err(format!("{what} model: no parameters"));

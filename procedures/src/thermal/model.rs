@@ -67,6 +67,14 @@ pub struct ThermalModel {
     pub excess_scatter: bool,
     /// Passes of the errors-in-variables iteration.
     pub passes: usize,
+    /// An error common to every point, n×n over the parameters (e.g. the reference
+    /// standard's share of every gain and scale factor), if one was given
+    /// ([`Self::with_shared_covariance`]). The fit cannot see it — it moves every point
+    /// alike, hence only the constant terms c_k0 — so it is not in [`Self::covariance`];
+    /// [`Self::evaluate`] adds it, [`Self::residual`] does not (it cancels between a point
+    /// and the model).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shared_covariance: Option<Vec<Vec<f64>>>,
 }
 
 /// The model at one temperature (mid curve: hysteresis term 0).
@@ -177,6 +185,37 @@ impl ThermalModel {
         (values, g, slopes, gs)
     }
 
+    /// The model with `shared` (n×n, symmetric, finite, positive semi-definite diagonal),
+    /// an error common to every point, added to what [`Self::evaluate`] reports (see
+    /// [`Self::shared_covariance`]); replaces one given before.
+    pub fn with_shared_covariance(mut self, shared: Vec<Vec<f64>>) -> Result<Self> {
+        self.shared_matrix(&shared)?;
+        self.shared_covariance = Some(shared);
+        Ok(self)
+    }
+
+    fn shared_matrix(&self, shared: &[Vec<f64>]) -> Result<DMatrix<f64>> {
+        let n = self.parameters.len();
+        let bad = |reason| ProcedureError::InvalidArgument {
+            field: "thermal model shared covariance",
+            reason,
+        };
+        if shared.len() != n || shared.iter().any(|r| r.len() != n) {
+            return Err(bad("not n×n over the parameters"));
+        }
+        let m = DMatrix::from_fn(n, n, |i, j| shared[i][j]);
+        let symmetric = (0..n).all(|i| {
+            (0..n).all(|j| {
+                (m[(i, j)] - m[(j, i)]).abs()
+                    <= 1e-12 * (m[(i, i)] * m[(j, j)]).sqrt().max(f64::MIN_POSITIVE)
+            })
+        });
+        if !m.iter().all(|x| x.is_finite()) || !symmetric || (0..n).any(|i| m[(i, i)] < 0.0) {
+            return Err(bad("not finite, symmetric, with a non-negative diagonal"));
+        }
+        Ok(m)
+    }
+
     /// The usable range [min − margin, max + margin], °C.
     pub fn usable_range_c(&self) -> [f64; 2] {
         [
@@ -207,7 +246,10 @@ impl ThermalModel {
         let (offsets, p, c) = self.layout()?;
         self.check_temperature(t_c)?;
         let (values, g, slopes, gs) = self.at(t_c, 0.0, &offsets, p);
-        let cov = &g * &c * g.transpose();
+        let mut cov = &g * &c * g.transpose();
+        if let Some(shared) = &self.shared_covariance {
+            cov += self.shared_matrix(shared)?;
+        }
         let cov_slope = &gs * &c * gs.transpose();
         Ok(ThermalEvaluation {
             temperature_c: t_c,

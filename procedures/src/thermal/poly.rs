@@ -374,5 +374,6 @@ pub fn fit_thermal(points: &[ThermalPoint], config: &ThermalFitConfig) -> Result
         birge_ratio: (chi_squared / dof as f64).sqrt(),
         excess_scatter: chi_squared > chi_squared_quantile(0.99, dof as f64),
         passes,
+        shared_covariance: None,
     })
 }

@@ -460,3 +460,67 @@ fn bad_input_names_the_point_and_the_quantity() {
     let msg = model.residual(&p, 7).unwrap_err().to_string();
     assert!(msg.contains("#7") && msg.contains("values"), "{msg}");
 }
+
+/// An error shared by every point (drawn once per seed, 3× the per-point σ): the fit cannot
+/// see it; the evaluation is honest only with it given as the shared covariance, and the
+/// held-out residuals are honest without it (it cancels). 250 seeds, the usual bands.
+#[test]
+fn a_shared_error_is_in_the_evaluation_not_in_the_residuals() {
+    let shared: Vec<f64> = SIGMA.iter().map(|s| 3.0 * s).collect();
+    let shared_cov: Vec<Vec<f64>> = (0..4)
+        .map(|r| {
+            (0..4)
+                .map(|c| if r == c { shared[r] * shared[r] } else { 0.0 })
+                .collect()
+        })
+        .collect();
+    let (mut with, mut without, mut held) = (Tally::default(), Tally::default(), Tally::default());
+    for seed in 0..250 {
+        let mut rng = StdRng::seed_from_u64(10_000 + seed);
+        let common: Vec<f64> = shared
+            .iter()
+            .map(|s| s * rng.sample::<f64, _>(StandardNormal))
+            .collect();
+        let mut pts = data(&mut rng, &QUADRATIC, false);
+        for p in &mut pts {
+            for (v, e) in p.values.iter_mut().zip(&common) {
+                *v += e;
+            }
+        }
+        let model = fit_thermal(&pts, &config(OrderChoice::Fixed(2))).unwrap();
+        for r in verify_held_out(&model, &pts).unwrap() {
+            r.z.iter().for_each(|&z| held.add(z));
+        }
+        let plain = model.evaluate(HELD_OUT_C[1]).unwrap();
+        let model = model.with_shared_covariance(shared_cov.clone()).unwrap();
+        let full = model.evaluate(HELD_OUT_C[1]).unwrap();
+        for k in 0..4 {
+            let err = full.values[k] - truth(&QUADRATIC, k, HELD_OUT_C[1]);
+            with.add(err / full.u[k]);
+            without.add(err / plain.u[k]);
+        }
+    }
+    with.check("evaluation with the shared covariance");
+    held.check("held-out residuals (shared error cancels)");
+    assert!(
+        without.mean_z2() > 3.0,
+        "without it the evaluation overclaims: mean z² {}",
+        without.mean_z2()
+    );
+    // A malformed shared covariance is refused.
+    let mut rng = StdRng::seed_from_u64(1);
+    let model = fit_thermal(
+        &data(&mut rng, &QUADRATIC, false),
+        &config(OrderChoice::Fixed(2)),
+    )
+    .unwrap();
+    assert!(
+        model
+            .clone()
+            .with_shared_covariance(vec![vec![1.0]])
+            .is_err()
+    );
+    let mut asym = shared_cov.clone();
+    asym[0][1] = 1.0;
+    assert!(model.with_shared_covariance(asym).is_err());
+}

@@ -115,19 +115,23 @@ pub fn thermal_set(
             held_out,
         })
     };
-    let point = |s: &SetpointResult, k: usize, values: Vec<f64>, cov: DMatrix<f64>| {
-        ThermalPoint {
-            temperature_c: setpoints_c(&setpoints, s, k),
-            u_temperature_c: setpoints_u(&setpoints, s, k),
-            values,
-            covariance: rows(&cov),
-            leg: Leg::Soak,
-            held_out: s.held_out,
-        }
+    let point = |s: &SetpointResult, k: usize, values: Vec<f64>, cov: DMatrix<f64>| ThermalPoint {
+        temperature_c: setpoints_c(&setpoints, s, k),
+        u_temperature_c: setpoints_u(&setpoints, s, k),
+        values,
+        covariance: rows(&cov),
+        leg: Leg::Soak,
+        held_out: s.held_out,
     };
     let [t_accel, t_gyro] = &monitor.temperature_names;
 
-    let accel_names = names(results[0].accel.parameters.iter().map(|p| (&p.name, p.unit)));
+    let accel_names = names(
+        results[0]
+            .accel
+            .parameters
+            .iter()
+            .map(|p| (&p.name, p.unit)),
+    );
     let accel_points = results
         .iter()
         .map(|s| {
@@ -136,7 +140,12 @@ pub fn thermal_set(
             point(s, 0, p, cov)
         })
         .collect();
-    let p0: Vec<f64> = results[0].accel.parameters.iter().map(|p| p.value).collect();
+    let p0: Vec<f64> = results[0]
+        .accel
+        .parameters
+        .iter()
+        .map(|p| p.value)
+        .collect();
     let accelerometer = fit(
         accel_names,
         accel_points,
@@ -230,8 +239,12 @@ fn reading_u_v(s: &SetpointResult, k: usize) -> f64 {
 /// d(°C)/dV of a probe model at `v` (central difference over 1 mV).
 fn celsius_per_v(model: &ProbeModel, v: f64) -> Result<f64, RunError> {
     let h = 1e-3;
-    let lo = model.to_celsius(v - h, 0.0).or_else(|_| model.to_celsius(v, 0.0));
-    let hi = model.to_celsius(v + h, 0.0).or_else(|_| model.to_celsius(v, 0.0));
+    let lo = model
+        .to_celsius(v - h, 0.0)
+        .or_else(|_| model.to_celsius(v, 0.0));
+    let hi = model
+        .to_celsius(v + h, 0.0)
+        .or_else(|_| model.to_celsius(v, 0.0));
     let (lo, hi) = (lo.map_err(procedure)?.0, hi.map_err(procedure)?.0);
     let span = if (hi - lo).abs() > 0.0 { 2.0 * h } else { h };
     Ok((hi - lo) / span)
