@@ -1,4 +1,4 @@
-//! The driver error type: what went wrong talking to a board or rig, with a kind to branch on.
+//! The driver error type: what went wrong talking to a board, rig or chamber, with a kind to branch on.
 
 use std::fmt;
 
@@ -20,6 +20,12 @@ pub enum ErrorKind {
     InvalidInput,
     /// The operator aborted (answered a rig prompt with 'a').
     Aborted,
+    /// A temperature chamber reports an alarm (a station aborts on it); the message names
+    /// the chamber and the alarm text.
+    ChamberAlarm,
+    /// A value outside a device's stated limits (a chamber setpoint or ramp), refused
+    /// before it was sent; the message names the device, the value and the limits.
+    OutOfRange,
 }
 
 /// A driver error: a kind plus a message naming what and where.
@@ -67,6 +73,8 @@ impl fmt::Display for Error {
             ErrorKind::Io => "transport error",
             ErrorKind::InvalidInput => "invalid input",
             ErrorKind::Aborted => "aborted by the operator",
+            ErrorKind::ChamberAlarm => "chamber alarm",
+            ErrorKind::OutOfRange => "out of range",
         };
         write!(f, "{kind}: {}", self.message)
     }

@@ -9,12 +9,15 @@
 //!
 //! - [`rig`]: how the block gets to each position or rate (operator prompts, a serial
 //!   positioner / rate table, or the simulation).
+//! - [`chamber`]: the temperature chamber the block sits in, a part of its own next to the
+//!   rig (operator prompts, a serial chamber controller, or the simulated chamber's air).
 //!
-//! Procedures are written against the small async [`Board`] and [`Rig`] traits.
+//! Procedures are written against the small async [`Board`], [`Rig`] and [`Chamber`] traits.
 
 mod answer;
 pub mod board;
 pub mod can;
+pub mod chamber;
 pub mod error;
 pub mod mock;
 pub mod protocol;
@@ -23,6 +26,7 @@ pub mod serial_number;
 pub mod transport;
 
 pub use board::{Board, ChannelCoefficients, Identity, InputSource, LinkStats, Sample};
+pub use chamber::{Chamber, ChamberLimits, ChamberState, ChamberStatus};
 pub use error::{Error, ErrorKind, Result};
 pub use rig::{Orientation, RateCommand, Rig};
 pub use serial_number::SerialNumber;

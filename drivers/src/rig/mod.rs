@@ -28,7 +28,7 @@
 mod orientation;
 mod prompt;
 mod race;
-mod serial;
+pub(crate) mod serial;
 mod sim;
 mod tandem;
 

@@ -359,7 +359,7 @@ where
     }
 }
 
-enum ReplyError {
+pub(crate) enum ReplyError {
     Io(std::io::Error),
     Closed,
     // Why, and the bytes received.
@@ -370,7 +370,7 @@ enum ReplyError {
 const SHOWN_BYTES: usize = 64;
 
 /// Received bytes for a message: quoted, escaped (`\xNN`, `\r`, …), at most 64 bytes.
-fn shown(bytes: &[u8]) -> String {
+pub(crate) fn shown(bytes: &[u8]) -> String {
     let head = &bytes[..bytes.len().min(SHOWN_BYTES)];
     let more = if bytes.len() > SHOWN_BYTES {
         format!(" … ({} bytes)", bytes.len())
@@ -382,7 +382,7 @@ fn shown(bytes: &[u8]) -> String {
 
 /// The next non-empty line, without its line ending. `bytes` holds what has been read of the
 /// line so far (for a message when the caller gives up waiting).
-async fn read_reply<R: AsyncRead + Unpin>(
+pub(crate) async fn read_reply<R: AsyncRead + Unpin>(
     reader: &mut BufReader<R>,
     bytes: &mut Vec<u8>,
 ) -> Result<String, ReplyError> {
