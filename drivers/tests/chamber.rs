@@ -258,6 +258,19 @@ async fn garbage_and_silence_are_clear_errors_naming_the_port_and_the_line() {
     );
     server.set_silent(false);
     host.set_setpoint(30.0, None).await.unwrap();
+
+    // A line cut short: Timeout, showing what came.
+    server.reply_next_with(b"STATUS 25.0".to_vec());
+    assert_err(
+        host.status().await,
+        ErrorKind::Timeout,
+        &[
+            &port,
+            "`STATUS?`",
+            r#"received "STATUS 25.0" without a line end"#,
+        ],
+    );
+    assert_eq!(host.status().await.unwrap().setpoint_c, 30.0);
 }
 
 #[tokio::test]

@@ -181,7 +181,7 @@ pub(crate) fn ramp_text(ramp_c_per_min: Option<f64>) -> String {
 /// A temperature chamber (see the module docs for the contract).
 #[async_trait]
 pub trait Chamber: Send {
-    /// Where the chamber is, for messages ("chamber on serial:/dev/ttyUSB1",
+    /// Where the chamber is, for messages ("serial chamber on /dev/ttyUSB1",
     /// "manual chamber (prompt:stdin)", "simulated chamber").
     fn describe(&self) -> String;
     /// The setpoints and ramps the chamber accepts.
