@@ -171,7 +171,7 @@ where
     W: AsyncWrite + Unpin + Send,
 {
     /// Prompts written to `writer`, answers read from `reader`; `name` for messages
-    /// ("manual chamber (<name>)").
+    /// (`manual chamber (<name>)`).
     pub fn new(
         reader: R,
         writer: W,

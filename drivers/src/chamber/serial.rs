@@ -117,7 +117,7 @@ impl<S> SerialChamber<S>
 where
     S: AsyncRead + AsyncWrite + Send,
 {
-    /// A chamber on `stream`; `port` names it in messages ("serial chamber on <port>").
+    /// A chamber on `stream`; `port` names it in messages (`serial chamber on <port>`).
     /// Nothing is sent yet: [`SerialChamber::connect`] (which [`open_serial_chamber`] calls)
     /// asks its identification, limits and probe uncertainty.
     pub fn new(stream: S, port: impl AsRef<str>, settings: SerialChamberSettings) -> Self {
