@@ -171,8 +171,12 @@ fn refit(group: &mut ThermalGroupView, t0_c: f64, order: OrderChoice) -> anyhow:
             .collect(),
         margin_c: group.model.margin_c,
     };
-    let model = fit_thermal(&group.points, &cfg)?;
+    let mut model = fit_thermal(&group.points, &cfg)?;
     group.held_out = verify_held_out(&model, &group.points)?;
+    // The error common to every point is not in the points: keep the stored one.
+    if let Some(shared) = group.model.shared_covariance.take() {
+        model = model.with_shared_covariance(shared)?;
+    }
     group.model = model;
     Ok(())
 }

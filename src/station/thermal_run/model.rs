@@ -7,9 +7,9 @@
 //! - A point's covariance is its setpoint's estimate covariance *without* the part every
 //!   setpoint shares, the reference standard's relative uncertainty r = u(U_ref)/U_ref: it
 //!   scales every gain, hence every scale-factor row, by the same (1 + δ) at every
-//!   temperature. That part, r²·p·pᵀ, is added to the models' constant terms after the fit,
-//!   where a shared error goes (a constant added to every point moves c_k0 only); the
-//!   held-out residuals do not contain it (it cancels between point and model).
+//!   temperature. That part, r²·p·pᵀ, is the models' shared covariance
+//!   (`ThermalModel::with_shared_covariance`): in every evaluation, not in the held-out
+//!   residuals (it cancels between point and model).
 //! - A point's temperature uncertainty is the temperature sensor's reading noise and its
 //!   drift over the calibration at the setpoint (uniform, range/√12). The probe calibration's
 //!   own uncertainty is not in it: the model is indexed by the same calibrated sensor that
@@ -19,7 +19,7 @@ use nalgebra::DMatrix;
 use strapcal_procedures::ChannelEstimate;
 use strapcal_procedures::thermal::{
     Criterion, Leg, OrderChoice, ParameterName, ProbeFitConfig, ProbeModel, ProbePoint,
-    ThermalFitConfig, ThermalModel, ThermalPoint, fit_probe, fit_thermal, verify_held_out,
+    ThermalFitConfig, ThermalPoint, fit_probe, fit_thermal, verify_held_out,
 };
 
 use super::channels::MonitorChannels;
@@ -105,9 +105,11 @@ pub fn thermal_set(
             parameters: names,
             margin_c: 0.0,
         };
-        let mut model = fit_thermal(&points, &cfg).map_err(procedure)?;
+        let model = fit_thermal(&points, &cfg).map_err(procedure)?;
         let held_out = verify_held_out(&model, &points).map_err(procedure)?;
-        add_common(&mut model, &common)?;
+        let model = model
+            .with_shared_covariance(rows(&common))
+            .map_err(procedure)?;
         Ok::<_, RunError>(ThermalGroupView {
             indexed_by,
             model,
@@ -315,34 +317,6 @@ fn channel_common(channels: &[ChannelEstimate], r: f64) -> DMatrix<f64> {
             0.0
         }
     })
-}
-
-/// Adds `common` (n×n, over the parameters) to the covariance of the constant terms c_k0.
-fn add_common(model: &mut ThermalModel, common: &DMatrix<f64>) -> Result<(), RunError> {
-    let mut offsets = Vec::with_capacity(model.parameters.len());
-    let mut at = 0;
-    for p in &model.parameters {
-        offsets.push(at);
-        at += p.order + 1 + usize::from(p.hysteresis.is_some());
-    }
-    if model.covariance.len() != at || common.nrows() != offsets.len() {
-        return Err(RunError::BadData {
-            step: STEP.into(),
-            message: format!(
-                "the model's covariance has {} rows for {at} coefficients",
-                model.covariance.len()
-            ),
-        });
-    }
-    for (i, &a) in offsets.iter().enumerate() {
-        for (j, &b) in offsets.iter().enumerate() {
-            model.covariance[a][b] += common[(i, j)];
-        }
-    }
-    for (p, &a) in model.parameters.iter_mut().zip(&offsets) {
-        p.u_coefficients[0] = model.covariance[a][a].max(0.0).sqrt();
-    }
-    Ok(())
 }
 
 fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
