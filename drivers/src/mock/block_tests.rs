@@ -162,3 +162,51 @@ fn resting_block_sees_one_g_on_z_and_earth_rate() {
         "{scale_error_ppm}"
     );
 }
+
+/// FNV-1a over the codes of a few seeded blocks (golden values recorded before the thermal model).
+fn golden_fingerprint(seed: u64, temperature_c: f64) -> u64 {
+    use crate::board::InputSource;
+    use crate::mock::SimDevice;
+    use crate::protocol::Request;
+    let mut spec = BlockSpec::random(seed, sn("GOLD"));
+    spec.environment.temperature_c = temperature_c;
+    let mut device = SimDevice::new(spec);
+    device.handle(Request::Configure {
+        sample_rate_hz: 1000,
+        channel_mask: 0xFF,
+    });
+    device.handle(Request::StartStream);
+    let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
+    for k in 0..6000 {
+        if k == 3000 {
+            device.handle(Request::StopStream);
+            device.handle(Request::SetInput {
+                channel_mask: 0b1010_0101,
+                input: InputSource::Reference,
+            });
+            device.handle(Request::StartStream);
+        }
+        let sample = device.next_sample().unwrap();
+        for c in sample.codes {
+            for b in c.to_le_bytes() {
+                hash ^= u64::from(b);
+                hash = hash.wrapping_mul(0x0100_0000_01b3);
+            }
+        }
+    }
+    hash
+}
+
+/// Blocks without `[thermal]` give bit-for-bit the samples of the code before the thermal
+/// model existed (these fingerprints were recorded on that code, commit 8d54493).
+#[test]
+fn blocks_without_thermal_keep_their_samples_bit_for_bit() {
+    for (seed, t, want) in [
+        (1, 25.0, 0x1880_f557_b57a_a332_u64),
+        (2, 25.0, 0x3ecf_0938_381e_8d76),
+        (3, 40.0, 0x529e_07fd_5c17_d9e0),
+        (4, -10.0, 0x1ee5_c15a_60cb_fcbb),
+    ] {
+        assert_eq!(golden_fingerprint(seed, t), want, "seed {seed} at {t} °C");
+    }
+}
