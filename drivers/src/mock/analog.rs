@@ -32,9 +32,15 @@
 use rand::prelude::*;
 use rand_distr::StandardNormal;
 
-use super::block::BlockSpec;
+use super::air::AirHandle;
+use super::block::{BlockSpec, SensorSpec};
+use super::motion::MotionState;
 use super::noise::ExtraNoise;
+use super::thermal::{self, BlockTemperatures, ThermalProbe, ThermalState};
 use crate::board::InputSource;
+
+/// How often a block without a thermal model advances an attached air, s of simulated time.
+const AIR_INTERVAL_S: f64 = 0.01;
 
 /// The running state of a simulated block's channels.
 #[derive(Debug)]
@@ -50,6 +56,18 @@ pub struct AnalogFrontEnd {
     extra: Vec<ExtraNoise>,
     time_s: f64,
     ripple_time_s: f64,
+    // The ADC path's gain and offset per channel (temperature dependent with a thermal model).
+    gain: Vec<f64>,
+    offset_v: Vec<f64>,
+    // The latest motion state, kept to recompute the sensor voltages at new temperatures.
+    motion: MotionState,
+    air: Option<AirHandle>,
+    thermal: Option<ThermalState>,
+    temperatures: BlockTemperatures,
+    // The sensors with their parameters at `temperatures` (thermal model only).
+    effective: Vec<SensorSpec>,
+    probe: ThermalProbe,
+    next_update_s: f64,
 }
 
 impl AnalogFrontEnd {
@@ -62,7 +80,10 @@ impl AnalogFrontEnd {
             .iter()
             .map(|c| spec.faults.saturate_channel.as_deref() == Some(c.name.as_str()))
             .collect();
-        Self {
+        let env_c = spec.environment.temperature_c;
+        let temperatures = BlockTemperatures::uniform(0.0, env_c, env_c);
+        let coefficients = spec.true_channel_coefficients();
+        let mut front_end = Self {
             rng: StdRng::seed_from_u64(spec.noise_seed),
             inputs: vec![InputSource::Sensor; n],
             settled_v: sensor_v.clone(),
@@ -73,7 +94,115 @@ impl AnalogFrontEnd {
             extra: spec.channels.iter().map(ExtraNoise::new).collect(),
             time_s: 0.0,
             ripple_time_s: 0.0,
+            gain: coefficients.iter().map(|c| c.gain).collect(),
+            offset_v: coefficients.iter().map(|c| c.offset_v).collect(),
+            motion: MotionState::at_rest(&spec.environment),
+            air: None,
+            thermal: None,
+            temperatures,
+            effective: Vec::new(),
+            probe: ThermalProbe::new(temperatures),
+            next_update_s: 0.0,
             spec,
+        };
+        front_end.power_up_thermal(env_c);
+        front_end
+    }
+
+    /// With a thermal model: the temperatures at power-up in air at `air_c`, the sensor
+    /// voltages there, inputs settled on them.
+    fn power_up_thermal(&mut self, air_c: f64) {
+        let Some(spec) = &self.spec.thermal else {
+            return;
+        };
+        let state = ThermalState::new(spec, self.time_s, air_c);
+        self.thermal = Some(state);
+        self.apply_temperatures();
+        for (i, input) in self.inputs.iter().enumerate() {
+            if *input == InputSource::Sensor {
+                self.settled_v[i] = self.sensor_v[i];
+            }
+        }
+    }
+
+    /// Takes the thermal state's temperatures: sensor parameters, sensor voltages and ADC
+    /// path coefficients there; publishes them to the probe.
+    fn apply_temperatures(&mut self) {
+        let Some(state) = &self.thermal else {
+            return;
+        };
+        let Some(spec) = &self.spec.thermal else {
+            return;
+        };
+        let t = state.temperatures();
+        self.temperatures = t;
+        self.effective.clear();
+        for (i, ch) in self.spec.channels.iter().enumerate() {
+            let effective = thermal::sensor_at(ch, spec, &t);
+            self.sensor_v[i] =
+                thermal::sensor_voltage_at_v(&self.spec, spec, &effective, i, &self.motion, &t);
+            self.effective.push(effective);
+            let c = thermal::channel_coefficients_at(ch, Some(spec), t.board_c);
+            self.gain[i] = c.gain;
+            self.offset_v[i] = c.offset_v;
+        }
+        self.probe.publish(t);
+    }
+
+    /// Lets the block feel `air`: from now on it advances the air with its own clock and,
+    /// with a thermal model, follows it. Before the first sample, the block powers up at
+    /// that air's temperature (its inputs settled there).
+    pub fn attach_air(&mut self, air: AirHandle) {
+        let air_c = air.snapshot().air_c;
+        self.air = Some(air);
+        if self.time_s == 0.0 {
+            self.power_up_thermal(air_c);
+        }
+        self.temperatures.air_c = air_c;
+        self.probe.publish(self.temperatures);
+    }
+
+    /// A cloneable view of the temperatures at the latest sample.
+    pub fn thermal_probe(&self) -> ThermalProbe {
+        self.probe.clone()
+    }
+
+    /// The temperatures the latest sample was generated with.
+    pub fn temperatures(&self) -> BlockTemperatures {
+        self.temperatures
+    }
+
+    /// Advances the air and the temperatures to the current time (every update interval).
+    fn update_temperatures(&mut self) {
+        let interval = self
+            .spec
+            .thermal
+            .as_ref()
+            .map_or(AIR_INTERVAL_S, |t| t.update_interval_s);
+        // A little slack so that float time steps of exactly the interval do not skip one.
+        if self.time_s + 1e-9 * interval < self.next_update_s {
+            return;
+        }
+        self.next_update_s = self.time_s + interval;
+        let air_c = match &self.air {
+            Some(air) => {
+                air.advance_to(self.time_s);
+                air.snapshot().air_c
+            }
+            None => self.spec.environment.temperature_c,
+        };
+        match &mut self.thermal {
+            Some(state) => {
+                state.advance(self.time_s, air_c);
+                self.apply_temperatures();
+            }
+            None => {
+                if self.air.is_some() {
+                    self.temperatures.time_s = self.time_s;
+                    self.temperatures.air_c = air_c;
+                    self.probe.publish(self.temperatures);
+                }
+            }
         }
     }
 
@@ -109,8 +238,25 @@ impl AnalogFrontEnd {
     /// rms of the vibration each sensor input carries from then on
     /// ([`super::motion::vibration_rms_v`]).
     pub fn set_motion(&mut self, state: &super::motion::MotionState) {
-        for (i, v) in self.sensor_v.iter_mut().enumerate() {
-            *v = super::motion::sensor_voltage_v(&self.spec, i, state).unwrap_or(*v);
+        self.motion = *state;
+        match &self.spec.thermal {
+            Some(spec) if self.effective.len() == self.sensor_v.len() => {
+                for (i, v) in self.sensor_v.iter_mut().enumerate() {
+                    *v = thermal::sensor_voltage_at_v(
+                        &self.spec,
+                        spec,
+                        &self.effective[i],
+                        i,
+                        state,
+                        &self.temperatures,
+                    );
+                }
+            }
+            _ => {
+                for (i, v) in self.sensor_v.iter_mut().enumerate() {
+                    *v = super::motion::sensor_voltage_v(&self.spec, i, state).unwrap_or(*v);
+                }
+            }
         }
         for (i, v) in self.vibration_v.iter_mut().enumerate() {
             let rms_v = super::motion::vibration_rms_v(&self.spec, i, state);
@@ -132,6 +278,9 @@ impl AnalogFrontEnd {
     pub fn sample(&mut self, dt_s: f64, mask: u32, extra_offset_v: f64, out: &mut Vec<i32>) {
         self.time_s += dt_s;
         self.ripple_time_s += dt_s;
+        if self.thermal.is_some() || self.air.is_some() {
+            self.update_temperatures();
+        }
         let adc = &self.spec.adc;
         let half = f64::from(1u32 << (adc.bits - 1).min(31));
         let lsb_v = adc.full_scale_v / half;
@@ -163,8 +312,10 @@ impl AnalogFrontEnd {
             let noise: f64 = self.rng.sample(StandardNormal);
             let extra_v =
                 self.extra[i].sample(&mut self.rng, dt_s, self.time_s, self.ripple_time_s);
-            let v_adc = (1.0 + ch.adc_gain_error) * self.settled_v[i]
-                + ch.adc_offset_v
+            // Without a thermal model gain = 1 + adc_gain_error and offset = adc_offset_v,
+            // exactly the expression before the thermal model existed.
+            let v_adc = self.gain[i] * self.settled_v[i]
+                + self.offset_v[i]
                 + extra_offset_v
                 + self.drift_v[i]
                 + extra_v

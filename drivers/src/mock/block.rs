@@ -13,6 +13,7 @@ use rand::prelude::*;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
+use super::thermal::{ChannelThermal, ThermalSpec};
 use crate::board::{ChannelCoefficients, Identity};
 use crate::protocol::{PROTOCOL_VERSION, Response};
 use crate::{Error, ErrorKind, Result, SerialNumber};
@@ -47,6 +48,10 @@ pub struct BlockSpec {
     /// Injected faults (all off by default).
     #[serde(default)]
     pub faults: FaultSpec,
+    /// Thermal behaviour ([`super::thermal`]); `None` (no `[thermal]` section, the default):
+    /// the block sits at `environment.temperature_c` with no temperature coefficients.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub thermal: Option<ThermalSpec>,
 }
 
 fn default_firmware() -> String {
@@ -236,6 +241,10 @@ pub struct ChannelSpec {
     pub ripple_hz: f64,
     /// The sensor on this channel.
     pub sensor: SensorSpec,
+    /// Temperature coefficients of this channel ([`super::thermal`]; all 0 by default, and
+    /// only allowed with a `[thermal]` section).
+    #[serde(default, skip_serializing_if = "ChannelThermal::is_zero")]
+    pub thermal: ChannelThermal,
 }
 
 /// Faults to inject, for tests and demonstrations.
@@ -385,6 +394,9 @@ impl BlockSpec {
                 "faults.nvm_write_ms = {ms} (docs/protocol.md 6.3 allows at most 500)"
             ));
         }
+        if let Err(what) = self.validate_thermal() {
+            return bad(what);
+        }
         // What the board says about itself must be an IDENTITY the host accepts
         // (docs/protocol.md): max_sample_rate_hz > 0, printable names, the payload limit.
         if let Err(e) = Response::Identity(self.identity()).validate() {
@@ -469,6 +481,7 @@ impl BlockSpec {
                 ripple_amplitude_v: 0.0,
                 ripple_hz: default_ripple_hz(),
                 sensor,
+                thermal: ChannelThermal::default(),
             })
             .collect();
         // The reference source's true value scatters around its 10 V certificate value with
@@ -489,6 +502,7 @@ impl BlockSpec {
             environment: Environment::default(),
             channels,
             faults: FaultSpec::default(),
+            thermal: None,
         }
     }
 

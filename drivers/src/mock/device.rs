@@ -3,10 +3,12 @@
 //! [`SimDevice`] is what both the in-process [`super::SimBoard`] and the byte-stream
 //! firmware ([`super::firmware`]) run, so they behave identically.
 
+use super::air::AirHandle;
 use super::analog::AnalogFrontEnd;
 use super::block::BlockSpec;
 use super::motion::{MotionHandle, MotionReceiver};
 use super::table::TurningTable;
+use super::thermal::{BlockTemperatures, ThermalProbe};
 use crate::board::{ChannelCoefficients, Identity, InputSource, Sample};
 use crate::protocol::{NackCode, Request, Response};
 
@@ -80,6 +82,25 @@ impl SimDevice {
     /// Without this call the block rests level, Z up, X north ([`super::motion`]).
     pub fn attach_motion(&mut self, handle: &MotionHandle) {
         self.motion = Some(handle.receiver());
+    }
+
+    /// Lets the block feel a simulated chamber's air: the device advances `air` to its own
+    /// simulated time as it samples, and a block with `[thermal]` follows it (before the
+    /// first sample the block powers up at that air's temperature). Without this call the
+    /// air is `environment.temperature_c`, constant.
+    pub fn attach_air(&mut self, air: &AirHandle) {
+        self.front_end.attach_air(air.clone());
+    }
+
+    /// A cloneable view of the block's temperatures at its latest sample, for a test or
+    /// station that does not own the device (behind a [`super::SimBoard`] or a firmware task).
+    pub fn thermal_probe(&self) -> ThermalProbe {
+        self.front_end.thermal_probe()
+    }
+
+    /// The block's temperatures at its latest sample.
+    pub fn temperatures(&self) -> BlockTemperatures {
+        self.front_end.temperatures()
     }
 
     /// The block description.

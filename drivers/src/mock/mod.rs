@@ -9,6 +9,8 @@
 //! - [`table`]: a rate table that really turns (attitude integrated per sample, ramps,
 //!   wobble, ripple, bumps);
 //! - [`truth`]: the sensor triads' true coefficients, what a sensor calibration should find;
+//! - [`thermal`]: the block's thermal behaviour (temperature coefficients, following the
+//!   air, the t1/t2 gradient, hysteresis), off unless the description has `[thermal]`;
 //! - [`positioner`]: a simulated motorized positioner / rate table (docs/rig.md protocol);
 //! - three ways to reach it: [`SimBoard`] (a [`crate::Board`] without bytes, fastest),
 //!   [`in_process`] (protocol v1 over an in-process pipe) and [`PtyBoardServer`] (protocol v1
@@ -35,6 +37,7 @@ mod sim_board;
 pub mod slcan_adapter;
 pub mod table;
 pub mod tap;
+pub mod thermal;
 pub mod truth;
 
 pub use air::{AirHandle, AirSettings, AirSnapshot};
@@ -48,6 +51,9 @@ pub use pty::PtyBoardServer;
 pub use sim_board::SimBoard;
 pub use slcan_adapter::SlcanPtyAdapter;
 pub use table::{TableBump, TableImperfections, TableMotion, TableReadout};
+pub use thermal::{
+    BlockTemperatures, ChannelThermal, TemperatureTransfer, ThermalProbe, ThermalSpec,
+};
 pub use truth::SensorTruth;
 
 use crate::transport::{LinkSettings, StreamBoard};

@@ -230,9 +230,20 @@ fn cross_term(cross_axis: &[f64; 3], v: &Vector3<f64>) -> f64 {
 /// ADC path (equations in the module docs); `None` if there is no such channel. Vibration
 /// is not included (it is noise the analog front end adds per sample).
 pub fn sensor_voltage_v(spec: &BlockSpec, channel: usize, state: &MotionState) -> Option<f64> {
+    let sensor = &spec.channels.get(channel)?.sensor;
+    Some(sensor_output_v(
+        sensor,
+        spec.environment.temperature_c,
+        state,
+    ))
+}
+
+/// The output voltage of `sensor` in motion state `state` (a temperature sensor at
+/// `temperature_c`, linear), before the ADC path (equations in the module docs).
+pub fn sensor_output_v(sensor: &SensorSpec, temperature_c: f64, state: &MotionState) -> f64 {
     let f = &state.specific_force_block_mps2;
     let w = &state.angular_rate_block_rad_s;
-    let v = match &spec.channels.get(channel)?.sensor {
+    match sensor {
         SensorSpec::Accelerometer {
             axis,
             bias_g,
@@ -261,11 +272,8 @@ pub fn sensor_voltage_v(spec: &BlockSpec, channel: usize, state: &MotionState) -
             let drift_deg_s = (bias_deg_h + g_sensitivity_deg_h_per_g * f_g) / 3600.0;
             v_per_deg_s * (rate_deg_s + drift_deg_s)
         }
-        SensorSpec::Temperature { v_per_c, offset_v } => {
-            offset_v + v_per_c * spec.environment.temperature_c
-        }
-    };
-    Some(v)
+        SensorSpec::Temperature { v_per_c, offset_v } => offset_v + v_per_c * temperature_c,
+    }
 }
 
 /// The rms, V, that vibration in `state` adds to the input of `spec`'s sensor on `channel`:
