@@ -45,7 +45,7 @@ pub use error::RunError;
 use lifecycle::{heartbeat, stop_interrupted};
 pub use procedure::{Fixtures, Procedure, RunContext};
 pub use progress::{NoProgress, Progress};
-use sensor_run::{Datasheet, SensorRunOutput, SensorScope, run_sensors};
+use sensor_run::{Datasheet, SensorRunOutput, run_sensors};
 use strapcal_drivers::rig::Rig;
 
 /// What a procedure produced.
@@ -392,7 +392,9 @@ pub async fn calibrate_with(
             };
             let fixtures = Fixtures {
                 rig: rig.as_mut().map(|r| r as &mut dyn Rig),
-                chamber: chamber.as_deref_mut(),
+                chamber: chamber
+                    .as_deref_mut()
+                    .map(|c| c as &mut dyn strapcal_drivers::chamber::Chamber),
             };
             run_procedure(board, fixtures, &ctx, &job, &mut report.log).await?
         }

@@ -146,7 +146,7 @@ struct GyroOutput<'a> {
 /// Runs `strapcal fit …` and prints the result to stdout.
 pub fn run(command: FitCommand) -> anyhow::Result<ExitCode> {
     match command {
-        FitCommand::Thermal(args) => crate::cli::thermal::fit_thermal_file(&args),
+        FitCommand::Thermal(args) => return crate::cli::thermal::fit_thermal_file(&args),
         FitCommand::Accel {
             common,
             pendulosity,
