@@ -582,8 +582,8 @@ impl BlockSpec {
         })
     }
 
-    /// Checks the `[thermal]` section and the channels' `thermal` coefficients; `bad` makes
-    /// the error (naming the block).
+    /// Checks the `[thermal]` section and the channels' `thermal` coefficients; the error
+    /// names the key ([`BlockSpec::validate`] adds the block).
     pub(crate) fn validate_thermal(&self) -> std::result::Result<(), String> {
         let Some(th) = &self.thermal else {
             if let Some(ch) = self.channels.iter().find(|c| !c.thermal.is_zero()) {

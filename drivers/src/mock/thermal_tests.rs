@@ -555,15 +555,17 @@ fn an_attached_air_does_not_change_a_block_without_thermal_and_the_probe_sees_it
 #[ignore = "a measurement, run with --ignored --nocapture"]
 fn speed_with_and_without_thermal() {
     let n = 1_000_000;
-    for (what, spec) in [
-        ("no thermal", BlockSpec::random(16, sn("SPEED"))),
-        ("thermal", block(16)),
+    for (what, spec, rate_hz) in [
+        ("no thermal", BlockSpec::random(16, sn("SPEED")), 100),
+        ("thermal", block(16), 100),
+        ("no thermal", BlockSpec::random(16, sn("SPEED")), 1000),
+        ("thermal", block(16), 1000),
     ] {
         let air = AirHandle::new(AirSettings::default());
         air.command(60.0, Some(1.0));
         let mut device = SimDevice::new(spec);
         device.attach_air(&air);
-        streaming(&mut device, 100);
+        streaming(&mut device, rate_hz);
         let start = std::time::Instant::now();
         let mut sum = 0i64;
         for _ in 0..n {
@@ -571,7 +573,8 @@ fn speed_with_and_without_thermal() {
         }
         let s = start.elapsed().as_secs_f64();
         println!(
-            "{what}: {n} samples (8 channels, 100 Hz, air attached) in {s:.3} s: {:.0} samples/s ({sum})",
+            "{what}: {n} samples (8 channels, {rate_hz} Hz, air attached) in {s:.3} s: \
+             {:.0} samples/s ({sum})",
             n as f64 / s
         );
     }
