@@ -37,6 +37,8 @@ pub enum Format {
 }
 
 /// Subcommands.
+// Parsed once per process: the size of the calibrate flags does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Calibrate one or more blocks and store the results.

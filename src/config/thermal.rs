@@ -23,6 +23,8 @@ pub enum OrderCriterion {
     Bic,
     /// Leave-one-temperature-out cross-validation.
     LeaveOneOut,
+    /// No selection: every parameter at `max_order`.
+    Fixed,
 }
 
 /// The `[thermal]` section.
@@ -51,6 +53,9 @@ pub struct ThermalConfig {
     pub soak_max_accel_trend_mg_per_min: f64,
     /// Soak: every gyro's output trend must be below this, (°/h)/min.
     pub soak_max_gyro_trend_deg_h_per_min: f64,
+    /// Soak: the chamber's probe must also be within this of the setpoint, °C (a stable
+    /// block at the wrong temperature has not reached the setpoint).
+    pub setpoint_tolerance_c: f64,
     /// The longest a setpoint may take to soak; then the run is aborted, s.
     pub max_soak_s: f64,
     /// Sample rate while soaking, Hz.
@@ -74,16 +79,17 @@ pub struct ThermalConfig {
 impl Default for ThermalConfig {
     fn default() -> Self {
         Self {
-            setpoints_c: vec![25.0, -40.0, -20.0, 0.0, 10.0, 40.0, 60.0],
+            setpoints_c: vec![-40.0, -20.0, 0.0, 10.0, 25.0, 40.0, 60.0],
             held_out_c: vec![10.0],
             ramp_c_per_min: 2.0,
             t0_c: 25.0,
             max_order: 3,
             order_criterion: OrderCriterion::Bic,
             soak_window_s: 600.0,
-            soak_max_rate_c_per_min: 0.02,
+            soak_max_rate_c_per_min: 0.003,
             soak_max_accel_trend_mg_per_min: 0.002,
             soak_max_gyro_trend_deg_h_per_min: 0.02,
+            setpoint_tolerance_c: 1.0,
             max_soak_s: 4.0 * 3600.0,
             monitor_rate_hz: 10,
             status_interval_s: 10.0,
@@ -172,6 +178,7 @@ impl ThermalConfig {
                 "soak_max_gyro_trend_deg_h_per_min",
                 self.soak_max_gyro_trend_deg_h_per_min,
             ),
+            ("setpoint_tolerance_c", self.setpoint_tolerance_c),
             ("max_soak_s", self.max_soak_s),
             ("status_interval_s", self.status_interval_s),
             ("sensor_v_per_c", self.sensor_v_per_c),

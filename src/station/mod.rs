@@ -393,7 +393,7 @@ pub async fn calibrate_with(
             let fixtures = Fixtures {
                 rig: rig.as_mut().map(|r| r as &mut dyn Rig),
                 chamber: chamber
-                    .as_deref_mut()
+                    .take()
                     .map(|c| c as &mut dyn strapcal_drivers::chamber::Chamber),
             };
             run_procedure(board, fixtures, &ctx, &job, &mut report.log).await?

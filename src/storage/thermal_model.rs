@@ -61,12 +61,21 @@ pub struct SetpointView {
     pub held_out: bool,
     /// Block time it took to soak, s.
     pub soak_s: f64,
-    /// The probe's mean reading over the calibration there, °C.
+    /// The probe's mean reading over the sensor calibration there, °C.
     pub probe_c: f64,
-    /// The calibrated temperature of the accelerometers' and the gyros' sensor, °C.
+    /// The mean nominal volts of the accelerometers' and the gyros' temperature sensor over
+    /// the sensor calibration there (readings before and after it).
+    pub sensor_v: [f64; 2],
+    /// Their calibrated temperatures, °C: the indexes of the accelerometer and gyro points.
     pub sensor_c: [f64; 2],
-    /// Their standard uncertainties (calibration, drift over the calibration), °C.
+    /// Their standard uncertainties (reading scatter, drift over the calibration), °C.
     pub sensor_u_c: [f64; 2],
+    /// The accelerometers' sensor over the channel calibration there, nominal volts.
+    pub board_v: f64,
+    /// Its calibrated temperature, °C: the index of the channel point.
+    pub board_c: f64,
+    /// Its standard uncertainty, °C.
+    pub board_u_c: f64,
 }
 
 /// The thermal set of one run (the JSON stored in `thermal_sets.model`).

@@ -34,6 +34,7 @@ mod sensors_cli;
 mod storage;
 mod support;
 mod terminal;
+mod thermal;
 mod turning_motion;
 
 /// Sample records shared by the storage and HTTP tests.

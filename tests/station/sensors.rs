@@ -134,7 +134,7 @@ async fn pendulosity_and_per_axis_models_are_honest_too() {
 
 /// `latitude_deg`: where the simulated blocks are (default: their description's 55°).
 /// `STRAPCAL_SEEDS` if set, else `default`.
-fn seeds_or(default: u64) -> u64 {
+pub fn seeds_or(default: u64) -> u64 {
     std::env::var("STRAPCAL_SEEDS")
         .ok()
         .and_then(|s| s.parse().ok())

@@ -75,6 +75,17 @@ pub struct ThermalModel {
     /// and the model).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub shared_covariance: Option<Vec<Vec<f64>>>,
+    /// A temperature offset common to every point, standard uncertainty, °C
+    /// ([`Self::with_shared_temperature_u`]): e.g. the parameters of every setpoint measured
+    /// at a temperature a little off the one read, the same way each time (a block still
+    /// drifting the same way during each calibration). Like the shared covariance it is
+    /// invisible to the fit; [`Self::evaluate`] adds J·Jᵀ·u² (J = ∂p/∂T there).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub shared_u_temperature_c: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 /// The model at one temperature (mid curve: hysteresis term 0).
@@ -194,6 +205,19 @@ impl ThermalModel {
         Ok(self)
     }
 
+    /// The model with `u_c` (°C, finite, ≥ 0), a temperature offset common to every point,
+    /// in what [`Self::evaluate`] reports (see [`Self::shared_u_temperature_c`]).
+    pub fn with_shared_temperature_u(mut self, u_c: f64) -> Result<Self> {
+        if !(u_c.is_finite() && u_c >= 0.0) {
+            return Err(ProcedureError::InvalidArgument {
+                field: "thermal model shared temperature uncertainty",
+                reason: "not finite and ≥ 0",
+            });
+        }
+        self.shared_u_temperature_c = u_c;
+        Ok(self)
+    }
+
     fn shared_matrix(&self, shared: &[Vec<f64>]) -> Result<DMatrix<f64>> {
         let n = self.parameters.len();
         let bad = |reason| ProcedureError::InvalidArgument {
@@ -250,6 +274,7 @@ impl ThermalModel {
         if let Some(shared) = &self.shared_covariance {
             cov += self.shared_matrix(shared)?;
         }
+        cov += &slopes * slopes.transpose() * self.shared_u_temperature_c.powi(2);
         let cov_slope = &gs * &c * gs.transpose();
         Ok(ThermalEvaluation {
             temperature_c: t_c,

@@ -375,5 +375,6 @@ pub fn fit_thermal(points: &[ThermalPoint], config: &ThermalFitConfig) -> Result
         excess_scatter: chi_squared > chi_squared_quantile(0.99, dof as f64),
         passes,
         shared_covariance: None,
+        shared_u_temperature_c: 0.0,
     })
 }

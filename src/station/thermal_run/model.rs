@@ -11,7 +11,10 @@
 //!   (`ThermalModel::with_shared_covariance`): in every evaluation, not in the held-out
 //!   residuals (it cancels between point and model).
 //! - A point's temperature uncertainty is the temperature sensor's reading noise and its
-//!   drift over the calibration at the setpoint (uniform, range/√12). The probe calibration's
+//!   drift over the calibration at the setpoint (uniform, range/√12). Because the block
+//!   drifts the same way during every calibration, that offset is also shared: the models'
+//!   shared temperature uncertainty is the RMS of the fitted setpoints' drift u, in every
+//!   evaluation as J·Jᵀ·u² (`ThermalModel::with_shared_temperature_u`). The probe calibration's
 //!   own uncertainty is not in it: the model is indexed by the same calibrated sensor that
 //!   compensates with it, so a calibration error shifts fit and use alike.
 
@@ -23,7 +26,7 @@ use strapcal_procedures::thermal::{
 };
 
 use super::channels::MonitorChannels;
-use super::setpoint::SetpointResult;
+use super::setpoint::{SetpointResult, TemperatureReading};
 use crate::config::{Config, OrderCriterion};
 use crate::station::error::RunError;
 use crate::storage::{
@@ -48,56 +51,91 @@ pub fn thermal_set(
     let r = reference.u_v / reference.value_v.abs();
 
     // 1. The temperature sensors against the probe (every setpoint, held out or not: the
-    // probe is the reference there too).
+    // probe is the reference there too), over the sensor calibration's span.
     let probes: Vec<ProbeModel> = (0..2)
         .map(|k| {
             let points: Vec<ProbePoint> = results
                 .iter()
-                .map(|s| ProbePoint {
-                    reading_v: 0.5 * (s.before.sensor_v[k] + s.after.sensor_v[k]),
-                    u_reading_v: reading_u_v(s, k),
-                    reference_c: 0.5 * (s.before.probe_c + s.after.probe_c),
-                    u_reference_c: s.before.probe_u_c.max(s.after.probe_u_c),
+                .map(|s| {
+                    let span = Span::new(&s.between, &s.after, k);
+                    ProbePoint {
+                        reading_v: span.v,
+                        u_reading_v: span.u_v(),
+                        reference_c: 0.5 * (s.between.probe_c + s.after.probe_c),
+                        u_reference_c: s.between.probe_u_c.max(s.after.probe_u_c),
+                    }
                 })
                 .collect();
-            fit_probe(&points, &ProbeFitConfig::default()).map_err(procedure)
+            // A sensor's transfer may be curved (a quadratic term): BIC chooses 1 or 2.
+            let cfg = ProbeFitConfig {
+                order: OrderChoice::Select {
+                    max_order: 2,
+                    criterion: Criterion::Bic,
+                },
+                margin_v: 0.0,
+            };
+            fit_probe(&points, &cfg).map_err(procedure)
         })
         .collect::<Result<_, _>>()?;
 
-    // 2. Each setpoint's indexing temperatures.
+    // 2. Each setpoint's indexing temperatures: the sensor models over the sensor
+    // calibration (between → after), the channel model over the channel calibration
+    // (before → between), each with its drift there.
     let mut setpoints = Vec::with_capacity(results.len());
+    let mut drift_u2 = [Vec::new(), Vec::new(), Vec::new()];
     for s in results {
+        let mut sensor_v = [0.0; 2];
         let mut sensor_c = [0.0; 2];
         let mut sensor_u_c = [0.0; 2];
         for k in 0..2 {
-            let v = 0.5 * (s.before.sensor_v[k] + s.after.sensor_v[k]);
-            let (c, _) = probes[k].to_celsius(v, 0.0).map_err(procedure)?;
-            let slope = celsius_per_v(&probes[k], v)?;
-            sensor_c[k] = c;
-            sensor_u_c[k] = slope.abs() * reading_u_v(s, k);
+            let span = Span::new(&s.between, &s.after, k);
+            let (c, u, drift) = span.celsius(&probes[k])?;
+            (sensor_v[k], sensor_c[k], sensor_u_c[k]) = (span.v, c, u);
+            if !s.held_out {
+                drift_u2[k].push(drift * drift);
+            }
+        }
+        let board = Span::new(&s.before, &s.between, 0);
+        let (board_c, board_u_c, drift) = board.celsius(&probes[0])?;
+        if !s.held_out {
+            drift_u2[2].push(drift * drift);
         }
         setpoints.push(SetpointView {
             setpoint_c: s.setpoint_c,
             held_out: s.held_out,
             soak_s: s.soaked.soak_s,
-            probe_c: 0.5 * (s.before.probe_c + s.after.probe_c),
+            probe_c: 0.5 * (s.between.probe_c + s.after.probe_c),
+            sensor_v,
             sensor_c,
             sensor_u_c,
+            board_v: board.v,
+            board_c,
+            board_u_c,
         });
     }
 
     // 3. The three models.
-    let order = match t.order_criterion {
-        OrderCriterion::Bic => Criterion::Bic,
-        OrderCriterion::LeaveOneOut => Criterion::LeaveOneTemperatureOut,
-    };
-    let order = OrderChoice::Select {
+    let select = |criterion| OrderChoice::Select {
         max_order: t.max_order,
-        criterion: order,
+        criterion,
     };
+    let order = match t.order_criterion {
+        OrderCriterion::Bic => select(Criterion::Bic),
+        OrderCriterion::LeaveOneOut => select(Criterion::LeaveOneTemperatureOut),
+        OrderCriterion::Fixed => OrderChoice::Fixed(t.max_order),
+    };
+    // The drift over each calibration, as a temperature offset shared by the setpoints: the
+    // block drifts the same way during each (every setpoint but the first is approached
+    // from below) and each parameter is measured by its own part of the steps (the gyro
+    // scale factors by the rate steps at the end), so the estimates all sit off their mean
+    // reading alike, by up to half the drift. Its u: the RMS over the fitted setpoints of
+    // half the drift (accelerometers, gyros, board) — the bound taken as the standard
+    // uncertainty, since the sign is the same every time.
+    let shared_u_c = drift_u2.map(|d| (d.iter().sum::<f64>() / d.len().max(1) as f64).sqrt());
     let fit = |names: Vec<ParameterName>,
                points: Vec<ThermalPoint>,
                common: DMatrix<f64>,
+               sensor: usize,
                indexed_by: String| {
         let cfg = ThermalFitConfig {
             t0_c: t.t0_c,
@@ -109,6 +147,7 @@ pub fn thermal_set(
         let held_out = verify_held_out(&model, &points).map_err(procedure)?;
         let model = model
             .with_shared_covariance(rows(&common))
+            .and_then(|m| m.with_shared_temperature_u(shared_u_c[sensor]))
             .map_err(procedure)?;
         Ok::<_, RunError>(ThermalGroupView {
             indexed_by,
@@ -118,8 +157,8 @@ pub fn thermal_set(
         })
     };
     let point = |s: &SetpointResult, k: usize, values: Vec<f64>, cov: DMatrix<f64>| ThermalPoint {
-        temperature_c: setpoints_c(&setpoints, s, k),
-        u_temperature_c: setpoints_u(&setpoints, s, k),
+        temperature_c: index_of(&setpoints, s, k).0,
+        u_temperature_c: index_of(&setpoints, s, k).1,
         values,
         covariance: rows(&cov),
         leg: Leg::Soak,
@@ -152,6 +191,7 @@ pub fn thermal_set(
         accel_names,
         accel_points,
         shared(&p0, r),
+        0,
         format!("{t_accel} (accelerometers), calibrated against the chamber's probe"),
     )?;
 
@@ -169,6 +209,7 @@ pub fn thermal_set(
         gyro_names,
         gyro_points,
         shared(&p0, r),
+        1,
         format!("{t_gyro} (gyros), calibrated against the chamber's probe"),
     )?;
 
@@ -187,13 +228,14 @@ pub fn thermal_set(
         .iter()
         .map(|s| {
             let (p, cov) = channel_point(&s.channels, reference);
-            point(s, 0, p, cov)
+            point(s, 2, p, cov)
         })
         .collect();
     let channels = fit(
         channel_names_units,
         channel_points,
         channel_common(&results[0].channels, r),
+        2,
         format!("{t_accel} (board), calibrated against the chamber's probe"),
     )?;
 
@@ -230,12 +272,37 @@ pub fn thermal_set(
     })
 }
 
-/// A setpoint's reading uncertainty of temperature sensor `k`, V: the means' scatter and the
-/// drift between before and after (uniform over it).
-fn reading_u_v(s: &SetpointResult, k: usize) -> f64 {
-    let noise = 0.5 * s.before.sensor_u_v[k].hypot(s.after.sensor_u_v[k]);
-    let drift = (s.after.sensor_v[k] - s.before.sensor_v[k]).abs() / 12f64.sqrt();
-    noise.hypot(drift)
+/// Two readings of temperature sensor `k` around one part of a setpoint's calibration.
+struct Span {
+    /// Their mean, V.
+    v: f64,
+    /// The means' scatter, combined, V.
+    noise_v: f64,
+    /// The drift from one to the other, V.
+    drift_v: f64,
+}
+
+impl Span {
+    fn new(a: &TemperatureReading, b: &TemperatureReading, k: usize) -> Self {
+        Self {
+            v: 0.5 * (a.sensor_v[k] + b.sensor_v[k]),
+            noise_v: 0.5 * a.sensor_u_v[k].hypot(b.sensor_u_v[k]),
+            drift_v: b.sensor_v[k] - a.sensor_v[k],
+        }
+    }
+
+    /// The reading's u, V: the scatter and the drift (uniform over it, /√12).
+    fn u_v(&self) -> f64 {
+        self.noise_v.hypot(self.drift_v.abs() / 12f64.sqrt())
+    }
+
+    /// The calibrated temperature, its u (°C) and half the drift (°C): how far off the mean
+    /// reading the part of the calibration that measured a parameter may have been.
+    fn celsius(&self, probe: &ProbeModel) -> Result<(f64, f64, f64), RunError> {
+        let (c, _) = probe.to_celsius(self.v, 0.0).map_err(procedure)?;
+        let slope = celsius_per_v(probe, self.v)?.abs();
+        Ok((c, slope * self.u_v(), slope * self.drift_v.abs() / 2.0))
+    }
 }
 
 /// d(°C)/dV of a probe model at `v` (central difference over 1 mV).
@@ -252,18 +319,15 @@ fn celsius_per_v(model: &ProbeModel, v: f64) -> Result<f64, RunError> {
     Ok((hi - lo) / span)
 }
 
-fn setpoints_c(views: &[SetpointView], s: &SetpointResult, k: usize) -> f64 {
+/// The index (k = 0 accelerometers, 1 gyros, 2 board) of setpoint `s` and its u, °C.
+fn index_of(views: &[SetpointView], s: &SetpointResult, k: usize) -> (f64, f64) {
     views
         .iter()
         .find(|v| v.setpoint_c == s.setpoint_c)
-        .map_or(f64::NAN, |v| v.sensor_c[k])
-}
-
-fn setpoints_u(views: &[SetpointView], s: &SetpointResult, k: usize) -> f64 {
-    views
-        .iter()
-        .find(|v| v.setpoint_c == s.setpoint_c)
-        .map_or(f64::NAN, |v| v.sensor_u_c[k])
+        .map_or((f64::NAN, f64::NAN), |v| match k {
+            2 => (v.board_c, v.board_u_c),
+            k => (v.sensor_c[k], v.sensor_u_c[k]),
+        })
 }
 
 fn names<'a>(params: impl Iterator<Item = (&'a String, &'a str)>) -> Vec<ParameterName> {

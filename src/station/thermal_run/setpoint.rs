@@ -1,10 +1,14 @@
 //! One setpoint of the soak method: soak, read the temperatures and the chamber's probe,
 //! calibrate the channels and the sensors there, read the temperatures again.
 //!
+//! The steps recorded there carry the setpoint in their names (`@-40 °C …`), and its sensor
+//! segments are numbered after the previous setpoints' (ids are unique within a run).
+//!
 //! What a setpoint yields is a [`SetpointResult`]: the channel estimates, the accelerometer
 //! and gyro estimates (with the channel set's uncertainty, as a `full` run has them), and the
-//! temperature sensors' nominal volts with the probe's reading, before and after, so the
-//! drift over the calibration is in the temperature's uncertainty.
+//! temperature sensors' nominal volts with the probe's reading before the channel
+//! calibration, between it and the sensor calibration, and after, so each model is indexed
+//! by the temperature over its own part and the drift there is in its uncertainty.
 
 use strapcal_drivers::chamber::Chamber;
 use strapcal_drivers::rig::Rig;
@@ -44,9 +48,11 @@ pub struct SetpointResult {
     pub held_out: bool,
     /// How its soak ended.
     pub soaked: Soaked,
-    /// Before the calibration at it.
+    /// Before the channel calibration at it.
     pub before: TemperatureReading,
-    /// After.
+    /// Between the channel and the sensor calibration.
+    pub between: TemperatureReading,
+    /// After the sensor calibration.
     pub after: TemperatureReading,
     /// The channel estimates, in the board context's channel order.
     pub channels: Vec<ChannelEstimate>,
@@ -76,14 +82,20 @@ pub async fn calibrate_at(
     )
     .await?;
     let before = read_temperatures(board, ctx, chamber, config, channels, progress).await?;
-    let (m0, e0) = (log.measurements.len(), log.events.len());
+    let (m0, e0, s0) = (log.measurements.len(), log.events.len(), log.segments.len());
+    // Segment ids are unique within a run: this setpoint's follow the previous ones'.
+    let first_id = log
+        .segments
+        .iter()
+        .map(|g| g.spec.id + 1)
+        .max()
+        .unwrap_or(0);
     let channel_out = run_channel_calibration(board, ctx, config, progress, log, None).await?;
-    // The datasheet limits hold at the reference temperature only.
-    let datasheet = if (setpoint_c - t.t0_c).abs() < 1e-9 {
-        Datasheet::Judge
-    } else {
-        Datasheet::RecordOnly
-    };
+    // The datasheet limits are stated for the reference conditions, which a setpoint is not
+    // (even at T0 the block runs warmer than the air by its self-heating): the estimates are
+    // recorded with their verdicts, the acceptance is procedure `full`'s.
+    let datasheet = Datasheet::RecordOnly;
+    let between = read_temperatures(board, ctx, chamber, config, channels, progress).await?;
     let sensors = run_sensors(
         board,
         ctx,
@@ -103,6 +115,9 @@ pub async fn calibrate_at(
     for e in &mut log.events[e0..] {
         e.step.insert_str(0, &label);
     }
+    for g in &mut log.segments[s0..] {
+        g.spec.id += first_id;
+    }
     let sensors = sensors?;
     let after = read_temperatures(board, ctx, chamber, config, channels, progress).await?;
     let (Some(accel), Some(gyro)) = (sensors.accel, sensors.gyro) else {
@@ -116,6 +131,7 @@ pub async fn calibrate_at(
         held_out,
         soaked,
         before,
+        between,
         after,
         channels: channel_out.estimates,
         accel,

@@ -2,6 +2,9 @@
 //! its own temperature rate and every sensor's output trend below the `[thermal]`
 //! thresholds (`procedures::thermal::soak`) — not for a fixed time.
 //!
+//! The chamber's probe must be within `thermal.setpoint_tolerance_c` of the setpoint too: a
+//! block that settled at the wrong temperature has not soaked there.
+//!
 //! The board streams the temperature and sensor channels at `thermal.monitor_rate_hz` in
 //! chunks of `thermal.status_interval_s`; after each chunk the chamber is asked for its status
 //! (an alarm — `ErrorKind::ChamberAlarm` — or a lost chamber aborts the run, naming the
@@ -119,8 +122,9 @@ pub async fn soak_at(
             .status()
             .await
             .map_err(chamber_error(&step, chamber.describe()))?;
+        let at_setpoint = (status.air_c - setpoint_c).abs() <= t.setpoint_tolerance_c;
         match detector.status() {
-            SoakStatus::Soaked { trends, .. } => {
+            SoakStatus::Soaked { trends, .. } if at_setpoint => {
                 let rate_c_per_min = trends.temperature.rate_per_min;
                 log.event(
                     &step,
