@@ -128,10 +128,12 @@ async fn coefficients_json_has_exactly_the_contract_keys() {
             "gyro",
             "nvm",
             "run_id",
-            "serial"
+            "serial",
+            "thermal"
         ]
     );
     assert_eq!(json["accelerometer"], Value::Null);
+    assert_eq!(json["thermal"], Value::Null);
     assert_eq!(json["gyro"], Value::Null);
     assert_eq!(
         json["nvm"],

@@ -35,6 +35,7 @@ mod storage;
 mod support;
 mod terminal;
 mod thermal;
+mod thermal_cli;
 mod turning_motion;
 
 /// Sample records shared by the storage and HTTP tests.

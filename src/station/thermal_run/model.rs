@@ -72,7 +72,9 @@ pub fn thermal_set(
                     max_order: 2,
                     criterion: Criterion::Bic,
                 },
-                margin_v: 0.0,
+                // Readings over the channel calibration (and rounding) may sit a little
+                // outside the sensor spans the probe was compared over: 1 °C nominal.
+                margin_v: config.station.thermal.sensor_v_per_c,
             };
             fit_probe(&points, &cfg).map_err(procedure)
         })
