@@ -4,7 +4,8 @@
 //!
 //! Run with `cargo bench --bench thermal`. One run each of a seeded block with the default
 //! thermal behaviour (τ = 30 min) and of the same block following the air in 200 s; prints
-//! the block time simulated (the chamber air's clock), the wall time and their ratio.
+//! the block time simulated (the chamber air's clock), the wall time and their ratio, and
+//! the size of the SQLite file the run was stored in.
 
 use std::time::Instant;
 
@@ -19,7 +20,11 @@ use strapcal_drivers::rig::{Rig, SimRig};
 
 async fn one(label: &str, tau_s: Option<f64>) {
     let config = Config::default();
-    let store = Store::open_in_memory().await.unwrap();
+    let dir = std::env::temp_dir().join(format!("strapcal-bench-thermal-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let db = dir.join(format!("{}.db", tau_s.unwrap_or(0.0)));
+    let _ = std::fs::remove_file(&db);
+    let store = Store::open(&db).await.unwrap();
     let mut spec =
         BlockSpec::random(7, SerialNumber::parse("BENCH-T-7").unwrap()).with_random_thermal(7);
     if let Some(tau) = tau_s {
@@ -56,11 +61,15 @@ async fn one(label: &str, tau_s: Option<f64>) {
     let wall_s = start.elapsed().as_secs_f64();
     assert_eq!(report.status, RunStatus::Passed, "{:?}", report.reason);
     let block_s = air.snapshot().time_s;
+    store.close().await;
+    let db_mb = std::fs::metadata(&db).map_or(0.0, |m| m.len() as f64 / 1e6);
     println!(
-        "{label}: {:.2} h of block time in {wall_s:.1} s of wall time ({:.0}× real time)",
+        "{label}: {:.2} h of block time in {wall_s:.1} s of wall time ({:.0}× real time); \
+         database {db_mb:.0} MB (recorded segments of 7 setpoints)",
         block_s / 3600.0,
         block_s / wall_s
     );
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]

@@ -6,7 +6,7 @@
 
 use strapcal::config::Config;
 use strapcal::station::{Fixtures, NoProgress, Procedure, RunContext, RunReport, calibrate_with};
-use strapcal::storage::{RunStatus, Store, ThermalSetView};
+use strapcal::storage::{RunStatus, SetpointView, Store, ThermalSetView};
 use strapcal_drivers::chamber::{Chamber, ChamberFaults, HeaterLimit, SimChamber};
 use strapcal_drivers::mock::{
     AirHandle, AirSettings, BlockSpec, BlockTemperatures, SimBoard, SimDevice,
@@ -172,7 +172,6 @@ async fn a_thermal_run_stores_a_current_set_that_compensates_inside_its_range_on
 async fn thermal_sets_are_honest_at_the_held_out_temperature() {
     let seeds = crate::sensors::seeds_or(6);
     let config = thermal_config();
-    let store = Store::open_in_memory().await.unwrap();
     let g_unit = config.station.sensors.g_unit_mps2;
     let mut truth_tally = Tally::default();
     let mut residual_tally = Tally::default();
@@ -181,6 +180,8 @@ async fn thermal_sets_are_honest_at_the_held_out_temperature() {
         // an overshoot of the air flips it at random.
         let mut spec = thermal_block(62_000 + seed);
         spec.thermal.as_mut().unwrap().hysteresis_c = 0.0;
+        // A store per block: a thermal run keeps ≈ 70 MB of recorded segments.
+        let store = Store::open_in_memory().await.unwrap();
         let out = run_thermal(spec.clone(), &config, &store, ChamberFaults::default()).await;
         assert_eq!(
             out.report.status,
@@ -191,56 +192,7 @@ async fn thermal_sets_are_honest_at_the_held_out_temperature() {
         let set = out.set.unwrap();
         let held = set.setpoints.iter().position(|s| s.held_out).unwrap();
         let sp = &set.setpoints[held];
-        let thermal = spec.thermal.as_ref().unwrap();
-        let t1 = spec
-            .true_temperature_transfer(channel(&spec, "t1"))
-            .unwrap();
-        let t2 = spec
-            .true_temperature_transfer(channel(&spec, "t2"))
-            .unwrap();
-        // The recorded volts are nominal: through the ADC path of their channels, whose
-        // offset and gain depend on the board temperature (one fixed-point pass is plenty).
-        let (i1, i2) = (channel(&spec, "t1"), channel(&spec, "t2"));
-        let mut core_c = t1.temperature_c(sp.sensor_v[0]);
-        let mut t2_c = t2.temperature_c(sp.sensor_v[1]);
-        for _ in 0..3 {
-            let adc = spec.true_channel_coefficients_at(core_c);
-            let v1 = (sp.sensor_v[0] - adc[i1].offset_v) / adc[i1].gain;
-            let v2 = (sp.sensor_v[1] - adc[i2].offset_v) / adc[i2].gain;
-            core_c = t1.temperature_c(v1);
-            t2_c = t2.temperature_c(v2);
-        }
-        // 0 → 10 °C is a heating approach: the play operator lags by h.
-        let h = thermal.hysteresis_c;
-        let temps = BlockTemperatures {
-            accel_effective_c: core_c - h,
-            gyro_effective_c: t2_c - h,
-            accel_c: core_c,
-            gyro_c: t2_c,
-            board_c: core_c,
-            ..BlockTemperatures::uniform(0.0, core_c, core_c)
-        };
-        let truth = spec.sensor_truth_at(g_unit, &temps).unwrap();
-        let accel_truth: Vec<f64> = (0..9)
-            .map(|k| truth.accel_scale_misalignment[(k / 3, k % 3)])
-            .chain(truth.accel_bias_mps2.iter().copied())
-            .collect();
-        let mut gyro_truth: Vec<f64> = (0..9)
-            .map(|k| truth.gyro_scale_misalignment[(k / 3, k % 3)])
-            .chain(truth.gyro_bias_rad_s.iter().copied())
-            .collect();
-        gyro_truth.extend((0..9).map(|k| truth.gyro_g_sensitivity_rad_s_per_mps2[(k / 3, k % 3)]));
-        // The channel model is indexed over the channel calibration (board_v).
-        let mut board_c = t1.temperature_c(sp.board_v);
-        for _ in 0..3 {
-            let adc = spec.true_channel_coefficients_at(board_c);
-            board_c = t1.temperature_c((sp.board_v - adc[i1].offset_v) / adc[i1].gain);
-        }
-        let channel_truth: Vec<f64> = spec
-            .true_channel_coefficients_at(board_c)
-            .iter()
-            .flat_map(|c| [c.offset_v, c.gain])
-            .collect();
+        let [accel_truth, gyro_truth, channel_truth] = truth_at(&spec, sp, g_unit);
         for (group, index_c, want) in [
             (&set.accelerometer, sp.sensor_c[0], &accel_truth),
             (&set.gyro, sp.sensor_c[1], &gyro_truth),
@@ -256,6 +208,53 @@ async fn thermal_sets_are_honest_at_the_held_out_temperature() {
     }
     residual_tally.check("held-out compensated residuals");
     truth_tally.check("parameters at the held-out temperature against the truth");
+}
+
+/// The true parameters where setpoint `sp` of `spec` was calibrated, in the models' orders
+/// (accelerometers: S row-major, b; gyros: M, b, G; channels: offset, gain per channel): at
+/// the temperatures its sensors' recorded volts truly mean (the ADC path of their channels and
+/// their true transfer inverted), the play hysteresis of a heating approach.
+fn truth_at(spec: &BlockSpec, sp: &SetpointView, g_unit: f64) -> [Vec<f64>; 3] {
+    let (i1, i2) = (channel(spec, "t1"), channel(spec, "t2"));
+    let t1 = spec.true_temperature_transfer(i1).unwrap();
+    let t2 = spec.true_temperature_transfer(i2).unwrap();
+    // Nominal volts are through the ADC path, whose offset and gain depend on the board
+    // temperature: a few fixed-point passes.
+    let true_c = |v: f64, i: usize, transfer: &strapcal_drivers::mock::TemperatureTransfer| {
+        let mut c = t1.temperature_c(v);
+        for _ in 0..3 {
+            let adc = spec.true_channel_coefficients_at(c);
+            c = transfer.temperature_c((v - adc[i].offset_v) / adc[i].gain);
+        }
+        c
+    };
+    let core_c = true_c(sp.sensor_v[0], i1, &t1);
+    let t2_c = true_c(sp.sensor_v[1], i2, &t2);
+    let board_c = true_c(sp.board_v, i1, &t1);
+    let h = spec.thermal.as_ref().unwrap().hysteresis_c;
+    let temps = BlockTemperatures {
+        accel_effective_c: core_c - h,
+        gyro_effective_c: t2_c - h,
+        accel_c: core_c,
+        gyro_c: t2_c,
+        board_c: core_c,
+        ..BlockTemperatures::uniform(0.0, core_c, core_c)
+    };
+    let truth = spec.sensor_truth_at(g_unit, &temps).unwrap();
+    let matrix = |m: nalgebra::Matrix3<f64>| (0..9).map(move |k| m[(k / 3, k % 3)]);
+    let accel = matrix(truth.accel_scale_misalignment)
+        .chain(truth.accel_bias_mps2.iter().copied())
+        .collect();
+    let gyro = matrix(truth.gyro_scale_misalignment)
+        .chain(truth.gyro_bias_rad_s.iter().copied())
+        .chain(matrix(truth.gyro_g_sensitivity_rad_s_per_mps2))
+        .collect();
+    let channels = spec
+        .true_channel_coefficients_at(board_c)
+        .iter()
+        .flat_map(|c| [c.offset_v, c.gain])
+        .collect();
+    [accel, gyro, channels]
 }
 
 fn channel(spec: &BlockSpec, name: &str) -> usize {
@@ -413,5 +412,85 @@ async fn setpoints_beyond_the_chamber_or_the_sensors_are_refused_before_anything
             .events
             .iter()
             .any(|e| e.event.step.starts_with("soak"))
+    );
+}
+
+/// The compensation figure (issue 13): the block with every temperature coefficient at its
+/// datasheet limit (A-30 0.1 mg/°C and 100 ppm/°C, the DNG-15 values of docs/block.md), over
+/// −40…+60 °C. At every setpoint the model's bias and scale factors against the truth there:
+/// the largest residual within 1 % of the thermal swing of that parameter over the range,
+/// for the accelerometers and the gyros; printed with the share within 2u.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn datasheet_maximum_coefficients_are_compensated_to_one_percent_of_their_swing() {
+    let config = thermal_config();
+    let g_unit = config.station.sensors.g_unit_mps2;
+    let store = Store::open_in_memory().await.unwrap();
+    let mut spec = block(65_000).with_datasheet_max_thermal();
+    let thermal = spec.thermal.as_mut().unwrap();
+    thermal.tau_s = 200.0;
+    thermal.t2_tau_s = 30.0;
+    let out = run_thermal(spec.clone(), &config, &store, ChamberFaults::default()).await;
+    assert_eq!(
+        out.report.status,
+        RunStatus::Passed,
+        "{:?}",
+        out.report.reason
+    );
+    let set = out.set.unwrap();
+    // Bias (b_x, b_y, b_z at 9..12) and scale (S_xx, S_yy, S_zz / M_xx, … at 0, 4, 8).
+    let watched: [(&str, usize, usize, f64, &str); 4] = [
+        ("accelerometer bias", 0, 9, 1e3 / 9.80665, "mg"),
+        ("accelerometer scale", 0, 0, 1e6, "ppm"),
+        (
+            "gyro bias",
+            1,
+            9,
+            180.0 / std::f64::consts::PI * 3600.0,
+            "°/h",
+        ),
+        ("gyro scale", 1, 0, 1e6, "ppm"),
+    ];
+    let (mut within, mut checked) = (0, 0);
+    for (what, group, first, scale, unit) in watched {
+        let g = if group == 0 {
+            &set.accelerometer
+        } else {
+            &set.gyro
+        };
+        for axis in 0..3 {
+            let k = if first == 0 { 4 * axis } else { first + axis };
+            let mut truths = Vec::new();
+            let mut worst: f64 = 0.0;
+            for sp in &set.setpoints {
+                let truth = &truth_at(&spec, sp, g_unit)[group];
+                let index_c = sp.sensor_c[group];
+                let at = g.model.evaluate(index_c).unwrap();
+                let r = at.values[k] - truth[k];
+                worst = worst.max(r.abs());
+                within += usize::from(r.abs() <= 2.0 * at.u[k]);
+                checked += 1;
+                truths.push(truth[k]);
+            }
+            let swing = truths.iter().cloned().fold(f64::MIN, f64::max)
+                - truths.iter().cloned().fold(f64::MAX, f64::min);
+            eprintln!(
+                "{what} {}: thermal swing {:.4} {unit}, largest compensated residual {:.5} {unit} \
+                 ({:.3} % of the swing)",
+                ["x", "y", "z"][axis],
+                swing * scale,
+                worst * scale,
+                100.0 * worst / swing
+            );
+            assert!(
+                worst <= 0.01 * swing,
+                "{what} axis {axis}: {worst} of {swing}"
+            );
+        }
+    }
+    let share = within as f64 / checked as f64;
+    eprintln!("within 2u: {within} of {checked} ({:.1} %)", 100.0 * share);
+    assert!(
+        share >= 0.75,
+        "only {within} of {checked} residuals within 2u"
     );
 }
