@@ -2,8 +2,8 @@
 //! plan and `[sensors]` steps) on the simulated block in the simulated chamber, direct
 //! transport, against the block time it simulates.
 //!
-//! Run with `cargo bench --bench thermal`. One run each of a seeded block with the default
-//! thermal behaviour (τ = 30 min) and of the same block following the air in 200 s; prints
+//! Run with `cargo bench --bench thermal`. One run of a seeded block with the default
+//! thermal behaviour (τ = 30 min); prints
 //! the block time simulated (the chamber air's clock), the wall time and their ratio, and
 //! the size of the SQLite file the run was stored in.
 
@@ -75,5 +75,4 @@ async fn one(label: &str, tau_s: Option<f64>) {
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() {
     one("thermal, default block (tau 1800 s), default plan", None).await;
-    one("thermal, fast block (tau 200 s), default plan", Some(200.0)).await;
 }

@@ -84,7 +84,7 @@ impl Default for ThermalConfig {
             ramp_c_per_min: 2.0,
             t0_c: 25.0,
             max_order: 3,
-            order_criterion: OrderCriterion::Bic,
+            order_criterion: OrderCriterion::Fixed,
             soak_window_s: 600.0,
             soak_max_rate_c_per_min: 0.003,
             soak_max_accel_trend_mg_per_min: 0.002,
