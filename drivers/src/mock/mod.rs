@@ -39,6 +39,7 @@ pub mod slcan_adapter;
 pub mod table;
 pub mod tap;
 pub mod thermal;
+mod thermal_spec;
 pub mod truth;
 
 pub use air::{AirHandle, AirSettings, AirSnapshot};

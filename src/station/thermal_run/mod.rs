@@ -12,8 +12,8 @@
 //! The block's NVM is not written: a thermal set is stored and served (`strapcal
 //! compensate`, the API); the block's own model is issue 14's. Nothing becomes current
 //! unless every setpoint passed and the fits succeeded: a chamber that never gets there, an
-//! alarm, a lost chamber, an open temperature sensor abort the run with the reason, and the
-//! chamber is told to stop.
+//! alarm, a lost chamber, an open temperature sensor abort the run with the reason. The
+//! chamber is told to stop at the end of every run.
 
 mod channels;
 mod model;
@@ -81,22 +81,23 @@ pub async fn run_thermal(
             .map_err(soak::chamber_error("thermal plan", chamber.describe()))?;
     }
     let result = run_setpoints(board, ctx, rig, chamber, config, &monitor, progress, log).await;
-    let results = match result {
-        Ok(results) => results,
-        Err(e) => {
-            // Leave the chamber holding, not heating or cooling on (best effort: the run
-            // ends with `e` either way).
-            if let Err(stop) = chamber.stop().await {
-                log.event(
-                    "thermal end",
-                    None,
-                    "chamber",
-                    format!("{}: stop failed: {stop}", chamber.describe()),
-                );
-            }
-            return Err(e);
-        }
-    };
+    // Either way the chamber is told to stop (heating and cooling off): best effort, the run
+    // ends as it would have.
+    match chamber.stop().await {
+        Ok(()) => log.event(
+            "thermal end",
+            None,
+            "chamber",
+            format!("{}: stopped", chamber.describe()),
+        ),
+        Err(stop) => log.event(
+            "thermal end",
+            None,
+            "chamber",
+            format!("{}: stop failed: {stop}", chamber.describe()),
+        ),
+    }
+    let results = result?;
     let set = model::thermal_set(&results, &ctx.names, &monitor, config)?;
     log.event(
         "thermal fit",
