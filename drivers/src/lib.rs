@@ -19,6 +19,7 @@ pub mod board;
 pub mod can;
 pub mod chamber;
 pub mod error;
+mod line_link;
 pub mod mock;
 pub mod protocol;
 pub mod rig;

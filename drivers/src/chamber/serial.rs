@@ -29,12 +29,10 @@
 use std::time::Duration;
 
 use async_trait::async_trait;
-use tokio::io::{
-    AsyncRead, AsyncWrite, AsyncWriteExt, BufReader, DuplexStream, ReadHalf, WriteHalf,
-};
+use tokio::io::{AsyncRead, AsyncWrite, DuplexStream};
 
 use super::{Chamber, ChamberLimits, ChamberState, ChamberStatus, alarm_error};
-use crate::rig::serial::{ReplyError, read_reply, shown};
+use crate::line_link::{LineLink, Refusal};
 use crate::transport::serial_bridge;
 use crate::{Error, ErrorKind, Result};
 
@@ -103,11 +101,9 @@ pub async fn open_serial_chamber(
 /// A chamber controller over any byte stream (see the module docs).
 #[derive(Debug)]
 pub struct SerialChamber<S> {
-    reader: BufReader<ReadHalf<S>>,
-    writer: WriteHalf<S>,
+    link: LineLink<S>,
     name: String,
     settings: SerialChamberSettings,
-    desynced: bool,
     identification: Option<String>,
     limits: Option<ChamberLimits>,
     probe_u_c: Option<f64>,
@@ -121,13 +117,11 @@ where
     /// Nothing is sent yet: [`SerialChamber::connect`] (which [`open_serial_chamber`] calls)
     /// asks its identification, limits and probe uncertainty.
     pub fn new(stream: S, port: impl AsRef<str>, settings: SerialChamberSettings) -> Self {
-        let (reader, writer) = tokio::io::split(stream);
+        let name = format!("serial chamber on {}", port.as_ref());
         Self {
-            reader: BufReader::new(reader),
-            writer,
-            name: format!("serial chamber on {}", port.as_ref()),
+            link: LineLink::new(stream, name.clone(), "docs/chamber.md", settings.baud),
+            name,
             settings,
-            desynced: false,
             identification: None,
             limits: None,
             probe_u_c: None,
@@ -262,140 +256,32 @@ where
     }
 
     fn unexpected(&mut self, command: &str, reply: &str, expected: &str) -> Error {
-        self.desynced = true;
-        Error::new(
-            ErrorKind::Protocol,
-            format!(
-                "{} answered `{command}` with {}; expected `{expected}` or `ERR <code> <text>` \
-                 (docs/chamber.md)",
-                self.name,
-                shown(reply.as_bytes())
-            ),
-        )
-    }
-
-    async fn send(&mut self, command: &str) -> Result<()> {
-        let line = format!("{command}\r\n");
-        let sent = async {
-            self.writer.write_all(line.as_bytes()).await?;
-            self.writer.flush().await
-        };
-        sent.await.map_err(|e| {
-            Error::new(
-                ErrorKind::Disconnected,
-                format!("{}: the link is gone: sending `{command}`: {e}", self.name),
-            )
-        })
-    }
-
-    /// After a timeout or an unexpected reply: `ID?`, skipping every line up to its reply.
-    async fn resync(&mut self) -> Result<()> {
-        self.send("ID?").await?;
-        let skip = async {
-            let mut partial = Vec::new();
-            loop {
-                match read_reply(&mut self.reader, &mut partial).await {
-                    Ok(line) if line.starts_with("ID ") => return Ok(()),
-                    Ok(_) | Err(ReplyError::Garbled(..)) => {}
-                    Err(e) => return Err(e),
-                }
-            }
-        };
-        match tokio::time::timeout(self.settings.answer_timeout, skip).await {
-            Ok(Ok(())) => {
-                self.desynced = false;
-                Ok(())
-            }
-            Err(_) => Err(Error::new(
-                ErrorKind::Timeout,
-                format!(
-                    "{} did not answer `ID?` (resynchronising after an earlier failure) \
-                     within {} ms",
-                    self.name,
-                    self.settings.answer_timeout.as_millis()
-                ),
-            )),
-            Ok(Err(_)) => Err(Error::new(
-                ErrorKind::Disconnected,
-                format!("{} closed the link while resynchronising", self.name),
-            )),
-        }
+        self.link.unexpected(command, reply, expected)
     }
 
     /// Sends `command`; the first non-empty reply line that is not `ERR`.
     async fn transact(&mut self, command: &str) -> Result<String> {
-        if self.desynced {
-            self.resync().await?;
-        }
-        self.send(command).await?;
-        let timeout = self.settings.answer_timeout;
-        let mut partial = Vec::new();
-        let reply = tokio::time::timeout(timeout, read_reply(&mut self.reader, &mut partial)).await;
-        let reply = match reply {
-            Err(_) => {
-                self.desynced = true;
-                let received = if partial.is_empty() {
-                    "nothing received".to_owned()
-                } else {
-                    format!("received {} without a line end", shown(&partial))
-                };
-                return Err(Error::new(
-                    ErrorKind::Timeout,
-                    format!(
-                        "{} did not answer `{command}` within {} ms ({received}); check that \
-                         it is powered, on this port and at {} baud",
-                        self.name,
-                        timeout.as_millis(),
-                        self.settings.baud
-                    ),
-                ));
-            }
-            Ok(Err(ReplyError::Io(e))) => {
-                return Err(Error::new(
-                    ErrorKind::Disconnected,
-                    format!(
-                        "{}: the link is gone: reading the answer to `{command}`: {e}",
-                        self.name
-                    ),
-                ));
-            }
-            Ok(Err(ReplyError::Closed)) => {
-                return Err(Error::new(
-                    ErrorKind::Disconnected,
-                    format!("{} closed the link after `{command}`", self.name),
-                ));
-            }
-            Ok(Err(ReplyError::Garbled(why, bytes))) => {
-                self.desynced = true;
-                return Err(Error::new(
-                    ErrorKind::Protocol,
-                    format!(
-                        "{} answered `{command}` with a line that {why}: {}",
-                        self.name,
-                        shown(&bytes)
-                    ),
-                ));
-            }
-            Ok(Ok(reply)) => reply,
+        let reply = self
+            .link
+            .exchange(command, self.settings.answer_timeout)
+            .await?;
+        let Some(refusal) = Refusal::parse(&reply) else {
+            return Ok(reply);
         };
-        if reply == "ERR" || reply.starts_with("ERR ") {
-            let mut words = reply.splitn(3, ' ').skip(1);
-            let code = words.next().and_then(|c| c.parse::<u16>().ok());
-            let text = words.next().unwrap_or("").trim().to_owned();
-            return Err(match code {
-                Some(ERR_ALARM) => alarm_error(&self.name, &text),
-                Some(ERR_OUT_OF_RANGE) => Error::new(
-                    ErrorKind::OutOfRange,
-                    format!("{} refused `{command}`: ERR 4 {text}", self.name),
-                ),
-                Some(code) => Error::new(
-                    ErrorKind::Nack,
-                    format!("{} refused `{command}`: ERR {code} {text}", self.name),
-                ),
-                None => self.unexpected(command, &reply, "ERR <code> <text>"),
-            });
-        }
-        Ok(reply)
+        let name = &self.name;
+        let text = refusal.text;
+        Err(match refusal.code {
+            Some(ERR_ALARM) => alarm_error(name, text),
+            Some(ERR_OUT_OF_RANGE) => Error::new(
+                ErrorKind::OutOfRange,
+                format!("{name} refused `{command}`: ERR 4 {text}"),
+            ),
+            Some(code) => Error::new(
+                ErrorKind::Nack,
+                format!("{name} refused `{command}`: ERR {code} {text}"),
+            ),
+            None => self.unexpected(command, &reply, "ERR <code> <text>"),
+        })
     }
 
     async fn expect_ok(&mut self, command: &str) -> Result<()> {

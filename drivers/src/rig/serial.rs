@@ -31,12 +31,10 @@
 use std::time::Duration;
 
 use async_trait::async_trait;
-use tokio::io::{
-    AsyncBufReadExt, AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt, BufReader, DuplexStream,
-    ReadHalf, WriteHalf,
-};
+use tokio::io::{AsyncBufReadExt, AsyncRead, AsyncReadExt, AsyncWrite, BufReader, DuplexStream};
 
 use super::{BlockAxis, Orientation, RateCommand, Rig};
+use crate::line_link::{LineLink, Refusal};
 use crate::transport::serial_bridge;
 use crate::{Error, ErrorKind, Result};
 
@@ -131,12 +129,9 @@ pub async fn open_serial_rig(
 /// A positioner over any byte stream (see the module docs).
 #[derive(Debug)]
 pub struct SerialRig<S> {
-    reader: BufReader<ReadHalf<S>>,
-    writer: WriteHalf<S>,
+    link: LineLink<S>,
     name: String,
     settings: SerialRigSettings,
-    // Set after a timeout or an unexpected reply: a late answer may still arrive.
-    desynced: bool,
     // The text of the last `ID` reply.
     identification: Option<String>,
 }
@@ -147,13 +142,16 @@ where
 {
     /// A positioner on `stream`; `name` for messages (`serial:/dev/ttyUSB1`).
     pub fn new(stream: S, name: impl Into<String>, settings: SerialRigSettings) -> Self {
-        let (reader, writer) = tokio::io::split(stream);
+        let name = name.into();
         Self {
-            reader: BufReader::new(reader),
-            writer,
-            name: name.into(),
+            link: LineLink::new(
+                stream,
+                format!("positioner on {name}"),
+                "docs/rig.md",
+                settings.baud,
+            ),
+            name,
             settings,
-            desynced: false,
             identification: None,
         }
     }
@@ -203,15 +201,7 @@ where
     }
 
     fn unexpected(&mut self, command: &str, reply: &str, expected: &str) -> Error {
-        self.desynced = true;
-        Error::new(
-            ErrorKind::Protocol,
-            format!(
-                "positioner on {} answered `{command}` with {reply:?}; expected `{expected}` \
-                 or `ERR <code> <text>` (docs/rig.md)",
-                self.name
-            ),
-        )
+        self.link.unexpected(command, reply, expected)
     }
 
     async fn expect_ok(&mut self, command: &str) -> Result<()> {
@@ -223,139 +213,24 @@ where
         }
     }
 
-    async fn send(&mut self, command: &str) -> Result<()> {
-        let line = format!("{command}\r\n");
-        let sent = async {
-            self.writer.write_all(line.as_bytes()).await?;
-            self.writer.flush().await
-        };
-        sent.await.map_err(|e| {
-            Error::new(
-                ErrorKind::Disconnected,
-                format!("positioner on {}: sending `{command}`: {e}", self.name),
-            )
-        })
-    }
-
-    /// After a timeout or an unexpected reply a late answer may still be on its way: sends
-    /// `ID?` and skips every line up to its `ID` reply, so the next line read answers the
-    /// next command.
-    async fn resync(&mut self) -> Result<()> {
-        self.send("ID?").await?;
-        let skip = async {
-            let mut partial = Vec::new();
-            loop {
-                match read_reply(&mut self.reader, &mut partial).await {
-                    Ok(line) if line.starts_with("ID ") => return Ok(()),
-                    Ok(_) | Err(ReplyError::Garbled(..)) => {}
-                    Err(e) => return Err(e),
-                }
-            }
-        };
-        match tokio::time::timeout(self.settings.answer_timeout, skip).await {
-            Ok(Ok(())) => {
-                self.desynced = false;
-                Ok(())
-            }
-            Err(_) => Err(Error::new(
-                ErrorKind::Timeout,
-                format!(
-                    "positioner on {} did not answer `ID?` (resynchronising after an earlier \
-                     failure) within {} ms",
-                    self.name,
-                    self.settings.answer_timeout.as_millis()
-                ),
-            )),
-            Ok(Err(_)) => Err(Error::new(
-                ErrorKind::Disconnected,
-                format!(
-                    "positioner on {} closed the link while resynchronising",
-                    self.name
-                ),
-            )),
-        }
-    }
-
     /// Sends `command` and returns the first non-empty reply line that is not `ERR`.
     async fn transact(&mut self, command: &str, timeout: Duration) -> Result<String> {
-        if self.desynced {
-            self.resync().await?;
-        }
-        let name = self.name.clone();
-        let io_err = |e: std::io::Error, what: &str| {
-            Error::new(
-                ErrorKind::Disconnected,
-                format!("positioner on {name}: {what} `{command}`: {e}"),
-            )
+        let reply = self.link.exchange(command, timeout).await?;
+        let Some(refusal) = Refusal::parse(&reply) else {
+            return Ok(reply);
         };
-        self.send(command).await?;
-        let mut partial = Vec::new();
-        let reply = tokio::time::timeout(timeout, read_reply(&mut self.reader, &mut partial)).await;
-        let reply = match reply {
-            Err(_) => {
-                self.desynced = true;
-                let received = if partial.is_empty() {
-                    "nothing received".to_owned()
-                } else {
-                    format!("received {} without a line end", shown(&partial))
-                };
-                return Err(Error::new(
-                    ErrorKind::Timeout,
-                    format!(
-                        "positioner on {} did not answer `{command}` within {} ms ({received}); \
-                         check that it is powered, on this port and at {} baud",
-                        self.name,
-                        timeout.as_millis(),
-                        self.settings.baud
-                    ),
-                ));
-            }
-            Ok(Err(ReplyError::Io(e))) => return Err(io_err(e, "reading the answer to")),
-            Ok(Err(ReplyError::Closed)) => {
-                return Err(Error::new(
-                    ErrorKind::Disconnected,
-                    format!(
-                        "positioner on {} closed the link after `{command}`",
-                        self.name
-                    ),
-                ));
-            }
-            Ok(Err(ReplyError::Garbled(why, bytes))) => {
-                self.desynced = true;
-                return Err(Error::new(
-                    ErrorKind::Protocol,
-                    format!(
-                        "positioner on {} answered `{command}` with a reply that {why}: {}",
-                        self.name,
-                        shown(&bytes)
-                    ),
-                ));
-            }
-            Ok(Ok(reply)) => reply,
-        };
-        if reply == "ERR" || reply.starts_with("ERR ") {
-            let mut words = reply.splitn(3, ' ').skip(1);
-            let code = words.next().and_then(|c| c.parse::<u16>().ok());
-            let text = words.next().unwrap_or("").trim();
-            return Err(match code {
-                Some(ERR_NOT_SETTLED) => Error::new(
-                    ErrorKind::Timeout,
-                    format!(
-                        "positioner on {} did not settle after `{command}`: {reply}",
-                        self.name
-                    ),
-                ),
-                Some(code) => Error::new(
-                    ErrorKind::Nack,
-                    format!(
-                        "positioner on {} refused `{command}`: ERR {code} {text}",
-                        self.name
-                    ),
-                ),
-                None => self.unexpected(command, &reply, "ERR <code> <text>"),
-            });
-        }
-        Ok(reply)
+        let label = &self.link.label;
+        Err(match refusal.code {
+            Some(ERR_NOT_SETTLED) => Error::new(
+                ErrorKind::Timeout,
+                format!("{label} did not settle after `{command}`: {reply}"),
+            ),
+            Some(code) => Error::new(
+                ErrorKind::Nack,
+                format!("{label} refused `{command}`: ERR {code} {}", refusal.text),
+            ),
+            None => self.unexpected(command, &reply, "ERR <code> <text>"),
+        })
     }
 }
 
