@@ -11,12 +11,14 @@
 //!   (`ThermalModel::with_shared_covariance`): in every evaluation, not in the held-out
 //!   residuals (it cancels between point and model).
 //! - A point's temperature uncertainty is the temperature sensor's reading noise and its
-//!   drift over the calibration at the setpoint (uniform, range/√12). Because the block
-//!   drifts the same way during every calibration, that offset is also shared: the models'
-//!   shared temperature uncertainty is the RMS of the fitted setpoints' drift u, in every
-//!   evaluation as J·Jᵀ·u² (`ThermalModel::with_shared_temperature_u`). The probe calibration's
-//!   own uncertainty is not in it: the model is indexed by the same calibrated sensor that
-//!   compensates with it, so a calibration error shifts fit and use alike.
+//!   drift over its part of the calibration (uniform, range/√12): the sensor models are
+//!   indexed by the readings around the sensor calibration, the channel model by those
+//!   around the channel calibration. Because the block drifts the same way during every
+//!   calibration, that offset is also shared: the models' shared temperature uncertainty is
+//!   the RMS over the fitted setpoints of half the drift, in every evaluation as J·Jᵀ·u²
+//!   (`ThermalModel::with_shared_temperature_u`). The probe calibration's own uncertainty is
+//!   not in it: the model is indexed by the same calibrated sensor that compensates with it,
+//!   so a calibration error shifts fit and use alike.
 
 use nalgebra::DMatrix;
 use strapcal_procedures::ChannelEstimate;
