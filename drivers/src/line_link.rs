@@ -84,6 +84,14 @@ where
         )
     }
 
+    /// The text of an `ID <text>` reply to `ID?`, or the protocol error naming what came.
+    pub(crate) fn identification(&mut self, reply: &str) -> Result<String> {
+        match reply.strip_prefix("ID ").map(str::trim) {
+            Some(text) if !text.is_empty() => Ok(text.to_owned()),
+            _ => Err(self.unexpected("ID?", reply, "ID <text>")),
+        }
+    }
+
     async fn send(&mut self, command: &str) -> Result<()> {
         let line = format!("{command}\r\n");
         let sent = async {

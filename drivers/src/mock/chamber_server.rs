@@ -15,9 +15,10 @@
 use std::sync::{Arc, Mutex, MutexGuard};
 
 use serialport::TTYPort;
-use tokio::io::{AsyncBufReadExt, AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt, BufReader};
+use tokio::io::{AsyncRead, AsyncWrite, AsyncWriteExt, BufReader};
 use tokio::task::JoinHandle;
 
+use super::command_lines::{CommandLine, next_line};
 use super::pty::{PtyEnd, open_pty};
 use crate::chamber::SimChamber;
 use crate::transport::LineFull;
@@ -158,38 +159,21 @@ where
 {
     let (reader, mut writer) = tokio::io::split(stream);
     let mut reader = BufReader::new(reader);
-    loop {
-        let mut bytes = Vec::new();
-        let n = (&mut reader)
-            .take(256)
-            .read_until(b'\n', &mut bytes)
-            .await?;
-        if n == 0 {
-            return Ok(());
-        }
-        let reply = if bytes.last() != Some(&b'\n') && n >= 256 {
-            loop {
-                bytes.clear();
-                let n = (&mut reader)
-                    .take(256)
-                    .read_until(b'\n', &mut bytes)
-                    .await?;
-                if n == 0 || bytes.last() == Some(&b'\n') {
-                    break;
+    while let Some(line) = next_line(&mut reader).await? {
+        let reply = match line {
+            CommandLine::TooLong => Some("ERR 2 line too long".to_owned()),
+            CommandLine::Text(line) => {
+                let line = line.trim().to_owned();
+                if line.is_empty() {
+                    continue;
                 }
-            }
-            Some("ERR 2 line too long".to_owned())
-        } else {
-            let line = String::from_utf8_lossy(&bytes).trim().to_owned();
-            if line.is_empty() {
-                continue;
-            }
-            lock(&faults).log.push(line.clone());
-            let reply = answer(&mut lock(&chamber), &line);
-            match reply {
-                // The chamber is gone: close the link.
-                None => return Ok(()),
-                reply => reply,
+                lock(&faults).log.push(line.clone());
+                let reply = answer(&mut lock(&chamber), &line);
+                match reply {
+                    // The chamber is gone: close the link.
+                    None => return Ok(()),
+                    reply => reply,
+                }
             }
         };
         let out = {
@@ -207,6 +191,7 @@ where
             writer.flush().await?;
         }
     }
+    Ok(())
 }
 
 /// A simulated chamber served on a pseudo-terminal until dropped.

@@ -28,6 +28,7 @@ pub mod block;
 mod can_block;
 pub mod canopen_node;
 pub mod chamber_server;
+mod command_lines;
 pub mod device;
 pub mod firmware;
 pub mod motion;

@@ -23,9 +23,11 @@
 use std::sync::{Arc, Mutex, MutexGuard};
 
 use serialport::TTYPort;
-use tokio::io::{AsyncBufReadExt, AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt, BufReader};
+use tokio::io::{AsyncRead, AsyncWrite, AsyncWriteExt, BufReader};
+
 use tokio::task::JoinHandle;
 
+use super::command_lines::{CommandLine, next_line};
 use super::motion::{MotionHandle, MotionSite, MotionState};
 use super::pty::{PtyEnd, open_pty};
 use super::table::TableImperfections;
@@ -277,37 +279,17 @@ where
 {
     let (reader, mut writer) = tokio::io::split(stream);
     let mut reader = BufReader::new(reader);
-    loop {
-        let mut bytes = Vec::new();
-        let n = (&mut reader)
-            .take(256)
-            .read_until(b'\n', &mut bytes)
-            .await?;
-        if n == 0 {
-            return Ok(());
-        }
-        let reply = if bytes.last() != Some(&b'\n') && n >= 256 {
-            // Skip the rest of the over-long line, 256 bytes at a time.
-            loop {
-                bytes.clear();
-                let n = (&mut reader)
-                    .take(256)
-                    .read_until(b'\n', &mut bytes)
-                    .await?;
-                if n == 0 || bytes.last() == Some(&b'\n') {
-                    break;
-                }
-            }
-            vec!["ERR 2 line too long".to_owned()]
-        } else {
-            let line = String::from_utf8_lossy(&bytes);
-            lock(&positioner).handle_line(&line)
+    while let Some(line) = next_line(&mut reader).await? {
+        let reply = match line {
+            CommandLine::TooLong => vec!["ERR 2 line too long".to_owned()],
+            CommandLine::Text(line) => lock(&positioner).handle_line(&line),
         };
         for line in reply {
             writer.write_all(format!("{line}\r\n").as_bytes()).await?;
         }
         writer.flush().await?;
     }
+    Ok(())
 }
 
 fn lock(positioner: &Mutex<SimPositioner>) -> MutexGuard<'_, SimPositioner> {
@@ -362,6 +344,7 @@ impl Drop for PtyPositionerServer {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use tokio::io::AsyncBufReadExt;
 
     #[test]
     fn commands_and_replies() {

@@ -159,14 +159,9 @@ where
     /// `ID?` → the positioner's identification text.
     pub async fn identify(&mut self) -> Result<String> {
         let reply = self.transact("ID?", self.settings.answer_timeout).await?;
-        match reply.strip_prefix("ID ") {
-            Some(text) if !text.trim().is_empty() => {
-                let text = text.trim().to_owned();
-                self.identification = Some(text.clone());
-                Ok(text)
-            }
-            _ => Err(self.unexpected("ID?", &reply, "ID <text>")),
-        }
+        let text = self.link.identification(&reply)?;
+        self.identification = Some(text.clone());
+        Ok(text)
     }
 
     /// The text of the last `ID` reply ([`open_serial_rig`] asks at connect).
