@@ -24,9 +24,7 @@
 
 use async_trait::async_trait;
 use serde::Serialize;
-use tokio::io::{
-    AsyncBufRead, AsyncBufReadExt, AsyncWrite, AsyncWriteExt, BufReader, Stdin, Stdout,
-};
+use tokio::io::{AsyncBufRead, AsyncBufReadExt, AsyncWrite, BufReader, Stdin, Stdout};
 
 use super::{Chamber, ChamberLimits, ChamberState, ChamberStatus};
 use crate::rig::Question;
@@ -189,16 +187,7 @@ where
     }
 
     async fn say(&mut self, text: &str) -> Result<()> {
-        let write = async {
-            self.writer.write_all(text.as_bytes()).await?;
-            self.writer.flush().await
-        };
-        write.await.map_err(|e| {
-            Error::new(
-                ErrorKind::Disconnected,
-                format!("{}: cannot write the operator prompt: {e}", self.name),
-            )
-        })
+        crate::rig::prompt::say(&mut self.writer, &self.name, text).await
     }
 
     /// One typed line (trimmed); Aborted for `a`/`abort`, Disconnected at end of input.

@@ -26,7 +26,7 @@
 //! C_b←n = diag(1, −1, −1) (roll 180°, pitch 0°, yaw 0°).
 
 mod orientation;
-mod prompt;
+pub(crate) mod prompt;
 mod race;
 pub(crate) mod serial;
 mod sim;

@@ -63,16 +63,7 @@ where
     }
 
     async fn say(&mut self, text: &str) -> Result<()> {
-        let write = async {
-            self.writer.write_all(text.as_bytes()).await?;
-            self.writer.flush().await
-        };
-        write.await.map_err(|e| {
-            Error::new(
-                ErrorKind::Disconnected,
-                format!("{}: cannot write the operator prompt: {e}", self.name),
-            )
-        })
+        say(&mut self.writer, &self.name, text).await
     }
 
     /// Asks `instruction`, then waits for Enter with `condition` in the question.
@@ -202,4 +193,23 @@ where
     fn describe(&self) -> String {
         self.name.clone()
     }
+}
+
+/// Writes an operator prompt `text` to `writer`; a writer that is gone is `Disconnected`,
+/// naming `name` (the prompt rig, the manual chamber).
+pub(crate) async fn say<W: AsyncWrite + Unpin>(
+    writer: &mut W,
+    name: &str,
+    text: &str,
+) -> Result<()> {
+    let write = async {
+        writer.write_all(text.as_bytes()).await?;
+        writer.flush().await
+    };
+    write.await.map_err(|e| {
+        Error::new(
+            ErrorKind::Disconnected,
+            format!("{name}: cannot write the operator prompt: {e}"),
+        )
+    })
 }
