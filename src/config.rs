@@ -28,7 +28,9 @@ pub use http::HttpConfig;
 pub use lease::LeaseConfig;
 pub use noise::{NoiseConfig, NoiseInput};
 pub use sensors::{AccelModelChoice, GSensitivityChoice, SensorLimitsConfig, SensorsConfig};
-pub use thermal::{ACCEL_OPERATING_C, GYRO_OPERATING_C, OrderCriterion, ThermalConfig};
+pub use thermal::{
+    ACCEL_OPERATING_C, GYRO_OPERATING_C, OrderCriterion, ThermalConfig, ThermalMethod,
+};
 
 /// The station configuration as written in TOML.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

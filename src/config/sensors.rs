@@ -116,6 +116,11 @@ pub struct SensorsConfig {
     pub rates_deg_s: Vec<f64>,
     /// Table rates re-measured to verify, °/s; each about every axis in both senses.
     pub verify_rates_deg_s: Vec<f64>,
+    /// Record the steps forward and then again backward (A B … B A): a drift linear in time
+    /// then sits at the run's midpoint for every position and rate alike, so it cancels in
+    /// every estimate instead of aliasing into scale factors and misalignments. The ramp
+    /// method of procedure `thermal` sets it; it doubles the run.
+    pub palindrome: bool,
     /// How often a step found moving is repeated before the run fails.
     pub max_repeats: usize,
     /// False-alarm probability of the motion test per axis and step.
@@ -156,6 +161,7 @@ impl Default for SensorsConfig {
             verify_positions: 4,
             rates_deg_s: vec![10.0, 30.0],
             verify_rates_deg_s: vec![20.0],
+            palindrome: false,
             max_repeats: 2,
             motion_significance: 1e-6,
             max_tilt_deg: 10.0,

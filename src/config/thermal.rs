@@ -27,10 +27,23 @@ pub enum OrderCriterion {
     Fixed,
 }
 
+/// How the chamber takes the block through the range (docs/thermal.md, "Method").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ThermalMethod {
+    /// Soaked setpoints (`setpoints_c`), a full calibration at each.
+    Soak,
+    /// Heating and cooling legs along `ramp_path_c` at `ramp_rate_c_per_min`, calibrating
+    /// continuously, each window indexed by the block's own temperature sensors.
+    Ramp,
+}
+
 /// The `[thermal]` section.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ThermalConfig {
+    /// Soak or ramp.
+    pub method: ThermalMethod,
     /// Chamber setpoints in the order visited, °C.
     pub setpoints_c: Vec<f64>,
     /// Setpoints (among `setpoints_c`) whose calibration only verifies the model: left out of
@@ -74,11 +87,33 @@ pub struct ThermalConfig {
     /// The chamber's reference probe: its standard uncertainty, °C (from its certificate;
     /// a serial chamber reports its own when it can).
     pub probe_u_c: f64,
+    /// Ramp: the chamber air targets visited in order, °C; each move from the previous one
+    /// (the first from where the run starts) is a heating or a cooling leg.
+    pub ramp_path_c: Vec<f64>,
+    /// Ramp: the air's rate on a leg, °C/min (> 0).
+    pub ramp_rate_c_per_min: f64,
+    /// Ramp: a leg ends once the air is at its target and the block moved slower than this
+    /// over the last window, °C/min: the block has come close enough to the target.
+    pub ramp_end_rate_c_per_min: f64,
+    /// Ramp: every n-th calibration window only verifies the model (0 = none).
+    pub ramp_held_out_every: usize,
+    /// Ramp: the most calibration windows a leg may take; then the run is aborted (the
+    /// chamber never got there, or the block never slowed down).
+    pub ramp_max_windows_per_leg: usize,
+    /// Ramp: path targets after whose leg the block is also soaked, and compared with the
+    /// probe there (the run always soaks where it starts, too). Two or more distinct soak
+    /// temperatures fit the sensors' transfer; with one, the offset is measured there and
+    /// the slope is the nominal one with `sensor_slope_u_rel`.
+    pub ramp_soaks_c: Vec<f64>,
+    /// The temperature sensors' slope tolerance about `sensor_v_per_c`, relative (a
+    /// one-soak calibration's slope uncertainty).
+    pub sensor_slope_u_rel: f64,
 }
 
 impl Default for ThermalConfig {
     fn default() -> Self {
         Self {
+            method: ThermalMethod::Soak,
             setpoints_c: vec![-40.0, -20.0, 0.0, 10.0, 25.0, 40.0, 60.0],
             held_out_c: vec![10.0],
             ramp_c_per_min: 2.0,
@@ -98,6 +133,13 @@ impl Default for ThermalConfig {
             sensor_v_per_c: 0.01,
             sensor_offset_v: 0.0,
             probe_u_c: 0.05,
+            ramp_path_c: vec![-40.0, 60.0, 25.0],
+            ramp_rate_c_per_min: 1.0,
+            ramp_end_rate_c_per_min: 0.2,
+            ramp_held_out_every: 4,
+            ramp_max_windows_per_leg: 60,
+            ramp_soaks_c: Vec::new(),
+            sensor_slope_u_rel: 0.01,
         }
     }
 }
@@ -150,7 +192,7 @@ impl ThermalConfig {
             bail!("thermal.max_order = {} must be 1, 2 or 3", self.max_order);
         }
         let fitted = self.fit_setpoints_c().count();
-        if fitted < self.max_order + 2 {
+        if self.method == ThermalMethod::Soak && fitted < self.max_order + 2 {
             bail!(
                 "thermal.setpoints_c: {fitted} fitted setpoint(s) cannot choose an order up to \
                  thermal.max_order = {} (need at least {})",
@@ -211,7 +253,65 @@ impl ThermalConfig {
         if self.accel_temperature_channel.is_empty() || self.gyro_temperature_channel.is_empty() {
             bail!("thermal.accel_temperature_channel / gyro_temperature_channel: empty");
         }
+        self.validate_ramp()
+    }
+
+    /// The ramp keys (checked whatever the method, so a file is valid for both).
+    fn validate_ramp(&self) -> anyhow::Result<()> {
+        let lo = ACCEL_OPERATING_C.0.max(GYRO_OPERATING_C.0);
+        let hi = ACCEL_OPERATING_C.1.min(GYRO_OPERATING_C.1);
+        if self.ramp_path_c.is_empty() {
+            bail!("thermal.ramp_path_c: empty (need the temperatures to ramp between)");
+        }
+        for (i, &t) in self.ramp_path_c.iter().enumerate() {
+            if !(t.is_finite() && (lo..=hi).contains(&t)) {
+                bail!(
+                    "thermal.ramp_path_c[{i}] = {t} °C is outside the sensors' operating range \
+                     (A-30 {} … {} °C, DNG-15 {} … {} °C): refused before anything starts",
+                    ACCEL_OPERATING_C.0,
+                    ACCEL_OPERATING_C.1,
+                    GYRO_OPERATING_C.0,
+                    GYRO_OPERATING_C.1
+                );
+            }
+            if i > 0 && (self.ramp_path_c[i - 1] - t).abs() < 1e-9 {
+                bail!("thermal.ramp_path_c[{i}] = {t} °C repeats the point before it: no leg");
+            }
+        }
+        for (i, &s) in self.ramp_soaks_c.iter().enumerate() {
+            if !self.ramp_path_c.iter().any(|p| (p - s).abs() < 1e-9) {
+                bail!("thermal.ramp_soaks_c[{i}] = {s} °C is not one of thermal.ramp_path_c");
+            }
+        }
+        for (key, v) in [
+            ("ramp_rate_c_per_min", self.ramp_rate_c_per_min),
+            ("ramp_end_rate_c_per_min", self.ramp_end_rate_c_per_min),
+            ("sensor_slope_u_rel", self.sensor_slope_u_rel),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                bail!("thermal.{key} = {v} must be > 0");
+            }
+        }
+        if self.ramp_end_rate_c_per_min >= self.ramp_rate_c_per_min {
+            bail!(
+                "thermal.ramp_end_rate_c_per_min = {} must be below thermal.ramp_rate_c_per_min \
+                 = {}: a leg would end before the block had moved",
+                self.ramp_end_rate_c_per_min,
+                self.ramp_rate_c_per_min
+            );
+        }
+        if self.ramp_max_windows_per_leg == 0 {
+            bail!("thermal.ramp_max_windows_per_leg = 0: no leg could be measured");
+        }
+        if self.ramp_held_out_every == 1 {
+            bail!("thermal.ramp_held_out_every = 1 would hold every window out: none left to fit");
+        }
         Ok(())
+    }
+
+    /// Whether ramp window `i` (0-based, counted over the whole run) only verifies.
+    pub fn is_ramp_window_held_out(&self, i: usize) -> bool {
+        self.ramp_held_out_every > 1 && (i + 1).is_multiple_of(self.ramp_held_out_every)
     }
 }
 
@@ -262,5 +362,33 @@ mod tests {
         assert!(e.contains("never soak") || e.contains("shorter"), "{e}");
         let e = refused(|c| c.monitor_rate_hz = 0);
         assert!(e.contains("thermal.monitor_rate_hz"), "{e}");
+    }
+
+    #[test]
+    fn ramp_plans_outside_the_range_or_that_cannot_move_are_refused_naming_the_key() {
+        let e = refused(|c| c.ramp_path_c.push(75.0));
+        assert!(
+            e.contains("thermal.ramp_path_c[3] = 75") && e.contains("A-30"),
+            "{e}"
+        );
+        let e = refused(|c| c.ramp_path_c = vec![-40.0, -40.0]);
+        assert!(e.contains("repeats"), "{e}");
+        let e = refused(|c| c.ramp_soaks_c = vec![0.0]);
+        assert!(e.contains("thermal.ramp_soaks_c[0] = 0"), "{e}");
+        let e = refused(|c| c.ramp_end_rate_c_per_min = 2.0);
+        assert!(e.contains("ramp_end_rate_c_per_min"), "{e}");
+        let e = refused(|c| c.ramp_rate_c_per_min = 0.0);
+        assert!(e.contains("thermal.ramp_rate_c_per_min = 0"), "{e}");
+        let e = refused(|c| c.ramp_held_out_every = 1);
+        assert!(e.contains("ramp_held_out_every"), "{e}");
+        // A ramp plan needs no soak setpoints beyond the defaults' validity.
+        let mut c = ThermalConfig {
+            method: ThermalMethod::Ramp,
+            ..ThermalConfig::default()
+        };
+        c.setpoints_c.truncate(1);
+        c.held_out_c.clear();
+        c.validate().unwrap();
+        assert!(!c.is_ramp_window_held_out(0) && c.is_ramp_window_held_out(3));
     }
 }

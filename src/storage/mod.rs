@@ -74,8 +74,8 @@ pub use sensor_model::{
 pub use signoff::{SignOff, SignOffOutcome};
 pub use thermal::ThermalSetRecord;
 pub use thermal_model::{
-    CompensationView, NamedEvaluation, SetpointView, THERMAL_SET_VERSION, TemperatureSensorView,
-    ThermalGroupView, ThermalSetView,
+    CompensationView, NamedEvaluation, ProbeSoakView, SetpointView, THERMAL_SET_VERSION,
+    TemperatureSensorView, ThermalGroupView, ThermalSetView,
 };
 pub use users::{
     AuditEntry, DeviceNote, MAX_NOTE_BYTES, NewAudit, RevokeOutcome, SessionRecord, TokenView,

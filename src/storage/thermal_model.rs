@@ -20,7 +20,7 @@
 
 use serde::{Deserialize, Serialize};
 use strapcal_procedures::thermal::{
-    HeldOutResidual, ProbeModel, ThermalEvaluation, ThermalModel, ThermalPoint,
+    HeldOutResidual, Leg, ProbeModel, ThermalEvaluation, ThermalModel, ThermalPoint,
 };
 
 /// Version of the thermal set's JSON object.
@@ -52,14 +52,18 @@ pub struct TemperatureSensorView {
     pub calibration: ProbeModel,
 }
 
-/// One setpoint of the run.
+/// One calibration window of the run: a soaked setpoint, or a window on a ramp leg.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SetpointView {
-    /// The chamber setpoint, °C.
+    /// The chamber setpoint (on a ramp: the leg's target), °C.
     pub setpoint_c: f64,
     /// Whether it only verified the model.
     pub held_out: bool,
-    /// Block time it took to soak, s.
+    /// `soak`, or `heating` / `cooling` on a ramp (sets stored before the ramp method
+    /// existed have no field: soak).
+    #[serde(default = "soak_leg")]
+    pub leg: Leg,
+    /// Block time it took to soak, s (0 on a ramp).
     pub soak_s: f64,
     /// The probe's mean reading over the sensor calibration there, °C.
     pub probe_c: f64,
@@ -78,19 +82,42 @@ pub struct SetpointView {
     pub board_u_c: f64,
 }
 
+fn soak_leg() -> Leg {
+    Leg::Soak
+}
+
+/// A soak of the ramp method: the temperature sensors compared with the probe there.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ProbeSoakView {
+    /// The chamber setpoint, °C.
+    pub setpoint_c: f64,
+    /// Block time it took, s.
+    pub soak_s: f64,
+    /// The two temperature sensors' mean nominal volts.
+    pub sensor_v: [f64; 2],
+    /// The chamber's probe, °C.
+    pub probe_c: f64,
+    /// Its standard uncertainty, °C.
+    pub probe_u_c: f64,
+}
+
 /// The thermal set of one run (the JSON stored in `thermal_sets.model`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ThermalSetView {
     /// [`THERMAL_SET_VERSION`].
     pub version: u32,
-    /// `soak` (setpoints, each soaked).
+    /// `soak` (setpoints, each soaked) or `ramp` (heating and cooling legs).
     pub method: String,
     /// T₀ of the polynomials, °C.
     pub t0_c: f64,
     /// The range every model is calibrated over (the intersection of theirs), °C.
     pub range_c: [f64; 2],
-    /// The setpoints, in visiting order.
+    /// The calibration windows, in time order (soak: one per setpoint).
     pub setpoints: Vec<SetpointView>,
+    /// Ramp: the soaks where the temperature sensors were compared with the probe (empty
+    /// for the soak method, whose setpoints are those comparisons).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub probe_soaks: Vec<ProbeSoakView>,
     /// The two temperature sensors.
     pub temperature_sensors: Vec<TemperatureSensorView>,
     /// The accelerometer model.

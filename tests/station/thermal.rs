@@ -39,6 +39,8 @@ pub fn thermal_block(seed: u64) -> BlockSpec {
 pub struct ThermalOutcome {
     pub report: RunReport,
     pub set: Option<ThermalSetView>,
+    /// The chamber's clock at the end: block time the run took, s.
+    pub chamber_s: f64,
 }
 
 /// Runs `thermal` on `spec` in a simulated chamber with `faults`, direct transport.
@@ -58,6 +60,7 @@ pub async fn run_thermal(
     let rig = SimRig::new(strapcal::station::boards::mock_site(config));
     rig.attach(&mut device);
     let mut rig = rig;
+    let clock = air.clone();
     let sim = SimChamber::new(air)
         .with_probe(config.station.thermal.probe_u_c, spec.noise_seed)
         .with_faults(faults);
@@ -87,7 +90,11 @@ pub async fn run_thermal(
             .map(|record| record.set),
         _ => None,
     };
-    ThermalOutcome { report, set }
+    ThermalOutcome {
+        report,
+        set,
+        chamber_s: clock.snapshot().time_s,
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -214,8 +221,9 @@ async fn thermal_sets_are_honest_at_the_held_out_temperature() {
 /// The true parameters where setpoint `sp` of `spec` was calibrated, in the models' orders
 /// (accelerometers: S row-major, b; gyros: M, b, G; channels: offset, gain per channel): at
 /// the temperatures its sensors' recorded volts truly mean (the ADC path of their channels and
-/// their true transfer inverted), the play hysteresis of a heating approach.
-fn truth_at(spec: &BlockSpec, sp: &SetpointView, g_unit: f64) -> [Vec<f64>; 3] {
+/// their true transfer inverted), the play hysteresis of its leg (a soak: approached
+/// heating).
+pub fn truth_at(spec: &BlockSpec, sp: &SetpointView, g_unit: f64) -> [Vec<f64>; 3] {
     let (i1, i2) = (channel(spec, "t1"), channel(spec, "t2"));
     let t1 = spec.true_temperature_transfer(i1).unwrap();
     let t2 = spec.true_temperature_transfer(i2).unwrap();
@@ -232,7 +240,12 @@ fn truth_at(spec: &BlockSpec, sp: &SetpointView, g_unit: f64) -> [Vec<f64>; 3] {
     let core_c = true_c(sp.sensor_v[0], i1, &t1);
     let t2_c = true_c(sp.sensor_v[1], i2, &t2);
     let board_c = true_c(sp.board_v, i1, &t1);
-    let h = spec.thermal.as_ref().unwrap().hysteresis_c;
+    let h = spec.thermal.as_ref().unwrap().hysteresis_c
+        * if sp.leg == strapcal_procedures::thermal::Leg::Cooling {
+            -1.0
+        } else {
+            1.0
+        };
     let temps = BlockTemperatures {
         accel_effective_c: core_c - h,
         gyro_effective_c: t2_c - h,
@@ -264,14 +277,14 @@ fn channel(spec: &BlockSpec, name: &str) -> usize {
 
 /// Per-parameter z and per-vector χ²/n.
 #[derive(Default)]
-struct Tally {
+pub struct Tally {
     inside: usize,
     count: usize,
     chi2_per_n: Vec<f64>,
 }
 
 impl Tally {
-    fn add_vector(&mut self, r: &[f64], cov: &[Vec<f64>]) {
+    pub fn add_vector(&mut self, r: &[f64], cov: &[Vec<f64>]) {
         let n = r.len();
         let c = nalgebra::DMatrix::from_fn(n, n, |i, j| cov[i][j]);
         let v = nalgebra::DVector::from_column_slice(r);
@@ -284,7 +297,7 @@ impl Tally {
         }
     }
 
-    fn check(&self, what: &str) {
+    pub fn check(&self, what: &str) {
         let coverage = self.inside as f64 / self.count as f64;
         let m = self.chi2_per_n.len() as f64;
         let mean = self.chi2_per_n.iter().sum::<f64>() / m;

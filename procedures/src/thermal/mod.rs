@@ -100,7 +100,9 @@ pub use model::{THERMAL_MODEL_VERSION, verify_held_out};
 pub use poly::{
     Criterion, Leg, OrderChoice, ParameterName, ThermalFitConfig, ThermalPoint, fit_thermal,
 };
-pub use probe::{PROBE_MODEL_VERSION, ProbeFitConfig, ProbeModel, ProbePoint, fit_probe};
+pub use probe::{
+    PROBE_MODEL_VERSION, ProbeFitConfig, ProbeModel, ProbePoint, fit_probe, one_point_probe,
+};
 pub use soak::{SoakConfig, SoakDetector, SoakStatus, SoakTrends, Trend};
 
 use crate::error::{ProcedureError, Result};

@@ -187,6 +187,60 @@ pub fn fit_probe(points: &[ProbePoint], config: &ProbeFitConfig) -> Result<Probe
     })
 }
 
+/// (P3) A one-point calibration: the sensor compared with the probe at a single soak.
+/// T = a0 + a1·(v − v0) with v0 = the reading, a0 = the reference (u² = u_T² + a1²·u_v²)
+/// and a1 the nominal slope `slope_c_per_v` with relative standard uncertainty
+/// `slope_u_rel` (the sensor's tolerance): a converted temperature's u grows with its
+/// distance from the soak, |T − a0|·slope_u_rel. Not a fit: χ² = 0 on 0 degrees of freedom.
+pub fn one_point_probe(
+    point: &ProbePoint,
+    slope_c_per_v: f64,
+    slope_u_rel: f64,
+    margin_v: f64,
+) -> Result<ProbeModel> {
+    let bad = |field, reason| Err(ProcedureError::InvalidArgument { field, reason });
+    if !(slope_c_per_v.is_finite() && slope_c_per_v != 0.0) {
+        return bad("slope_c_per_v", "must be finite and non-zero");
+    }
+    if !(slope_u_rel.is_finite() && slope_u_rel >= 0.0) {
+        return bad("slope_u_rel", "must be finite and ≥ 0");
+    }
+    if !(margin_v.is_finite() && margin_v >= 0.0) {
+        return bad("margin_v", "must be finite and ≥ 0");
+    }
+    if !(point.reading_v.is_finite()
+        && point.u_reading_v.is_finite()
+        && point.u_reading_v >= 0.0
+        && point.reference_c.is_finite()
+        && point.u_reference_c.is_finite()
+        && point.u_reference_c > 0.0)
+    {
+        return Err(ProcedureError::InvalidEntry {
+            what: "probe point",
+            index: 0,
+            quantity: "reading_v/reference_c",
+            reason: "not finite, or a negative (reference: non-positive) uncertainty".into(),
+        });
+    }
+    let u_slope = slope_u_rel * slope_c_per_v.abs();
+    let var_a0 = point.u_reference_c.powi(2) + (slope_c_per_v * point.u_reading_v).powi(2);
+    Ok(ProbeModel {
+        version: PROBE_MODEL_VERSION,
+        v0_v: point.reading_v,
+        order: 1,
+        coefficients: vec![point.reference_c, slope_c_per_v],
+        covariance: vec![vec![var_a0, 0.0], vec![0.0, u_slope * u_slope]],
+        range_v: [point.reading_v, point.reading_v],
+        margin_v,
+        chi_squared: 0.0,
+        degrees_of_freedom: 0,
+        // No scatter to judge (stored as JSON: a number, not NaN).
+        birge_ratio: 0.0,
+        excess_scatter: false,
+        order_scores: Vec::new(),
+    })
+}
+
 impl ProbeModel {
     /// (P2): the temperature of reading `v` (standard uncertainty `u_v`) and its standard
     /// uncertainty, both °C. Refuses readings outside the calibrated range ± margin.
@@ -238,6 +292,35 @@ impl ProbeModel {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_one_point_calibration_is_exact_at_its_soak_and_widens_with_distance() {
+        let p = ProbePoint {
+            reading_v: 0.262,
+            u_reading_v: 1e-5,
+            reference_c: 25.1,
+            u_reference_c: 0.05,
+        };
+        let m = one_point_probe(&p, 100.0, 0.01, 1.0).unwrap();
+        let (t, u) = m.to_celsius(0.262, 0.0).unwrap();
+        assert!((t - 25.1).abs() < 1e-12);
+        assert!((u - (0.05f64.powi(2) + 1e-6).sqrt()).abs() < 1e-12, "{u}");
+        // 40 °C away (0.4 V): the slope's 1 % adds 0.4 °C.
+        let (t, u) = m.to_celsius(0.662, 0.0).unwrap();
+        assert!((t - 65.1).abs() < 1e-9, "{t}");
+        assert!(
+            (u - (0.05f64.powi(2) + 1e-6 + 0.16).sqrt()).abs() < 1e-9,
+            "{u}"
+        );
+        // Outside the margin: refused.
+        assert!(m.to_celsius(1.3, 0.0).is_err());
+        assert!(one_point_probe(&p, 0.0, 0.01, 1.0).is_err());
+        let nan = ProbePoint {
+            reference_c: f64::NAN,
+            ..p
+        };
+        assert!(one_point_probe(&nan, 100.0, 0.01, 1.0).is_err());
+    }
     use rand::prelude::*;
     use rand_distr::StandardNormal;
 

@@ -61,13 +61,18 @@ use record::{allan_pilot, check_face, record_step, sensor_channels};
 ///
 /// The datasheet limits (bias, scale factor, misalignment) hold at the reference
 /// temperature: a thermal run records the estimates at every other setpoint but judges only
-/// there. Verification residuals are judged either way.
+/// there. Verification residuals are judged unless [`Datasheet::RecordAll`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Datasheet {
     /// A value outside the datasheet limits fails the run.
     Judge,
     /// The measurements are recorded with their verdicts; none fails the run.
     RecordOnly,
+    /// Neither the datasheet limits nor the verification limits fail the run, both are
+    /// recorded with their verdicts: a window of the thermal ramp method, through which the
+    /// block's temperature bends in a way no single-temperature verification limit foresees
+    /// (its held-out windows are its verification).
+    RecordAll,
 }
 
 /// Which sensors a run calibrates.
@@ -293,6 +298,8 @@ pub async fn run_sensors(
     let model = s.sensor_model(config.station.verification.coverage_k);
     let k = config.station.verification.coverage_k;
     let mut failures = Vec::new();
+    // Verification failures of a run that only records them.
+    let mut ignored = Vec::new();
     let mut out = SensorRunOutput {
         accel: None,
         gyro: None,
@@ -329,18 +336,21 @@ pub async fn run_sensors(
         );
         let to_mg = strapcal_procedures::sensor::MG_PER_M_PER_S2;
         let limits = Limits::symmetric(s.verify_accel_limit_mg);
-        for (_, r) in residuals.iter().filter(|(u, _)| *u == SegmentUse::Verify) {
-            let name = &steps[r.segment as usize].name;
+        for (name, r) in judged(&residuals, &steps, s.palindrome) {
             verification(
                 log,
                 "accelerometer",
-                name,
-                r,
+                &name,
+                &r,
                 to_mg,
                 "mg",
                 limits,
                 k,
-                &mut failures,
+                if datasheet == Datasheet::RecordAll {
+                    &mut ignored
+                } else {
+                    &mut failures
+                },
             );
         }
         out.accel_view = Some(AccelerometerEstimateView::new(
@@ -379,18 +389,21 @@ pub async fn run_sensors(
         );
         let to_deg_h = strapcal_procedures::sensor::DEG_PER_H_PER_RAD_PER_S;
         let limits = Limits::symmetric(s.verify_gyro_limit_deg_h);
-        for (_, r) in residuals.iter().filter(|(u, _)| *u == SegmentUse::Verify) {
-            let name = &steps[r.segment as usize].name;
+        for (name, r) in judged(&residuals, &steps, s.palindrome) {
             verification(
                 log,
                 "gyro",
-                name,
-                r,
+                &name,
+                &r,
                 to_deg_h,
                 "°/h",
                 limits,
                 k,
-                &mut failures,
+                if datasheet == Datasheet::RecordAll {
+                    &mut ignored
+                } else {
+                    &mut failures
+                },
             );
         }
         out.gyro_view = Some(GyroEstimateView::new(
@@ -410,6 +423,40 @@ pub async fn run_sensors(
         )));
     }
     Ok(out)
+}
+
+/// The verification residuals to judge, with their steps' names: each verify segment's; in
+/// a palindrome each forward step's averaged with its return (their mean sits at the run's
+/// midpoint, as the estimate does, so a drift through the run cancels in it as in the fit;
+/// u the mean of the two u's, the bound for their shared prediction part).
+fn judged(
+    residuals: &[(SegmentUse, Residual)],
+    steps: &[plan::Step],
+    palindrome: bool,
+) -> Vec<(String, Residual)> {
+    let verify = residuals.iter().filter(|(u, _)| *u == SegmentUse::Verify);
+    if !palindrome {
+        return verify
+            .map(|(_, r)| (steps[r.segment as usize].name.clone(), *r))
+            .collect();
+    }
+    let n = steps.len() as u32;
+    verify
+        .filter(|(_, r)| 2 * r.segment < n)
+        .filter_map(|(_, r)| {
+            let back = residuals
+                .iter()
+                .find(|(_, b)| b.segment == n - 1 - r.segment)?;
+            Some((
+                format!("{} (with its return)", steps[r.segment as usize].name),
+                Residual {
+                    segment: r.segment,
+                    value: 0.5 * (r.value + back.1.value),
+                    u: 0.5 * (r.u + back.1.u),
+                },
+            ))
+        })
+        .collect()
 }
 
 fn record_all(

@@ -121,6 +121,17 @@ pub(super) fn plan(s: &SensorsConfig, scope: SensorScope) -> Result<Vec<Step>, R
             }
         }
     }
+    if s.palindrome {
+        let back: Vec<Step> = steps
+            .iter()
+            .rev()
+            .map(|st| Step {
+                name: format!("{} (return)", st.name),
+                ..st.clone()
+            })
+            .collect();
+        steps.extend(back);
+    }
     for (i, step) in steps.iter_mut().enumerate() {
         step.spec.id = i as u32;
     }

@@ -1,6 +1,18 @@
-//! From the setpoints' estimates to the thermal set: the temperature sensors calibrated
-//! against the chamber's probe, one point per setpoint and model, the fits
-//! (`procedures::thermal`), the held-out verification.
+//! From the windows' estimates to the thermal set: the temperature sensors calibrated
+//! against the chamber's probe, one point per window (soaked setpoint or ramp window) and
+//! model, the fits (`procedures::thermal`), the held-out verification.
+//!
+//! The ramp method differs in two places. Its probe comparisons are its soaks (a ramp
+//! window's air is not the block's temperature): three or more soak temperatures fit the
+//! sensors' transfer, fewer give a one-point calibration (offset at the first soak, nominal
+//! slope ± `sensor_slope_u_rel`). And its windows' temperature index is the mean of the
+//! readings around the palindromic sensor run (around the channel calibration for the
+//! channel model), which a drift linear in time leaves exact: the index's u is the reading
+//! scatter and the curvature of the block's temperature through the window, bounded from
+//! the second difference of consecutive windows' indexes (|Δ²T|/12, the trapezoid rule's
+//! error over a window as long as their spacing); there is no shared drift offset.
+//! Its windows' sensor estimates are first moved to the channel set at their own
+//! temperature ([`super::channel_shift`]).
 //!
 //! Uncertainty bookkeeping (docs/thermal.md, "What the uncertainty holds"):
 //!
@@ -23,38 +35,100 @@
 use nalgebra::DMatrix;
 use strapcal_procedures::ChannelEstimate;
 use strapcal_procedures::thermal::{
-    Criterion, Leg, OrderChoice, ParameterName, ProbeFitConfig, ProbeModel, ProbePoint,
+    Criterion, OrderChoice, ParameterName, ProbeFitConfig, ProbeModel, ProbePoint,
     ThermalFitConfig, ThermalPoint, fit_probe, fit_thermal, verify_held_out,
 };
 
+use super::channel_shift::ChannelShift;
 use super::channels::MonitorChannels;
+use super::ramp::RampResult;
+use super::ramp_model;
 use super::setpoint::{SetpointResult, TemperatureReading};
 use crate::config::{Config, OrderCriterion};
 use crate::station::error::RunError;
 use crate::storage::{
-    SetpointView, THERMAL_SET_VERSION, TemperatureSensorView, ThermalGroupView, ThermalSetView,
+    ProbeSoakView, SetpointView, THERMAL_SET_VERSION, TemperatureSensorView, ThermalGroupView,
+    ThermalSetView,
 };
 
-const STEP: &str = "thermal fit";
+/// What a thermal run measured, by method.
+pub enum Measured<'a> {
+    /// The soaked setpoints, in visiting order.
+    Soak(&'a [SetpointResult]),
+    /// The ramp's windows and soaks.
+    Ramp(&'a RampResult),
+}
 
-fn procedure(e: strapcal_procedures::ProcedureError) -> RunError {
+pub(super) const STEP: &str = "thermal fit";
+
+pub(super) fn procedure(e: strapcal_procedures::ProcedureError) -> RunError {
     RunError::procedure(STEP)(e)
 }
 
-/// The thermal set of the setpoints `results` (in visiting order).
+/// The thermal set of what a run measured.
 pub fn thermal_set(
-    results: &[SetpointResult],
+    measured: Measured<'_>,
     channel_names: &[String],
     monitor: &MonitorChannels,
     config: &Config,
 ) -> Result<ThermalSetView, RunError> {
-    let t = &config.station.thermal;
     let reference = config.reference();
     let r = reference.u_v / reference.value_v.abs();
+    let (results, ramp) = match measured {
+        Measured::Soak(results) => (results, None),
+        Measured::Ramp(ramp) => (&ramp.windows[..], Some(ramp)),
+    };
+    if results.is_empty() {
+        return Err(RunError::BadData {
+            step: STEP.into(),
+            message: "no calibration window to fit".into(),
+        });
+    }
 
-    // 1. The temperature sensors against the probe (every setpoint, held out or not: the
-    // probe is the reference there too), over the sensor calibration's span.
-    let probes: Vec<ProbeModel> = (0..2)
+    // 1. The temperature sensors against the probe: at every setpoint (held out or not: the
+    // probe is the reference there too), over the sensor calibration's span; on a ramp at
+    // its soaks.
+    let probes: Vec<ProbeModel> = match ramp {
+        Some(ramp) => ramp_model::ramp_probes(ramp, config)?,
+        None => soak_probes(results, config)?,
+    };
+
+    // 2. Each window's indexing temperatures: the sensor models over the sensor
+    // calibration (between → after), the channel model over the channel calibration
+    // (before → between), each with its drift (soak) or curvature (ramp) there.
+    let (setpoints, shared_u_c) = match ramp {
+        None => soak_indexes(results, &probes)?,
+        Some(ramp) => ramp_model::ramp_indexes(ramp, &probes)?,
+    };
+    let probe_soaks = ramp.map_or_else(Vec::new, |ramp| {
+        ramp.soaks
+            .iter()
+            .map(|s| ProbeSoakView {
+                setpoint_c: s.setpoint_c,
+                soak_s: s.soak_s,
+                sensor_v: s.reading.sensor_v,
+                probe_c: s.reading.probe_c,
+                probe_u_c: s.reading.probe_u_c,
+            })
+            .collect()
+    });
+    fit_models(
+        results,
+        setpoints,
+        probe_soaks,
+        shared_u_c,
+        probes,
+        ramp.is_some(),
+        channel_names,
+        monitor,
+        config,
+        r,
+    )
+}
+
+/// The sensors' calibration against the probe at the soaked setpoints.
+fn soak_probes(results: &[SetpointResult], config: &Config) -> Result<Vec<ProbeModel>, RunError> {
+    (0..2)
         .map(|k| {
             let points: Vec<ProbePoint> = results
                 .iter()
@@ -80,11 +154,15 @@ pub fn thermal_set(
             };
             fit_probe(&points, &cfg).map_err(procedure)
         })
-        .collect::<Result<_, _>>()?;
+        .collect()
+}
 
-    // 2. Each setpoint's indexing temperatures: the sensor models over the sensor
-    // calibration (between → after), the channel model over the channel calibration
-    // (before → between), each with its drift there.
+/// The soak method's indexes and the shared drift offset's u per model (accelerometers,
+/// gyros, board).
+fn soak_indexes(
+    results: &[SetpointResult],
+    probes: &[ProbeModel],
+) -> Result<(Vec<SetpointView>, [f64; 3]), RunError> {
     let mut setpoints = Vec::with_capacity(results.len());
     let mut drift_u2 = [Vec::new(), Vec::new(), Vec::new()];
     for s in results {
@@ -107,7 +185,8 @@ pub fn thermal_set(
         setpoints.push(SetpointView {
             setpoint_c: s.setpoint_c,
             held_out: s.held_out,
-            soak_s: s.soaked.soak_s,
+            leg: s.leg,
+            soak_s: s.soak_s,
             probe_c: 0.5 * (s.between.probe_c + s.after.probe_c),
             sensor_v,
             sensor_c,
@@ -117,8 +196,33 @@ pub fn thermal_set(
             board_u_c,
         });
     }
+    // The drift over each calibration, as a temperature offset shared by the setpoints: the
+    // block drifts the same way during each (every setpoint but the first is approached
+    // from below) and each parameter is measured by its own part of the steps (the gyro
+    // scale factors by the rate steps at the end), so the estimates all sit off their mean
+    // reading alike, by up to half the drift. Its u: the RMS over the fitted setpoints of
+    // half the drift (accelerometers, gyros, board) — the bound taken as the standard
+    // uncertainty, since the sign is the same every time.
+    let shared_u_c = drift_u2.map(|d| (d.iter().sum::<f64>() / d.len().max(1) as f64).sqrt());
+    Ok((setpoints, shared_u_c))
+}
 
-    // 3. The three models.
+/// Step 3: the three models over the windows' indexes.
+#[allow(clippy::too_many_arguments)]
+fn fit_models(
+    results: &[SetpointResult],
+    setpoints: Vec<SetpointView>,
+    probe_soaks: Vec<ProbeSoakView>,
+    shared_u_c: [f64; 3],
+    probes: Vec<ProbeModel>,
+    is_ramp: bool,
+    channel_names: &[String],
+    monitor: &MonitorChannels,
+    config: &Config,
+    r: f64,
+) -> Result<ThermalSetView, RunError> {
+    let t = &config.station.thermal;
+    let reference = config.reference();
     let select = |criterion| OrderChoice::Select {
         max_order: t.max_order,
         criterion,
@@ -128,14 +232,6 @@ pub fn thermal_set(
         OrderCriterion::LeaveOneOut => select(Criterion::LeaveOneTemperatureOut),
         OrderCriterion::Fixed => OrderChoice::Fixed(t.max_order),
     };
-    // The drift over each calibration, as a temperature offset shared by the setpoints: the
-    // block drifts the same way during each (every setpoint but the first is approached
-    // from below) and each parameter is measured by its own part of the steps (the gyro
-    // scale factors by the rate steps at the end), so the estimates all sit off their mean
-    // reading alike, by up to half the drift. Its u: the RMS over the fitted setpoints of
-    // half the drift (accelerometers, gyros, board) — the bound taken as the standard
-    // uncertainty, since the sign is the same every time.
-    let shared_u_c = drift_u2.map(|d| (d.iter().sum::<f64>() / d.len().max(1) as f64).sqrt());
     let fit = |names: Vec<ParameterName>,
                points: Vec<ThermalPoint>,
                common: DMatrix<f64>,
@@ -160,15 +256,54 @@ pub fn thermal_set(
             held_out,
         })
     };
-    let point = |s: &SetpointResult, k: usize, values: Vec<f64>, cov: DMatrix<f64>| ThermalPoint {
-        temperature_c: index_of(&setpoints, s, k).0,
-        u_temperature_c: index_of(&setpoints, s, k).1,
+    let point = |i: usize, k: usize, values: Vec<f64>, cov: DMatrix<f64>| ThermalPoint {
+        temperature_c: index_of(&setpoints[i], k).0,
+        u_temperature_c: index_of(&setpoints[i], k).1,
         values,
         covariance: rows(&cov),
-        leg: Leg::Soak,
-        held_out: s.held_out,
+        leg: results[i].leg,
+        held_out: results[i].held_out,
     };
     let [t_accel, t_gyro] = &monitor.temperature_names;
+
+    let mut channel_names_units = Vec::new();
+    for name in channel_names {
+        channel_names_units.push(ParameterName {
+            name: format!("{name}.offset_v"),
+            unit: "V".into(),
+        });
+        channel_names_units.push(ParameterName {
+            name: format!("{name}.gain"),
+            unit: "1".into(),
+        });
+    }
+    let channel_points = results
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let (p, cov) = channel_point(&s.channels, reference);
+            point(i, 2, p, cov)
+        })
+        .collect();
+    let channels = fit(
+        channel_names_units,
+        channel_points,
+        channel_common(&results[0].channels, r),
+        2,
+        format!("{t_accel} (board), calibrated against the chamber's probe"),
+    )?;
+
+    // The ramp's windows: each sensor estimate moved to the channel set at its own
+    // temperature (channel_shift.rs); both triads were measured at the accelerometers'
+    // sensor's span.
+    let shifts: Vec<Option<ChannelShift>> = setpoints
+        .iter()
+        .map(|v| {
+            is_ramp
+                .then(|| ChannelShift::between(&channels.model, config, v.board_c, v.sensor_c[0]))
+                .transpose()
+        })
+        .collect::<Result<_, _>>()?;
 
     let accel_names = names(
         results[0]
@@ -179,10 +314,16 @@ pub fn thermal_set(
     );
     let accel_points = results
         .iter()
-        .map(|s| {
-            let p: Vec<f64> = s.accel.parameters.iter().map(|p| p.value).collect();
-            let cov = &s.accel.covariance - shared(&p, r);
-            point(s, 0, p, cov)
+        .enumerate()
+        .map(|(i, s)| {
+            let mut p: Vec<f64> = s.accel.parameters.iter().map(|p| p.value).collect();
+            let mut own = s.accel.covariance.clone();
+            if let Some(shift) = &shifts[i] {
+                let names: Vec<&str> = s.accel.parameters.iter().map(|p| p.name.as_str()).collect();
+                shift.apply(&names, &mut p, &mut own, 0);
+            }
+            let cov = own - shared(&p, r);
+            point(i, 0, p, cov)
         })
         .collect();
     let p0: Vec<f64> = results[0]
@@ -202,10 +343,16 @@ pub fn thermal_set(
     let gyro_names = names(results[0].gyro.parameters.iter().map(|p| (&p.name, p.unit)));
     let gyro_points = results
         .iter()
-        .map(|s| {
-            let p: Vec<f64> = s.gyro.parameters.iter().map(|p| p.value).collect();
-            let cov = &s.gyro.covariance - shared(&p, r);
-            point(s, 1, p, cov)
+        .enumerate()
+        .map(|(i, s)| {
+            let mut p: Vec<f64> = s.gyro.parameters.iter().map(|p| p.value).collect();
+            let mut own = s.gyro.covariance.clone();
+            if let Some(shift) = &shifts[i] {
+                let names: Vec<&str> = s.gyro.parameters.iter().map(|p| p.name.as_str()).collect();
+                shift.apply(&names, &mut p, &mut own, 3);
+            }
+            let cov = own - shared(&p, r);
+            point(i, 1, p, cov)
         })
         .collect();
     let p0: Vec<f64> = results[0].gyro.parameters.iter().map(|p| p.value).collect();
@@ -215,32 +362,6 @@ pub fn thermal_set(
         shared(&p0, r),
         1,
         format!("{t_gyro} (gyros), calibrated against the chamber's probe"),
-    )?;
-
-    let mut channel_names_units = Vec::new();
-    for name in channel_names {
-        channel_names_units.push(ParameterName {
-            name: format!("{name}.offset_v"),
-            unit: "V".into(),
-        });
-        channel_names_units.push(ParameterName {
-            name: format!("{name}.gain"),
-            unit: "1".into(),
-        });
-    }
-    let channel_points = results
-        .iter()
-        .map(|s| {
-            let (p, cov) = channel_point(&s.channels, reference);
-            point(s, 2, p, cov)
-        })
-        .collect();
-    let channels = fit(
-        channel_names_units,
-        channel_points,
-        channel_common(&results[0].channels, r),
-        2,
-        format!("{t_accel} (board), calibrated against the chamber's probe"),
     )?;
 
     let range_c = [
@@ -253,10 +374,11 @@ pub fn thermal_set(
     ];
     Ok(ThermalSetView {
         version: THERMAL_SET_VERSION,
-        method: "soak".into(),
+        method: if is_ramp { "ramp" } else { "soak" }.into(),
         t0_c: t.t0_c,
         range_c,
         setpoints,
+        probe_soaks,
         temperature_sensors: vec![
             TemperatureSensorView {
                 channel: t_accel.clone(),
@@ -277,17 +399,17 @@ pub fn thermal_set(
 }
 
 /// Two readings of temperature sensor `k` around one part of a setpoint's calibration.
-struct Span {
+pub(super) struct Span {
     /// Their mean, V.
-    v: f64,
+    pub(super) v: f64,
     /// The means' scatter, combined, V.
-    noise_v: f64,
+    pub(super) noise_v: f64,
     /// The drift from one to the other, V.
     drift_v: f64,
 }
 
 impl Span {
-    fn new(a: &TemperatureReading, b: &TemperatureReading, k: usize) -> Self {
+    pub(super) fn new(a: &TemperatureReading, b: &TemperatureReading, k: usize) -> Self {
         Self {
             v: 0.5 * (a.sensor_v[k] + b.sensor_v[k]),
             noise_v: 0.5 * a.sensor_u_v[k].hypot(b.sensor_u_v[k]),
@@ -310,7 +432,7 @@ impl Span {
 }
 
 /// d(°C)/dV of a probe model at `v` (central difference over 1 mV).
-fn celsius_per_v(model: &ProbeModel, v: f64) -> Result<f64, RunError> {
+pub(super) fn celsius_per_v(model: &ProbeModel, v: f64) -> Result<f64, RunError> {
     let h = 1e-3;
     let lo = model
         .to_celsius(v - h, 0.0)
@@ -323,15 +445,12 @@ fn celsius_per_v(model: &ProbeModel, v: f64) -> Result<f64, RunError> {
     Ok((hi - lo) / span)
 }
 
-/// The index (k = 0 accelerometers, 1 gyros, 2 board) of setpoint `s` and its u, °C.
-fn index_of(views: &[SetpointView], s: &SetpointResult, k: usize) -> (f64, f64) {
-    views
-        .iter()
-        .find(|v| v.setpoint_c == s.setpoint_c)
-        .map_or((f64::NAN, f64::NAN), |v| match k {
-            2 => (v.board_c, v.board_u_c),
-            k => (v.sensor_c[k], v.sensor_u_c[k]),
-        })
+/// The index (k = 0 accelerometers, 1 gyros, 2 board) of a window and its u, °C.
+fn index_of(v: &SetpointView, k: usize) -> (f64, f64) {
+    match k {
+        2 => (v.board_c, v.board_u_c),
+        k => (v.sensor_c[k], v.sensor_u_c[k]),
+    }
 }
 
 fn names<'a>(params: impl Iterator<Item = (&'a String, &'a str)>) -> Vec<ParameterName> {

@@ -1,0 +1,103 @@
+//! The ramp's channel correction. A window's sensor steps are converted with the channel
+//! set calibrated just before them, at the board temperature of the channel calibration;
+//! on a ramp the block is a few degrees further on by the time the sensors are measured, so
+//! the channels' offset and gain drift (up to 5 µV/°C and 10 ppm/°C) would enter the sensor
+//! estimates — with opposite signs heating and cooling, an apparent hysteresis. The
+//! estimates are moved to the channel set at their own temperature, by the channel model's
+//! change between the two temperatures (smooth, and far better known than one window's
+//! channel calibration, whose own noise is already in the estimates' covariance).
+//!
+//! A reading is r = (v − o)/g · c (`sensor_run`'s conversion: c the nominal SI per volt).
+//! With (o', g') instead of (o, g): r' = α·r + β, α = g/g', β = (o − o')·c/g'. A sensor model
+//! is linear in its rows — f = S·a + b, ω = M·ω_t + b + G·a — so row i of S (M, G) scales by
+//! α_i and b_i becomes α_i·b_i + β_i; the covariance is J·Σ·Jᵀ with J = diag(α of each row).
+
+use nalgebra::DMatrix;
+use strapcal_procedures::thermal::ThermalModel;
+
+use crate::config::Config;
+use crate::station::error::RunError;
+
+/// Per sensor axis (accelerometers x, y, z, gyros x, y, z): r' = α·r + β.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct ChannelShift {
+    alpha: [f64; 6],
+    beta: [f64; 6],
+}
+
+impl ChannelShift {
+    /// From the channel set at `from_c` (what the sensor run used) to the one at `to_c`.
+    pub(super) fn between(
+        channels: &ThermalModel,
+        config: &Config,
+        from_c: f64,
+        to_c: f64,
+    ) -> Result<Self, RunError> {
+        let s = &config.station.sensors;
+        // Inside the model's range (a window at the range's edge, or held out beyond it).
+        let [lo, hi] = channels.range_c;
+        let at = |t: f64| {
+            channels
+                .evaluate(t.clamp(lo, hi))
+                .map_err(|e| RunError::procedure("thermal fit")(e))
+        };
+        let (from, to) = (at(from_c)?, at(to_c)?);
+        let find = |name: &str| {
+            channels
+                .parameters
+                .iter()
+                .position(|p| p.name == name)
+                .ok_or_else(|| RunError::BadData {
+                    step: "thermal fit".into(),
+                    message: format!("the channel model has no parameter {name}"),
+                })
+        };
+        let mut alpha = [1.0; 6];
+        let mut beta = [0.0; 6];
+        for (k, name) in s.accel_channels.iter().chain(&s.gyro_channels).enumerate() {
+            let (o, g) = (
+                find(&format!("{name}.offset_v"))?,
+                find(&format!("{name}.gain"))?,
+            );
+            let c = if k < 3 {
+                s.g_unit_mps2 / s.accel_v_per_g
+            } else {
+                1f64.to_radians() / s.gyro_v_per_deg_s
+            };
+            alpha[k] = from.values[g] / to.values[g];
+            beta[k] = (from.values[o] - to.values[o]) * c / to.values[g];
+        }
+        Ok(Self { alpha, beta })
+    }
+
+    /// Applies the shift to a triad's parameters (named as `procedures::sensor`: `S_xy`,
+    /// `b_x`, `M_zy`, `G_x`, …; the row is the axis after the underscore) and covariance;
+    /// `first_axis` 0 for the accelerometers, 3 for the gyros.
+    pub(super) fn apply(
+        &self,
+        names: &[&str],
+        values: &mut [f64],
+        covariance: &mut DMatrix<f64>,
+        first_axis: usize,
+    ) {
+        let row = |name: &str| match name.split('_').nth(1).and_then(|a| a.chars().next()) {
+            Some('x') => 0,
+            Some('y') => 1,
+            _ => 2,
+        };
+        let mut jacobian = vec![1.0; names.len()];
+        for (j, name) in names.iter().enumerate() {
+            let i = first_axis + row(name);
+            values[j] *= self.alpha[i];
+            jacobian[j] = self.alpha[i];
+            if name.starts_with("b_") {
+                values[j] += self.beta[i];
+            }
+        }
+        for r in 0..names.len() {
+            for c in 0..names.len() {
+                covariance[(r, c)] *= jacobian[r] * jacobian[c];
+            }
+        }
+    }
+}
