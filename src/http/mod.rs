@@ -27,6 +27,11 @@
 //! - `GET /devices/{serial}/drift/{coefficient}.svg` — one coefficient (`offset.ax`,
 //!   `gain.ax`, `accelerometer.b_x`, `gyro.M_xy`, …) across the device's at most 100 most
 //!   recent calibrations, ± u bars (SVG);
+//! - `GET /api/devices/{serial}/thermal?temperature_c=T` — the current thermal set's
+//!   parameters at one temperature (`CompensationView`);
+//! - `GET /devices/{serial}/thermal/{accelerometer|gyro|channels}/{index}.svg` — parameter
+//!   `index` (0-based, the model's order) of the current thermal set against temperature:
+//!   points ± u, the fit with its ±u band, heating and cooling curves (SVG);
 //! - `GET /devices/{serial}/compare?a=RUN&b=RUN` — two of the device's runs side by side:
 //!   each coefficient, the difference and z = diff / √(u_a² + u_b²) (HTML).
 //! - `GET /runs/{id}/certificate`, `GET /runs/{id}/certificate.pdf`,
@@ -64,6 +69,7 @@ mod sensors;
 mod server;
 mod templates;
 mod thermal;
+mod thermal_plot;
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -166,6 +172,10 @@ pub fn router(state: AppState) -> Router {
         .route("/runs/{id}/residuals/{file}", get(run_page::residual_plot))
         .route("/devices/{serial}/drift/{file}", get(drift::drift_plot))
         .route("/devices/{serial}/compare", get(drift::compare))
+        .route(
+            "/devices/{serial}/thermal/{group}/{file}",
+            get(thermal::parameter_plot),
+        )
         .route("/runs/{id}/certificate", get(certificate::certificate_page))
         .route(
             "/runs/{id}/certificate.pdf",

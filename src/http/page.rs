@@ -1,7 +1,8 @@
 //! One device's page (`web/templates/device.html`): its NVM state, current channel
 //! coefficients, the accelerometer and gyro tables of [`super::sensors`] (a set fitted
 //! against a channel set that is no longer current is marked stale), one drift plot per
-//! coefficient of the current sets ([`super::drift`]), a form comparing two of its
+//! coefficient of the current sets ([`super::drift`]), one plot per parameter of the current
+//! thermal set against temperature ([`super::thermal`]), a form comparing two of its
 //! calibrations, and its whole run history. The overview and the device list are in
 //! [`super::overview`].
 
@@ -15,6 +16,7 @@ use super::coefficient_list::{coefficients as coefficient_list, parse_id};
 use super::drift::DRIFT_POINTS;
 use super::extract::SerialParam;
 use super::sensors::{accelerometer_tables, gyro_tables, residual_rows};
+use super::thermal::thermal_section;
 use super::{AppError, AppState, api::unknown_device};
 use crate::storage::CoefficientsView;
 
@@ -62,6 +64,7 @@ pub(super) async fn device(
             "residuals": residual_rows(accelerometer, gyro),
             "drift": drift_groups(coefficients.as_ref()),
             "drift_limit": DRIFT_POINTS,
+            "thermal": coefficients.as_ref().and_then(|v| v.thermal.as_ref()).map(thermal_section),
             "compare_runs": history.iter().filter(|r| r.coefficient_set_id.is_some() || !r.sensor_sets.is_empty()).collect::<Vec<_>>(),
             "history": history,
         }),

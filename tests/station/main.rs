@@ -36,6 +36,7 @@ mod support;
 mod terminal;
 mod thermal;
 mod thermal_cli;
+mod thermal_page;
 mod turning_motion;
 
 /// Sample records shared by the storage and HTTP tests.
