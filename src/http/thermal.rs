@@ -11,7 +11,6 @@ use serde::Serialize;
 use strapcal_drivers::SerialNumber;
 
 use super::api::unknown_device;
-use super::coefficient_list::format_number;
 use super::extract::SerialParam;
 use super::run_page::svg_response;
 use super::thermal_plot::{HEIGHT, WIDTH, shown, thermal_svg};
@@ -98,7 +97,7 @@ pub(super) fn thermal_section(record: &ThermalSetRecord) -> ThermalSection {
     ThermalSection {
         run_id: record.run_id,
         calibrated_at: record.calibrated_at.clone(),
-        t0_c: format_number(set.t0_c, 4),
+        t0_c: set.t0_c.to_string(),
         range_c: set.range_c.map(|t| format!("{t:.1}")),
         width: WIDTH,
         height: HEIGHT,

@@ -434,6 +434,22 @@ pub(super) fn thermal_svg(
         write_point(&mut out, d, &x, &y, shown);
     }
     out.push_str("</g>\n");
+    // Say so when every bar and the band are hidden under the markers and the line.
+    let max_u = drawn
+        .iter()
+        .map(|d| d.u)
+        .chain(curve.iter().map(|c| c.2))
+        .fold(0.0, f64::max);
+    if max_u > 0.0 && max_u / (yhi - ylo) * plot_h < 3.5 {
+        let _ = writeln!(
+            out,
+            "<text class=\"u-note\" x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\" fill=\"#666\">u ≤ {} {}: bars and band hidden by the markers</text>",
+            LEFT + plot_w - 4.0,
+            TOP + plot_h - 5.0,
+            format_number(max_u, 2),
+            text(&shown.unit)
+        );
+    }
     write_notes(&mut out, &notes);
     write_legend(&mut out, &drawn, !curve.is_empty(), h.is_some());
     out.push_str("</svg>\n");

@@ -26,7 +26,11 @@ fn model(hysteresis: Option<Hysteresis>) -> ThermalModel {
             order_scores: Vec::new(),
         }],
         covariance: (0..p)
-            .map(|r| (0..p).map(|c| if r == c { variances[r] } else { 0.0 }).collect())
+            .map(|r| {
+                (0..p)
+                    .map(|c| if r == c { variances[r] } else { 0.0 })
+                    .collect()
+            })
             .collect(),
         chi_squared: 1.0,
         degrees_of_freedom: 3,
@@ -100,10 +104,24 @@ fn legs_have_their_colours_held_out_points_are_hollow_and_the_fit_has_its_band()
     assert!(svg.matches("class=\"x-tick\"").count() >= 3);
     assert!(svg.matches("class=\"y-tick\"").count() >= 3);
     // The legend names what is drawn.
-    for label in [">soak<", ">heating<", ">cooling<", ">held out<", ">fit ± u<"] {
+    for label in [
+        ">soak<",
+        ">heating<",
+        ">cooling<",
+        ">held out<",
+        ">fit ± u<",
+    ] {
         assert!(svg.contains(label), "{label}: {svg}");
     }
     assert!(!svg.contains("class=\"note\""), "{svg}");
+    // u of 1e-5 m/s² on a 2 mg swing: the bars hide under the markers, and the plot says so.
+    assert!(svg.contains("class=\"u-note\""), "{svg}");
+    let mut wide = points();
+    for p in &mut wide {
+        p.covariance[0][0] = 1e-8;
+    }
+    let svg = thermal_svg("", &model(Some(h)), &wide, 0, &accel_b());
+    assert!(!svg.contains("class=\"u-note\""), "{svg}");
 }
 
 #[test]
@@ -142,7 +160,10 @@ fn non_finite_numbers_are_skipped_with_a_note() {
         p.values[0] = f64::NAN;
     }
     let svg = thermal_svg("", &m, &bad, 0, &accel_b());
-    assert!(svg.contains("nothing to draw") && svg.ends_with("</svg>\n"), "{svg}");
+    assert!(
+        svg.contains("nothing to draw") && svg.ends_with("</svg>\n"),
+        "{svg}"
+    );
     let svg = thermal_svg("", &m, &bad, 7, &accel_b());
     assert!(svg.contains("no parameter #7"), "{svg}");
 }
@@ -167,7 +188,10 @@ fn a_tiny_spread_on_a_large_value_is_shown_relative_to_t0() {
     let s = shown("channels", "ax.gain", "1");
     assert_eq!((s.unit.as_str(), s.quantity.as_str()), ("ppm", "gain − 1"));
     let svg = thermal_svg("", &m, &pts, 0, &s);
-    assert!(svg.contains("relative to 12300.00 ppm at T₀ = 20 °C"), "{svg}");
+    assert!(
+        svg.contains("relative to 12300.00 ppm at T₀ = 20 °C"),
+        "{svg}"
+    );
     assert!(svg.contains("Δ gain − 1 from T₀ [ppm]"), "{svg}");
 }
 
@@ -181,7 +205,10 @@ fn names_are_escaped_and_units_follow_the_device_page() {
     let mut m = model(None);
     m.parameters[0].name = "<weird>".into();
     let svg = thermal_svg("<ctx>", &m, &points(), 0, &other);
-    assert!(svg.contains("&lt;weird&gt;") && svg.contains("&lt;ctx&gt;"), "{svg}");
+    assert!(
+        svg.contains("&lt;weird&gt;") && svg.contains("&lt;ctx&gt;"),
+        "{svg}"
+    );
     assert!(svg.contains("u&amp;v") && !svg.contains("<weird>"), "{svg}");
 }
 

@@ -46,7 +46,10 @@ async fn the_device_page_plots_every_thermal_parameter_against_temperature() {
         for (k, p) in g.model.parameters.iter().enumerate() {
             let path = format!("/devices/{serial}/thermal/{id}/{k}.svg");
             assert!(page.contains(&format!("src=\"{path}\"")), "{path}");
-            assert!(page.contains(&format!("<figcaption>{} · ", p.name)), "{path}");
+            assert!(
+                page.contains(&format!("<figcaption>{} · ", p.name)),
+                "{path}"
+            );
             let (status, svg) = server.get(&path).await;
             assert_eq!(status, 200, "{path}: {svg}");
             assert!(svg.starts_with("<svg "), "{path}: {svg}");
