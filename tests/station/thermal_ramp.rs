@@ -86,19 +86,32 @@ async fn a_ramp_run_measures_both_legs_and_the_hysteresis_and_stores_a_current_s
             assert!(h.value.is_finite() && h.u > 0.0, "{}: {h:?}", p.name);
         }
     }
+    // A constant h per parameter stands for the play's effect −(p(T+h) − p(T−h)), which
+    // varies with the slope of p over the range: its expectation is the average over the
+    // fitted windows.
     for (i, p) in set.accelerometer.model.parameters.iter().enumerate() {
         if !p.name.starts_with("b_") {
             continue;
         }
-        let sp = &set.setpoints[set.setpoints.len() / 2];
-        let (mut lo, mut hi) = (sp.clone(), sp.clone());
-        lo.sensor_v[0] -= 0.01 * h_c;
-        hi.sensor_v[0] += 0.01 * h_c;
-        (lo.leg, hi.leg) = (Leg::Soak, Leg::Soak);
-        let want = -(truth_at(&spec, &hi, g_unit)[0][i] - truth_at(&spec, &lo, g_unit)[0][i]);
+        let play = |sp: &strapcal::storage::SetpointView| {
+            let (mut lo, mut hi) = (sp.clone(), sp.clone());
+            lo.sensor_v[0] -= 0.01 * h_c;
+            hi.sensor_v[0] += 0.01 * h_c;
+            (lo.leg, hi.leg) = (Leg::Soak, Leg::Soak);
+            -(truth_at(&spec, &hi, g_unit)[0][i] - truth_at(&spec, &lo, g_unit)[0][i])
+        };
+        let fitted: Vec<_> = set.setpoints.iter().filter(|s| !s.held_out).collect();
+        let want = fitted.iter().map(|sp| play(sp)).sum::<f64>() / fitted.len() as f64;
+        let (lo, hi) = fitted
+            .iter()
+            .map(|sp| play(sp))
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+                (a.min(x), b.max(x))
+            });
         let h = p.hysteresis.unwrap();
         eprintln!(
-            "{}: hysteresis {:.3e} ± {:.1e} m/s², the block's play alone {want:.3e}",
+            "{}: hysteresis {:.3e} ± {:.1e} m/s², the block's play alone {want:.3e} on average \
+             over the windows ({lo:.3e} … {hi:.3e})",
             p.name, h.value, h.u
         );
     }

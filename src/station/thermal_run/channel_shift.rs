@@ -3,9 +3,12 @@
 //! on a ramp the block is a few degrees further on by the time the sensors are measured, so
 //! the channels' offset and gain drift (up to 5 µV/°C and 10 ppm/°C) would enter the sensor
 //! estimates — with opposite signs heating and cooling, an apparent hysteresis. The
-//! estimates are moved to the channel set at their own temperature, by the channel model's
-//! change between the two temperatures (smooth, and far better known than one window's
-//! channel calibration, whose own noise is already in the estimates' covariance).
+//! estimates are moved from the channel set they used to the channel model's set at their
+//! own temperature (smooth, and far better known than one window's channel calibration,
+//! whose own noise stays in the estimates' covariance: a bound). The channel calibration's
+//! own effective temperature is not needed: its stages measure zero before full scale, so on
+//! a ramp it sits off its readings' mean by a direction-dependent amount, which the channel
+//! model's hysteresis term takes (apparent, not the board's).
 //!
 //! A reading is r = (v − o)/g · c (`sensor_run`'s conversion: c the nominal SI per volt).
 //! With (o', g') instead of (o, g): r' = α·r + β, α = g/g', β = (o − o')·c/g'. A sensor model
@@ -26,11 +29,12 @@ pub(super) struct ChannelShift {
 }
 
 impl ChannelShift {
-    /// From the channel set at `from_c` (what the sensor run used) to the one at `to_c`.
-    pub(super) fn between(
+    /// From the channel set `used` (what the sensor run converted with; in the channel
+    /// model's parameter order, offset and gain per channel) to the model's at `to_c`.
+    pub(super) fn to_model(
         channels: &ThermalModel,
         config: &Config,
-        from_c: f64,
+        used: &[f64],
         to_c: f64,
     ) -> Result<Self, RunError> {
         let s = &config.station.sensors;
@@ -41,7 +45,17 @@ impl ChannelShift {
                 .evaluate(t.clamp(lo, hi))
                 .map_err(|e| RunError::procedure("thermal fit")(e))
         };
-        let (from, to) = (at(from_c)?, at(to_c)?);
+        let to = at(to_c)?;
+        if used.len() != to.values.len() {
+            return Err(RunError::BadData {
+                step: "thermal fit".into(),
+                message: format!(
+                    "a window's channel set has {} values, the channel model {}",
+                    used.len(),
+                    to.values.len()
+                ),
+            });
+        }
         let find = |name: &str| {
             channels
                 .parameters
@@ -64,8 +78,8 @@ impl ChannelShift {
             } else {
                 1f64.to_radians() / s.gyro_v_per_deg_s
             };
-            alpha[k] = from.values[g] / to.values[g];
-            beta[k] = (from.values[o] - to.values[o]) * c / to.values[g];
+            alpha[k] = used[g] / to.values[g];
+            beta[k] = (used[o] - to.values[o]) * c / to.values[g];
         }
         Ok(Self { alpha, beta })
     }

@@ -298,9 +298,12 @@ fn fit_models(
     // sensor's span.
     let shifts: Vec<Option<ChannelShift>> = setpoints
         .iter()
-        .map(|v| {
+        .zip(&channels.points)
+        .map(|(v, used)| {
             is_ramp
-                .then(|| ChannelShift::between(&channels.model, config, v.board_c, v.sensor_c[0]))
+                .then(|| {
+                    ChannelShift::to_model(&channels.model, config, &used.values, v.sensor_c[0])
+                })
                 .transpose()
         })
         .collect::<Result<_, _>>()?;
