@@ -72,10 +72,8 @@ async fn a_ramp_run_measures_both_legs_and_the_hysteresis_and_stores_a_current_s
     assert_eq!(set.probe_soaks.len(), 1);
     assert_eq!(set.temperature_sensors[0].calibration.degrees_of_freedom, 0);
 
-    // The hysteresis is a term of every model, with its u. Against the block's play (the
-    // accelerometer biases': heating minus cooling = −2h·db/dT) it is printed, not asserted:
-    // measured, the ramp's h also holds a direction-dependent offset of the procedure's own
-    // (docs/thermal.md, "Limits").
+    // The hysteresis is a term of every model, with its u; the accelerometer biases' against
+    // the block's play (heating minus cooling = −(b(T+h) − b(T−h))).
     let g_unit = config.station.sensors.g_unit_mps2;
     let h_c = 0.5;
     for group in [&set.accelerometer, &set.gyro, &set.channels] {
@@ -113,6 +111,14 @@ async fn a_ramp_run_measures_both_legs_and_the_hysteresis_and_stores_a_current_s
             "{}: hysteresis {:.3e} ± {:.1e} m/s², the block's play alone {want:.3e} on average \
              over the windows ({lo:.3e} … {hi:.3e})",
             p.name, h.value, h.u
+        );
+        // A weighted mean of the windows' effects lies among them (4u for the noise).
+        assert!(
+            h.value > lo - 4.0 * h.u && h.value < hi + 4.0 * h.u,
+            "{}: hysteresis {:.3e} ± {:.1e} outside the play's {lo:.3e} … {hi:.3e}",
+            p.name,
+            h.value,
+            h.u
         );
     }
     let detail = store
