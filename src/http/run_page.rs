@@ -141,7 +141,7 @@ pub(super) async fn samples_csv(
             return;
         }
         for segment in &run.segments {
-            let rows = match segment_rows(segment) {
+            let rows = match segment_rows(&run.metadata, segment) {
                 Ok(rows) => rows,
                 Err(e) => {
                     tracing::error!(%e, run_id, "writing samples.csv failed");

@@ -34,6 +34,7 @@ pub async fn run_samples(store: &Store, run_id: i64) -> Result<Option<RunSegment
         return Ok(None);
     };
     let mut metadata = site_metadata(&detail.config_toml);
+    temperature_metadata(&detail.config_toml, &mut metadata);
     metadata.serial = Some(detail.run.serial.to_string());
     metadata.run_id = Some(run_id);
     Ok(Some(RunSegments { metadata, segments }))
@@ -73,6 +74,46 @@ fn number(v: f64) -> String {
     let mut s = String::new();
     super::push_number(&mut s, v);
     s
+}
+
+/// The temperature columns of a run's export: the channels and nominal transfer of the
+/// `[thermal]` section of its stored configuration, each key that is absent (or not of its
+/// type) at its default (`ThermalConfig::default()`, what the run used), so every sensor
+/// run's export has the columns, empty for samples stored without temperatures.
+pub fn temperature_metadata(config_toml: &str, meta: &mut CsvMetadata) {
+    let defaults = crate::config::ThermalConfig::default();
+    let table = config_toml.parse::<toml::Table>().ok();
+    let thermal = table
+        .as_ref()
+        .and_then(|t| t.get("thermal"))
+        .and_then(toml::Value::as_table);
+    let text = |key: &str, default: &str| {
+        thermal
+            .and_then(|t| t.get(key))
+            .and_then(toml::Value::as_str)
+            .unwrap_or(default)
+            .to_owned()
+    };
+    let number = |key: &str, default: f64| {
+        thermal
+            .and_then(|t| t.get(key))
+            .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
+            .filter(|v| v.is_finite())
+            .unwrap_or(default)
+    };
+    meta.temperature_channels = Some([
+        text(
+            "accel_temperature_channel",
+            &defaults.accel_temperature_channel,
+        ),
+        text(
+            "gyro_temperature_channel",
+            &defaults.gyro_temperature_channel,
+        ),
+    ]);
+    meta.temperature_v_per_c =
+        Some(number("sensor_v_per_c", defaults.sensor_v_per_c)).filter(|&v| v != 0.0);
+    meta.temperature_offset_v = Some(number("sensor_offset_v", defaults.sensor_offset_v));
 }
 
 /// latitude_deg, height_m, gravity_mps2, sample_rate_hz, dwell_samples (dwell_s × rate) and

@@ -12,7 +12,7 @@ use std::io::BufRead;
 use super::{CsvError, CsvMetadata};
 
 /// The metadata keys, in the order the writer writes them.
-pub const KEYS: [&str; 8] = [
+pub const KEYS: [&str; 10] = [
     "serial",
     "run_id",
     "latitude_deg",
@@ -21,6 +21,8 @@ pub const KEYS: [&str; 8] = [
     "sample_rate_hz",
     "dwell_samples",
     "table_rate_u_ppm",
+    "temperature_v_per_c",
+    "temperature_offset_v",
 ];
 
 /// Reads the leading `#` lines of `reader` into `meta`; returns how many lines it read.
@@ -159,6 +161,17 @@ fn read_metadata(
                 },
             )?)
         }
+        "temperature_v_per_c" => {
+            meta.temperature_v_per_c = Some(number()?).filter(|&v| v != 0.0);
+            if meta.temperature_v_per_c.is_none() {
+                return Err(CsvError::at(
+                    line,
+                    None,
+                    format!("metadata temperature_v_per_c = {value:?} must not be 0"),
+                ));
+            }
+        }
+        "temperature_offset_v" => meta.temperature_offset_v = Some(number()?),
         _ => meta.table_rate_u_ppm = Some(number()?),
     }
     Ok(())

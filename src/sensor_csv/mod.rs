@@ -61,6 +61,26 @@ pub struct SegmentRecording {
     /// Per sample: specific force x, y, z (m/s²) then angular rate x, y, z (rad/s), block
     /// frame.
     pub samples: Vec<[f64; 6]>,
+    /// Per sample (same length as `samples`): the nominal volts of the accelerometers' and
+    /// the gyros' temperature channels (`thermal.accel_temperature_channel`,
+    /// `thermal.gyro_temperature_channel`); empty when they were not recorded (a board
+    /// without either channel, a run stored before temperatures were recorded, a CSV
+    /// without temperature cells).
+    pub temperature_v: Vec<[f64; 2]>,
+}
+
+impl SegmentRecording {
+    /// The mean nominal volts of the two temperature channels over the segment, [accel
+    /// sensor, gyro sensor]; `None` when no temperatures were recorded.
+    pub fn mean_temperature_v(&self) -> Option<[f64; 2]> {
+        if self.temperature_v.is_empty() {
+            return None;
+        }
+        let n = self.temperature_v.len() as f64;
+        Some(std::array::from_fn(|k| {
+            self.temperature_v.iter().map(|t| t[k]).sum::<f64>() / n
+        }))
+    }
 }
 
 /// The metadata of the leading `# key = value` comment lines (an unknown key is an error).
@@ -84,7 +104,39 @@ pub struct CsvMetadata {
     pub dwell_samples: Option<u64>,
     /// `# table_rate_u_ppm = …`: the table rate's standard uncertainty, ppm.
     pub table_rate_u_ppm: Option<f64>,
+    /// The accelerometers' and the gyros' temperature channel (e.g. `t1`, `t2`): with them
+    /// the header ends in the [`temperature_columns`] `t1_v,t2_v,t1_c_nominal,t2_c_nominal`
+    /// (read from the header, not from a comment).
+    pub temperature_channels: Option<[String; 2]>,
+    /// `# temperature_v_per_c = …`: the nominal transfer of the temperature sensors, V/°C
+    /// (`thermal.sensor_v_per_c`), for the `_c_nominal` columns.
+    pub temperature_v_per_c: Option<f64>,
+    /// `# temperature_offset_v = …`: their nominal output at 0 °C, V
+    /// (`thermal.sensor_offset_v`).
+    pub temperature_offset_v: Option<f64>,
 }
+
+impl CsvMetadata {
+    /// Nominal °C of a temperature channel reading `v`, when the transfer is known.
+    pub fn nominal_c(&self, v: f64) -> Option<f64> {
+        let (slope, offset) = self.temperature_v_per_c.zip(self.temperature_offset_v)?;
+        (slope != 0.0).then(|| (v - offset) / slope)
+    }
+}
+
+/// The four temperature columns after [`HEADER`] for the temperature channels `a`
+/// (accelerometers) and `g` (gyros): `{a}_v,{g}_v,{a}_c_nominal,{g}_c_nominal`.
+pub fn temperature_columns(a: &str, g: &str) -> [String; 4] {
+    [
+        format!("{a}_v"),
+        format!("{g}_v"),
+        format!("{a}_c_nominal"),
+        format!("{g}_c_nominal"),
+    ]
+}
+
+/// Number of temperature columns ([`temperature_columns`]).
+pub const TEMPERATURE_COLUMNS: usize = 4;
 
 /// A whole file: metadata and segments, in file order.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -138,7 +190,19 @@ pub enum CsvError {
 }
 
 fn column_text(column: Option<usize>) -> String {
-    match column.and_then(|c| column_names().get(c).map(|name| (c, *name))) {
+    const TEMPERATURE: [&str; TEMPERATURE_COLUMNS] = [
+        "accelerometer temperature, V",
+        "gyro temperature, V",
+        "accelerometer temperature, nominal °C",
+        "gyro temperature, nominal °C",
+    ];
+    let name = |c: usize| {
+        column_names()
+            .get(c)
+            .copied()
+            .or_else(|| TEMPERATURE.get(c.checked_sub(COLUMNS)?).copied())
+    };
+    match column.and_then(|c| name(c).map(|name| (c, name))) {
         Some((c, name)) => format!(", column {} ({name})", c + 1),
         None => String::new(),
     }
@@ -176,7 +240,29 @@ struct Open {
     spec: RowSpec,
     first_line: usize,
     samples: Vec<[f64; 6]>,
+    /// Per row its temperature cells, if it has them.
+    temperatures: Vec<Option<[f64; 2]>>,
     lines: Vec<usize>,
+}
+
+/// Whether `cells` is the header: `Some(None)` exactly [`HEADER`], `Some(Some(channels))`
+/// [`HEADER`] and the [`temperature_columns`] of `channels`, `None` anything else.
+fn header_temperatures(cells: &[&str]) -> Option<Option<[String; 2]>> {
+    let base = column_names();
+    if cells.len() < COLUMNS || cells[..COLUMNS] != base[..] {
+        return None;
+    }
+    match &cells[COLUMNS..] {
+        [] => Some(None),
+        [a, g, rest @ ..] if rest.len() == TEMPERATURE_COLUMNS - 2 => {
+            let a = a.strip_suffix("_v").filter(|n| !n.is_empty())?;
+            let g = g.strip_suffix("_v").filter(|n| !n.is_empty())?;
+            let want = temperature_columns(a, g);
+            (rest.iter().zip(&want[2..]).all(|(c, w)| c == w))
+                .then(|| Some([a.to_owned(), g.to_owned()]))
+        }
+        _ => None,
+    }
 }
 
 /// Reads a sensor CSV from bytes: [`read_segments`] over a slice (the fuzzing entry point,
@@ -197,6 +283,7 @@ pub fn read_segments<R: BufRead>(mut reader: R) -> Result<SensorCsv, CsvError> {
     let mut csv = csv_reader(reader);
     let mut record = csv::StringRecord::new();
     let mut header_seen = false;
+    let mut columns = COLUMNS;
     let mut open: Option<Open> = None;
     let mut seen_ids = std::collections::HashSet::new();
     let mut row_lines: Vec<Vec<usize>> = Vec::new();
@@ -215,17 +302,26 @@ pub fn read_segments<R: BufRead>(mut reader: R) -> Result<SensorCsv, CsvError> {
             .map_or(last_line + 1, |p| offset + p.line() as usize);
         last_line = number;
         if !header_seen {
-            if !record.iter().eq(column_names()) {
-                let found: Vec<&str> = record.iter().collect();
+            let found: Vec<&str> = record.iter().collect();
+            let Some(temperatures) = header_temperatures(&found) else {
                 return Err(CsvError::at(
                     number,
                     None,
                     format!(
-                        "expected the header line {HEADER:?}, found {:?}",
+                        "expected the header line {HEADER:?} (optionally followed by the \
+                         temperature columns \"t1_v,t2_v,t1_c_nominal,t2_c_nominal\", named \
+                         after the temperature channels), found {:?}",
                         found.join(",")
                     ),
                 ));
-            }
+            };
+            columns = COLUMNS
+                + if temperatures.is_some() {
+                    TEMPERATURE_COLUMNS
+                } else {
+                    0
+                };
+            out.metadata.temperature_channels = temperatures;
             header_seen = true;
             continue;
         }
@@ -239,7 +335,7 @@ pub fn read_segments<R: BufRead>(mut reader: R) -> Result<SensorCsv, CsvError> {
                 "comment lines are allowed only before the header",
             ));
         }
-        let (spec, sample) = parse_row(&record, number)?;
+        let (spec, sample, temperature) = parse_row(&record, number, columns)?;
         match &mut open {
             Some(segment) if segment.spec.id == spec.id => {
                 if let Some(column) = changed_column(&segment.spec, &spec) {
@@ -256,6 +352,7 @@ pub fn read_segments<R: BufRead>(mut reader: R) -> Result<SensorCsv, CsvError> {
                     ));
                 }
                 segment.samples.push(sample);
+                segment.temperatures.push(temperature);
                 segment.lines.push(number);
             }
             _ => {
@@ -277,6 +374,7 @@ pub fn read_segments<R: BufRead>(mut reader: R) -> Result<SensorCsv, CsvError> {
                     spec,
                     first_line: number,
                     samples: vec![sample],
+                    temperatures: vec![temperature],
                     lines: vec![number],
                 });
             }
@@ -312,12 +410,14 @@ fn finish_into(
     Ok(())
 }
 
-fn parse_row(cells: &csv::StringRecord, number: usize) -> Result<(RowSpec, [f64; 6]), CsvError> {
-    if cells.len() != COLUMNS {
+type Row = (RowSpec, [f64; 6], Option<[f64; 2]>);
+
+fn parse_row(cells: &csv::StringRecord, number: usize, columns: usize) -> Result<Row, CsvError> {
+    if cells.len() != columns {
         return Err(CsvError::at(
             number,
             None,
-            format!("{} column(s), the header has {COLUMNS}", cells.len()),
+            format!("{} column(s), the header has {columns}", cells.len()),
         ));
     }
     let id: u32 = cells[0].parse().map_err(|_| {
@@ -366,7 +466,44 @@ fn parse_row(cells: &csv::StringRecord, number: usize) -> Result<(RowSpec, [f64;
     let sample = [
         values[9], values[10], values[11], values[12], values[13], values[14],
     ];
-    Ok((spec, sample))
+    let temperature = if columns > COLUMNS {
+        temperature_cells(cells, number)?
+    } else {
+        None
+    };
+    Ok((spec, sample, temperature))
+}
+
+/// The temperature cells of a row: both volts cells empty (`None`) or both finite numbers;
+/// the nominal °C cells (derived, not read back) empty or finite numbers.
+fn temperature_cells(
+    cells: &csv::StringRecord,
+    number: usize,
+) -> Result<Option<[f64; 2]>, CsvError> {
+    let mut values = [None; TEMPERATURE_COLUMNS];
+    for (k, value) in values.iter_mut().enumerate() {
+        let column = COLUMNS + k;
+        let cell = cells[column].trim();
+        if cell.is_empty() {
+            continue;
+        }
+        *value = Some(cell.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| {
+            CsvError::at(
+                number,
+                Some(column),
+                format!("{cell:?} is not a finite number (a temperature cell is a number or empty)"),
+            )
+        })?);
+    }
+    match (values[0], values[1]) {
+        (Some(a), Some(g)) => Ok(Some([a, g])),
+        (None, None) => Ok(None),
+        _ => Err(CsvError::at(
+            number,
+            Some(COLUMNS + usize::from(values[0].is_some())),
+            "one temperature volts cell is empty and the other is not (both or neither)",
+        )),
+    }
 }
 
 /// The first segment column whose value differs, if any.
@@ -393,6 +530,22 @@ fn finish(segment: Open) -> Result<SegmentRecording, CsvError> {
             ),
         ));
     }
+    let with = segment.temperatures.iter().filter(|t| t.is_some()).count();
+    let temperature_v = if with == segment.temperatures.len() {
+        segment.temperatures.iter().flatten().copied().collect()
+    } else if with == 0 {
+        Vec::new()
+    } else {
+        return Err(CsvError::at(
+            line,
+            Some(COLUMNS),
+            format!(
+                "segment {} has temperatures on {with} of its {} rows (every row or none)",
+                s.id,
+                segment.temperatures.len()
+            ),
+        ));
+    };
     let down = Vector3::from(s.down);
     let north = Vector3::from(s.north);
     let c =
@@ -409,5 +562,6 @@ fn finish(segment: Open) -> Result<SegmentRecording, CsvError> {
             table_rate_block_rad_per_s: Vector3::from(s.rate),
         },
         samples: segment.samples,
+        temperature_v,
     })
 }

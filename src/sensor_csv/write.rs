@@ -3,7 +3,7 @@
 
 use std::io::Write;
 
-use super::{CsvMetadata, SegmentRecording, column_names};
+use super::{CsvMetadata, SegmentRecording, column_names, temperature_columns};
 
 /// Writes `segments` as a sensor CSV: a title comment, the metadata comments that are set,
 /// the header, then one row per sample (segment columns repeated on every row). A serial
@@ -43,26 +43,46 @@ pub fn write_segments<W: Write>(
     if let Some(ppm) = metadata.table_rate_u_ppm {
         writeln!(out, "# table_rate_u_ppm = {ppm}")?;
     }
+    let transfer = [
+        ("temperature_v_per_c", metadata.temperature_v_per_c),
+        ("temperature_offset_v", metadata.temperature_offset_v),
+    ];
+    for (key, value) in transfer {
+        if let Some(value) = value {
+            writeln!(out, "# {key} = {value}")?;
+        }
+    }
     let mut csv = csv::Writer::from_writer(out);
-    csv.write_record(column_names())?;
+    let mut header: Vec<String> = column_names().into_iter().map(str::to_owned).collect();
+    if let Some([a, g]) = &metadata.temperature_channels {
+        header.extend(temperature_columns(a, g));
+    }
+    csv.write_record(&header)?;
     for segment in segments {
-        write_rows(&mut csv, segment)?;
+        write_rows(&mut csv, metadata, segment)?;
     }
     csv.flush()
 }
 
 /// The rows of one segment (no header), as [`write_segments`] writes them: a streamed
 /// writer sends [`write_segments`] of no segment first, then this per segment.
-pub fn segment_rows(segment: &SegmentRecording) -> std::io::Result<Vec<u8>> {
+pub fn segment_rows(
+    metadata: &CsvMetadata,
+    segment: &SegmentRecording,
+) -> std::io::Result<Vec<u8>> {
     let mut csv = csv::WriterBuilder::new()
         .has_headers(false)
         .from_writer(Vec::new());
-    write_rows(&mut csv, segment)?;
+    write_rows(&mut csv, metadata, segment)?;
     csv.into_inner().map_err(|e| e.into_error())
 }
 
+/// With `metadata.temperature_channels`, each row ends in its temperature cells: the two
+/// volts and their nominal °C (empty when the segment has not one temperature per sample,
+/// °C empty without the nominal transfer).
 fn write_rows<W: Write>(
     csv: &mut csv::Writer<W>,
+    metadata: &CsvMetadata,
     segment: &SegmentRecording,
 ) -> std::io::Result<()> {
     let spec = &segment.spec;
@@ -76,7 +96,11 @@ fn write_rows<W: Write>(
         prefix.push(number(*v));
     }
     let mut cell = String::new();
-    for sample in &segment.samples {
+    // A segment's temperatures are written when there is one per sample (else its cells stay
+    // empty: every row of a segment has them or none does).
+    let temperatures = metadata.temperature_channels.is_some();
+    let with_temperatures = segment.temperature_v.len() == segment.samples.len();
+    for (k, sample) in segment.samples.iter().enumerate() {
         for p in &prefix {
             csv.write_field(p)?;
         }
@@ -84,6 +108,22 @@ fn write_rows<W: Write>(
             cell.clear();
             push_number(&mut cell, *v);
             csv.write_field(&cell)?;
+        }
+        if temperatures {
+            let t = segment.temperature_v.get(k).filter(|_| with_temperatures);
+            let cells = [
+                t.map(|t| t[0]),
+                t.map(|t| t[1]),
+                t.and_then(|t| metadata.nominal_c(t[0])),
+                t.and_then(|t| metadata.nominal_c(t[1])),
+            ];
+            for v in cells {
+                cell.clear();
+                if let Some(v) = v {
+                    push_number(&mut cell, v);
+                }
+                csv.write_field(&cell)?;
+            }
         }
         csv.write_record(None::<&[u8]>)?;
     }

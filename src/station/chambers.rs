@@ -4,11 +4,13 @@
 //! serial chamber driver (`docs/chamber.md`) — whose air the simulated block feels.
 
 use anyhow::Context;
+use async_trait::async_trait;
 use strapcal_drivers::chamber::{
-    Chamber, PromptChamber, PromptChamberSettings, SerialChamberSettings, SimChamber,
-    open_serial_chamber,
+    Chamber, ChamberLimits, ChamberStatus, PromptChamber, PromptChamberSettings,
+    SerialChamberSettings, SimChamber, open_serial_chamber,
 };
 use strapcal_drivers::mock::{AirHandle, AirSettings, PtyChamberServer, SimDevice};
+use tokio::io::AsyncWriteExt;
 
 use super::boards::KeepAlive;
 use crate::config::Config;
@@ -48,8 +50,9 @@ fn prompt_settings(config: &Config) -> PromptChamberSettings {
 
 /// The simulated chamber around the simulated `device` (its air starts at the block's
 /// environment temperature), as `choice` asks; a pty server it needs is returned to be kept
-/// alive. A manual chamber (`prompt`) around a simulated block is refused: nothing would
-/// move the simulated air.
+/// alive. A manual chamber (`prompt`) around a simulated block is the operator's dialogue in
+/// front of the simulated chamber ([`ManualSimChamber`]): what the operator confirms is what
+/// the simulated chamber does, and the reading the operator types is the probe reading.
 pub async fn mock_chamber(
     choice: &ChamberChoice,
     device: &mut SimDevice,
@@ -71,9 +74,69 @@ pub async fn mock_chamber(
                 open_serial_chamber(server.path(), &SerialChamberSettings::default()).await?;
             (Box::new(chamber), Some(Box::new(server) as KeepAlive))
         }
-        ChamberChoice::Prompt | ChamberChoice::Serial { .. } => anyhow::bail!(
+        ChamberChoice::Prompt => (
+            Box::new(ManualSimChamber {
+                manual: PromptChamber::stdio(prompt_settings(config)),
+                sim,
+                display: tokio::io::stdout(),
+            }),
+            None,
+        ),
+        ChamberChoice::Serial { .. } => anyhow::bail!(
             "a simulated block is not in a real chamber (--chamber {choice}); use sim or \
              sim-serial"
         ),
     })
+}
+
+/// `--chamber prompt` around a simulated block: the manual chamber's operator dialogue
+/// (`manual`, on stdin/stdout) in front of the simulated chamber whose air the block feels.
+/// A setpoint or stop the operator confirms is then carried out by the simulated chamber;
+/// before each reading is asked for, the simulated probe's reading is shown as the chamber's
+/// display ("…: the chamber display reads 24.93 °C"), and the station takes what the operator
+/// types, as with a real manual chamber. An abort or closed input is the manual chamber's
+/// error, naming it.
+struct ManualSimChamber<C> {
+    manual: C,
+    sim: SimChamber,
+    display: tokio::io::Stdout,
+}
+
+#[async_trait]
+impl<C: Chamber> Chamber for ManualSimChamber<C> {
+    fn describe(&self) -> String {
+        self.manual.describe()
+    }
+
+    fn limits(&self) -> ChamberLimits {
+        self.manual.limits()
+    }
+
+    async fn set_setpoint(
+        &mut self,
+        setpoint_c: f64,
+        ramp_c_per_min: Option<f64>,
+    ) -> strapcal_drivers::Result<()> {
+        self.manual.set_setpoint(setpoint_c, ramp_c_per_min).await?;
+        self.sim.set_setpoint(setpoint_c, ramp_c_per_min).await
+    }
+
+    async fn status(&mut self) -> strapcal_drivers::Result<ChamberStatus> {
+        let shown = self.sim.status().await?;
+        let line = format!(
+            "{}: the chamber display reads {:.2} °C\n",
+            self.manual.describe(),
+            shown.air_c
+        );
+        // The display is a courtesy: a failed write leaves the operator's dialogue to say so.
+        if self.display.write_all(line.as_bytes()).await.is_ok() {
+            let _ = self.display.flush().await;
+        }
+        self.manual.status().await
+    }
+
+    async fn stop(&mut self) -> strapcal_drivers::Result<()> {
+        self.manual.stop().await?;
+        self.sim.stop().await
+    }
 }

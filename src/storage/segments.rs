@@ -2,7 +2,10 @@
 //! `migrations/20261212180100_add_sensor_segments.sql`): per segment its spec (id, use,
 //! down and north directions, table rate) and its raw samples, six little-endian `f64` per
 //! sample (f x, y, z in m/s², then ω x, y, z in rad/s), so `strapcal export RUN_ID --samples`
-//! can write them back bit for bit.
+//! can write them back bit for bit; and the temperatures recorded with them (column
+//! `temperatures` of `migrations/20261220100000_sensor_segment_temperatures.sql`: per sample
+//! the nominal volts of the two temperature channels, two `f64`; NULL when none were
+//! recorded, as in runs stored before the column).
 
 use nalgebra::Vector3;
 use strapcal_procedures::sensor::segments::{SegmentSpec, SegmentUse};
@@ -13,6 +16,8 @@ use crate::sensor_csv::SegmentRecording;
 
 /// Bytes per stored sample: six `f64`.
 const SAMPLE_BYTES: usize = 6 * 8;
+/// Bytes per stored temperature sample: two `f64`.
+const TEMPERATURE_BYTES: usize = 2 * 8;
 
 type SegmentRow = (
     i64,
@@ -28,6 +33,7 @@ type SegmentRow = (
     f64,
     i64,
     Vec<u8>,
+    Option<Vec<u8>>,
 );
 
 impl Store {
@@ -59,11 +65,19 @@ impl Store {
                 .flatten()
                 .flat_map(|v| v.to_le_bytes())
                 .collect();
+            let temperatures: Option<Vec<u8>> = (!segment.temperature_v.is_empty()).then(|| {
+                segment
+                    .temperature_v
+                    .iter()
+                    .flatten()
+                    .flat_map(|v| v.to_le_bytes())
+                    .collect()
+            });
             sqlx::query(
                 "INSERT INTO sensor_segments (run_id, segment, use, down_x, down_y, down_z,
                                               north_x, north_y, north_z, rate_x, rate_y, rate_z,
-                                              samples, data)
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                                              samples, data, temperatures)
+                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             )
             .bind(run_id)
             .bind(i64::from(spec.id))
@@ -79,6 +93,7 @@ impl Store {
             .bind(rate.z)
             .bind(segment.samples.len() as i64)
             .bind(blob)
+            .bind(temperatures)
             .execute(&mut *tx)
             .await
             .map_err(|e| {
@@ -98,7 +113,7 @@ impl Store {
         let action = || format!("reading the sensor segments of run {run_id}");
         let rows: Vec<SegmentRow> = sqlx::query_as(
             "SELECT segment, use, down_x, down_y, down_z, north_x, north_y, north_z,
-                    rate_x, rate_y, rate_z, samples, data
+                    rate_x, rate_y, rate_z, samples, data, temperatures
              FROM sensor_segments WHERE run_id = ? ORDER BY segment",
         )
         .bind(run_id)
@@ -110,7 +125,7 @@ impl Store {
 }
 
 fn decode(run_id: i64, row: SegmentRow) -> Result<SegmentRecording, StorageError> {
-    let (segment, use_, dx, dy, dz, nx, ny, nz, rx, ry, rz, samples, data) = row;
+    let (segment, use_, dx, dy, dz, nx, ny, nz, rx, ry, rz, samples, data, temperatures) = row;
     let corrupt = |problem: String| StorageError::Corrupt {
         what: format!("sensor segment {segment} of run {run_id}"),
         problem,
@@ -135,14 +150,22 @@ fn decode(run_id: i64, row: SegmentRow) -> Result<SegmentRecording, StorageError
     }
     let samples = data
         .chunks_exact(SAMPLE_BYTES)
-        .map(|chunk| {
-            std::array::from_fn(|k| {
-                let mut bytes = [0u8; 8];
-                bytes.copy_from_slice(&chunk[8 * k..8 * k + 8]);
-                f64::from_le_bytes(bytes)
-            })
-        })
-        .collect();
+        .map(|chunk| std::array::from_fn(|k| f64_at(chunk, k)))
+        .collect::<Vec<[f64; 6]>>();
+    let temperature_v = match temperatures {
+        None => Vec::new(),
+        Some(bytes) if bytes.len() == samples.len() * TEMPERATURE_BYTES => bytes
+            .chunks_exact(TEMPERATURE_BYTES)
+            .map(|chunk| std::array::from_fn(|k| f64_at(chunk, k)))
+            .collect(),
+        Some(bytes) => {
+            return Err(corrupt(format!(
+                "{} temperature bytes for {} samples",
+                bytes.len(),
+                samples.len()
+            )));
+        }
+    };
     Ok(SegmentRecording {
         spec: SegmentSpec {
             id,
@@ -151,7 +174,15 @@ fn decode(run_id: i64, row: SegmentRow) -> Result<SegmentRecording, StorageError
             table_rate_block_rad_per_s: Vector3::new(rx, ry, rz),
         },
         samples,
+        temperature_v,
     })
+}
+
+/// The `k`-th little-endian `f64` of `chunk`.
+fn f64_at(chunk: &[u8], k: usize) -> f64 {
+    let mut bytes = [0u8; 8];
+    bytes.copy_from_slice(&chunk[8 * k..8 * k + 8]);
+    f64::from_le_bytes(bytes)
 }
 
 /// SQLite stores NaN as NULL: refuse non-finite numbers (and short segments) up front.
@@ -186,6 +217,19 @@ fn check_segments(run_id: i64, segments: &[SegmentRecording]) -> Result<(), Stor
             .position(|s| s.iter().any(|v| !v.is_finite()))
         {
             return Err(invalid(format!("sample {k} is not finite")));
+        }
+        let t = &segment.temperature_v;
+        if !t.is_empty() && t.len() != segment.samples.len() {
+            return Err(invalid(format!(
+                "{} temperature(s) for {} samples (one per sample, or none)",
+                t.len(),
+                segment.samples.len()
+            )));
+        }
+        if let Some(k) = t.iter().position(|s| s.iter().any(|v| !v.is_finite())) {
+            return Err(invalid(format!(
+                "the temperature of sample {k} is not finite"
+            )));
         }
     }
     Ok(())

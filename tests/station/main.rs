@@ -26,6 +26,7 @@ mod populate;
 mod procedure;
 mod run_lease;
 mod run_page;
+mod sample_temperatures;
 mod sensor_csv;
 mod sensor_segments;
 mod sensor_sets;

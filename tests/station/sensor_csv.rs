@@ -10,7 +10,7 @@ use nalgebra::{Matrix3, Rotation3, Vector3};
 use rand::rngs::SmallRng;
 use rand::{RngExt, SeedableRng};
 use rand_distr::StandardNormal;
-use strapcal::sensor_csv::{CsvMetadata, SegmentRecording, read_segments, write_segments};
+use strapcal::sensor_csv::{CsvMetadata, HEADER, SegmentRecording, read_segments, write_segments};
 use strapcal_procedures::sensor::segments::{
     SegmentSpec, SegmentUse, true_rate_rad_per_s, true_specific_force_m_per_s2,
 };
@@ -102,7 +102,11 @@ pub(crate) fn synthetic_segments(t: &Truth, seed: u64) -> Vec<SegmentRecording> 
                     x
                 })
                 .collect();
-            SegmentRecording { spec, samples }
+            SegmentRecording {
+                spec,
+                samples,
+                temperature_v: Vec::new(),
+            }
         })
         .collect()
 }
@@ -435,7 +439,13 @@ fn reader_round_trips_the_writer_bit_for_bit() {
         ],
     ];
     segments.push(extreme);
-    let meta = CsvMetadata {
+    // Temperatures on every segment but the first (a segment without them has empty cells).
+    for (i, s) in segments.iter_mut().enumerate().skip(1) {
+        s.temperature_v = (0..s.samples.len())
+            .map(|k| [0.25 + 1e-7 * k as f64, -0.0 + 3e-5 * i as f64])
+            .collect();
+    }
+    let mut meta = CsvMetadata {
         serial: Some("SB-1".into()),
         run_id: Some(42),
         latitude_deg: Some(-33.9),
@@ -444,12 +454,88 @@ fn reader_round_trips_the_writer_bit_for_bit() {
         sample_rate_hz: Some(1000.0),
         dwell_samples: Some(2000),
         table_rate_u_ppm: Some(2.5),
+        temperature_channels: Some(["temp a".into(), "t,2".into()]),
+        temperature_v_per_c: Some(0.01),
+        temperature_offset_v: Some(-0.5),
     };
     let mut text = Vec::new();
     write_segments(&mut text, &meta, &segments).unwrap();
     let back = read_segments(text.as_slice()).unwrap();
     assert_eq!(back.metadata, meta);
     assert_same(&back.segments, &segments);
+    assert!(back.segments[0].temperature_v.is_empty());
+    for (a, b) in back.segments.iter().zip(&segments) {
+        let bits = |t: &[[f64; 2]]| t.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(
+            bits(&a.temperature_v),
+            bits(&b.temperature_v),
+            "segment {}",
+            a.spec.id
+        );
+    }
+    // Without the temperature channels the file is the 17-column format, temperatures left
+    // out.
+    meta.temperature_channels = None;
+    let mut text = Vec::new();
+    write_segments(&mut text, &meta, &segments).unwrap();
+    let back = read_segments(text.as_slice()).unwrap();
+    assert_eq!(back.metadata, meta);
+    assert!(back.segments.iter().all(|s| s.temperature_v.is_empty()));
+}
+
+#[test]
+fn temperature_cells_are_read_strictly() {
+    let header = format!("{HEADER},t1_v,t2_v,t1_c_nominal,t2_c_nominal");
+    let row = |t: &str| format!("0,fit,0,0,1,1,0,0,0,0,0,0.01,0.02,-9.81,1e-5,2e-5,3e-5,{t}");
+    let file = |rows: &[&str]| {
+        let mut text = format!("{header}\n");
+        for (k, t) in rows.iter().enumerate() {
+            // Distinct readings per row (no duplicates).
+            text.push_str(&row(t).replacen("0.01", &format!("0.01{k}"), 1));
+            text.push('\n');
+        }
+        text
+    };
+    let ok = read_segments(file(&["0.25,0.26,25,26", "0.251,0.261,,"]).as_bytes()).unwrap();
+    assert_eq!(ok.segments[0].temperature_v, [[0.25, 0.26], [0.251, 0.261]]);
+    assert_eq!(ok.segments[0].mean_temperature_v(), Some([0.2505, 0.2605]));
+    let empty = read_segments(file(&[",,,", ",,,"]).as_bytes()).unwrap();
+    assert!(empty.segments[0].temperature_v.is_empty());
+    assert_eq!(empty.segments[0].mean_temperature_v(), None);
+    for (rows, needle) in [
+        (
+            &["0.25,0.26,,", ",,,"][..],
+            "line 2, column 18 (accelerometer temperature, V): segment 0 has temperatures on 1 of its 2 rows",
+        ),
+        (
+            &["0.25,,,", "0.25,0.2,,"][..],
+            "line 2, column 19 (gyro temperature, V): one temperature volts cell is empty",
+        ),
+        (
+            &["0.25,warm,,", "0.25,0.2,,"][..],
+            "line 2, column 19 (gyro temperature, V): \"warm\" is not a finite number",
+        ),
+        (
+            &["0.25,0.2,NaN,", "0.25,0.2,,"][..],
+            "column 20 (accelerometer temperature, nominal °C)",
+        ),
+    ] {
+        let e = read_segments(file(rows).as_bytes())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(needle), "{e}");
+    }
+    // Temperature columns must come as a set, named after their channels.
+    for bad in [
+        format!("{HEADER},t1_v,t2_v"),
+        format!("{HEADER},t1_v,t2_v,t2_c_nominal,t1_c_nominal"),
+        format!("{HEADER},_v,t2_v,_c_nominal,t2_c_nominal"),
+    ] {
+        let e = read_segments(format!("{bad}\n").as_bytes())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("expected the header line"), "{e}");
+    }
 }
 
 /// Ids, uses and rates equal, samples bit for bit; orientations to rounding (the reader

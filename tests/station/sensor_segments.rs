@@ -89,7 +89,7 @@ async fn sensor_segments_are_stored_append_only() {
     }
     // Bypassing the API: no insert into a finished run.
     let message = sqlx::query(
-        "INSERT INTO sensor_segments VALUES (?, 5000, 'fit', 0, 0, 1, 1, 0, 0, 0, 0, 0, 2, zeroblob(96))",
+        "INSERT INTO sensor_segments VALUES (?, 5000, 'fit', 0, 0, 1, 1, 0, 0, 0, 0, 0, 2, zeroblob(96), NULL)",
     )
     .bind(run_id)
     .execute(&raw)
@@ -154,6 +154,10 @@ async fn export_writes_the_sensor_csv_of_a_run() {
             sample_rate_hz: None,
             dwell_samples: None,
             table_rate_u_ppm: None,
+            // No [thermal] section: the default temperature channels and transfer.
+            temperature_channels: Some(["t1".into(), "t2".into()]),
+            temperature_v_per_c: Some(0.01),
+            temperature_offset_v: Some(0.0),
         }
     );
     // The export fits like the original (the metadata gives the site).

@@ -220,3 +220,200 @@ async fn the_thermal_route_answers_parameters_at_a_temperature_and_names_bad_req
         .await;
     assert_eq!(status, 400, "{body}");
 }
+
+/// A short thermal plan for a manual chamber: three setpoints from the block's 25 °C, a
+/// straight line per parameter, the chamber asked every 30 s of block time.
+fn write_prompt_config(dir: &Path) -> std::path::PathBuf {
+    let path = dir.join("station-prompt.toml");
+    std::fs::write(
+        &path,
+        "[channels]\nstages = 3\npilot_cycles = 5\ntarget_offset_u_v = 1e-6\nmax_cycles = 40\n\
+         [sensors]\ndwell_s = 0.5\nrates_deg_s = [10.0, 30.0]\nverify_rates_deg_s = [20.0]\n\
+         [thermal]\nsetpoints_c = [25.0, 10.0, 40.0]\nheld_out_c = []\nmax_order = 1\n\
+         status_interval_s = 30.0\n",
+    )
+    .unwrap();
+    path
+}
+
+/// What an operator answered and saw.
+struct Operated {
+    ok: bool,
+    stdout: String,
+    stderr: String,
+    prompts: usize,
+}
+
+/// Runs `strapcal calibrate --mock --procedure thermal --chamber prompt` on the thermal
+/// block and answers each prompt (the text up to and including its "(a + Enter aborts): ")
+/// with `reply(text, i)`; `None` closes stdin (end of input).
+fn operate(dir: &Path, mut reply: impl FnMut(&str, usize) -> Option<String>) -> Operated {
+    use std::io::{Read, Write};
+    use std::process::Stdio;
+    const MARK: &str = "(a + Enter aborts): ";
+    let mut child = strapcal()
+        .args(["calibrate", "--mock", "--procedure", "thermal"])
+        .args(["--chamber", "prompt", "--quiet", "--block"])
+        .arg(write_block(dir))
+        .arg("--config")
+        .arg(write_prompt_config(dir))
+        .arg("--db")
+        .arg(dir.join("station.db"))
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take();
+    let mut stdout = child.stdout.take().unwrap();
+    let mut stderr = child.stderr.take().unwrap();
+    let errors = std::thread::spawn(move || {
+        let mut text = String::new();
+        let _ = stderr.read_to_string(&mut text);
+        text
+    });
+    let mut seen = String::new();
+    let mut answered = 0; // byte offset after the last answered prompt
+    let mut prompts = 0;
+    let mut buf = [0u8; 4096];
+    loop {
+        let n = stdout.read(&mut buf).unwrap();
+        if n == 0 {
+            break;
+        }
+        seen.push_str(&String::from_utf8_lossy(&buf[..n]));
+        while let Some(at) = seen[answered..].find(MARK) {
+            let end = answered + at + MARK.len();
+            let answer = reply(&seen[..end], prompts);
+            prompts += 1;
+            answered = end;
+            match (answer, stdin.as_mut()) {
+                // The process may have ended after an abort: a closed pipe is fine then.
+                (Some(text), Some(pipe)) => {
+                    let _ = pipe.write_all(text.as_bytes());
+                    let _ = pipe.flush();
+                }
+                (None, _) => stdin = None,
+                (Some(_), None) => {}
+            }
+        }
+    }
+    let status = child.wait().unwrap();
+    Operated {
+        ok: status.success(),
+        stdout: seen,
+        stderr: errors.join().unwrap(),
+        prompts,
+    }
+}
+
+/// The last "the chamber display reads X °C" in `text`.
+fn displayed(text: &str) -> Option<String> {
+    const DISPLAY: &str = "the chamber display reads ";
+    let at = text.rfind(DISPLAY)? + DISPLAY.len();
+    Some(text[at..].split(" °C").next()?.to_owned())
+}
+
+#[test]
+fn thermal_with_a_manual_chamber_answered_by_the_operator() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("station.db");
+    let mut setpoints = Vec::new();
+    let mut readings = 0;
+    let run = operate(dir.path(), |text, _| {
+        let prompt = &text[text.rfind('\n').map_or(0, |i| i + 1)..];
+        if prompt.contains("reference probe reading") {
+            // The operator reads the chamber's display and types it.
+            readings += 1;
+            let shown = displayed(text).expect("a display line before each reading");
+            return Some(format!("{shown}\n"));
+        }
+        if let Some(at) = text.rfind("Set the chamber to ") {
+            let set = &text[at..];
+            if set.contains(prompt) {
+                setpoints.push(set.lines().next().unwrap().to_owned());
+            }
+        }
+        Some("\n".to_owned())
+    });
+    let transcript = format!("{}\n--- stderr\n{}", run.stdout, run.stderr);
+    assert!(run.ok, "{transcript}");
+    assert!(run.stdout.contains("PASSED"), "{transcript}");
+    // Each setpoint set by the operator, then readings typed off the display; stopped at the
+    // end.
+    assert_eq!(
+        setpoints,
+        [
+            "Set the chamber to 25.00 °C, ramp 2.00 °C/min.",
+            "Set the chamber to 10.00 °C, ramp 2.00 °C/min.",
+            "Set the chamber to 40.00 °C, ramp 2.00 °C/min.",
+        ],
+        "{transcript}"
+    );
+    assert!(readings >= 3, "{readings} readings\n{transcript}");
+    assert!(
+        run.stdout
+            .contains("manual chamber (prompt:stdin): Stop the chamber"),
+        "{transcript}"
+    );
+    assert_eq!(run.prompts, readings + setpoints.len() + 1, "{transcript}");
+
+    // A thermal set is stored and current; its temperature sensors are calibrated against
+    // the readings the operator typed.
+    let out = strapcal()
+        .args(["coefficients", "SB-THERMAL-01", "--db"])
+        .arg(&db)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let view: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(view["thermal"]["method"], "soak", "{view}");
+    let sensors = view["thermal"]["temperature_sensors"].as_array().unwrap();
+    assert_eq!(sensors.len(), 2, "{view}");
+}
+
+#[test]
+fn a_manual_chamber_aborted_or_left_by_the_operator_aborts_the_thermal_run() {
+    for (how, needle) in [
+        (
+            "abort",
+            "operator aborted at: the chamber is set to 25.00 °C",
+        ),
+        (
+            "end of input",
+            "operator input closed while waiting for: the reference probe reading",
+        ),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let run = operate(dir.path(), |text, _| {
+            let prompt = &text[text.rfind('\n').map_or(0, |i| i + 1)..];
+            match how {
+                "abort" => Some("a\n".to_owned()),
+                _ if prompt.contains("reference probe reading") => None,
+                _ => Some("\n".to_owned()),
+            }
+        });
+        let transcript = format!("{}\n--- stderr\n{}", run.stdout, run.stderr);
+        assert!(!run.ok, "{how}: {transcript}");
+        assert!(
+            transcript.contains(&format!("manual chamber (prompt:stdin): {needle}")),
+            "{how}: {transcript}"
+        );
+        assert!(!run.stdout.contains("PASSED"), "{how}: {transcript}");
+        // Nothing became current.
+        let out = strapcal()
+            .args(["coefficients", "SB-THERMAL-01", "--db"])
+            .arg(dir.path().join("station.db"))
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            !out.status.success() || !text.contains("\"thermal\": {"),
+            "{how}: a current set after the operator left: {text}"
+        );
+    }
+}

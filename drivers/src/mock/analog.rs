@@ -25,7 +25,11 @@
 //!
 //! Noise is drawn per stream segment: START_STREAM number k reseeds the generator from
 //! (noise_seed, k), so the values a host receives do not depend on how many samples a
-//! transport generated ahead and discarded after STOP_STREAM. With the default settings
+//! transport generated ahead and discarded after STOP_STREAM. A temperature channel reading
+//! its sensor draws from a generator of its own (reseeded from (noise_seed, k, channel)), so
+//! streaming the temperatures along with the six sensors leaves the sensors' samples exactly
+//! what they are without them; on the zero or reference input it draws from the shared one,
+//! like every other channel. With the default settings
 //! (cycles of whole ripple periods, inputs settled, no drift) every transport therefore
 //! yields the same samples and the same coefficients.
 
@@ -47,6 +51,8 @@ const AIR_INTERVAL_S: f64 = 0.01;
 pub struct AnalogFrontEnd {
     spec: BlockSpec,
     rng: StdRng,
+    // Per channel: the own generator of a temperature channel on its sensor input.
+    own_rng: Vec<Option<StdRng>>,
     inputs: Vec<InputSource>,
     settled_v: Vec<f64>,
     drift_v: Vec<f64>,
@@ -85,6 +91,7 @@ impl AnalogFrontEnd {
         let coefficients = spec.true_channel_coefficients();
         let mut front_end = Self {
             rng: StdRng::seed_from_u64(spec.noise_seed),
+            own_rng: own_generators(&spec, spec.noise_seed),
             inputs: vec![InputSource::Sensor; n],
             settled_v: sensor_v.clone(),
             drift_v: vec![0.0; n],
@@ -217,6 +224,7 @@ impl AnalogFrontEnd {
     pub fn start_segment(&mut self, k: u64) {
         let key = self.spec.noise_seed ^ k.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
         self.rng = StdRng::seed_from_u64(key);
+        self.own_rng = own_generators(&self.spec, key);
         self.ripple_time_s = self.rng.random_range(0.0..1.0);
     }
 
@@ -294,24 +302,27 @@ impl AnalogFrontEnd {
             if mask & (1 << i) == 0 {
                 continue;
             }
+            let rng = match (&mut self.own_rng[i], self.inputs[i]) {
+                (Some(own), InputSource::Sensor) => own,
+                _ => &mut self.rng,
+            };
             let target_v = match self.inputs[i] {
                 InputSource::Zero => 0.0,
                 InputSource::Reference => ref_v,
                 InputSource::Sensor if self.vibration_v[i] > 0.0 => {
                     // Drawn only with vibration, so samples without it stay bit-identical.
-                    let n: f64 = self.rng.sample(StandardNormal);
+                    let n: f64 = rng.sample(StandardNormal);
                     self.sensor_v[i] + self.vibration_v[i] * n
                 }
                 InputSource::Sensor => self.sensor_v[i],
             };
             self.settled_v[i] += (target_v - self.settled_v[i]) * alpha;
             if ch.drift_v_per_sqrt_s > 0.0 {
-                let step: f64 = self.rng.sample(StandardNormal);
+                let step: f64 = rng.sample(StandardNormal);
                 self.drift_v[i] += ch.drift_v_per_sqrt_s * dt_s.sqrt() * step;
             }
-            let noise: f64 = self.rng.sample(StandardNormal);
-            let extra_v =
-                self.extra[i].sample(&mut self.rng, dt_s, self.time_s, self.ripple_time_s);
+            let noise: f64 = rng.sample(StandardNormal);
+            let extra_v = self.extra[i].sample(rng, dt_s, self.time_s, self.ripple_time_s);
             // Without a thermal model gain = 1 + adc_gain_error and offset = adc_offset_v,
             // exactly the expression before the thermal model existed.
             let v_adc = self.gain[i] * self.settled_v[i]
@@ -328,6 +339,20 @@ impl AnalogFrontEnd {
             out.push(code as i32);
         }
     }
+}
+
+/// The own generators of the temperature channels (`None` for the others), from `key`.
+fn own_generators(spec: &BlockSpec, key: u64) -> Vec<Option<StdRng>> {
+    spec.channels
+        .iter()
+        .enumerate()
+        .map(|(i, ch)| {
+            matches!(ch.sensor, SensorSpec::Temperature { .. }).then(|| {
+                let salt = (i as u64 + 1).wrapping_mul(0xD1B5_4A32_D192_ED03);
+                StdRng::seed_from_u64(key ^ salt ^ 0x7E3F_0C1A_5B2D_9E47)
+            })
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -165,6 +165,12 @@ fn resting_block_sees_one_g_on_z_and_earth_rate() {
 
 /// FNV-1a over the codes of a few seeded blocks (golden values recorded before the thermal model).
 fn golden_fingerprint(seed: u64, temperature_c: f64) -> u64 {
+    fingerprint(seed, temperature_c, 0xFF)
+}
+
+/// FNV-1a over the codes of channels `mask` of a seeded block (6000 samples at 1 kHz, half
+/// of them with four channels on the reference).
+fn fingerprint(seed: u64, temperature_c: f64, mask: u32) -> u64 {
     use crate::board::InputSource;
     use crate::mock::SimDevice;
     use crate::protocol::Request;
@@ -173,7 +179,7 @@ fn golden_fingerprint(seed: u64, temperature_c: f64) -> u64 {
     let mut device = SimDevice::new(spec);
     device.handle(Request::Configure {
         sample_rate_hz: 1000,
-        channel_mask: 0xFF,
+        channel_mask: mask,
     });
     device.handle(Request::StartStream);
     let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
@@ -181,7 +187,7 @@ fn golden_fingerprint(seed: u64, temperature_c: f64) -> u64 {
         if k == 3000 {
             device.handle(Request::StopStream);
             device.handle(Request::SetInput {
-                channel_mask: 0b1010_0101,
+                channel_mask: 0b1010_0101 & mask,
                 input: InputSource::Reference,
             });
             device.handle(Request::StartStream);
@@ -198,15 +204,64 @@ fn golden_fingerprint(seed: u64, temperature_c: f64) -> u64 {
 }
 
 /// Blocks without `[thermal]` give bit-for-bit the samples of the code before the thermal
-/// model existed (these fingerprints were recorded on that code, commit 8d54493).
+/// model existed. The fingerprints of the six sensor channels (mask 0x3F) were recorded on
+/// commit cb722d5, whose full-mask fingerprints were still those recorded on the code before
+/// the thermal model (commit 8d54493: 0x1880_f557_b57a_a332, 0x3ecf_0938_381e_8d76,
+/// 0x529e_07fd_5c17_d9e0, 0x1ee5_c15a_60cb_fcbb). The full mask's changed when the temperature
+/// channels on their sensor input got their own noise generators (so that streaming them
+/// along with the sensors leaves the sensors' samples as they were); re-recorded then.
 #[test]
 fn blocks_without_thermal_keep_their_samples_bit_for_bit() {
-    for (seed, t, want) in [
-        (1, 25.0, 0x1880_f557_b57a_a332_u64),
-        (2, 25.0, 0x3ecf_0938_381e_8d76),
-        (3, 40.0, 0x529e_07fd_5c17_d9e0),
-        (4, -10.0, 0x1ee5_c15a_60cb_fcbb),
+    for (seed, t, sensors, all) in [
+        (
+            1,
+            25.0,
+            0xec28_399e_854a_7977_u64,
+            0x05d3_6c9c_649d_3d07_u64,
+        ),
+        (2, 25.0, 0x556b_82ff_9b82_798d, 0xf458_df96_6bdf_5c21),
+        (3, 40.0, 0xd292_1230_8b3e_a2e8, 0x4110_decb_dd66_0130),
+        (4, -10.0, 0xbb99_86d7_1a24_6621, 0x0e61_b403_e0e4_8de8),
     ] {
-        assert_eq!(golden_fingerprint(seed, t), want, "seed {seed} at {t} °C");
+        assert_eq!(fingerprint(seed, t, 0x3F), sensors, "seed {seed} at {t} °C");
+        assert_eq!(golden_fingerprint(seed, t), all, "seed {seed} at {t} °C");
+    }
+}
+
+/// The six sensor channels' codes of a stream with mask `mask` (sensor inputs, `n` samples).
+fn sensor_codes(spec: BlockSpec, mask: u32, n: usize) -> Vec<[i32; 6]> {
+    use crate::mock::SimDevice;
+    use crate::protocol::Request;
+    let mut device = SimDevice::new(spec);
+    device.handle(Request::Configure {
+        sample_rate_hz: 1000,
+        channel_mask: mask,
+    });
+    device.handle(Request::StartStream);
+    (0..n)
+        .map(|_| {
+            let codes = device.next_sample().unwrap().codes;
+            std::array::from_fn(|k| codes[k])
+        })
+        .collect()
+}
+
+/// Streaming the temperature channels along with the sensors (issue 13: the station records
+/// them with every sensor sample) leaves the sensors' codes bit for bit as without them, with
+/// and without a thermal model.
+#[test]
+fn temperature_channels_streamed_along_leave_the_sensor_samples_unchanged() {
+    for seed in [1, 5] {
+        for spec in [
+            BlockSpec::random(seed, sn("GOLD")),
+            BlockSpec::random(seed, sn("GOLD")).with_random_thermal(seed),
+        ] {
+            let thermal = spec.thermal.is_some();
+            assert_eq!(
+                sensor_codes(spec.clone(), 0x3F, 2000),
+                sensor_codes(spec, 0xFF, 2000),
+                "seed {seed}, thermal {thermal}"
+            );
+        }
     }
 }

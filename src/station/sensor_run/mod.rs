@@ -90,8 +90,10 @@ impl SensorScope {
     }
 }
 
-/// One recorded segment: what the block did and its samples (f x, y, z in m/s², then
-/// ω x, y, z in rad/s, block frame) — the rows of `strapcal export --samples`.
+/// One recorded segment: what the block did, its samples (f x, y, z in m/s², then
+/// ω x, y, z in rad/s, block frame) and per sample the nominal volts of the two temperature
+/// channels (`temperature_v`, empty when the board lacks either) — the rows of
+/// `strapcal export --samples`.
 pub use crate::sensor_csv::SegmentRecording as RecordedSegment;
 
 /// What a passed sensor run produced.
@@ -182,13 +184,14 @@ pub async fn run_sensors(
     let first = log.segments.len();
     let mut recorded = Vec::with_capacity(steps.len());
     for step in &steps {
-        let (acc, samples) = record_step(board, rig, &ch, step, s, max_lost, progress).await?;
+        let r = record_step(board, rig, &ch, step, s, max_lost, progress).await?;
         log.segments.push(RecordedSegment {
             spec: step.spec,
-            samples,
+            samples: r.samples,
+            temperature_v: r.temperature_v,
         });
-        check_face(&acc, step, &stillness)?;
-        recorded.push(acc);
+        check_face(&r.acc, step, &stillness)?;
+        recorded.push(r.acc);
     }
 
     // 2. The noise reference: per axis the median standard deviation over static steps, its
@@ -241,11 +244,11 @@ pub async fn run_sensors(
                     s.max_repeats
                 ),
             );
-            let (again, samples) =
-                record_step(board, rig, &ch, step, s, max_lost, progress).await?;
-            log.segments[first + i].samples = samples;
-            check_face(&again, step, &stillness)?;
-            *acc = again;
+            let again = record_step(board, rig, &ch, step, s, max_lost, progress).await?;
+            log.segments[first + i].samples = again.samples;
+            log.segments[first + i].temperature_v = again.temperature_v;
+            check_face(&again.acc, step, &stillness)?;
+            *acc = again.acc;
         }
     }
 

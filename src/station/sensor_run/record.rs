@@ -35,6 +35,10 @@ pub(super) struct SensorChannels {
     pub(super) conversion: [Conversion; 6],
     pub(super) accel_uncertainty: ChannelUncertainty,
     pub(super) gyro_uncertainty: ChannelUncertainty,
+    /// The positions in `ctx.channels` of the accelerometers' and the gyros' temperature
+    /// channels (`thermal.accel_temperature_channel`, `thermal.gyro_temperature_channel`),
+    /// recorded with every sample; `None` when the board lacks either.
+    pub(super) temperature_slot: Option<[usize; 2]>,
 }
 
 pub(super) fn sensor_channels(
@@ -94,9 +98,21 @@ pub(super) fn sensor_channels(
         u_offset_v[k] = c.offset_u_v;
         u_gain[k] = c.gain_u;
     }
+    // The temperature channels ride along when the board has both (and they are not sensor
+    // channels): their nominal volts are stored with each sample.
+    let t = &config.station.thermal;
+    let position = |name: &String| identity.channel_names.iter().position(|n| n == name);
+    let temperature_index = position(&t.accel_temperature_channel)
+        .zip(position(&t.gyro_temperature_channel))
+        .map(|(a, g)| [a, g])
+        .filter(|ag| ag.iter().all(|i| !index.contains(i)));
     let mut channels: Vec<usize> = index.to_vec();
+    channels.extend(temperature_index.iter().flatten());
     channels.sort_unstable();
-    let slot = index.map(|i| channels.iter().position(|&c| c == i).unwrap_or(0));
+    channels.dedup();
+    let slot_of = |i: usize| channels.iter().position(|&c| c == i).unwrap_or(0);
+    let slot = index.map(slot_of);
+    let temperature_slot = temperature_index.map(|ag| ag.map(slot_of));
     let mask = channels.iter().fold(0u32, |m, &i| m | (1 << i));
     let ctx = BoardContext {
         identity: identity.clone(),
@@ -125,7 +141,16 @@ pub(super) fn sensor_channels(
         conversion,
         accel_uncertainty: triad(0),
         gyro_uncertainty: triad(3),
+        temperature_slot,
     })
+}
+
+/// What one step recorded: its accumulator, its samples and, per sample, the nominal volts
+/// of the temperature channels (empty without them).
+pub(super) struct StepRecording {
+    pub(super) acc: SegmentAccumulator,
+    pub(super) samples: Vec<[f64; 6]>,
+    pub(super) temperature_v: Vec<[f64; 2]>,
 }
 
 /// Moves the rig for `step` and records it.
@@ -137,7 +162,7 @@ pub(super) async fn record_step(
     config: &SensorsConfig,
     max_lost_fraction: f64,
     progress: &dyn Progress,
-) -> Result<(SegmentAccumulator, Vec<[f64; 6]>), RunError> {
+) -> Result<StepRecording, RunError> {
     let describe = rig.describe();
     let rig_error = |e| RunError::Rig {
         step: step.name.clone(),
@@ -159,6 +184,7 @@ pub(super) async fn record_step(
         config.dwell_samples() as u64,
     );
     let mut samples = Vec::with_capacity(n);
+    let mut temperature_v = Vec::with_capacity(if ch.temperature_slot.is_some() { n } else { 0 });
     let what = Stream {
         step: &step.name,
         input: InputSource::Sensor,
@@ -176,13 +202,20 @@ pub(super) async fn record_step(
             &Vector3::new(row[3], row[4], row[5]),
         );
         samples.push(row);
+        if let Some(slot) = ch.temperature_slot {
+            temperature_v.push(slot.map(|i| volts[i]));
+        }
         Ok(())
     })
     .await?;
     if step.rate.is_some() {
         rig.stop().await.map_err(rig_error)?;
     }
-    Ok((acc, samples))
+    Ok(StepRecording {
+        acc,
+        samples,
+        temperature_v,
+    })
 }
 
 /// Records `sensors.allan_pilot_s` at the first step's position and fits the IEEE 952 model
