@@ -221,15 +221,15 @@ async fn the_thermal_route_answers_parameters_at_a_temperature_and_names_bad_req
     assert_eq!(status, 400, "{body}");
 }
 
-/// A short thermal plan for a manual chamber: three setpoints from the block's 25 °C, a
-/// straight line per parameter, the chamber asked every 30 s of block time.
+/// The thermal plan of [`write_config`] for a manual chamber, the chamber asked every 30 s
+/// of block time (a reading typed each time).
 fn write_prompt_config(dir: &Path) -> std::path::PathBuf {
     let path = dir.join("station-prompt.toml");
     std::fs::write(
         &path,
         "[channels]\nstages = 3\npilot_cycles = 5\ntarget_offset_u_v = 1e-6\nmax_cycles = 40\n\
          [sensors]\ndwell_s = 0.5\nrates_deg_s = [10.0, 30.0]\nverify_rates_deg_s = [20.0]\n\
-         [thermal]\nsetpoints_c = [25.0, 10.0, 40.0]\nheld_out_c = []\nmax_order = 1\n\
+         [thermal]\nsetpoints_c = [-40.0, -10.0, 10.0, 25.0, 40.0, 60.0]\nheld_out_c = [10.0]\n\
          status_interval_s = 30.0\n",
     )
     .unwrap();
@@ -328,11 +328,9 @@ fn thermal_with_a_manual_chamber_answered_by_the_operator() {
             let shown = displayed(text).expect("a display line before each reading");
             return Some(format!("{shown}\n"));
         }
-        if let Some(at) = text.rfind("Set the chamber to ") {
-            let set = &text[at..];
-            if set.contains(prompt) {
-                setpoints.push(set.lines().next().unwrap().to_owned());
-            }
+        if prompt.starts_with("Press Enter when the chamber is set to") {
+            let at = text.rfind("Set the chamber to ").expect("the instruction");
+            setpoints.push(text[at..].lines().next().unwrap().to_owned());
         }
         Some("\n".to_owned())
     });
@@ -343,17 +341,14 @@ fn thermal_with_a_manual_chamber_answered_by_the_operator() {
     // end.
     assert_eq!(
         setpoints,
-        [
-            "Set the chamber to 25.00 °C, ramp 2.00 °C/min.",
-            "Set the chamber to 10.00 °C, ramp 2.00 °C/min.",
-            "Set the chamber to 40.00 °C, ramp 2.00 °C/min.",
-        ],
+        [-40, -10, 10, 25, 40, 60]
+            .map(|c| format!("Set the chamber to {c}.00 °C, ramp 2.00 °C/min.")),
         "{transcript}"
     );
     assert!(readings >= 3, "{readings} readings\n{transcript}");
     assert!(
         run.stdout
-            .contains("manual chamber (prompt:stdin): Stop the chamber"),
+            .contains("Stop the chamber (heating and cooling off)."),
         "{transcript}"
     );
     assert_eq!(run.prompts, readings + setpoints.len() + 1, "{transcript}");
@@ -381,7 +376,7 @@ fn a_manual_chamber_aborted_or_left_by_the_operator_aborts_the_thermal_run() {
     for (how, needle) in [
         (
             "abort",
-            "operator aborted at: the chamber is set to 25.00 °C",
+            "operator aborted at: the chamber is set to -40.00 °C",
         ),
         (
             "end of input",
