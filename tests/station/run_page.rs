@@ -226,7 +226,18 @@ async fn the_run_page_shows_a_full_run_and_its_downloads_parse() {
         .iter()
         .map(str::to_owned)
         .collect();
-    assert_eq!(header, strapcal::sensor_csv::column_names());
+    // The 17 sensor columns, then the temperatures recorded with every sample.
+    let mut want: Vec<String> = strapcal::sensor_csv::column_names()
+        .into_iter()
+        .map(str::to_owned)
+        .collect();
+    want.extend(strapcal::sensor_csv::temperature_columns("t1", "t2"));
+    assert_eq!(header, want);
+    assert!(
+        segments
+            .iter()
+            .all(|s| s.temperature_v.len() == s.samples.len())
+    );
     let rows = reader
         .records()
         .collect::<Result<Vec<csv::StringRecord>, _>>()
@@ -237,7 +248,7 @@ async fn the_run_page_shows_a_full_run_and_its_downloads_parse() {
     let parsed = strapcal::sensor_csv::parse(body.as_bytes()).unwrap();
     assert_eq!(
         parsed.segments, segments,
-        "the samples read back bit for bit"
+        "the samples and temperatures read back bit for bit"
     );
     assert_eq!(parsed.metadata.run_id, Some(run_id));
     assert_eq!(parsed.metadata.serial.as_deref(), Some(serial.as_str()));

@@ -4,7 +4,7 @@
 //! Shared by `fuzz/fuzz_targets/sensor_csv.rs` and `tests/station/fuzz_replay.rs`; a thin
 //! call, so it follows the reader when its implementation changes. Invariants: an accepted
 //! file has finite samples and unit, orthogonal directions; written back with
-//! `write_segments` it reads back to the same metadata, segments and samples.
+//! `write_segments` it reads back to the same metadata, segments, samples and temperatures.
 
 use strapcal::sensor_csv::{read_segments, write_segments};
 
@@ -44,6 +44,13 @@ pub fn run(data: &[u8]) {
     for (a, b) in again.segments.iter().zip(&csv.segments) {
         assert_eq!((a.spec.id, a.spec.use_), (b.spec.id, b.spec.use_));
         assert_eq!(a.samples, b.samples, "samples round trip");
+        assert_eq!(
+            a.temperature_v.len(),
+            b.temperature_v.len(),
+            "temperatures round trip"
+        );
+        let bits = |t: &[[f64; 2]]| t.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&a.temperature_v), bits(&b.temperature_v));
         assert!((a.spec.down_block() - b.spec.down_block()).norm() < 1e-9);
         assert!((a.spec.north_block() - b.spec.north_block()).norm() < 1e-9);
         assert_eq!(
