@@ -237,7 +237,9 @@ async fn a_prompted_run_is_answered_from_the_panel_and_passes_live() {
         "a full calibration asks for positions and rates: {answered}"
     );
     assert!(progress_seen || run["steps_begun"].as_u64().unwrap() > 0);
-    assert!(run["channels"].as_array().unwrap().len() == 6, "{run}");
+    // The live channels of the last stream: the six sensors and the two temperature
+    // channels recorded with them.
+    assert!(run["channels"].as_array().unwrap().len() == 8, "{run}");
     assert!(run["event_count"].as_u64().unwrap() > 0);
     let run_id = run["run_id"].as_i64().expect("stored run");
     assert_eq!(run["serial"], "P-7");
