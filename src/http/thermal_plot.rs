@@ -5,7 +5,7 @@
 //! fitted mid curve (hysteresis term 0) over the model's calibrated range with its ±u(T)
 //! band from [`ThermalModel::evaluate`] (so it includes the shared covariance and the shared
 //! temperature u), and, for a parameter with a hysteresis term h, the heating and cooling
-//! curves mid ± h/2 as thin lines and h ± u printed under the title.
+//! curves mid ± h(T)/2 as thin lines and h ± u (at T₀) printed under the title.
 //!
 //! Values are shown in the device page's datasheet units ([`super::coefficient_list`]);
 //! when the values' spread is tiny against their size the axis shows them relative to the
@@ -268,13 +268,19 @@ pub(super) fn thermal_svg(
         });
         curve.clear();
     }
-    let h = par
+    let hysteresis = par
         .hysteresis
-        .filter(|h| h.value.is_finite() && h.u.is_finite())
-        .map(|h| (h.value * shown.scale, h.u * shown.scale.abs()));
+        .as_ref()
+        .filter(|h| h.value.is_finite() && h.u.is_finite());
+    let h = hysteresis.map(|h| (h.value * shown.scale, h.u * shown.scale.abs()));
+    // The hysteresis h(T) along the curve (it changes with T for orders above 1).
+    let h_along: Vec<f64> = curve
+        .iter()
+        .map(|(t, _, _)| hysteresis.map_or(0.0, |h| h.at(*t, model.t0_c) * shown.scale))
+        .collect();
 
     // Data ranges.
-    let half_h = h.map_or(0.0, |(h, _)| h.abs() / 2.0);
+    let half_h = h_along.iter().fold(0.0f64, |m, h| m.max(h.abs() / 2.0));
     let ys = drawn
         .iter()
         .flat_map(|d| [d.value - d.u, d.value + d.u])
@@ -313,10 +319,13 @@ pub(super) fn thermal_svg(
 
     let mut subtitle = Vec::new();
     if let Some((hv, hu)) = h {
+        let changing = hysteresis.is_some_and(|h| !h.higher.is_empty());
         subtitle.push(format!(
-            "h = {} {} (heating − cooling)",
+            "h{} = {} {} (heating − cooling{})",
+            if changing { "(T₀)" } else { "" },
             plus_minus(hv, hu),
-            shown.unit
+            shown.unit,
+            if changing { ", changing with T" } else { "" }
         ));
     }
     if relative {
@@ -408,20 +417,22 @@ pub(super) fn thermal_svg(
             "<polygon class=\"band\" points=\"{}\" fill=\"{BAND}\" fill-opacity=\"0.28\" stroke=\"none\"/>",
             band.join(" ")
         );
-        let line = |shift: f64| {
+        // The mid curve (side 0) or a leg's: mid ± h(T)/2.
+        let line = |side: f64| {
             curve
                 .iter()
-                .map(|(t, v, _)| format!("{:.1},{:.1}", x(*t), y(v + shift)))
+                .zip(&h_along)
+                .map(|((t, v, _), h)| format!("{:.1},{:.1}", x(*t), y(v + side * h / 2.0)))
                 .collect::<Vec<_>>()
                 .join(" ")
         };
-        if let Some((hv, _)) = h {
+        if h.is_some() {
             let _ = writeln!(
                 out,
                 "<polyline class=\"fit-heating\" points=\"{}\" fill=\"none\" stroke=\"{HEATING}\" stroke-width=\"0.8\" stroke-dasharray=\"4 2\"/>\n\
                  <polyline class=\"fit-cooling\" points=\"{}\" fill=\"none\" stroke=\"{COOLING}\" stroke-width=\"0.8\" stroke-dasharray=\"4 2\"/>",
-                line(hv / 2.0),
-                line(-hv / 2.0)
+                line(1.0),
+                line(-1.0)
             );
         }
         let _ = writeln!(

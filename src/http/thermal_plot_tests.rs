@@ -8,8 +8,8 @@ use strapcal_procedures::thermal::{
 
 /// One parameter b = c0 + c1·(T − 20) (+ h·s) in m/s², range −40…60 °C.
 fn model(hysteresis: Option<Hysteresis>) -> ThermalModel {
-    let p = 2 + usize::from(hysteresis.is_some());
-    let variances = [1e-10, 1e-14, 1e-12];
+    let p = 2 + hysteresis.as_ref().map_or(0, Hysteresis::terms);
+    let variances = [1e-10, 1e-14, 1e-12, 1e-16];
     ThermalModel {
         version: THERMAL_MODEL_VERSION,
         t0_c: 20.0,
@@ -73,8 +73,16 @@ fn legs_have_their_colours_held_out_points_are_hollow_and_the_fit_has_its_band()
     let h = Hysteresis {
         value: 3e-5,
         u: 1e-6,
+        higher: Vec::new(),
+        u_higher: Vec::new(),
     };
-    let svg = thermal_svg("SB-1 run 4", &model(Some(h)), &points(), 0, &accel_b());
+    let svg = thermal_svg(
+        "SB-1 run 4",
+        &model(Some(h.clone())),
+        &points(),
+        0,
+        &accel_b(),
+    );
     let filled = |colour: &str| {
         svg.matches(&format!(
             "r=\"3.5\" fill=\"{colour}\" stroke=\"{colour}\" stroke-width=\"1.5\""
@@ -120,8 +128,34 @@ fn legs_have_their_colours_held_out_points_are_hollow_and_the_fit_has_its_band()
     for p in &mut wide {
         p.covariance[0][0] = 1e-8;
     }
-    let svg = thermal_svg("", &model(Some(h)), &wide, 0, &accel_b());
+    let svg = thermal_svg("", &model(Some(h.clone())), &wide, 0, &accel_b());
     assert!(!svg.contains("class=\"u-note\""), "{svg}");
+    // A hysteresis that changes with T: h at T₀ is printed and says so, and the leg curves
+    // part as h(T) = h0 + h1·(T − T₀) grows (zero at T = 20 − 3e-5/1e-6 = −10 °C).
+    let changing = Hysteresis {
+        higher: vec![1e-6],
+        u_higher: vec![1e-8],
+        ..h
+    };
+    let svg = thermal_svg("", &model(Some(changing)), &points(), 0, &accel_b());
+    assert!(
+        svg.contains("h(T₀) = 0.00306 ± 0.00010 mg (heating − cooling, changing with T)"),
+        "{svg}"
+    );
+    let first_point = |class: &str| -> (f64, f64) {
+        let at = svg.find(&format!("class=\"{class}\" points=\"")).unwrap();
+        let rest = &svg[at..];
+        let start = rest.find("points=\"").unwrap() + 8;
+        let xy = rest[start..].split(' ').next().unwrap();
+        let (x, y) = xy.split_once(',').unwrap();
+        (x.parse().unwrap(), y.parse().unwrap())
+    };
+    // At −40 °C h = 3e-5 − 60e-6 = −3e-5 m/s²: the heating curve (mid + h/2) lies below the
+    // cooling one there, i.e. at the larger SVG y.
+    let (xh, yh) = first_point("fit-heating");
+    let (xc, yc) = first_point("fit-cooling");
+    assert_eq!(xh, xc);
+    assert!(yh > yc, "heating {yh} cooling {yc}");
 }
 
 #[test]

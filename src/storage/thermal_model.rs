@@ -39,6 +39,12 @@ pub struct ThermalGroupView {
     pub points: Vec<ThermalPoint>,
     /// The held-out points against the model.
     pub held_out: Vec<HeldOutResidual>,
+    /// Ramp only: per point, what was subtracted from the window's own estimate for the
+    /// parameters' change through the window (W1, `station::thermal_run::window_drift`), in
+    /// the model's parameter order; the window's estimate is the point plus it. Empty for
+    /// the soak method and for sets stored before the correction existed.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub window_corrections: Vec<Vec<f64>>,
 }
 
 /// A temperature sensor's calibration against the chamber's reference probe.

@@ -80,13 +80,16 @@ async fn a_ramp_run_measures_both_legs_and_the_hysteresis_and_stores_a_current_s
         for p in &group.model.parameters {
             let h = p
                 .hysteresis
+                .as_ref()
                 .unwrap_or_else(|| panic!("{} has no hysteresis term", p.name));
             assert!(h.value.is_finite() && h.u > 0.0, "{}: {h:?}", p.name);
+            // Its order is the slope's: q − 1 coefficients after h0.
+            assert_eq!(h.terms(), p.order, "{}", p.name);
         }
     }
-    // A constant h per parameter stands for the play's effect −(p(T+h) − p(T−h)), which
-    // varies with the slope of p over the range: its expectation is the average over the
-    // fitted windows.
+    // The fitted h(T) against the play's effect −(p(T+h) − p(T−h)) at every fitted window,
+    // within 4 u(h(T)) (bounded by Σ_j u(h_j)·|T − T0|^j, correlations ignored).
+    let t0_c = set.accelerometer.model.t0_c;
     for (i, p) in set.accelerometer.model.parameters.iter().enumerate() {
         if !p.name.starts_with("b_") {
             continue;
@@ -98,27 +101,29 @@ async fn a_ramp_run_measures_both_legs_and_the_hysteresis_and_stores_a_current_s
             (lo.leg, hi.leg) = (Leg::Soak, Leg::Soak);
             -(truth_at(&spec, &hi, g_unit)[0][i] - truth_at(&spec, &lo, g_unit)[0][i])
         };
-        let fitted: Vec<_> = set.setpoints.iter().filter(|s| !s.held_out).collect();
-        let want = fitted.iter().map(|sp| play(sp)).sum::<f64>() / fitted.len() as f64;
-        let (lo, hi) = fitted
-            .iter()
-            .map(|sp| play(sp))
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
-                (a.min(x), b.max(x))
-            });
-        let h = p.hysteresis.unwrap();
+        let h = p.hysteresis.as_ref().unwrap();
+        let mut worst: f64 = 0.0;
+        for sp in set.setpoints.iter().filter(|s| !s.held_out) {
+            let t = sp.sensor_c[0];
+            let d = (t - t0_c).abs();
+            let u = h.u
+                + h.u_higher
+                    .iter()
+                    .enumerate()
+                    .map(|(j, u)| u * d.powi(j as i32 + 1))
+                    .sum::<f64>();
+            let (fitted, want) = (h.at(t, t0_c), play(sp));
+            worst = worst.max((fitted - want).abs() / u);
+            assert!(
+                (fitted - want).abs() < 4.0 * u,
+                "{} at {t:.1} °C: hysteresis {fitted:.3e} ± {u:.1e}, the play's {want:.3e}",
+                p.name
+            );
+        }
         eprintln!(
-            "{}: hysteresis {:.3e} ± {:.1e} m/s², the block's play alone {want:.3e} on average \
-             over the windows ({lo:.3e} … {hi:.3e})",
-            p.name, h.value, h.u
-        );
-        // A weighted mean of the windows' effects lies among them (4u for the noise).
-        assert!(
-            h.value > lo - 4.0 * h.u && h.value < hi + 4.0 * h.u,
-            "{}: hysteresis {:.3e} ± {:.1e} outside the play's {lo:.3e} … {hi:.3e}",
-            p.name,
-            h.value,
-            h.u
+            "{}: hysteresis at T0 {:.3e} ± {:.1e} m/s², slope {:?}; at the windows within \
+             {worst:.2} u of the play's effect",
+            p.name, h.value, h.u, h.higher
         );
     }
     let detail = store
@@ -143,15 +148,15 @@ async fn a_ramp_run_measures_both_legs_and_the_hysteresis_and_stores_a_current_s
 /// ([`Tally::check`]). The block's play hysteresis is on: the model's hysteresis term takes
 /// it, the truth is taken on each window's own leg, against the model on that leg.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "not reached yet (issue 13 open): on some blocks the motion test takes a rate \
-            step's thermal drift for motion, and the hysteresis holds a direction-dependent \
-            offset beyond its u (docs/thermal.md, Limits)"]
 async fn ramp_sets_are_honest_at_the_held_out_windows() {
     let seeds = crate::sensors::seeds_or(3);
     let config = ramp_config();
     let g_unit = config.station.sensors.g_unit_mps2;
     let mut truth_tally = Tally::default();
     let mut residual_tally = Tally::default();
+    // χ²/ν of each model's fit: the windows scatter about the model as their covariances say
+    // (before the window corrections the gyros' was 60² on the first seed).
+    let mut birge2: Vec<f64> = Vec::new();
     for seed in 0..seeds {
         let spec = thermal_block(64_100 + seed);
         let store = Store::open_in_memory().await.unwrap();
@@ -164,7 +169,7 @@ async fn ramp_sets_are_honest_at_the_held_out_windows() {
             out.report.reason
         );
         let set = out.set.unwrap();
-        for (w, sp) in set.setpoints.iter().enumerate().filter(|(_, s)| s.held_out) {
+        for sp in set.setpoints.iter().filter(|s| s.held_out) {
             let truth = truth_at(&spec, sp, g_unit);
             for (k, (group, index_c)) in [
                 (&set.accelerometer, sp.sensor_c[0]),
@@ -174,30 +179,57 @@ async fn ramp_sets_are_honest_at_the_held_out_windows() {
             .into_iter()
             .enumerate()
             {
-                let at = group.model.evaluate(index_c).unwrap();
-                // The model on this window's leg: the mid curve ± h/2.
-                let s = sp.leg.sign();
+                // The model on this window's leg: the mid curve ± h(T)/2, with its u.
+                let at = group.model.evaluate_on(index_c, sp.leg).unwrap();
                 let diff: Vec<f64> = at
                     .values
                     .iter()
-                    .zip(&group.model.parameters)
                     .zip(&truth[k])
-                    .map(|((a, p), b)| a + s * p.hysteresis.map_or(0.0, |h| h.value) - b)
+                    .map(|(a, b)| a - b)
                     .collect();
-                // The hysteresis term's own u is small next to the curve's; the mid-curve
-                // covariance stands for the model's.
                 truth_tally.add_vector(&diff, &at.covariance);
-                let _ = w;
             }
         }
-        for group in [&set.accelerometer, &set.gyro, &set.channels] {
+        for (name, group) in [
+            ("accelerometer", &set.accelerometer),
+            ("gyro", &set.gyro),
+            ("channels", &set.channels),
+        ] {
+            eprintln!(
+                "seed {seed}: {name} model: Birge ratio {:.2} over {} dof",
+                group.model.birge_ratio, group.model.degrees_of_freedom,
+            );
+            birge2.push(group.model.birge_ratio.powi(2));
             for r in &group.held_out {
                 residual_tally.add_vector(&r.residuals, &r.covariance);
+                let n = r.residuals.len() as f64;
+                if r.chi_squared / n > 4.0 {
+                    let (k, z) =
+                        r.z.iter()
+                            .enumerate()
+                            .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
+                            .unwrap();
+                    eprintln!(
+                        "seed {seed}: {name} held-out window at {:.1} °C ({:?}): χ²/n {:.1}, \
+                         worst z {z:.1} ({})",
+                        r.temperature_c,
+                        r.leg,
+                        r.chi_squared / n,
+                        group.model.parameters[k].name
+                    );
+                }
             }
         }
     }
     residual_tally.check("ramp: held-out compensated residuals");
     truth_tally.check("ramp: parameters at the held-out windows against the truth");
+    // ν ≥ 200 per fit: σ(χ²/ν) ≤ 0.1; the mean over the fits within 1 ± 3.5σ/√m, at least
+    // ±0.2 (the fitted windows' index u holds a curvature bound, which leaves χ²/ν below 1).
+    let m = birge2.len() as f64;
+    let mean = birge2.iter().sum::<f64>() / m;
+    let tol = (3.5 * 0.1 / m.sqrt()).max(0.2);
+    eprintln!("ramp: mean χ²/ν of the fits {mean:.3} (±{tol:.3}) over {m} fits");
+    assert!((mean - 1.0).abs() < tol, "ramp fits: mean χ²/ν {mean}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -17,10 +17,15 @@
 //! of the motion test is the scatter of static steps about their own means, over a dwell
 //! (`sensors.dwell_s`); a rate step lasts much longer (a whole revolution: 36 s at 10 °/s),
 //! and a random walk or flicker adds more variance about the mean of a long segment than of
-//! a short one. So the residuals are taken about their mean within windows of the static
-//! dwell's length (J windows): s² = Σ_j Σ_k∈j (e_k − ē_j)²/(n − J − 2), and
-//! (n − J − 2)·s²/σ² is χ² with n − J − 2 degrees of freedom when the table turns steadily
-//! (`super::stillness::detect_motion`). Over whole revolutions the
+//! a short one. So the residuals are taken about their own straight line within windows of
+//! the static dwell's length (J windows, line ê_j(k) = ē_j + β_j·(k − k̄_j)):
+//! s² = Σ_j Σ_k∈j (e_k − ê_j(k))²/(n − 2J − 2), and (n − 2J − 2)·s²/σ² is χ² with
+//! n − 2J − 2 degrees of freedom when the table turns steadily
+//! (`super::stillness::detect_motion`). The line, not only the mean: during a temperature
+//! ramp the scale factor drifts, and at a large table rate a drift of a few ppm over a
+//! window is a ramp of the reading comparable to the noise of a good gyro (0.5 °C/min,
+//! 100 ppm/°C, 50 °/s: 0.3 °/h over a 2-s window, against 0.2–0.6 °/h of noise per
+//! sample). A drift linear over a window is not motion. Over whole revolutions the
 //! regressors are orthogonal to the constant, so the segment mean is the plain mean and its
 //! standard uncertainty s/√n with s the residual standard deviation (the sinusoid is signal,
 //! not noise, and it averages out). The sums are streamed (constant memory), each axis
@@ -63,7 +68,8 @@ pub struct SinusoidFit {
     centre: [f64; 6],
     xy: [Vector3<f64>; 6],
     yy: [f64; 6],
-    // Per window: its sample count, Σ x, and per axis Σ (y − centre).
+    // Per window: its sample count, Σ x, Σ t·x, and per axis Σ (y − centre) and
+    // Σ t·(y − centre), t the sample's index within its window.
     windows: Vec<Window>,
 }
 
@@ -71,7 +77,17 @@ pub struct SinusoidFit {
 struct Window {
     n: u64,
     x: Vector3<f64>,
+    tx: Vector3<f64>,
     y: [f64; 6],
+    ty: [f64; 6],
+}
+
+impl Window {
+    /// Σ t and Σ t² of t = 0..n−1.
+    fn t_sums(&self) -> (f64, f64) {
+        let n = self.n as f64;
+        (n * (n - 1.0) / 2.0, (n - 1.0) * n * (2.0 * n - 1.0) / 6.0)
+    }
 }
 
 impl SinusoidFit {
@@ -102,19 +118,24 @@ impl SinusoidFit {
             self.windows.push(Window {
                 n: 0,
                 x: Vector3::zeros(),
+                tx: Vector3::zeros(),
                 y: [0.0; 6],
+                ty: [0.0; 6],
             });
         }
         let Some(w) = self.windows.last_mut() else {
             return; // unreachable: a window was pushed at n = 0
         };
+        let t = w.n as f64;
         w.n += 1;
         w.x += x;
+        w.tx += x * t;
         for (k, &yk) in y.iter().enumerate() {
             let d = yk - self.centre[k];
             self.xy[k] += x * d;
             self.yy[k] += d * d;
             w.y[k] += d;
+            w.ty[k] += t * d;
         }
         self.n += 1;
     }
@@ -125,12 +146,13 @@ impl SinusoidFit {
     }
 
     /// Per axis: the residual variance after the fitted constant and sinusoid, about the
-    /// residuals' mean in each window, n − J − 2 degrees of freedom (module docs). `None`
-    /// with fewer than J + 3 samples or when the regressors are degenerate (a table angle
-    /// per sample of a multiple of π, or too little angle swept in all).
+    /// residuals' straight line in each window, n − 2J − 2 degrees of freedom (a window of
+    /// one sample has no slope and costs one; module docs). `None` with fewer than 2J + 3
+    /// samples or when the regressors are degenerate (a table angle per sample of a
+    /// multiple of π, or too little angle swept in all).
     pub fn residual_scatter(&self) -> Option<[Scatter; 6]> {
-        let windows = self.windows.len() as u64;
-        if self.n < windows + 3 {
+        let lines: u64 = self.windows.iter().map(|w| w.n.min(2)).sum();
+        if self.n < lines + 3 {
             return None;
         }
         let inverse = self.xx.try_inverse()?;
@@ -140,17 +162,27 @@ impl SinusoidFit {
         if !(condition.is_finite() && condition < 1e8) {
             return None;
         }
-        let dof = (self.n - windows - 2) as f64;
+        let dof = (self.n - lines - 2) as f64;
         Some(std::array::from_fn(|k| {
             let beta = inverse * self.xy[k];
             let rss = self.yy[k] - beta.dot(&self.xy[k]);
-            // Σ_j (Σ_k∈j e_k)²/n_j: the part of the residuals that is their window means.
+            // Σ_j [(Σ e)²/n_j + (Σ (t − t̄)·e)²/Σ (t − t̄)²] over the windows: the part of the
+            // residuals that is their window lines.
             let between: f64 = self
                 .windows
                 .iter()
                 .map(|w| {
+                    let n = w.n as f64;
                     let sum = w.y[k] - w.x.dot(&beta);
-                    sum * sum / w.n as f64
+                    let (st, stt) = w.t_sums();
+                    let sxx = stt - st * st / n;
+                    let line = if sxx > 0.0 {
+                        let st_e = w.ty[k] - w.tx.dot(&beta) - st / n * sum;
+                        st_e * st_e / sxx
+                    } else {
+                        0.0
+                    };
+                    sum * sum / n + line
                 })
                 .sum();
             Scatter {
@@ -220,7 +252,7 @@ mod tests {
             fit.push(&[w; 6]);
         }
         let s = fit.residual_scatter().unwrap();
-        assert_eq!(s[0].dof, (n - n.div_ceil(2000) - 2) as f64);
+        assert_eq!(s[0].dof, (n - 2 * n.div_ceil(2000) - 2) as f64);
         let ratio = s[0].variance / (sigma * sigma);
         // χ²/dof with 12 000 degrees of freedom: within ±5 % at 4 σ.
         assert!((ratio - 1.0).abs() < 0.05, "{ratio}");
@@ -249,6 +281,34 @@ mod tests {
             whole_turns_u_rad_per_s(&Vector3::zeros(), &site, 10, 1e3, 1.0, 1e-5),
             Vector3::zeros()
         );
+    }
+
+    #[test]
+    fn a_drift_linear_within_the_windows_is_not_taken_for_motion() {
+        // A scale factor drifting on a temperature ramp: the reading ramps by 20 σ over the
+        // turn, ≈ 1.1 σ within each 2-s window; about the window means that alone would be
+        // 1.10× the noise variance (1.1²/12), about the window lines it is the noise.
+        let step = 10f64.to_radians() / 1000.0;
+        let n = 36_000;
+        let sigma = 1e-6;
+        let ramp_per_sample = 20.0 * sigma / n as f64;
+        let ratios: Vec<f64> = (0..20u64)
+            .map(|seed| {
+                let mut rng = StdRng::seed_from_u64(100 + seed);
+                let mut fit = SinusoidFit::new(step, 2000);
+                for k in 0..n {
+                    let e: f64 = rng.sample(StandardNormal);
+                    let w = 0.17 + 5e-5 * (k as f64 * step).cos() + ramp_per_sample * k as f64;
+                    fit.push(&[w + sigma * e; 6]);
+                }
+                fit.residual_scatter().unwrap()[3].variance / (sigma * sigma)
+            })
+            .collect();
+        // The mean of 20 ratios of χ²/35 962 per dof: σ ≈ 0.0017; within ±0.01 (6 σ). Each within
+        // ±0.04 (5 σ of one).
+        let mean = ratios.iter().sum::<f64>() / ratios.len() as f64;
+        assert!((mean - 1.0).abs() < 0.01, "mean {mean}: {ratios:?}");
+        assert!(ratios.iter().all(|r| (r - 1.0).abs() < 0.04), "{ratios:?}");
     }
 
     #[test]

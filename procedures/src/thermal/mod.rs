@@ -11,12 +11,17 @@
 //! Per parameter k the model is
 //!
 //! ```text
-//!     p_k(T) = Σ_{j=0..q_k} c_kj·(T − T0)^j + h_k·s(leg),   s = +½ heating, −½ cooling, 0 soak   (T1)
+//!     p_k(T) = Σ_{j=0..q_k} c_kj·(T − T0)^j + s(leg)·h_k(T),   s = +½ heating, −½ cooling, 0 soak
+//!     h_k(T) = Σ_{j=0..q_k−1} h_kj·(T − T0)^j    (a constant for q_k = 1)                      (T1)
 //! ```
 //!
-//! h_k is the hysteresis (heating minus cooling); it is in the model only when the fitted
+//! h_k(T) is the hysteresis (heating minus cooling); it is in the model only when the fitted
 //! points contain both a heating and a cooling leg, so it is measured and reported, never
-//! hidden in the polynomial. All parameters are fitted at once by generalized least squares
+//! hidden in the polynomial. Its order is that of the polynomial's slope: a block whose
+//! parameters follow its temperature with a play (lagging by h_T heating, leading by h_T
+//! cooling) reads p(T ∓ h_T) ≈ p(T) ∓ h_T·p'(T), a hysteresis −2h_T·p'(T) of order q_k − 1
+//! that a constant misses by up to 2h_T·|Δp'| over the range (with the A-30's quadratic bias
+//! term 0.5 µg/°C² and 0.05 °C of play, 0.01 mg over −40…+60 °C: ten times a ramp window's u). All parameters are fitted at once by generalized least squares
 //! with the block-diagonal observation covariance
 //!
 //! ```text
@@ -34,7 +39,7 @@
 //! values and variances, the cross-parameter correlations ignored) by [`Criterion`]:
 //!
 //! * [`Criterion::Bic`] (the default): BIC = χ²_min + k·ln N, k the number of coefficients
-//!   (with h), N the number of distinct temperatures (points within
+//!   (with the h_kj), N the number of distinct temperatures (points within
 //!   [`SAME_TEMPERATURE_C`] of each other are one temperature). It uses the stated
 //!   covariances, which the soak fits deliver, is deterministic and cheap, and is consistent
 //!   (picks the true order as the data grow).
@@ -69,15 +74,17 @@
 //!
 //! [`ThermalModel::evaluate`] gives the mid curve (s = 0): the compensation applied in
 //! operation, where the block does not know whether it is heating or cooling; |h|/2 is the
-//! error left by that, reported per parameter with its uncertainty.
+//! error left by that, reported per parameter with its uncertainty (h_k0, at T0).
+//! [`ThermalModel::evaluate_on`] gives a leg's curve with its uncertainty, and
 //! [`ThermalModel::residual`] compares a point with the model on the point's own leg.
 //!
 //! # Limits
 //!
 //! First-order errors in variables (the temperature error enters through the local slope;
 //! the curvature's contribution, ½·p''·u_T², is neglected). Points of different temperatures
-//! are taken as independent (no common chamber error). The hysteresis is a constant per
-//! parameter, not a function of T or of the ramp rate.
+//! are taken as independent (no common chamber error). The hysteresis is a polynomial in T
+//! per parameter, not a function of the ramp rate; close after a reversal of the
+//! temperature (within 2h_T of it) a play has not yet switched sides, which (T1) ignores.
 //!
 //! | file | what |
 //! |---|---|
@@ -85,12 +92,14 @@
 //! | [`model`] | [`ThermalModel`]: evaluation, compensated residuals, held-out verification |
 //! | [`probe`] | the block's temperature sensor against the reference probe |
 //! | [`soak`] | streaming soak detection from the temperature and bias trends |
+//! | [`window`] | a ramp window's estimates against the parameters' change through it (W1) |
 
 pub mod model;
 pub mod poly;
 pub mod probe;
 mod scalar;
 pub mod soak;
+pub mod window;
 
 #[cfg(test)]
 mod poly_tests;
@@ -104,6 +113,7 @@ pub use probe::{
     PROBE_MODEL_VERSION, ProbeFitConfig, ProbeModel, ProbePoint, fit_probe, one_point_probe,
 };
 pub use soak::{SoakConfig, SoakDetector, SoakStatus, SoakTrends, Trend};
+pub use window::{accel_window_bias, gyro_window_bias};
 
 use crate::error::{ProcedureError, Result};
 use nalgebra::DMatrix;

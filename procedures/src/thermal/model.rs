@@ -7,16 +7,39 @@ use crate::error::{ProcedureError, Result};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
-/// The serialized form's version ([`ThermalModel::version`]).
-pub const THERMAL_MODEL_VERSION: u32 = 1;
+/// The serialized form's version ([`ThermalModel::version`]). Version 2 added the
+/// hysteresis' change with temperature ([`Hysteresis::higher`]); a version-1 model (a
+/// constant hysteresis) still loads and evaluates.
+pub const THERMAL_MODEL_VERSION: u32 = 2;
 
-/// A fitted hysteresis h_k (heating minus cooling), in the parameter's unit.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+/// A fitted hysteresis h_k(T) = h_k0 + h_k1·(T − T0) + … (heating minus cooling), in the
+/// parameter's unit (module docs of [`super`], "Hysteresis").
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Hysteresis {
-    /// h_k.
+    /// h_k0, the hysteresis at T0.
     pub value: f64,
     /// Its standard uncertainty.
     pub u: f64,
+    /// h_k1, h_k2, …, in unit/°C^j (empty: a constant hysteresis, as every version-1 model).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub higher: Vec<f64>,
+    /// Their standard uncertainties.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub u_higher: Vec<f64>,
+}
+
+impl Hysteresis {
+    /// The number of coefficients, h_k0 included.
+    pub fn terms(&self) -> usize {
+        1 + self.higher.len()
+    }
+
+    /// h_k at `t_c` for a model expanded about `t0_c` (no uncertainty: that needs the
+    /// model's covariance, [`ThermalModel::evaluate_on`]).
+    pub fn at(&self, t_c: f64, t0_c: f64) -> f64 {
+        let d = t_c - t0_c;
+        self.higher.iter().rev().fold(0.0, |acc, h| (acc + h) * d) + self.value
+    }
 }
 
 /// One parameter's polynomial.
@@ -55,7 +78,7 @@ pub struct ThermalModel {
     /// The parameters, in the order of the fit's configuration.
     pub parameters: Vec<ThermalParameter>,
     /// Full covariance of all coefficients, rows. Order: parameter by parameter,
-    /// c_k0, c_k1, …, c_kq_k, then h_k if fitted.
+    /// c_k0, c_k1, …, c_kq_k, then h_k0, h_k1, … if fitted.
     pub covariance: Vec<Vec<f64>>,
     /// rᵀV⁻¹r at the solution.
     pub chi_squared: f64,
@@ -88,7 +111,8 @@ fn is_zero(x: &f64) -> bool {
     *x == 0.0
 }
 
-/// The model at one temperature (mid curve: hysteresis term 0).
+/// The model at one temperature: on the mid curve (hysteresis term 0,
+/// [`ThermalModel::evaluate`]) or on a leg ([`ThermalModel::evaluate_on`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ThermalEvaluation {
     /// The temperature, °C.
@@ -140,8 +164,8 @@ impl ThermalModel {
                 reason,
             })
         };
-        if self.version != THERMAL_MODEL_VERSION {
-            return bad("unsupported version (expected 1)");
+        if !(1..=THERMAL_MODEL_VERSION).contains(&self.version) {
+            return bad("unsupported version (expected 1 or 2)");
         }
         let mut offsets = Vec::with_capacity(self.parameters.len());
         let mut p = 0;
@@ -152,8 +176,13 @@ impl ThermalModel {
             if par.coefficients.len() != par.order + 1 {
                 return bad("a parameter's coefficient count is not its order + 1");
             }
+            if let Some(h) = &par.hysteresis
+                && (h.higher.len() != h.u_higher.len() || (self.version < 2 && h.terms() > 1))
+            {
+                return bad("a hysteresis' higher terms do not match their u or the version");
+            }
             offsets.push(p);
-            p += par.order + 1 + usize::from(par.hysteresis.is_some());
+            p += par.order + 1 + par.hysteresis.as_ref().map_or(0, Hysteresis::terms);
         }
         if self.covariance.len() != p || self.covariance.iter().any(|r| r.len() != p) {
             return bad("the covariance is not square over all coefficients");
@@ -181,7 +210,8 @@ impl ThermalModel {
         let mut slopes = DVector::zeros(n);
         for (k, par) in self.parameters.iter().enumerate() {
             let c = DVector::from_column_slice(&par.coefficients);
-            let row = scalar::row(d, par.order, par.hysteresis.is_some(), s);
+            let h_terms = par.hysteresis.as_ref().map_or(0, Hysteresis::terms);
+            let row = scalar::row(d, par.order, h_terms, s);
             for (j, v) in row.iter().enumerate() {
                 g[(k, offsets[k] + j)] = *v;
             }
@@ -189,8 +219,11 @@ impl ThermalModel {
             for j in 1..=par.order {
                 gs[(k, offsets[k] + j)] = j as f64 * d.powi(j as i32 - 1);
             }
-            values[k] =
-                row.rows(0, par.order + 1).dot(&c) + par.hysteresis.map_or(0.0, |h| h.value * s);
+            values[k] = row.rows(0, par.order + 1).dot(&c)
+                + par
+                    .hysteresis
+                    .as_ref()
+                    .map_or(0.0, |h| s * h.at(t_c, self.t0_c));
             slopes[k] = scalar::slope(&c, par.order, d);
         }
         (values, g, slopes, gs)
@@ -267,9 +300,16 @@ impl ThermalModel {
     /// covariance G·C·Gᵀ and the slopes ∂p/∂T. Refuses temperatures outside
     /// [`Self::usable_range_c`] (module docs: range policy) and NaN.
     pub fn evaluate(&self, t_c: f64) -> Result<ThermalEvaluation> {
+        self.evaluate_on(t_c, Leg::Soak)
+    }
+
+    /// Every parameter at `t_c` on `leg`: the mid curve plus s·h_k(T) (s = ±½ heating and
+    /// cooling, 0 soaked), its covariance with the hysteresis coefficients' share; otherwise
+    /// as [`Self::evaluate`].
+    pub fn evaluate_on(&self, t_c: f64, leg: Leg) -> Result<ThermalEvaluation> {
         let (offsets, p, c) = self.layout()?;
         self.check_temperature(t_c)?;
-        let (values, g, slopes, gs) = self.at(t_c, 0.0, &offsets, p);
+        let (values, g, slopes, gs) = self.at(t_c, leg.sign(), &offsets, p);
         let mut cov = &g * &c * g.transpose();
         if let Some(shared) = &self.shared_covariance {
             cov += self.shared_matrix(shared)?;
@@ -288,6 +328,22 @@ impl ThermalModel {
                 .map(|v| v.max(0.0).sqrt())
                 .collect(),
         })
+    }
+
+    /// The parameter values at `t_c` on `leg`, without the range check and without a
+    /// covariance: for the corrections of [`super::window`] (W1), which look at most a
+    /// window's span beyond the fitted indexes. Not for compensation ([`Self::evaluate`]).
+    /// Errors: an inconsistent model, a non-finite `t_c`.
+    pub fn values_on(&self, t_c: f64, leg: Leg) -> Result<Vec<f64>> {
+        let (offsets, p, _) = self.layout()?;
+        if !t_c.is_finite() {
+            return Err(ProcedureError::InvalidArgument {
+                field: "temperature",
+                reason: "not finite",
+            });
+        }
+        let (values, ..) = self.at(t_c, leg.sign(), &offsets, p);
+        Ok(values.iter().copied().collect())
     }
 
     /// The compensated residual of one point: r = values − p(T, s(leg)), with

@@ -3,7 +3,7 @@
 //! joint generalized least squares with errors in the temperature (module docs, T1–T3).
 
 use super::model::{Hysteresis, THERMAL_MODEL_VERSION, ThermalModel, ThermalParameter};
-use super::scalar::{self, CONVERGED_FRACTION_OF_U, MAX_PASSES, ScalarObs};
+use super::scalar::{self, CONVERGED_FRACTION_OF_U, MAX_PASSES, ScalarObs, hysteresis_terms};
 use super::{MAX_ORDER, SAME_TEMPERATURE_C, check_covariance, distinct_groups, from_lsq};
 use crate::error::{ProcedureError, Result};
 use crate::sensor::NoiseSource;
@@ -244,8 +244,16 @@ pub fn fit_thermal(points: &[ThermalPoint], config: &ThermalFitConfig) -> Result
         }
     }
 
-    // Columns: parameter by parameter, c_k0..c_kq then h_k.
-    let width: Vec<usize> = orders.iter().map(|q| q + 1 + usize::from(with_h)).collect();
+    // Columns: parameter by parameter, c_k0..c_kq then h_k0..h_k(q−1).
+    let h_terms: Vec<usize> = orders
+        .iter()
+        .map(|&q| hysteresis_terms(q, with_h))
+        .collect();
+    let width: Vec<usize> = orders
+        .iter()
+        .zip(&h_terms)
+        .map(|(q, h)| q + 1 + h)
+        .collect();
     let offsets: Vec<usize> = width
         .iter()
         .scan(0, |acc, w| {
@@ -272,7 +280,7 @@ pub fn fit_thermal(points: &[ThermalPoint], config: &ThermalFitConfig) -> Result
                 if j <= q {
                     format!("{name} c{j}")
                 } else {
-                    format!("{name} h")
+                    format!("{name} h{}", j - q - 1)
                 }
             })
         })
@@ -303,7 +311,7 @@ pub fn fit_thermal(points: &[ThermalPoint], config: &ThermalFitConfig) -> Result
                 .l();
             let mut x = DMatrix::<f64>::zeros(n, p_total);
             for k in 0..n {
-                let r = scalar::row(d, orders[k], with_h, pt.leg.sign());
+                let r = scalar::row(d, orders[k], h_terms[k], pt.leg.sign());
                 for (j, v) in r.iter().enumerate() {
                     x[(k, offsets[k] + j)] = *v;
                 }
@@ -344,9 +352,16 @@ pub fn fit_thermal(points: &[ThermalPoint], config: &ThermalFitConfig) -> Result
                 order: q,
                 coefficients: (0..=q).map(|j| beta[o + j]).collect(),
                 u_coefficients: (0..=q).map(|j| cov[(o + j, o + j)].sqrt()).collect(),
-                hysteresis: with_h.then(|| Hysteresis {
-                    value: beta[o + q + 1],
-                    u: cov[(o + q + 1, o + q + 1)].sqrt(),
+                hysteresis: with_h.then(|| {
+                    let h = o + q + 1;
+                    Hysteresis {
+                        value: beta[h],
+                        u: cov[(h, h)].sqrt(),
+                        higher: (1..h_terms[k]).map(|j| beta[h + j]).collect(),
+                        u_higher: (1..h_terms[k])
+                            .map(|j| cov[(h + j, h + j)].sqrt())
+                            .collect(),
+                    }
                 }),
                 order_scores: scores[k].clone(),
             }

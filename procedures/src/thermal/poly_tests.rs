@@ -156,8 +156,10 @@ fn monte_carlo(ramp: bool, seeds: u64) -> (Tally, Tally, Tally, f64) {
         let mut truth_vec = Vec::new();
         for (k, par) in model.parameters.iter().enumerate() {
             truth_vec.extend_from_slice(&QUADRATIC[k][..3]);
-            if par.hysteresis.is_some() {
+            if let Some(h) = &par.hysteresis {
+                // A constant true hysteresis: h_k0 = h, h_k1.. = 0.
                 truth_vec.push(HYSTERESIS[k]);
+                truth_vec.extend(h.higher.iter().map(|_| 0.0));
             }
         }
         let est: Vec<f64> = model
@@ -165,7 +167,10 @@ fn monte_carlo(ramp: bool, seeds: u64) -> (Tally, Tally, Tally, f64) {
             .iter()
             .flat_map(|p| {
                 let mut v = p.coefficients.clone();
-                v.extend(p.hysteresis.map(|h| h.value));
+                if let Some(h) = &p.hysteresis {
+                    v.push(h.value);
+                    v.extend(&h.higher);
+                }
                 v
             })
             .collect();
@@ -179,7 +184,7 @@ fn monte_carlo(ramp: bool, seeds: u64) -> (Tally, Tally, Tally, f64) {
             coef.add(d[j] / c[(j, j)].sqrt());
         }
         for (par, truth) in model.parameters.iter().zip(HYSTERESIS) {
-            if let Some(h) = par.hysteresis
+            if let Some(h) = &par.hysteresis
                 && truth != 0.0
             {
                 hyst.add((h.value - truth) / h.u);
@@ -229,8 +234,9 @@ fn ramp_fit_measures_the_hysteresis_with_honest_uncertainty() {
         &config(OrderChoice::Fixed(2)),
     )
     .unwrap();
-    let h = model.parameters[0].hysteresis.unwrap();
+    let h = model.parameters[0].hysteresis.as_ref().unwrap();
     assert!(h.value / h.u > 4.0, "{h:?}");
+    assert_eq!(h.terms(), 2, "a quadratic's hysteresis is linear in T");
 }
 
 #[test]
@@ -346,9 +352,35 @@ fn evaluation_gives_values_slopes_and_refuses_outside_the_range() {
     assert!(wider.evaluate(hi + 1.0).is_ok());
     // Serde: versioned, plain, lowercase legs.
     let json = serde_json::to_string(&model).unwrap();
-    assert!(json.contains("\"version\":1"));
+    assert!(json.contains("\"version\":2"));
     let back: ThermalModel = serde_json::from_str(&json).unwrap();
-    assert_eq!((back.version, back.parameters.len()), (1, 4));
+    assert_eq!((back.version, back.parameters.len()), (2, 4));
+    // A version-1 model (constant hysteresis, no `higher` keys) still loads and evaluates;
+    // one claiming version 1 with a changing hysteresis is refused.
+    let mut rng = StdRng::seed_from_u64(8);
+    let mut v1 = fit_thermal(
+        &data(&mut rng, &QUADRATIC, true),
+        &config(OrderChoice::Fixed(1)),
+    )
+    .unwrap();
+    v1.version = 1;
+    let v1_json = serde_json::to_string(&v1).unwrap();
+    assert!(!v1_json.contains("higher"), "{v1_json}");
+    let v1_back: ThermalModel = serde_json::from_str(&v1_json).unwrap();
+    assert!(v1_back.evaluate_on(20.0, Leg::Cooling).is_ok());
+    let mut ramp2 = fit_thermal(
+        &data(&mut rng, &QUADRATIC, true),
+        &config(OrderChoice::Fixed(2)),
+    )
+    .unwrap();
+    ramp2.version = 1;
+    assert!(
+        ramp2
+            .evaluate(20.0)
+            .unwrap_err()
+            .to_string()
+            .contains("version")
+    );
     let close = |a: f64, b: f64| (a - b).abs() <= 1e-14 * a.abs().max(b.abs());
     assert!(
         back.covariance
@@ -523,4 +555,52 @@ fn a_shared_error_is_in_the_evaluation_not_in_the_residuals() {
     let mut asym = shared_cov.clone();
     asym[0][1] = 1.0;
     assert!(model.with_shared_covariance(asym).is_err());
+}
+
+/// A block whose parameters follow its temperature with a play of ±`PLAY_C`: heating they
+/// are at T − h_T, cooling at T + h_T, so heating minus cooling is −2h_T·p'(T), linear in T
+/// for the quadratic truth (1e-3 m/s² of bias hysteresis change over −40…+60 °C, 5 σ).
+const PLAY_C: f64 = 1.0;
+
+/// Fitted at FIT_C on both legs; held out at HELD_OUT_C on both legs.
+fn play_data(rng: &mut StdRng) -> Vec<ThermalPoint> {
+    let mut pts = Vec::new();
+    for (temps, held_out) in [(&FIT_C[..], false), (&HELD_OUT_C[..], true)] {
+        for &t in temps {
+            for leg in [Leg::Heating, Leg::Cooling] {
+                let mut p = point(rng, &QUADRATIC, t, leg, held_out);
+                let shift = -2.0 * leg.sign() * PLAY_C;
+                for (k, v) in p.values.iter_mut().enumerate() {
+                    *v += truth(&QUADRATIC, k, t + shift)
+                        - truth(&QUADRATIC, k, t)
+                        - HYSTERESIS[k] * leg.sign();
+                }
+                pts.push(p);
+            }
+        }
+    }
+    pts
+}
+
+#[test]
+fn a_play_hysteresis_that_changes_with_temperature_is_fitted_and_verified_honestly() {
+    let (mut held, mut hyst) = (Tally::default(), Tally::default());
+    for seed in 0..250 {
+        let mut rng = StdRng::seed_from_u64(1_000 + seed);
+        let pts = play_data(&mut rng);
+        let model = fit_thermal(&pts, &config(OrderChoice::Fixed(2))).unwrap();
+        for r in verify_held_out(&model, &pts).unwrap() {
+            r.z.iter().for_each(|&z| held.add(z));
+        }
+        // The leg curves against the truth at a held-out temperature: h_k(T) = −2h_T·p'(T).
+        for &t in &HELD_OUT_C {
+            let on = model.evaluate_on(t, Leg::Heating).unwrap();
+            for k in 0..4 {
+                let want = truth(&QUADRATIC, k, t - PLAY_C);
+                hyst.add((on.values[k] - want) / on.u[k]);
+            }
+        }
+    }
+    held.check("play: held-out residuals on both legs");
+    hyst.check("play: the heating curve against the truth at held-out temperatures");
 }

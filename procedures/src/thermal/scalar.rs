@@ -1,4 +1,5 @@
-//! One scalar polynomial y = Σ_j a_j·(x − x0)^j (+ h·s) by weighted least squares with
+//! One scalar polynomial y = Σ_j a_j·(x − x0)^j (+ s·Σ_j h_j·(x − x0)^j, the hysteresis
+//! polynomial of [`hysteresis_terms`] terms) by weighted least squares with
 //! errors in x (effective variance), and the order criteria on it: the per-parameter order
 //! selection of [`super::poly`] and the probe fit of [`super::probe`] share it.
 
@@ -31,7 +32,7 @@ pub(crate) struct ScalarObs {
 /// The result of a scalar fit.
 #[derive(Clone, Debug)]
 pub(crate) struct ScalarFit {
-    /// a_0..a_q (then h with `with_h`).
+    /// a_0..a_q (then h_0.. with `with_h`).
     pub coef: DVector<f64>,
     /// Their covariance.
     pub cov: DMatrix<f64>,
@@ -49,23 +50,32 @@ impl ScalarFit {
     /// The polynomial's value (hysteresis term for sign s included), its variance from the
     /// coefficients and its slope dy/dx at x.
     pub fn predict(&self, x: f64, s: f64) -> (f64, f64, f64) {
-        let g = row(x - self.x0, self.order, self.coef.len() > self.order + 1, s);
+        let g = row(x - self.x0, self.order, self.coef.len() - self.order - 1, s);
         let value = g.dot(&self.coef);
         let var = (g.transpose() * &self.cov * &g)[(0, 0)];
         (value, var, slope(&self.coef, self.order, x - self.x0))
     }
 }
 
-/// The design row [1, d, d², …, d^q, (s)] (T1).
-pub(crate) fn row(d: f64, order: usize, with_h: bool, s: f64) -> DVector<f64> {
-    let mut r = DVector::zeros(order + 1 + usize::from(with_h));
+/// The number of hysteresis coefficients of a polynomial of `order` (T1): none without
+/// heating and cooling data, else `order` (h_0..h_{q−1}, the order of the slope: a play of
+/// the temperature by ±h_T shifts p by ∓h_T·p'(T), a polynomial of order q − 1).
+pub(crate) fn hysteresis_terms(order: usize, with_h: bool) -> usize {
+    if with_h { order.max(1) } else { 0 }
+}
+
+/// The design row [1, d, d², …, d^q, s, s·d, …, s·d^(h−1)] (T1), h = `h_terms`.
+pub(crate) fn row(d: f64, order: usize, h_terms: usize, s: f64) -> DVector<f64> {
+    let mut r = DVector::zeros(order + 1 + h_terms);
     let mut p = 1.0;
-    for j in 0..=order {
-        r[j] = p;
+    for j in 0..=order.max(h_terms.saturating_sub(1)) {
+        if j <= order {
+            r[j] = p;
+        }
+        if j < h_terms {
+            r[order + 1 + j] = s * p;
+        }
         p *= d;
-    }
-    if with_h {
-        r[order + 1] = s;
     }
     r
 }
@@ -90,18 +100,19 @@ pub(crate) fn fit_scalar(
     order: usize,
     with_h: bool,
 ) -> Result<ScalarFit> {
-    let p = order + 1 + usize::from(with_h);
+    let h_terms = hysteresis_terms(order, with_h);
+    let p = order + 1 + h_terms;
     let names: Vec<String> = (0..p)
         .map(|j| {
             if j <= order {
                 format!("a{j}")
             } else {
-                "h".into()
+                format!("h{}", j - order - 1)
             }
         })
         .collect();
     let design = DMatrix::from_fn(obs.len(), p, |r, c| {
-        row(obs[r].x - x0, order, with_h, obs[r].s)[c]
+        row(obs[r].x - x0, order, h_terms, obs[r].s)[c]
     });
     let y = DVector::from_iterator(obs.len(), obs.iter().map(|o| o.y));
     let mut coef = DVector::zeros(p);
@@ -151,7 +162,7 @@ pub(crate) fn score(
         Criterion::Bic => {
             // BIC = χ² + k·ln N, N distinct temperatures.
             let fit = fit_scalar(what, obs, x0, order, with_h)?;
-            let k = (order + 1 + usize::from(with_h)) as f64;
+            let k = (order + 1 + hysteresis_terms(order, with_h)) as f64;
             Ok(fit.chi_squared + k * (n_groups as f64).ln())
         }
         Criterion::LeaveOneTemperatureOut => {

@@ -84,16 +84,23 @@ impl ChannelShift {
         Ok(Self { alpha, beta })
     }
 
-    /// Applies the shift to a triad's parameters (named as `procedures::sensor`: `S_xy`,
-    /// `b_x`, `M_zy`, `G_x`, …; the row is the axis after the underscore) and covariance;
-    /// `first_axis` 0 for the accelerometers, 3 for the gyros.
-    pub(super) fn apply(
+    /// The shift back: r = (r' − β)/α.
+    pub(super) fn inverse(&self) -> Self {
+        Self {
+            alpha: self.alpha.map(|a| 1.0 / a),
+            beta: std::array::from_fn(|i| -self.beta[i] / self.alpha[i]),
+        }
+    }
+
+    /// Applies the shift to a triad's parameter values (named as `procedures::sensor`:
+    /// `S_xy`, `b_x`, `M_zy`, `G_x`, …; the row is the axis after the underscore);
+    /// `first_axis` 0 for the accelerometers, 3 for the gyros. Returns each value's factor.
+    pub(super) fn apply_values(
         &self,
         names: &[&str],
         values: &mut [f64],
-        covariance: &mut DMatrix<f64>,
         first_axis: usize,
-    ) {
+    ) -> Vec<f64> {
         let row = |name: &str| match name.split('_').nth(1).and_then(|a| a.chars().next()) {
             Some('x') => 0,
             Some('y') => 1,
@@ -108,6 +115,18 @@ impl ChannelShift {
                 values[j] += self.beta[i];
             }
         }
+        jacobian
+    }
+
+    /// [`Self::apply_values`] and the covariance J·Σ·Jᵀ.
+    pub(super) fn apply(
+        &self,
+        names: &[&str],
+        values: &mut [f64],
+        covariance: &mut DMatrix<f64>,
+        first_axis: usize,
+    ) {
+        let jacobian = self.apply_values(names, values, first_axis);
         for r in 0..names.len() {
             for c in 0..names.len() {
                 covariance[(r, c)] *= jacobian[r] * jacobian[c];

@@ -22,6 +22,7 @@ mod ramp;
 mod ramp_model;
 mod setpoint;
 mod soak;
+mod window_drift;
 
 use strapcal_drivers::Board;
 use strapcal_drivers::chamber::Chamber;
@@ -198,14 +199,14 @@ fn hysteresis_summary(set: &ThermalSetView) -> Option<String> {
             .model
             .parameters
             .iter()
-            .filter_map(|p| p.hysteresis.map(|h| (p, h)))
+            .filter_map(|p| p.hysteresis.as_ref().map(|h| (p, h)))
             .max_by(|a, b| {
                 let z = |h: &strapcal_procedures::thermal::Hysteresis| (h.value / h.u).abs();
-                z(&a.1).total_cmp(&z(&b.1))
+                z(a.1).total_cmp(&z(b.1))
             });
         if let Some((p, h)) = largest {
             parts.push(format!(
-                "{what}: largest {} = {:.3e} ± {:.1e} {}",
+                "{what}: largest {} = {:.3e} ± {:.1e} {} at T0",
                 p.name, h.value, h.u, p.unit
             ));
         }

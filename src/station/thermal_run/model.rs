@@ -44,6 +44,7 @@ use super::channels::MonitorChannels;
 use super::ramp::RampResult;
 use super::ramp_model;
 use super::setpoint::{SetpointResult, TemperatureReading};
+use super::window_drift::{self, Triad};
 use crate::config::{Config, OrderCriterion};
 use crate::station::error::RunError;
 use crate::storage::{
@@ -118,7 +119,8 @@ pub fn thermal_set(
         probe_soaks,
         shared_u_c,
         probes,
-        ramp.is_some(),
+        // How the block was moving as the ramp began: its start soak's last reading.
+        ramp.map(|r| r.soaks.first().map_or(0.0, |s| s.reading.rate_c_per_min)),
         channel_names,
         monitor,
         config,
@@ -215,12 +217,13 @@ fn fit_models(
     probe_soaks: Vec<ProbeSoakView>,
     shared_u_c: [f64; 3],
     probes: Vec<ProbeModel>,
-    is_ramp: bool,
+    ramp_start_rate_c_per_min: Option<f64>,
     channel_names: &[String],
     monitor: &MonitorChannels,
     config: &Config,
     r: f64,
 ) -> Result<ThermalSetView, RunError> {
+    let is_ramp = ramp_start_rate_c_per_min.is_some();
     let t = &config.station.thermal;
     let reference = config.reference();
     let select = |criterion| OrderChoice::Select {
@@ -254,6 +257,7 @@ fn fit_models(
             model,
             points,
             held_out,
+            window_corrections: Vec::new(),
         })
     };
     let point = |i: usize, k: usize, values: Vec<f64>, cov: DMatrix<f64>| ThermalPoint {
@@ -308,6 +312,59 @@ fn fit_models(
         })
         .collect::<Result<_, _>>()?;
 
+    // Each window's estimate: shifted to the model's channel set (ramp), less its
+    // correction for the parameters' change through the window (ramp, window_drift.rs),
+    // less the shared part.
+    let estimate_points = |k: usize, corrections: &[Vec<f64>]| -> Vec<ThermalPoint> {
+        results
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                let (params, mut own, shift_from) = match k {
+                    0 => (&s.accel.parameters, s.accel.covariance.clone(), 0),
+                    _ => (&s.gyro.parameters, s.gyro.covariance.clone(), 3),
+                };
+                let mut p: Vec<f64> = params.iter().map(|p| p.value).collect();
+                if let Some(shift) = &shifts[i] {
+                    let names: Vec<&str> = params.iter().map(|p| p.name.as_str()).collect();
+                    shift.apply(&names, &mut p, &mut own, shift_from);
+                }
+                if let Some(c) = corrections.get(i) {
+                    p.iter_mut().zip(c).for_each(|(v, c)| *v -= c);
+                }
+                let cov = own - shared(&p, r);
+                point(i, k, p, cov)
+            })
+            .collect()
+    };
+    let windows = if is_ramp {
+        Some(window_drift::Windows::new(
+            results,
+            &setpoints,
+            &probes,
+            &channels,
+            ramp_start_rate_c_per_min.unwrap_or(0.0),
+            config,
+        )?)
+    } else {
+        None
+    };
+    let group = |k: usize, triad: Triad, names: Vec<ParameterName>, p0: Vec<f64>, label: String| {
+        let fit_with = |c: &[Vec<f64>]| {
+            fit(
+                names.clone(),
+                estimate_points(k, c),
+                shared(&p0, r),
+                k,
+                label.clone(),
+            )
+        };
+        match &windows {
+            None => fit_with(&[]),
+            Some(w) => window_drift::iterate(fit_with, |model| w.corrections(model, triad)),
+        }
+    };
+
     let accel_names = names(
         results[0]
             .accel
@@ -315,55 +372,27 @@ fn fit_models(
             .iter()
             .map(|p| (&p.name, p.unit)),
     );
-    let accel_points = results
-        .iter()
-        .enumerate()
-        .map(|(i, s)| {
-            let mut p: Vec<f64> = s.accel.parameters.iter().map(|p| p.value).collect();
-            let mut own = s.accel.covariance.clone();
-            if let Some(shift) = &shifts[i] {
-                let names: Vec<&str> = s.accel.parameters.iter().map(|p| p.name.as_str()).collect();
-                shift.apply(&names, &mut p, &mut own, 0);
-            }
-            let cov = own - shared(&p, r);
-            point(i, 0, p, cov)
-        })
-        .collect();
     let p0: Vec<f64> = results[0]
         .accel
         .parameters
         .iter()
         .map(|p| p.value)
         .collect();
-    let accelerometer = fit(
-        accel_names,
-        accel_points,
-        shared(&p0, r),
+    let accelerometer = group(
         0,
+        Triad::Accelerometers,
+        accel_names,
+        p0,
         format!("{t_accel} (accelerometers), calibrated against the chamber's probe"),
     )?;
 
     let gyro_names = names(results[0].gyro.parameters.iter().map(|p| (&p.name, p.unit)));
-    let gyro_points = results
-        .iter()
-        .enumerate()
-        .map(|(i, s)| {
-            let mut p: Vec<f64> = s.gyro.parameters.iter().map(|p| p.value).collect();
-            let mut own = s.gyro.covariance.clone();
-            if let Some(shift) = &shifts[i] {
-                let names: Vec<&str> = s.gyro.parameters.iter().map(|p| p.name.as_str()).collect();
-                shift.apply(&names, &mut p, &mut own, 3);
-            }
-            let cov = own - shared(&p, r);
-            point(i, 1, p, cov)
-        })
-        .collect();
     let p0: Vec<f64> = results[0].gyro.parameters.iter().map(|p| p.value).collect();
-    let gyro = fit(
-        gyro_names,
-        gyro_points,
-        shared(&p0, r),
+    let gyro = group(
         1,
+        Triad::Gyros,
+        gyro_names,
+        p0,
         format!("{t_gyro} (gyros), calibrated against the chamber's probe"),
     )?;
 

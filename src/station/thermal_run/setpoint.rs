@@ -16,6 +16,7 @@ use strapcal_drivers::chamber::Chamber;
 use strapcal_drivers::rig::Rig;
 use strapcal_drivers::{Board, InputSource};
 use strapcal_procedures::ChannelEstimate;
+use strapcal_procedures::sensor::segments::SegmentMean;
 use strapcal_procedures::sensor::{AccelEstimate, GyroEstimate};
 use strapcal_procedures::stats::RunningStats;
 use strapcal_procedures::thermal::Leg;
@@ -67,6 +68,11 @@ pub struct SetpointResult {
     pub accel: AccelEstimate,
     /// The gyro estimate (channel uncertainty included).
     pub gyro: GyroEstimate,
+    /// The sensor run's averaged segments (ids as the run numbered them within the window),
+    /// with each segment's mean nominal volts of the two temperature sensors (`None` when
+    /// the board streamed no temperatures with them): on a ramp, where each segment sits
+    /// along the window's temperature span ([`super::window_drift`]).
+    pub segments: Vec<(SegmentMean, Option<[f64; 2]>)>,
 }
 
 /// Calibrates at `setpoint_c`; the steps recorded there carry the setpoint in their names.
@@ -172,6 +178,17 @@ pub async fn calibrate_here(
         g.spec.id += first_id;
     }
     let sensors = sensors?;
+    let segments = sensors
+        .means
+        .iter()
+        .map(|m| {
+            let volts = log.segments[s0..]
+                .iter()
+                .find(|g| g.spec.id == m.spec.id + first_id)
+                .and_then(|g| g.mean_temperature_v());
+            (*m, volts)
+        })
+        .collect();
     let after = read_temperatures(board, ctx, chamber, config, channels, progress).await?;
     let (Some(accel), Some(gyro)) = (sensors.accel, sensors.gyro) else {
         return Err(RunError::BadData {
@@ -190,6 +207,7 @@ pub async fn calibrate_here(
         channels: channel_out.estimates,
         accel,
         gyro,
+        segments,
     })
 }
 
