@@ -7,9 +7,16 @@
 //! default thermal behaviour (τ = 30 min); prints the block time simulated (the chamber
 //! air's clock, = the chamber time), the wall time and their ratio, the size of the SQLite
 //! file, and the held-out residuals: the mean χ²/n of their vectors and the RMS of the
-//! accelerometer-bias residuals (mg) and gyro-bias residuals (°/h).
+//! accelerometer-bias residuals (mg) and gyro-bias residuals (°/h); and what the methods are
+//! compared by, each model against the simulated truth at its held-out windows
+//! (`tests/station/thermal_truth.rs`): the RMS and largest error of the accelerometer and
+//! gyro biases and scale factors, and the mean z² of those errors against the model's u.
 
 use std::time::Instant;
+
+#[path = "../tests/station/thermal_truth.rs"]
+#[allow(dead_code)]
+mod thermal_truth;
 
 use strapcal::config::{Config, ThermalMethod};
 use strapcal::station::boards::mock_site;
@@ -94,6 +101,56 @@ async fn one(label: &str, method: ThermalMethod) {
         }
     }
     let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt();
+    // The models against the truth at the held-out windows, on each window's leg.
+    let g_unit = config.station.sensors.g_unit_mps2;
+    let mut errors: [Vec<f64>; 4] = Default::default();
+    let mut z2 = Vec::new();
+    for sp in set.setpoints.iter().filter(|s| s.held_out) {
+        let truth = thermal_truth::truth_at(&spec, sp, g_unit);
+        for (k, group, index_c) in [
+            (0, &set.accelerometer, sp.sensor_c[0]),
+            (1, &set.gyro, sp.sensor_c[1]),
+        ] {
+            let at = group.model.evaluate_on(index_c, sp.leg).unwrap();
+            for (j, p) in group.model.parameters.iter().enumerate() {
+                let e = at.values[j] - truth[k][j];
+                let diagonal = matches!(
+                    p.name.as_str(),
+                    "S_xx" | "S_yy" | "S_zz" | "M_xx" | "M_yy" | "M_zz"
+                );
+                if p.name.starts_with("b_") {
+                    errors[2 * k].push(
+                        e * if k == 0 {
+                            1e3 / 9.80665
+                        } else {
+                            3600f64.to_degrees()
+                        },
+                    );
+                } else if diagonal {
+                    errors[2 * k + 1].push(e * 1e6);
+                } else {
+                    continue;
+                }
+                z2.push((e / at.u[j]).powi(2));
+            }
+        }
+    }
+    let max_abs = |v: &[f64]| v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    println!(
+        "{label}: against the truth at the held-out windows — accel bias RMS {:.4} mg (max \
+         {:.4}), accel scale RMS {:.2} ppm (max {:.2}), gyro bias RMS {:.3} °/h (max {:.3}), \
+         gyro scale RMS {:.2} ppm (max {:.2}); mean z² {:.2} over {}",
+        rms(&errors[0]),
+        max_abs(&errors[0]),
+        rms(&errors[1]),
+        max_abs(&errors[1]),
+        rms(&errors[2]),
+        max_abs(&errors[2]),
+        rms(&errors[3]),
+        max_abs(&errors[3]),
+        z2.iter().sum::<f64>() / z2.len().max(1) as f64,
+        z2.len()
+    );
     println!(
         "{label}: {} windows, {} held out; held-out mean χ²/n {:.2}, RMS bias residual accel \
          {:.4} mg, gyro {:.3} °/h",

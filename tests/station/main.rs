@@ -39,6 +39,7 @@ mod thermal;
 mod thermal_cli;
 mod thermal_page;
 mod thermal_ramp;
+mod thermal_truth;
 mod turning_motion;
 
 /// Sample records shared by the storage and HTTP tests.

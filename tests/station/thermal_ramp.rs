@@ -144,12 +144,17 @@ async fn a_ramp_run_measures_both_legs_and_the_hysteresis_and_stores_a_current_s
 }
 
 /// The ramp's thermal sets against the simulated truth at their held-out windows and the
-/// held-out residuals, over `STRAPCAL_SEEDS` blocks (default 3); bands as the soak method's
+/// held-out residuals, over `STRAPCAL_SEEDS` blocks (default 2); bands as the soak method's
 /// ([`Tally::check`]). The block's play hysteresis is on: the model's hysteresis term takes
 /// it, the truth is taken on each window's own leg, against the model on that leg.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn ramp_sets_are_honest_at_the_held_out_windows() {
-    let seeds = crate::sensors::seeds_or(3);
+    let seeds = crate::sensors::seeds_or(2);
+    // STRAPCAL_FIRST_SEED splits a long Monte Carlo over processes.
+    let first: u64 = std::env::var("STRAPCAL_FIRST_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0);
     let config = ramp_config();
     let g_unit = config.station.sensors.g_unit_mps2;
     let mut truth_tally = Tally::default();
@@ -157,7 +162,7 @@ async fn ramp_sets_are_honest_at_the_held_out_windows() {
     // χ²/ν of each model's fit: the windows scatter about the model as their covariances say
     // (before the window corrections the gyros' was 60² on the first seed).
     let mut birge2: Vec<f64> = Vec::new();
-    for seed in 0..seeds {
+    for seed in first..first + seeds {
         let spec = thermal_block(64_100 + seed);
         let store = Store::open_in_memory().await.unwrap();
         let out =

@@ -158,6 +158,20 @@ impl ThermalModel {
     /// The columns' offsets, after checking that a (possibly deserialized) model is
     /// consistent.
     fn layout(&self) -> Result<(Vec<usize>, usize, DMatrix<f64>)> {
+        let (offsets, p) = self.offsets()?;
+        let c = DMatrix::from_fn(p, p, |r, k| self.covariance[r][k]);
+        if !c.iter().all(|x| x.is_finite()) || !(self.t0_c.is_finite()) {
+            return Err(ProcedureError::InvalidArgument {
+                field: "thermal model",
+                reason: "non-finite coefficient covariance or t0_c",
+            });
+        }
+        Ok((offsets, p, c))
+    }
+
+    /// The columns' offsets and their number, after the structural checks of
+    /// [`Self::layout`] (not the covariance's values).
+    fn offsets(&self) -> Result<(Vec<usize>, usize)> {
         let bad = |reason| {
             Err(ProcedureError::InvalidArgument {
                 field: "thermal model",
@@ -187,11 +201,7 @@ impl ThermalModel {
         if self.covariance.len() != p || self.covariance.iter().any(|r| r.len() != p) {
             return bad("the covariance is not square over all coefficients");
         }
-        let c = DMatrix::from_fn(p, p, |r, k| self.covariance[r][k]);
-        if !c.iter().all(|x| x.is_finite()) || !(self.t0_c.is_finite()) {
-            return bad("non-finite coefficient covariance or t0_c");
-        }
-        Ok((offsets, p, c))
+        Ok((offsets, p))
     }
 
     /// Values, gradient rows (n×p) over the coefficients for hysteresis sign s, and slopes.
@@ -335,15 +345,29 @@ impl ThermalModel {
     /// window's span beyond the fitted indexes. Not for compensation ([`Self::evaluate`]).
     /// Errors: an inconsistent model, a non-finite `t_c`.
     pub fn values_on(&self, t_c: f64, leg: Leg) -> Result<Vec<f64>> {
-        let (offsets, p, _) = self.layout()?;
-        if !t_c.is_finite() {
+        self.offsets()?;
+        if !(t_c.is_finite() && self.t0_c.is_finite()) {
             return Err(ProcedureError::InvalidArgument {
                 field: "temperature",
                 reason: "not finite",
             });
         }
-        let (values, ..) = self.at(t_c, leg.sign(), &offsets, p);
-        Ok(values.iter().copied().collect())
+        let d = t_c - self.t0_c;
+        Ok(self
+            .parameters
+            .iter()
+            .map(|par| {
+                let mid = par
+                    .coefficients
+                    .iter()
+                    .rev()
+                    .fold(0.0, |acc, c| acc * d + c);
+                mid + par
+                    .hysteresis
+                    .as_ref()
+                    .map_or(0.0, |h| leg.sign() * h.at(t_c, self.t0_c))
+            })
+            .collect())
     }
 
     /// The compensated residual of one point: r = values − p(T, s(leg)), with

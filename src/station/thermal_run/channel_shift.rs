@@ -16,7 +16,7 @@
 //! α_i and b_i becomes α_i·b_i + β_i; the covariance is J·Σ·Jᵀ with J = diag(α of each row).
 
 use nalgebra::DMatrix;
-use strapcal_procedures::thermal::ThermalModel;
+use strapcal_procedures::thermal::{Leg, ThermalModel};
 
 use crate::config::Config;
 use crate::station::error::RunError;
@@ -40,19 +40,16 @@ impl ChannelShift {
         let s = &config.station.sensors;
         // Inside the model's range (a window at the range's edge, or held out beyond it).
         let [lo, hi] = channels.range_c;
-        let at = |t: f64| {
-            channels
-                .evaluate(t.clamp(lo, hi))
-                .map_err(|e| RunError::procedure("thermal fit")(e))
-        };
-        let to = at(to_c)?;
-        if used.len() != to.values.len() {
+        let to_values = channels
+            .values_on(to_c.clamp(lo, hi), Leg::Soak)
+            .map_err(|e| RunError::procedure("thermal fit")(e))?;
+        if used.len() != to_values.len() {
             return Err(RunError::BadData {
                 step: "thermal fit".into(),
                 message: format!(
                     "a window's channel set has {} values, the channel model {}",
                     used.len(),
-                    to.values.len()
+                    to_values.len()
                 ),
             });
         }
@@ -78,8 +75,8 @@ impl ChannelShift {
             } else {
                 1f64.to_radians() / s.gyro_v_per_deg_s
             };
-            alpha[k] = used[g] / to.values[g];
-            beta[k] = (used[o] - to.values[o]) * c / to.values[g];
+            alpha[k] = used[g] / to_values[g];
+            beta[k] = (used[o] - to_values[o]) * c / to_values[g];
         }
         Ok(Self { alpha, beta })
     }

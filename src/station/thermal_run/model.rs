@@ -329,10 +329,12 @@ fn fit_models(
                     let names: Vec<&str> = params.iter().map(|p| p.name.as_str()).collect();
                     shift.apply(&names, &mut p, &mut own, shift_from);
                 }
+                // The shared part is the reference's share of what the window measured:
+                // of its estimate, not of the corrected value.
+                let cov = own - shared(&p, r);
                 if let Some(c) = corrections.get(i) {
                     p.iter_mut().zip(c).for_each(|(v, c)| *v -= c);
                 }
-                let cov = own - shared(&p, r);
                 point(i, k, p, cov)
             })
             .collect()
@@ -361,7 +363,9 @@ fn fit_models(
         };
         match &windows {
             None => fit_with(&[]),
-            Some(w) => window_drift::iterate(fit_with, |model| w.corrections(model, triad)),
+            Some(w) => window_drift::iterate(&format!("{triad:?}"), fit_with, |model| {
+                w.corrections(model, triad)
+            }),
         }
     };
 

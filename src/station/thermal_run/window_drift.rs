@@ -24,7 +24,7 @@ use crate::station::error::RunError;
 use crate::storage::{SetpointView, ThermalGroupView};
 
 /// Passes of correction and refit at most.
-pub const MAX_PASSES: usize = 8;
+pub const MAX_PASSES: usize = 40;
 /// The iteration stops when no correction moved by more than this fraction of its point's
 /// standard uncertainty.
 pub const CONVERGED_FRACTION_OF_U: f64 = 0.01;
@@ -266,36 +266,55 @@ pub fn play_half_width_c(model: &ThermalModel) -> f64 {
 
 /// Fits with no corrections, then corrects and refits until converged: `fit` builds the
 /// group from per-window corrections (empty: none), `correct` computes them from a model.
-/// Returns the last group with the corrections its points carry.
+/// Each pass moves the applied corrections by a step λ·(new − applied); λ starts at 1 and
+/// halves whenever a pass moved more than the one before (a first model far off — a fast
+/// ramp on a slow block — can overshoot). Returns the last group with the corrections its
+/// points carry. Errors: the fit's, or no convergence within [`MAX_PASSES`] (the message
+/// names the triad and how far the last pass moved: ramp slower).
 pub fn iterate(
+    what: &str,
     mut fit: impl FnMut(&[Vec<f64>]) -> Result<ThermalGroupView, RunError>,
     mut correct: impl FnMut(&ThermalModel) -> Result<Vec<Vec<f64>>, RunError>,
 ) -> Result<ThermalGroupView, RunError> {
     let mut applied: Vec<Vec<f64>> = Vec::new();
     let mut group = fit(&applied)?;
+    let mut step = 1.0;
+    let mut last_moved = f64::INFINITY;
     for _ in 0..MAX_PASSES {
         let next = correct(&group.model)?;
-        let moved = group
-            .points
+        let mut moved: f64 = 0.0;
+        let stepped: Vec<Vec<f64>> = next
             .iter()
-            .zip(&next)
             .enumerate()
-            .map(|(w, (point, c))| {
+            .map(|(w, c)| {
                 c.iter()
                     .enumerate()
                     .map(|(k, v)| {
                         let before = applied.get(w).map_or(0.0, |a| a[k]);
-                        (v - before).abs() / point.covariance[k][k].sqrt()
+                        let u = group.points[w].covariance[k][k].sqrt();
+                        moved = moved.max((v - before).abs() / u);
+                        before + step * (v - before)
                     })
-                    .fold(0.0, f64::max)
+                    .collect()
             })
-            .fold(0.0, f64::max);
-        applied = next;
-        group = fit(&applied)?;
+            .collect();
         if moved <= CONVERGED_FRACTION_OF_U {
-            break;
+            group.window_corrections = applied;
+            return Ok(group);
         }
+        if moved > last_moved {
+            step *= 0.5;
+        }
+        last_moved = moved;
+        applied = stepped;
+        group = fit(&applied)?;
     }
-    group.window_corrections = applied;
-    Ok(group)
+    Err(RunError::BadData {
+        step: super::model::STEP.into(),
+        message: format!(
+            "{what}: the ramp windows' corrections did not converge in {MAX_PASSES} passes \
+             (the last moved {last_moved:.2} u): the parameters change too much through a \
+             window for the model to follow; ramp slower"
+        ),
+    })
 }
