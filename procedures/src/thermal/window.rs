@@ -181,6 +181,26 @@ mod tests {
         }
     }
 
+    /// The window's estimate less (W1) is the truth at T_w to 10⁻³ u, while the estimate
+    /// itself is more than 5 u off somewhere (the curvature matters).
+    fn check_corrected(parameters: &[crate::sensor::Parameter], centre: &[f64], bias: &[f64]) {
+        let mut worst_raw: f64 = 0.0;
+        for (k, p) in parameters.iter().enumerate() {
+            worst_raw = worst_raw.max((p.value - centre[k]).abs() / p.u);
+            let corrected = p.value - bias[k];
+            assert!(
+                (corrected - centre[k]).abs() < 1e-3 * p.u,
+                "{}: corrected {corrected}, truth {}",
+                p.name,
+                centre[k]
+            );
+        }
+        assert!(
+            worst_raw > 5.0,
+            "the curvature must matter here: {worst_raw} u"
+        );
+    }
+
     /// p(δ) = p0 + p1·δ + p2·δ², the curvature far above the window's u.
     fn curved(p0: &[f64], t_c: f64) -> Vec<f64> {
         p0.iter()
@@ -230,21 +250,7 @@ mod tests {
         let est = fit_accelerometers(&accel_observations(&means, SegmentUse::Fit), &cfg).unwrap();
         let centre = curved(&p0, 0.0);
         let bias = accel_window_bias(&est, &means, &truth, &centre, &cfg).unwrap();
-        let mut worst_raw: f64 = 0.0;
-        for (k, p) in est.parameters.iter().enumerate() {
-            worst_raw = worst_raw.max((p.value - centre[k]).abs() / p.u);
-            let corrected = p.value - bias[k];
-            assert!(
-                (corrected - centre[k]).abs() < 1e-3 * p.u,
-                "{}: corrected {corrected}, truth {}",
-                p.name,
-                centre[k]
-            );
-        }
-        assert!(
-            worst_raw > 5.0,
-            "the curvature must matter here: {worst_raw} u"
-        );
+        check_corrected(&est.parameters, &centre, &bias);
     }
 
     #[test]
@@ -293,21 +299,7 @@ mod tests {
         let est = fit_gyros(&statics, &rates, &cfg).unwrap();
         let centre = curved(&p0, 0.0);
         let bias = gyro_window_bias(&est, &means, &truth, &centre, &cfg, G).unwrap();
-        let mut worst_raw: f64 = 0.0;
-        for (k, p) in est.parameters.iter().enumerate() {
-            worst_raw = worst_raw.max((p.value - centre[k]).abs() / p.u);
-            let corrected = p.value - bias[k];
-            assert!(
-                (corrected - centre[k]).abs() < 1e-3 * p.u,
-                "{}: corrected {corrected}, truth {}",
-                p.name,
-                centre[k]
-            );
-        }
-        assert!(
-            worst_raw > 5.0,
-            "the curvature must matter here: {worst_raw} u"
-        );
+        check_corrected(&est.parameters, &centre, &bias);
         // A parameter vector of the wrong length is named, not a panic.
         let short = vec![vec![0.0; 20]; means.len()];
         assert!(gyro_window_bias(&est, &means, &short, &centre, &cfg, G).is_err());
