@@ -65,12 +65,49 @@ fn check_lengths(
     }
 }
 
+/// The window's segments with their readings replaced by `predict(segment, p(T_i))`, after
+/// checking that there is one parameter vector per segment and that every vector (and
+/// `centre`) has the estimate's `n` parameters.
+fn synthetic(
+    means: &[SegmentMean],
+    params_at: &[Vec<f64>],
+    centre: &[f64],
+    n: usize,
+    mut predict: impl FnMut(&mut SegmentMean, &[f64]),
+) -> Result<Vec<SegmentMean>, SensorError> {
+    check_lengths("window centre", n, centre.len(), 0)?;
+    if params_at.len() != means.len() {
+        return Err(SensorError::InvalidObservation {
+            what: "window segments",
+            index: params_at.len().min(means.len()),
+            quantity: "parameter vectors",
+            reason: "not one per segment",
+        });
+    }
+    let mut out = means.to_vec();
+    for (i, (m, p)) in out.iter_mut().zip(params_at).enumerate() {
+        check_lengths("window segment", n, p.len(), i)?;
+        predict(m, p);
+    }
+    Ok(out)
+}
+
+/// F_w(…) − centre, parameter by parameter.
+fn minus(fitted: &[crate::sensor::Parameter], centre: &[f64]) -> Vec<f64> {
+    fitted
+        .iter()
+        .zip(centre)
+        .map(|(p, c)| p.value - c)
+        .collect()
+}
+
 /// (W1) for the accelerometers: `template` the window's estimate (its model: pendulosity
 /// or not), `means` its segments, `params_at` per segment the parameter vector p(T_i) in
 /// the estimate's order (S row-major, b, then χ), `centre` p(T_w). Only static fit
 /// segments count, as in the window's own fit.
 ///
-/// Errors: a parameter vector of the wrong length (named by its segment), or the fit's own.
+/// Errors: a parameter vector of the wrong length or count (named by its segment), or the
+/// fit's own.
 pub fn accel_window_bias(
     template: &AccelEstimate,
     means: &[SegmentMean],
@@ -78,27 +115,24 @@ pub fn accel_window_bias(
     centre: &[f64],
     cfg: &AccelFitConfig,
 ) -> Result<Vec<f64>, SensorError> {
-    let n = template.parameters.len();
-    check_lengths("window centre", n, centre.len(), 0)?;
-    let mut synthetic = means.to_vec();
-    for (i, (m, p)) in synthetic.iter_mut().zip(params_at).enumerate() {
-        check_lengths("window segment", n, p.len(), i)?;
-        let mut est = template.clone();
-        est.scale_misalignment = matrix(p, 0);
-        est.bias_m_per_s2 = vector(p, 9);
-        if est.pendulosity_s2_per_m.is_some() {
-            est.pendulosity_s2_per_m = Some(vector(p, 12));
-        }
-        let a = true_specific_force_m_per_s2(&m.spec, cfg.gravity_m_per_s2);
-        m.mean_specific_force_m_per_s2 = est.predict_m_per_s2(&a);
-    }
+    let synthetic = synthetic(
+        means,
+        params_at,
+        centre,
+        template.parameters.len(),
+        |m, p| {
+            let mut est = template.clone();
+            est.scale_misalignment = matrix(p, 0);
+            est.bias_m_per_s2 = vector(p, 9);
+            if est.pendulosity_s2_per_m.is_some() {
+                est.pendulosity_s2_per_m = Some(vector(p, 12));
+            }
+            let a = true_specific_force_m_per_s2(&m.spec, cfg.gravity_m_per_s2);
+            m.mean_specific_force_m_per_s2 = est.predict_m_per_s2(&a);
+        },
+    )?;
     let fitted = fit_accelerometers(&accel_observations(&synthetic, SegmentUse::Fit), cfg)?;
-    Ok(fitted
-        .parameters
-        .iter()
-        .zip(centre)
-        .map(|(p, c)| p.value - c)
-        .collect())
+    Ok(minus(&fitted.parameters, centre))
 }
 
 /// (W1) for the gyros: as [`accel_window_bias`], the parameter order M row-major, b, then G
@@ -113,10 +147,7 @@ pub fn gyro_window_bias(
     g_m_per_s2: f64,
 ) -> Result<Vec<f64>, SensorError> {
     let n = template.parameters.len();
-    check_lengths("window centre", n, centre.len(), 0)?;
-    let mut synthetic = means.to_vec();
-    for (i, (m, p)) in synthetic.iter_mut().zip(params_at).enumerate() {
-        check_lengths("window segment", n, p.len(), i)?;
+    let synthetic = synthetic(means, params_at, centre, n, |m, p| {
         let g_matrix = if n >= 21 {
             matrix(p, 12)
         } else {
@@ -125,15 +156,10 @@ pub fn gyro_window_bias(
         let w = true_rate_rad_per_s(&m.spec, &cfg.site);
         let a = true_specific_force_m_per_s2(&m.spec, g_m_per_s2);
         m.mean_rate_rad_per_s = matrix(p, 0) * w + vector(p, 9) + g_matrix * a;
-    }
+    })?;
     let (statics, rates) = gyro_observations(&synthetic, SegmentUse::Fit);
     let fitted = fit_gyros(&statics, &rates, cfg)?;
-    Ok(fitted
-        .parameters
-        .iter()
-        .zip(centre)
-        .map(|(p, c)| p.value - c)
-        .collect())
+    Ok(minus(&fitted.parameters, centre))
 }
 
 #[cfg(test)]
