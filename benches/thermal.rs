@@ -7,7 +7,8 @@
 //! default thermal behaviour (τ = 30 min); prints the block time simulated (the chamber
 //! air's clock, = the chamber time), the wall time and their ratio, the size of the SQLite
 //! file, and the held-out residuals: the mean χ²/n of their vectors and the RMS of the
-//! accelerometer-bias residuals (mg) and gyro-bias residuals (°/h); and what the methods are
+//! accelerometer-bias residuals (mg) and gyro-bias residuals (°/h), and per held-out window
+//! its χ²/n, largest z and largest window correction (in the point's u); and what the methods are
 //! compared by, each model against the simulated truth at its held-out windows
 //! (`tests/station/thermal_truth.rs`): the RMS and largest error of the accelerometer and
 //! gyro biases and scale factors, and the mean z² of those errors against the model's u.
@@ -89,6 +90,28 @@ async fn one(label: &str, method: ThermalMethod) {
             .collect();
         for r in &group.held_out {
             let n = r.residuals.len();
+            let (worst, z) = r.z.iter().enumerate().fold((0, 0.0f64), |m, (j, z)| {
+                if z.abs() > m.1.abs() { (j, *z) } else { m }
+            });
+            let correction_u = group
+                .window_corrections
+                .get(r.point_index)
+                .map_or(0.0, |c| {
+                    let pt = &group.points[r.point_index];
+                    c.iter()
+                        .enumerate()
+                        .map(|(k, c)| c.abs() / pt.covariance[k][k].sqrt())
+                        .fold(0.0, f64::max)
+                });
+            println!(
+                "{label}:   held out at {:.2} °C ({:?}): χ²/n {:.2}, largest z {:+.2} ({}), \
+                 largest correction {correction_u:.1} u",
+                r.temperature_c,
+                r.leg,
+                r.chi_squared / n as f64,
+                z,
+                names[worst]
+            );
             let c = nalgebra::DMatrix::from_fn(n, n, |i, j| r.covariance[i][j]);
             let v = nalgebra::DVector::from_column_slice(&r.residuals);
             chi2 += v.dot(&c.cholesky().unwrap().solve(&v)) / n as f64;
@@ -111,7 +134,10 @@ async fn one(label: &str, method: ThermalMethod) {
             (0, &set.accelerometer, sp.sensor_c[0]),
             (1, &set.gyro, sp.sensor_c[1]),
         ] {
-            let at = group.model.evaluate_on(index_c, sp.leg).unwrap();
+            // A held-out window beyond the fitted range is not verified (range policy).
+            let Ok(at) = group.model.evaluate_on(index_c, sp.leg) else {
+                continue;
+            };
             for (j, p) in group.model.parameters.iter().enumerate() {
                 let e = at.values[j] - truth[k][j];
                 let diagonal = matches!(

@@ -167,8 +167,10 @@ say "modules in load order: ${load_order[*]}"
 # Statically linked, in its own target dir so the workspace's normal build cache stays valid.
 say "building socketcan-check (static, release)"
 # Symbols and line tables stripped (the workspace's release profile keeps line tables): a
-# smaller initramfs loads and unpacks faster under emulation.
+# smaller initramfs loads and unpacks faster under emulation. Not optimised: it sends a few
+# frames, and at opt-level 3 its build was 120 of the script's 141 s.
 RUSTFLAGS="-C target-feature=+crt-static" CARGO_PROFILE_RELEASE_DEBUG=false \
+    CARGO_PROFILE_RELEASE_OPT_LEVEL=0 CARGO_PROFILE_RELEASE_INCREMENTAL=false \
     CARGO_PROFILE_RELEASE_STRIP=symbols cargo build --quiet --locked --release \
     --target x86_64-unknown-linux-gnu -p socketcan-check --target-dir "$work/build"
 check_bin="$work/build/x86_64-unknown-linux-gnu/release/socketcan-check"

@@ -94,6 +94,7 @@
 //! | [`soak`] | streaming soak detection from the temperature and bias trends |
 //! | [`window`] | a ramp window's estimates against the parameters' change through it (W1) |
 
+pub mod corrected;
 pub mod model;
 pub mod poly;
 pub mod probe;
@@ -104,6 +105,7 @@ pub mod window;
 #[cfg(test)]
 mod poly_tests;
 
+pub use corrected::{verify_held_out_corrected, with_correction_jacobians};
 pub use model::{HeldOutResidual, Hysteresis, ThermalEvaluation, ThermalModel, ThermalParameter};
 pub use model::{THERMAL_MODEL_VERSION, verify_held_out};
 pub use poly::{

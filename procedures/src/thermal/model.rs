@@ -148,7 +148,7 @@ pub struct HeldOutResidual {
     pub chi_squared: f64,
 }
 
-fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
+pub(super) fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
     (0..m.nrows())
         .map(|r| (0..m.ncols()).map(|c| m[(r, c)]).collect())
         .collect()
@@ -157,7 +157,7 @@ fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
 impl ThermalModel {
     /// The columns' offsets, after checking that a (possibly deserialized) model is
     /// consistent.
-    fn layout(&self) -> Result<(Vec<usize>, usize, DMatrix<f64>)> {
+    pub(super) fn layout(&self) -> Result<(Vec<usize>, usize, DMatrix<f64>)> {
         let (offsets, p) = self.offsets()?;
         let c = DMatrix::from_fn(p, p, |r, k| self.covariance[r][k]);
         if !c.iter().all(|x| x.is_finite()) || !(self.t0_c.is_finite()) {
@@ -205,7 +205,7 @@ impl ThermalModel {
     }
 
     /// Values, gradient rows (n×p) over the coefficients for hysteresis sign s, and slopes.
-    fn at(
+    pub(super) fn at(
         &self,
         t_c: f64,
         s: f64,
@@ -291,7 +291,12 @@ impl ThermalModel {
         ]
     }
 
-    fn check_temperature(&self, t_c: f64) -> Result<()> {
+    /// Whether `t_c` is inside [`Self::usable_range_c`].
+    pub fn covers(&self, t_c: f64) -> bool {
+        self.check_temperature(t_c).is_ok()
+    }
+
+    pub(super) fn check_temperature(&self, t_c: f64) -> Result<()> {
         let [lo, hi] = self.usable_range_c();
         if t_c.is_finite() && t_c >= lo && t_c <= hi {
             Ok(())
@@ -374,11 +379,26 @@ impl ThermalModel {
     /// V = Σ_point + G·C·Gᵀ + J·Jᵀ·u_T² (J = ∂p/∂T at T), z_k = r_k/√V_kk and χ² = rᵀV⁻¹r.
     /// `point_index` is reported as given. The point must be in the usable range.
     pub fn residual(&self, point: &ThermalPoint, point_index: usize) -> Result<HeldOutResidual> {
+        self.residual_with(point, point_index, None)
+    }
+
+    /// [`Self::residual`] of a point whose values were corrected by δ(c), a function of the
+    /// model's own coefficients with Jacobian `d` = ∂δ/∂c (n×p): the model's share is then
+    /// (G + D)·C·(G + D)ᵀ ([`super::corrected`]).
+    pub(super) fn residual_with(
+        &self,
+        point: &ThermalPoint,
+        point_index: usize,
+        d: Option<&DMatrix<f64>>,
+    ) -> Result<HeldOutResidual> {
         let (offsets, p, c) = self.layout()?;
         let n = self.parameters.len();
         let sigma = check_point(point, n, point_index)?;
         self.check_temperature(point.temperature_c)?;
-        let (pred, g, slopes, _) = self.at(point.temperature_c, point.leg.sign(), &offsets, p);
+        let (pred, mut g, slopes, _) = self.at(point.temperature_c, point.leg.sign(), &offsets, p);
+        if let Some(d) = d {
+            g += d;
+        }
         let r = DVector::from_column_slice(&point.values) - pred;
         let v = sigma
             + &g * &c * g.transpose()
@@ -403,7 +423,10 @@ impl ThermalModel {
     }
 }
 
-/// [`ThermalModel::residual`] of every held-out point of `points` (indexed in `points`).
+/// [`ThermalModel::residual`] of every held-out point of `points` (indexed in `points`)
+/// inside the model's usable range; one beyond it cannot be verified (the model refuses to
+/// extrapolate: module docs, range policy) and has no residual — e.g. a ramp's held-out
+/// window at a turn that went further than any fitted window.
 pub fn verify_held_out(
     model: &ThermalModel,
     points: &[ThermalPoint],
@@ -411,7 +434,7 @@ pub fn verify_held_out(
     points
         .iter()
         .enumerate()
-        .filter(|(_, p)| p.held_out)
+        .filter(|(_, p)| p.held_out && model.covers(p.temperature_c))
         .map(|(i, p)| model.residual(p, i))
         .collect()
 }

@@ -604,3 +604,21 @@ fn a_play_hysteresis_that_changes_with_temperature_is_fitted_and_verified_honest
     held.check("play: held-out residuals on both legs");
     hyst.check("play: the heating curve against the truth at held-out temperatures");
 }
+
+/// A held-out point beyond the fitted range (a ramp window at a turn that went further than
+/// any fitted one) has no residual rather than failing the verification of the others.
+#[test]
+fn a_held_out_point_beyond_the_range_is_not_verified_and_the_others_are() {
+    let mut rng = StdRng::seed_from_u64(3);
+    let mut pts = data(&mut rng, &QUADRATIC, false);
+    pts.push(point(&mut rng, &QUADRATIC, 61.0, Leg::Soak, true));
+    let model = fit_thermal(&pts, &config(OrderChoice::Fixed(2))).unwrap();
+    assert!(!model.covers(61.0) && model.covers(50.0));
+    let held = verify_held_out(&model, &pts).unwrap();
+    let indexes: Vec<usize> = held.iter().map(|r| r.point_index).collect();
+    assert_eq!(
+        indexes,
+        vec![7, 8, 9],
+        "the three held-out points inside the range"
+    );
+}

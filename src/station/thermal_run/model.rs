@@ -12,7 +12,9 @@
 //! the second difference of consecutive windows' indexes (|Δ²T|/12, the trapezoid rule's
 //! error over a window as long as their spacing); there is no shared drift offset.
 //! Its windows' sensor estimates are first moved to the channel set at their own
-//! temperature ([`super::channel_shift`]).
+//! temperature ([`super::channel_shift`]) and corrected for the parameters' change through
+//! the window ([`super::window_drift`], W1); the corrections' dependence on the model is in
+//! the models' covariance (`procedures::thermal::corrected`).
 //!
 //! Uncertainty bookkeeping (docs/thermal.md, "What the uncertainty holds"):
 //!
@@ -363,9 +365,12 @@ fn fit_models(
         };
         match &windows {
             None => fit_with(&[]),
-            Some(w) => window_drift::iterate(&format!("{triad:?}"), fit_with, |model| {
-                w.corrections(model, triad)
-            }),
+            Some(w) => w.propagate(
+                window_drift::iterate(&format!("{triad:?}"), fit_with, |model| {
+                    w.corrections(model, triad)
+                })?,
+                triad,
+            ),
         }
     };
 

@@ -11,9 +11,11 @@
 //! corrections are stored with the group ([`ThermalGroupView::window_corrections`]), so the
 //! window's own estimate is the stored point plus its correction.
 
+use nalgebra::DMatrix;
 use strapcal_procedures::sensor::{AccelFitConfig, GyroFitConfig, NoiseSource};
 use strapcal_procedures::thermal::{
-    Leg, ProbeModel, ThermalModel, accel_window_bias, gyro_window_bias,
+    Leg, ProbeModel, ThermalModel, accel_window_bias, gyro_window_bias, verify_held_out_corrected,
+    with_correction_jacobians,
 };
 
 use super::channel_shift::ChannelShift;
@@ -216,6 +218,43 @@ impl<'a> Windows<'a> {
 }
 
 impl Windows<'_> {
+    /// The group fitted to the corrected windows with its uncertainty through the
+    /// corrections: D_w = ∂δ_w/∂c of every window by forward differences of
+    /// [`Self::corrections`] (each coefficient moved by its u; δ is linear in c but for the
+    /// play's width), then the model's covariance (T5 of `procedures::thermal::corrected`)
+    /// and the held-out residuals with them. Costs one pass of corrections per coefficient.
+    pub fn propagate(
+        &self,
+        mut group: ThermalGroupView,
+        triad: Triad,
+    ) -> Result<ThermalGroupView, RunError> {
+        let model = &group.model;
+        let base = self.corrections(model, triad)?;
+        let p = model.coefficient_count().map_err(procedure)?;
+        let n = model.parameters.len();
+        let mut d = vec![DMatrix::<f64>::zeros(n, p); base.len()];
+        for j in 0..p {
+            let h = model.covariance[j][j].sqrt();
+            let h = if h > 0.0 { h } else { 1e-12 };
+            let moved = model.with_coefficient_moved(j, h).map_err(procedure)?;
+            for (w, (m, b)) in self
+                .corrections(&moved, triad)?
+                .iter()
+                .zip(&base)
+                .enumerate()
+            {
+                for k in 0..n {
+                    d[w][(k, j)] = (m[k] - b[k]) / h;
+                }
+            }
+        }
+        group.model =
+            with_correction_jacobians(&group.model, &group.points, &d).map_err(procedure)?;
+        group.held_out =
+            verify_held_out_corrected(&group.model, &group.points, &d).map_err(procedure)?;
+        Ok(group)
+    }
+
     /// Per window and segment: T_eff − T_steady, how far the play's effective temperature
     /// (sensor `k`'s temperatures through the run, half-width `h_c`) is from where a steady
     /// ramp on the window's leg puts it (T ∓ h): 0 on a steady leg, up to ±2h just after a
