@@ -18,9 +18,11 @@
 //! (B⁻¹ is the covariance [`super::fit_thermal`] reports, right only when D = 0). δ does not
 //! depend on the window's own readings (only on their segments' temperatures), so V_i is
 //! the point's covariance (T2) as fitted. A held-out point's residual y − δ(c) − X·c has the
-//! model's share (X + D)·C·(X + D)ᵀ. At the turns of a ramp path the corrections are
-//! hundreds of a window's u and D is far from small: the damped iteration needed to reach
-//! the fixed point (eigenvalues of (B⁻¹·Σ XᵀV⁻¹D) beyond −1…1) says so.
+//! model's share (X + D)·C·(X + D)ᵀ. A ramp's gyro corrections are hundreds of a window's
+//! u, and the damped iteration some runs need to reach the fixed point says that
+//! B⁻¹·Σ XᵀV⁻¹D has eigenvalues beyond −1…1. On the bench's default block the covariance
+//! changed little with (T5) (the held-out windows' mean χ²/n 2.62 → 2.38); on the
+//! one-parameter example of the tests the plain covariance is off by a factor 2.3.
 
 use nalgebra::DMatrix;
 

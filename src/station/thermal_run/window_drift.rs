@@ -9,7 +9,9 @@
 //! [`CONVERGED_FRACTION_OF_U`] of its point's u (at most [`MAX_PASSES`] passes). Held-out
 //! windows are corrected with the model of the fitted ones, like any window. The
 //! corrections are stored with the group ([`ThermalGroupView::window_corrections`]), so the
-//! window's own estimate is the stored point plus its correction.
+//! window's own estimate is the stored point plus its correction. The corrections are made
+//! from the model they feed: [`Windows::propagate`] puts that into the model's covariance
+//! and the held-out residuals (`procedures::thermal::corrected`, T4–T5).
 
 use nalgebra::DMatrix;
 use strapcal_procedures::sensor::{AccelFitConfig, GyroFitConfig, NoiseSource};
