@@ -15,6 +15,10 @@
 
 use std::time::Instant;
 
+/// Accelerometer bias in mg per m/s², gyro bias in °/h per rad/s.
+const MG_PER_MPS2: f64 = 1e3 / 9.80665;
+const DEG_H_PER_RAD_S: f64 = 3600.0 * 180.0 / std::f64::consts::PI;
+
 #[path = "../tests/station/thermal_truth.rs"]
 #[allow(dead_code)]
 mod thermal_truth;
@@ -79,8 +83,8 @@ async fn one(label: &str, method: ThermalMethod) {
     let (mut chi2, mut vectors) = (0.0, 0usize);
     let (mut accel_b, mut gyro_b) = (Vec::new(), Vec::new());
     for (group, out, scale) in [
-        (&set.accelerometer, &mut accel_b, 1e3 / 9.80665),
-        (&set.gyro, &mut gyro_b, 3600f64.to_degrees()),
+        (&set.accelerometer, &mut accel_b, MG_PER_MPS2),
+        (&set.gyro, &mut gyro_b, DEG_H_PER_RAD_S),
     ] {
         let names: Vec<&str> = group
             .model
@@ -112,9 +116,7 @@ async fn one(label: &str, method: ThermalMethod) {
                 z,
                 names[worst]
             );
-            let c = nalgebra::DMatrix::from_fn(n, n, |i, j| r.covariance[i][j]);
-            let v = nalgebra::DVector::from_column_slice(&r.residuals);
-            chi2 += v.dot(&c.cholesky().unwrap().solve(&v)) / n as f64;
+            chi2 += r.chi_squared / n as f64;
             vectors += 1;
             for (name, x) in names.iter().zip(&r.residuals) {
                 if name.starts_with("b_") {
@@ -145,13 +147,7 @@ async fn one(label: &str, method: ThermalMethod) {
                     "S_xx" | "S_yy" | "S_zz" | "M_xx" | "M_yy" | "M_zz"
                 );
                 if p.name.starts_with("b_") {
-                    errors[2 * k].push(
-                        e * if k == 0 {
-                            1e3 / 9.80665
-                        } else {
-                            3600f64.to_degrees()
-                        },
-                    );
+                    errors[2 * k].push(e * if k == 0 { MG_PER_MPS2 } else { DEG_H_PER_RAD_S });
                 } else if diagonal {
                     errors[2 * k + 1].push(e * 1e6);
                 } else {
