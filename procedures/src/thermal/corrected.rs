@@ -1,33 +1,33 @@
-//! The model's covariance when its points were corrected by the model itself.
+//! The thermal fit of points whose measurement depends on the model itself: a ramp's
+//! windows.
 //!
-//! On a ramp each window's estimate y_i is corrected by what its own fit makes of the
-//! readings the model predicts through the window, δ_i(c) ([`super::window`], W1), and the
-//! model is refitted to y_i − δ_i(c) until c stops moving. At that fixed point
-//!
-//! ```text
-//!     Σ_i X_iᵀ·V_i⁻¹·(y_i − δ_i(c) − X_i·c) = 0                                              (T4)
-//! ```
-//!
-//! so a change dy moves c by A⁻¹·Σ X_iᵀV_i⁻¹·dy_i with A = Σ X_iᵀ·V_i⁻¹·(X_i + D_i),
-//! D_i = ∂δ_i/∂c, and
+//! On a ramp each window's estimate y_i is biased by the parameters' change through the
+//! window, δ_i(c): what the window's own fit makes of the readings the model predicts at
+//! every segment's temperature ([`super::window`], W1). δ_i is affine in the coefficients c
+//! (the window's fit is linear in its readings, the readings linear in p(T), p linear in c),
+//! δ_i(c) = D_i·c + e_i, so what the window measured is modelled forward as
 //!
 //! ```text
-//!     Cov(c) = A⁻¹·B·A⁻ᵀ,   B = Σ X_iᵀ·V_i⁻¹·X_i                                             (T5)
+//!     y_i = X_i·c + δ_i(c) + ε_i = (X_i + D_i)·c + e_i + ε_i,    ε_i ~ (0, V_i)            (F1)
 //! ```
 //!
-//! (B⁻¹ is the covariance [`super::fit_thermal`] reports, right only when D = 0). δ does not
-//! depend on the window's own readings (only on their segments' temperatures), so V_i is
-//! the point's covariance (T2) as fitted. A held-out point's residual y − δ(c) − X·c has the
-//! model's share (X + D)·C·(X + D)ᵀ. A ramp's gyro corrections are hundreds of a window's
-//! u, and the damped iteration some runs need to reach the fixed point says that
-//! B⁻¹·Σ XᵀV⁻¹D has eigenvalues beyond −1…1. On the bench's default block the covariance
-//! changed little with (T5) (the held-out windows' mean χ²/n 2.62 → 2.38); on the
-//! one-parameter example of the tests the plain covariance is off by a factor 2.3.
+//! (X_i the point's design at its index T_i, V_i its covariance with the temperature term,
+//! T2). [`fit_thermal_forward`] solves (F1) by the same generalized least squares as
+//! [`super::fit_thermal`] with the design X_i + D_i and the values y_i − e_i: the estimate
+//! is Gauss–Markov for (F1), its covariance ((X + D)ᵀV⁻¹(X + D))⁻¹, and no iteration to a
+//! fixed point is needed. (Refitting to y_i − δ_i(ĉ) until ĉ stops moving, as the station
+//! did before, reaches a different, inefficient estimate — Σ XᵀV⁻¹(y − δ(c) − Xc) = 0 —
+//! whose covariance is a sandwich and whose iteration diverges when Σ XᵀV⁻¹D is large: a
+//! ramp's gyro corrections are hundreds of a window's u.) The points stored are
+//! y_i − δ_i(ĉ), the parameters at T_i; a held-out point's residual y − δ(ĉ) − X·ĉ has the
+//! model's share (X + D)·C·(X + D)ᵀ ([`verify_held_out_corrected`]).
 
 use nalgebra::DMatrix;
 
-use super::model::{HeldOutResidual, Hysteresis, ThermalModel, rows};
-use super::poly::{ThermalPoint, check_point};
+use super::model::{HeldOutResidual, ThermalModel};
+use super::poly::{
+    Forward, Layout, ThermalFitConfig, ThermalPoint, check_config, fit_layout, fitted_points,
+};
 use crate::error::{ProcedureError, Result};
 
 impl ThermalModel {
@@ -36,8 +36,29 @@ impl ThermalModel {
         Ok(self.layout()?.1)
     }
 
+    /// All coefficients in the covariance's order (parameter by parameter, c_k0..c_kq, then
+    /// h_k0, h_k1, …).
+    pub fn coefficient_vector(&self) -> Result<Vec<f64>> {
+        self.layout()?;
+        Ok(self
+            .parameters
+            .iter()
+            .flat_map(|par| {
+                let h = par
+                    .hysteresis
+                    .iter()
+                    .flat_map(|h| std::iter::once(h.value).chain(h.higher.iter().copied()));
+                par.coefficients
+                    .iter()
+                    .copied()
+                    .chain(h)
+                    .collect::<Vec<_>>()
+            })
+            .collect())
+    }
+
     /// The model with coefficient `j` (in the covariance's order: parameter by parameter,
-    /// c_k0..c_kq, then h_k0, h_k1, …) moved by `by`: for the Jacobians of (T4) by finite
+    /// c_k0..c_kq, then h_k0, h_k1, …) moved by `by`: for the Jacobians D_i of (F1) by finite
     /// differences. Errors: an inconsistent model, `j` out of range.
     pub fn with_coefficient_moved(&self, j: usize, by: f64) -> Result<Self> {
         let (offsets, p, _) = self.layout()?;
@@ -79,69 +100,75 @@ fn check_jacobian(d: &DMatrix<f64>, n: usize, p: usize, index: usize) -> Result<
     Ok(())
 }
 
-/// The model fitted to `points` whose values were corrected by δ_i(c), with `jacobians`
-/// D_i = ∂δ_i/∂c (one per point, n×p; held-out points' are not used here): its coefficient
-/// covariance replaced by (T5), everything else (values, χ², shared parts) as given.
-/// Errors: a Jacobian of the wrong shape or not finite, an unusable point, a singular A.
-pub fn with_correction_jacobians(
-    model: &ThermalModel,
+/// Fits (F1) to `points` (their values y_i as measured, not corrected) with the columns of
+/// `layout` (each parameter's order and hysteresis term: e.g. a model fitted with
+/// [`super::fit_thermal`] first), `jacobians` D_i and `offsets` e_i, one per point (n×p and
+/// n; held-out points' are not used). The model's order scores are `layout`'s.
+///
+/// Errors: an unusable point or configuration, a layout that does not fit the points (its
+/// parameters, or a hysteresis term without both legs among the fitted points), a Jacobian
+/// or offset of the wrong shape or not finite (named by its point), the fit's own.
+pub fn fit_thermal_forward(
     points: &[ThermalPoint],
+    config: &ThermalFitConfig,
+    layout: &ThermalModel,
     jacobians: &[DMatrix<f64>],
+    offsets: &[Vec<f64>],
 ) -> Result<ThermalModel> {
-    let (offsets, p, _) = model.layout()?;
-    let n = model.parameters.len();
-    if jacobians.len() != points.len() {
+    check_config(config)?;
+    let (_, p, _) = layout.layout()?;
+    let n = config.parameters.len();
+    let (sigmas, fitted, with_h) = fitted_points(points, n)?;
+    let names_match = layout.parameters.len() == n
+        && layout
+            .parameters
+            .iter()
+            .zip(&config.parameters)
+            .all(|(a, b)| a.name == b.name);
+    let h_match = layout
+        .parameters
+        .iter()
+        .all(|par| par.hysteresis.is_some() == with_h);
+    if !names_match || !h_match {
         return Err(ProcedureError::InvalidArgument {
-            field: "correction Jacobians",
-            reason: "not one per point",
+            field: "forward thermal fit layout",
+            reason: "not the configuration's parameters, or a hysteresis term the points' \
+                     legs do not allow",
         });
     }
-    let mut a = DMatrix::<f64>::zeros(p, p);
-    let mut b = DMatrix::<f64>::zeros(p, p);
-    for (i, (pt, d)) in points.iter().zip(jacobians).enumerate() {
-        if pt.held_out {
-            continue;
-        }
-        check_jacobian(d, n, p, i)?;
-        let sigma = check_point(pt, n, i)?;
-        let (_, x, slopes, _) = model.at(pt.temperature_c, pt.leg.sign(), &offsets, p);
-        let v = sigma + &slopes * slopes.transpose() * pt.u_temperature_c.powi(2);
-        let chol = nalgebra::Cholesky::new(v).ok_or_else(|| ProcedureError::InvalidEntry {
-            what: "thermal point",
-            index: i,
-            quantity: "covariance",
-            reason: "not positive definite with the temperature term".into(),
-        })?;
-        let vx = chol.solve(&x);
-        b += x.transpose() * &vx;
-        a += vx.transpose() * (&x + d);
+    if jacobians.len() != points.len() || offsets.len() != points.len() {
+        return Err(ProcedureError::InvalidArgument {
+            field: "correction Jacobians and offsets",
+            reason: "not one of each per point",
+        });
     }
-    let singular = || ProcedureError::Degenerate {
-        what: "thermal fit with window corrections",
-        reason: "Σ XᵀV⁻¹(X + D) is singular: the corrections undo the fit".into(),
-    };
-    let a_inv = a.try_inverse().ok_or_else(singular)?;
-    let cov = &a_inv * b * a_inv.transpose();
-    let cov = (&cov + cov.transpose()) * 0.5;
-    if !cov.iter().all(|x| x.is_finite()) || (0..p).any(|j| cov[(j, j)] <= 0.0) {
-        return Err(singular());
-    }
-    let mut out = model.clone();
-    let u = |j: usize| cov[(j, j)].sqrt();
-    for (k, par) in out.parameters.iter_mut().enumerate() {
-        let o = offsets[k];
-        par.u_coefficients = (0..=par.order).map(|j| u(o + j)).collect();
-        if let Some(h) = &mut par.hysteresis {
-            let at = o + par.order + 1;
-            *h = Hysteresis {
-                u: u(at),
-                u_higher: (1..h.terms()).map(|j| u(at + j)).collect(),
-                ..h.clone()
-            };
+    for &i in &fitted {
+        check_jacobian(&jacobians[i], n, p, i)?;
+        if offsets[i].len() != n || !offsets[i].iter().all(|x| x.is_finite()) {
+            return Err(ProcedureError::InvalidEntry {
+                what: "thermal point correction offset",
+                index: i,
+                quantity: "e",
+                reason: format!("{} values, expected {n} finite", offsets[i].len()),
+            });
         }
     }
-    out.covariance = rows(&cov);
-    Ok(out)
+    fit_layout(
+        points,
+        &sigmas,
+        &fitted,
+        config,
+        Layout {
+            orders: layout.parameters.iter().map(|par| par.order).collect(),
+            scores: layout
+                .parameters
+                .iter()
+                .map(|par| par.order_scores.clone())
+                .collect(),
+            with_h,
+        },
+        Some(Forward { jacobians, offsets }),
+    )
 }
 
 /// [`super::verify_held_out`] for points corrected by δ(c) with `jacobians` D_i (one per
@@ -208,9 +235,8 @@ mod tests {
             .collect()
     }
 
-    /// Fit, correct by δ(c), refit, as the station does with a ramp's windows.
-    fn fit_corrected(raw: &[ThermalPoint]) -> (ThermalModel, Vec<ThermalPoint>) {
-        let config = ThermalFitConfig {
+    fn config() -> ThermalFitConfig {
+        ThermalFitConfig {
             t0_c: 20.0,
             order: OrderChoice::Fixed(1),
             parameters: vec![ParameterName {
@@ -218,18 +244,33 @@ mod tests {
                 unit: "1".into(),
             }],
             margin_c: 0.0,
-        };
+        }
+    }
+
+    /// D_i of every point, and e_i = 0.
+    fn forward_terms(raw: &[ThermalPoint]) -> (Vec<DMatrix<f64>>, Vec<Vec<f64>>) {
+        let d = raw
+            .iter()
+            .enumerate()
+            .map(|(i, p)| jacobian(i, p.temperature_c - 20.0))
+            .collect();
+        (d, vec![vec![0.0]; raw.len()])
+    }
+
+    /// Fit, correct by δ(c), refit until c stops moving: the fixed point the station
+    /// iterated to before (F1).
+    fn fit_fixed_point(raw: &[ThermalPoint]) -> ThermalModel {
         let mut corrected = raw.to_vec();
-        let mut model = fit_thermal(&corrected, &config).unwrap();
+        let mut model = fit_thermal(&corrected, &config()).unwrap();
         for _ in 0..200 {
             let c = nalgebra::DVector::from_column_slice(&model.parameters[0].coefficients);
             for (i, (p, r)) in corrected.iter_mut().zip(raw).enumerate() {
                 let d = r.temperature_c - 20.0;
                 p.values[0] = r.values[0] - (jacobian(i, d) * &c)[0];
             }
-            model = fit_thermal(&corrected, &config).unwrap();
+            model = fit_thermal(&corrected, &config()).unwrap();
         }
-        (model, corrected)
+        model
     }
 
     fn z2(model: &ThermalModel) -> f64 {
@@ -239,56 +280,90 @@ mod tests {
         e.dot(&c.cholesky().unwrap().solve(&e)) / 2.0
     }
 
-    /// Over 400 seeds the coefficients' mean χ²/2 against the truth is 1 within 3.5σ
-    /// (σ = 1/√400) with (T5); with the plain fit's covariance it is far off (0.44 here: the
-    /// corrections shrink the fit's response to the data by (I + H·D)⁻¹).
+    /// Over 400 seeds the forward fit's coefficients read mean χ²/2 = 1 against the truth
+    /// within 3.5σ (σ = 1/√400), and so does the held-out point's residual (χ²/1, σ = √(2/400));
+    /// the fixed point of correct-and-refit with its plain covariance is far off (the
+    /// corrections shrink its response to the data by (I + H·D)⁻¹).
     #[test]
-    fn the_sandwich_covariance_is_honest_where_the_plain_one_is_not() {
-        let (mut plain, mut sandwich, mut held) = (0.0, 0.0, 0.0);
+    fn the_forward_fit_is_honest_where_the_corrected_refit_is_not() {
+        let (mut plain, mut forward, mut held) = (0.0, 0.0, 0.0);
         let m = 400;
         for seed in 0..m {
             let mut rng = StdRng::seed_from_u64(seed);
             let raw = points(&mut rng);
-            let (model, corrected) = fit_corrected(&raw);
-            let d: Vec<DMatrix<f64>> = corrected
+            plain += z2(&fit_fixed_point(&raw));
+            let layout = fit_thermal(&raw, &config()).unwrap();
+            let (d, e) = forward_terms(&raw);
+            let model = fit_thermal_forward(&raw, &config(), &layout, &d, &e).unwrap();
+            forward += z2(&model);
+            // The stored points: y − δ(ĉ).
+            let c = nalgebra::DVector::from_column_slice(&model.parameters[0].coefficients);
+            let corrected: Vec<ThermalPoint> = raw
                 .iter()
-                .enumerate()
-                .map(|(i, p)| jacobian(i, p.temperature_c - 20.0))
+                .zip(&d)
+                .map(|(p, d)| ThermalPoint {
+                    values: vec![p.values[0] - (d * &c)[0]],
+                    ..p.clone()
+                })
                 .collect();
-            plain += z2(&model);
-            let honest = with_correction_jacobians(&model, &corrected, &d).unwrap();
-            sandwich += z2(&honest);
-            let r = verify_held_out_corrected(&honest, &corrected, &d).unwrap();
+            let r = verify_held_out_corrected(&model, &corrected, &d).unwrap();
             held += r[0].chi_squared;
         }
-        let (plain, sandwich, held) = (plain / m as f64, sandwich / m as f64, held / m as f64);
+        let (plain, forward, held) = (plain / m as f64, forward / m as f64, held / m as f64);
         let tol = 3.5 / (m as f64).sqrt();
-        assert!(
-            (sandwich - 1.0).abs() < tol,
-            "with (T5): mean χ²/2 {sandwich}"
+        eprintln!(
+            "over {m} seeds: forward fit mean χ²/2 {forward:.3}, corrected refit {plain:.3}, \
+             held-out residual χ² {held:.3}"
         );
-        assert!((plain - 1.0).abs() > 2.0 * tol, "plain: mean χ²/2 {plain}");
+        assert!((forward - 1.0).abs() < tol, "forward: mean χ²/2 {forward}");
+        assert!(
+            (plain - 1.0).abs() > 2.0 * tol,
+            "fixed point: mean χ²/2 {plain}"
+        );
         assert!(
             (held - 1.0).abs() < 3.5 * (2.0 / m as f64).sqrt(),
             "held out: {held}"
         );
     }
 
+    /// With D = 0 and e = 0 the forward fit is the plain fit.
+    #[test]
+    fn without_a_correction_the_forward_fit_is_the_plain_one() {
+        let mut rng = StdRng::seed_from_u64(3);
+        let raw = points(&mut rng);
+        let plain = fit_thermal(&raw, &config()).unwrap();
+        let d = vec![DMatrix::zeros(1, 2); raw.len()];
+        let e = vec![vec![0.0]; raw.len()];
+        let forward = fit_thermal_forward(&raw, &config(), &plain, &d, &e).unwrap();
+        for (a, b) in forward.parameters[0]
+            .coefficients
+            .iter()
+            .zip(&plain.parameters[0].coefficients)
+        {
+            assert!((a - b).abs() < 1e-12, "{a} vs {b}");
+        }
+        assert!((forward.chi_squared - plain.chi_squared).abs() < 1e-9);
+    }
+
     #[test]
     fn a_coefficient_moves_where_the_covariance_puts_it_and_a_bad_jacobian_is_refused() {
         let mut rng = StdRng::seed_from_u64(1);
         let raw = points(&mut rng);
-        let (model, corrected) = fit_corrected(&raw);
+        let model = fit_thermal(&raw, &config()).unwrap();
         let moved = model.with_coefficient_moved(1, 0.5).unwrap();
         assert_eq!(
             moved.parameters[0].coefficients[1],
             model.parameters[0].coefficients[1] + 0.5
         );
         assert!(model.with_coefficient_moved(2, 0.5).is_err());
-        let mut d: Vec<DMatrix<f64>> = vec![DMatrix::zeros(1, 2); corrected.len()];
+        let (mut d, mut e) = forward_terms(&raw);
         d[3] = DMatrix::zeros(1, 3);
-        let err = with_correction_jacobians(&model, &corrected, &d).unwrap_err();
+        let err = fit_thermal_forward(&raw, &config(), &model, &d, &e).unwrap_err();
         assert!(err.to_string().contains("3"), "{err}");
-        assert!(with_correction_jacobians(&model, &corrected, &d[1..]).is_err());
+        assert!(fit_thermal_forward(&raw, &config(), &model, &d[1..], &e[1..]).is_err());
+        let (d, _) = forward_terms(&raw);
+        e[2] = vec![f64::NAN];
+        let err = fit_thermal_forward(&raw, &config(), &model, &d, &e).unwrap_err();
+        assert!(err.to_string().contains("2"), "{err}");
     }
 }

@@ -105,7 +105,7 @@ pub mod window;
 #[cfg(test)]
 mod poly_tests;
 
-pub use corrected::{verify_held_out_corrected, with_correction_jacobians};
+pub use corrected::{fit_thermal_forward, verify_held_out_corrected};
 pub use model::{HeldOutResidual, Hysteresis, ThermalEvaluation, ThermalModel, ThermalParameter};
 pub use model::{THERMAL_MODEL_VERSION, verify_held_out};
 pub use poly::{

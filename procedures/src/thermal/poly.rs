@@ -147,7 +147,7 @@ pub(crate) fn check_point(p: &ThermalPoint, n: usize, index: usize) -> Result<DM
     check_covariance(&p.covariance, n, "thermal point", index)
 }
 
-fn check_config(config: &ThermalFitConfig) -> Result<()> {
+pub(super) fn check_config(config: &ThermalFitConfig) -> Result<()> {
     let invalid = |field, reason| Err(ProcedureError::InvalidArgument { field, reason });
     if config.parameters.is_empty() {
         return Err(ProcedureError::Empty {
@@ -178,18 +178,7 @@ fn check_config(config: &ThermalFitConfig) -> Result<()> {
 pub fn fit_thermal(points: &[ThermalPoint], config: &ThermalFitConfig) -> Result<ThermalModel> {
     check_config(config)?;
     let n = config.parameters.len();
-    let mut sigmas = Vec::with_capacity(points.len());
-    for (i, p) in points.iter().enumerate() {
-        sigmas.push(check_point(p, n, i)?);
-    }
-    let fitted: Vec<usize> = (0..points.len()).filter(|&i| !points[i].held_out).collect();
-    if fitted.is_empty() {
-        return Err(ProcedureError::Empty {
-            what: "thermal points (not held out)",
-        });
-    }
-    let with_h = fitted.iter().any(|&i| points[i].leg == Leg::Heating)
-        && fitted.iter().any(|&i| points[i].leg == Leg::Cooling);
+    let (sigmas, fitted, with_h) = fitted_points(points, n)?;
     let temps: Vec<f64> = fitted.iter().map(|&i| points[i].temperature_c).collect();
     let (groups, n_groups) = distinct_groups(&temps, SAME_TEMPERATURE_C);
     let need_order = match config.order {
@@ -244,6 +233,73 @@ pub fn fit_thermal(points: &[ThermalPoint], config: &ThermalFitConfig) -> Result
         }
     }
 
+    fit_layout(
+        points,
+        &sigmas,
+        &fitted,
+        config,
+        Layout {
+            orders,
+            scores,
+            with_h,
+        },
+        None,
+    )
+}
+
+/// The fitted points (indexes into the points), their checked covariances and whether the
+/// fit takes a hysteresis term: what [`fit_layout`] starts from.
+pub(super) fn fitted_points(
+    points: &[ThermalPoint],
+    n: usize,
+) -> Result<(Vec<DMatrix<f64>>, Vec<usize>, bool)> {
+    let mut sigmas = Vec::with_capacity(points.len());
+    for (i, p) in points.iter().enumerate() {
+        sigmas.push(check_point(p, n, i)?);
+    }
+    let fitted: Vec<usize> = (0..points.len()).filter(|&i| !points[i].held_out).collect();
+    if fitted.is_empty() {
+        return Err(ProcedureError::Empty {
+            what: "thermal points (not held out)",
+        });
+    }
+    let with_h = fitted.iter().any(|&i| points[i].leg == Leg::Heating)
+        && fitted.iter().any(|&i| points[i].leg == Leg::Cooling);
+    Ok((sigmas, fitted, with_h))
+}
+
+/// Each parameter's order (with the criterion's scores) and whether there is a hysteresis
+/// term: the model's columns.
+pub(super) struct Layout {
+    pub orders: Vec<usize>,
+    pub scores: Vec<Vec<f64>>,
+    pub with_h: bool,
+}
+
+/// Per point, y_i = (X_i + D_i)·c + e_i (F1 of [`super::corrected`]): the points' values
+/// are what was measured, not corrected.
+pub(super) struct Forward<'a> {
+    pub jacobians: &'a [DMatrix<f64>],
+    pub offsets: &'a [Vec<f64>],
+}
+
+/// (T1)–(T3) with the orders given, optionally with the forward model of a correction
+/// (F1): the design X_i + D_i and the values y_i − e_i.
+pub(super) fn fit_layout(
+    points: &[ThermalPoint],
+    sigmas: &[DMatrix<f64>],
+    fitted: &[usize],
+    config: &ThermalFitConfig,
+    layout: Layout,
+    forward: Option<Forward<'_>>,
+) -> Result<ThermalModel> {
+    let n = config.parameters.len();
+    let Layout {
+        orders,
+        scores,
+        with_h,
+    } = layout;
+    let temps: Vec<f64> = fitted.iter().map(|&i| points[i].temperature_c).collect();
     // Columns: parameter by parameter, c_k0..c_kq then h_k0..h_k(q−1).
     let h_terms: Vec<usize> = orders
         .iter()
@@ -316,6 +372,11 @@ pub fn fit_thermal(points: &[ThermalPoint], config: &ThermalFitConfig) -> Result
                     x[(k, offsets[k] + j)] = *v;
                 }
             }
+            let mut y = DVector::from_column_slice(&pt.values);
+            if let Some(f) = &forward {
+                x += &f.jacobians[i];
+                y -= DVector::from_column_slice(&f.offsets[i]);
+            }
             // Whitening by L⁻¹ turns (T3) into ordinary least squares.
             let degenerate = || ProcedureError::InvalidEntry {
                 what: "thermal point",
@@ -324,7 +385,6 @@ pub fn fit_thermal(points: &[ThermalPoint], config: &ThermalFitConfig) -> Result
                 reason: "singular Cholesky factor".into(),
             };
             let xl = l.solve_lower_triangular(&x).ok_or_else(degenerate)?;
-            let y = DVector::from_column_slice(&pt.values);
             let yl = l.solve_lower_triangular(&y).ok_or_else(degenerate)?;
             xw.rows_mut(b * n, n).copy_from(&xl);
             yw.rows_mut(b * n, n).copy_from(&yl);

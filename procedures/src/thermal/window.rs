@@ -24,8 +24,9 @@
 //! p̂_w − δ_w is then the parameters at T_w to the model's accuracy: δ_w depends on the
 //! model's curvature, which the whole range determines far better than one window, and
 //! (W1) takes the linear part exactly too (a palindrome whose halves took different times,
-//! an index a little off the window's centre in time). The station iterates: fit, (W1) per
-//! window, refit with the corrected estimates, until the corrections stop moving.
+//! an index a little off the window's centre in time). δ_w is affine in the model's
+//! coefficients, so the station fits the model forward to the windows' own estimates
+//! (p̂_w = p(T_w) + δ_w(c), [`super::corrected`], F1) instead of refitting corrected ones.
 
 use nalgebra::{Matrix3, Vector3};
 

@@ -38,10 +38,11 @@ impl ChannelShift {
         to_c: f64,
     ) -> Result<Self, RunError> {
         let s = &config.station.sensors;
-        // Inside the model's range (a window at the range's edge, or held out beyond it).
-        let [lo, hi] = channels.range_c;
+        // Not clamped to the model's range: a window's segments at a turn run up to a degree
+        // beyond the windows' indexes, and the channels drift on there (the polynomial is
+        // followed that far, as the window corrections follow the sensor models).
         let to_values = channels
-            .values_on(to_c.clamp(lo, hi), Leg::Soak)
+            .values_on(to_c, Leg::Soak)
             .map_err(|e| RunError::procedure("thermal fit")(e))?;
         if used.len() != to_values.len() {
             return Err(RunError::BadData {

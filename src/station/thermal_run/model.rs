@@ -8,13 +8,13 @@
 //! slope ± `sensor_slope_u_rel`). And its windows' temperature index is the mean of the
 //! readings around the palindromic sensor run (around the channel calibration for the
 //! channel model), which a drift linear in time leaves exact: the index's u is the reading
-//! scatter and the curvature of the block's temperature through the window, bounded from
-//! the second difference of consecutive windows' indexes (|Δ²T|/12, the trapezoid rule's
-//! error over a window as long as their spacing); there is no shared drift offset.
-//! Its windows' sensor estimates are first moved to the channel set at their own
-//! temperature ([`super::channel_shift`]) and corrected for the parameters' change through
-//! the window ([`super::window_drift`], W1); the corrections' dependence on the model is in
-//! the models' covariance (`procedures::thermal::corrected`).
+//! scatter; there is no shared drift offset. The temperature path through a window (its
+//! curvature, a turn of the ramp inside it) is not put on the index: the window's estimate
+//! is fitted as what the model predicts for the whole window. Its windows' sensor estimates
+//! are first moved to the channel set at their own temperature ([`super::channel_shift`]),
+//! then fitted forward: y_w = p(T_w) + δ_w(c), the parameters' change through the window
+//! ([`super::window_drift`], W1) written as a function of the coefficients the fit solves
+//! for (`procedures::thermal::corrected`, F1).
 //!
 //! Uncertainty bookkeeping (docs/thermal.md, "What the uncertainty holds"):
 //!
@@ -38,12 +38,12 @@ use nalgebra::DMatrix;
 use strapcal_procedures::ChannelEstimate;
 use strapcal_procedures::thermal::{
     Criterion, OrderChoice, ParameterName, ProbeFitConfig, ProbeModel, ProbePoint,
-    ThermalFitConfig, ThermalPoint, fit_probe, fit_thermal, verify_held_out,
+    ThermalFitConfig, ThermalModel, ThermalPoint, fit_probe, fit_thermal, verify_held_out,
 };
 
 use super::channel_shift::ChannelShift;
 use super::channels::MonitorChannels;
-use super::ramp::RampResult;
+use super::ramp::{RampResult, RampSoak};
 use super::ramp_model;
 use super::setpoint::{SetpointResult, TemperatureReading};
 use super::window_drift::{self, Triad};
@@ -121,8 +121,8 @@ pub fn thermal_set(
         probe_soaks,
         shared_u_c,
         probes,
-        // How the block was moving as the ramp began: its start soak's last reading.
-        ramp.map(|r| r.soaks.first().map_or(0.0, |s| s.reading.rate_c_per_min)),
+        // Where the block's play was as the ramp began: its start soak.
+        ramp.map(|r| r.soaks.first()),
         channel_names,
         monitor,
         config,
@@ -219,13 +219,13 @@ fn fit_models(
     probe_soaks: Vec<ProbeSoakView>,
     shared_u_c: [f64; 3],
     probes: Vec<ProbeModel>,
-    ramp_start_rate_c_per_min: Option<f64>,
+    ramp_start: Option<Option<&RampSoak>>,
     channel_names: &[String],
     monitor: &MonitorChannels,
     config: &Config,
     r: f64,
 ) -> Result<ThermalSetView, RunError> {
-    let is_ramp = ramp_start_rate_c_per_min.is_some();
+    let is_ramp = ramp_start.is_some();
     let t = &config.station.thermal;
     let reference = config.reference();
     let select = |criterion| OrderChoice::Select {
@@ -237,26 +237,29 @@ fn fit_models(
         OrderCriterion::LeaveOneOut => select(Criterion::LeaveOneTemperatureOut),
         OrderCriterion::Fixed => OrderChoice::Fixed(t.max_order),
     };
+    let config_for = |names: Vec<ParameterName>| ThermalFitConfig {
+        t0_c: t.t0_c,
+        order,
+        parameters: names,
+        margin_c: 0.0,
+    };
+    // The parts common to every point, which the fit cannot see.
+    let with_shared = |model: ThermalModel, common: DMatrix<f64>, sensor: usize| {
+        model
+            .with_shared_covariance(rows(&common))
+            .and_then(|m| m.with_shared_temperature_u(shared_u_c[sensor]))
+            .map_err(procedure)
+    };
     let fit = |names: Vec<ParameterName>,
                points: Vec<ThermalPoint>,
                common: DMatrix<f64>,
                sensor: usize,
                indexed_by: String| {
-        let cfg = ThermalFitConfig {
-            t0_c: t.t0_c,
-            order,
-            parameters: names,
-            margin_c: 0.0,
-        };
-        let model = fit_thermal(&points, &cfg).map_err(procedure)?;
+        let model = fit_thermal(&points, &config_for(names)).map_err(procedure)?;
         let held_out = verify_held_out(&model, &points).map_err(procedure)?;
-        let model = model
-            .with_shared_covariance(rows(&common))
-            .and_then(|m| m.with_shared_temperature_u(shared_u_c[sensor]))
-            .map_err(procedure)?;
         Ok::<_, RunError>(ThermalGroupView {
             indexed_by,
-            model,
+            model: with_shared(model, common, sensor)?,
             points,
             held_out,
             window_corrections: Vec::new(),
@@ -317,7 +320,7 @@ fn fit_models(
     // Each window's estimate: shifted to the model's channel set (ramp), less its
     // correction for the parameters' change through the window (ramp, window_drift.rs),
     // less the shared part.
-    let estimate_points = |k: usize, corrections: &[Vec<f64>]| -> Vec<ThermalPoint> {
+    let estimate_points = |k: usize| -> Vec<ThermalPoint> {
         results
             .iter()
             .enumerate()
@@ -331,12 +334,8 @@ fn fit_models(
                     let names: Vec<&str> = params.iter().map(|p| p.name.as_str()).collect();
                     shift.apply(&names, &mut p, &mut own, shift_from);
                 }
-                // The shared part is the reference's share of what the window measured:
-                // of its estimate, not of the corrected value.
+                // The shared part is the reference's share of what the window measured.
                 let cov = own - shared(&p, r);
-                if let Some(c) = corrections.get(i) {
-                    p.iter_mut().zip(c).for_each(|(v, c)| *v -= c);
-                }
                 point(i, k, p, cov)
             })
             .collect()
@@ -347,31 +346,24 @@ fn fit_models(
             &setpoints,
             &probes,
             &channels,
-            ramp_start_rate_c_per_min.unwrap_or(0.0),
+            ramp_start.flatten(),
             config,
         )?)
     } else {
         None
     };
     let group = |k: usize, triad: Triad, names: Vec<ParameterName>, p0: Vec<f64>, label: String| {
-        let fit_with = |c: &[Vec<f64>]| {
-            fit(
-                names.clone(),
-                estimate_points(k, c),
-                shared(&p0, r),
-                k,
-                label.clone(),
-            )
+        let Some(w) = &windows else {
+            return fit(names, estimate_points(k), shared(&p0, r), k, label);
         };
-        match &windows {
-            None => fit_with(&[]),
-            Some(w) => w.propagate(
-                window_drift::iterate(&format!("{triad:?}"), fit_with, |model| {
-                    w.corrections(model, triad)
-                })?,
-                triad,
-            ),
-        }
+        let fitted = w.fit_forward(triad, estimate_points(k), &config_for(names))?;
+        Ok(ThermalGroupView {
+            indexed_by: label,
+            model: with_shared(fitted.model, shared(&p0, r), k)?,
+            points: fitted.points,
+            held_out: fitted.held_out,
+            window_corrections: fitted.corrections,
+        })
     };
 
     let accel_names = names(

@@ -44,6 +44,8 @@ pub struct RampSoak {
     pub soak_s: f64,
     /// The temperature sensors and the probe, soaked.
     pub reading: TemperatureReading,
+    /// The block's temperature through the soak ([`super::soak::Soaked::trace_c`]).
+    pub trace_c: Vec<f64>,
 }
 
 /// What a ramp run measured, in time order.
@@ -51,9 +53,6 @@ pub struct RampSoak {
 pub struct RampResult {
     /// The calibration windows.
     pub windows: Vec<SetpointResult>,
-    /// For each window, how many soaks came before it (windows with the same count form one
-    /// continuous stretch of the ramp).
-    pub stretch: Vec<usize>,
     /// The soaks (the first where the run started).
     pub soaks: Vec<RampSoak>,
 }
@@ -82,7 +81,6 @@ pub async fn run_ramp(
     let start_c = (start.air_c * 10.0).round() / 10.0;
     let mut out = RampResult {
         windows: Vec::new(),
-        stretch: Vec::new(),
         soaks: Vec::new(),
     };
     soak_here(
@@ -179,7 +177,6 @@ pub async fn run_ramp(
             );
             let air_there = (result.after.probe_c - target_c).abs() <= t.setpoint_tolerance_c;
             out.windows.push(result);
-            out.stretch.push(out.soaks.len());
             if air_there && rate.abs() < t.ramp_end_rate_c_per_min {
                 break;
             }
@@ -217,6 +214,7 @@ async fn soak_here(
         setpoint_c,
         soak_s: soaked.soak_s,
         reading,
+        trace_c: soaked.trace_c,
     });
     Ok(())
 }

@@ -1,6 +1,5 @@
 //! The ramp method's part of the thermal fit (model.rs module docs): the temperature
-//! sensors against the probe at the ramp's soaks, and the windows' temperature indexes with
-//! their curvature bound.
+//! sensors against the probe at the ramp's soaks, and the windows' temperature indexes.
 
 use strapcal_procedures::thermal::{
     Criterion, OrderChoice, ProbeFitConfig, ProbeModel, ProbePoint, fit_probe, one_point_probe,
@@ -73,8 +72,10 @@ pub(super) fn ramp_probes(ramp: &RampResult, config: &Config) -> Result<Vec<Prob
         .collect()
 }
 
-/// The ramp's indexes (module docs): the readings' means, u from their scatter and the
-/// curvature through the window; no shared offset.
+/// The ramp's indexes (module docs): the readings' means with u from their scatter alone; no
+/// shared offset. The index is only the label a window's estimate is fitted at: the
+/// temperature path through the window enters the fit as the forward model of its drift
+/// (window_drift.rs), so no bound on the path's curvature is added here.
 pub(super) fn ramp_indexes(
     ramp: &RampResult,
     probes: &[ProbeModel],
@@ -94,30 +95,9 @@ pub(super) fn ramp_indexes(
             *row = (span.v, c, slope * span.noise_v);
         }
     }
-    // |Δ²T|/12 over the nearest three windows of the same stretch; a stretch shorter than
-    // three windows takes its windows' own drift, uniform (/√12), as the soak method does.
-    let curvature = |i: usize, k: usize| -> f64 {
-        let stretch = ramp.stretch[i];
-        let same: Vec<usize> = (0..n).filter(|&j| ramp.stretch[j] == stretch).collect();
-        if same.len() < 3 {
-            let s = &ramp.windows[i];
-            let (a, b) = match k {
-                2 => (s.before.sensor_v[0], s.between.sensor_v[0]),
-                k => (s.between.sensor_v[k], s.after.sensor_v[k]),
-            };
-            let slope = celsius_per_v(&probes[if k == 2 { 0 } else { k }], 0.5 * (a + b))
-                .unwrap_or(f64::NAN)
-                .abs();
-            return slope * (b - a).abs() / 12f64.sqrt();
-        }
-        let pos = same.iter().position(|&j| j == i).unwrap_or(0);
-        let mid = pos.clamp(1, same.len() - 2);
-        let t = |p: usize| idx[same[p]][k].1;
-        (t(mid + 1) - 2.0 * t(mid) + t(mid - 1)).abs() / 12.0
-    };
     let mut setpoints = Vec::with_capacity(n);
     for (i, s) in ramp.windows.iter().enumerate() {
-        let u = |k: usize| idx[i][k].2.hypot(curvature(i, k));
+        let u = |k: usize| idx[i][k].2;
         setpoints.push(SetpointView {
             setpoint_c: s.setpoint_c,
             held_out: s.held_out,

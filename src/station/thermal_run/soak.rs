@@ -33,6 +33,10 @@ pub struct Soaked {
     pub block_c: f64,
     /// Its rate over the last window, °C/min.
     pub rate_c_per_min: f64,
+    /// Its mean every `status_interval_s` through the soak (nominal, °C): the path a
+    /// ramp's start soak took, which decides where the block's play starts
+    /// (window_drift.rs).
+    pub trace_c: Vec<f64>,
 }
 
 /// Commands `setpoint_c` and streams until the block has soaked there.
@@ -82,8 +86,10 @@ pub async fn soak_at(
     let mut time_s = 0.0;
     let mut proxies = vec![0.0; channels.proxy_count()];
     let mut block_c = f64::NAN;
+    let mut trace_c = Vec::new();
     loop {
         let mut failure = None;
+        let (mut sum_c, mut count) = (0.0, 0usize);
         stream(
             board,
             ctx,
@@ -104,6 +110,8 @@ pub async fn soak_at(
                         return Ok(());
                     }
                 };
+                sum_c += block_c;
+                count += 1;
                 channels.proxies(volts, &mut proxies);
                 detector
                     .push(time_s, block_c, &proxies)
@@ -117,6 +125,9 @@ pub async fn soak_at(
                 step: step.clone(),
                 message,
             });
+        }
+        if count > 0 {
+            trace_c.push(sum_c / count as f64);
         }
         let status = chamber
             .status()
@@ -140,6 +151,7 @@ pub async fn soak_at(
                     soak_s: time_s,
                     block_c,
                     rate_c_per_min,
+                    trace_c,
                 });
             }
             other if time_s >= t.max_soak_s => {

@@ -1,36 +1,45 @@
-//! The ramp windows' sensor estimates corrected for the parameters' change through each
-//! window (`procedures::thermal::window`, W1), iterated with the thermal fit.
+//! The ramp windows' sensor estimates and the parameters' change through each window
+//! (`procedures::thermal::window`, W1), fitted forward with the thermal model.
 //!
 //! A window's palindrome cancels a change linear in time, not the curvature of p(T) over
-//! the window's span. So on a ramp: fit the model to the windows' estimates, compute each
-//! window's bias δ_w from the model at every segment's own temperature (the segment's mean
-//! reading of the accelerometers' or the gyros' sensor, calibrated), subtract it from the
-//! window's estimate, fit again, until no correction moves by more than
-//! [`CONVERGED_FRACTION_OF_U`] of its point's u (at most [`MAX_PASSES`] passes). Held-out
-//! windows are corrected with the model of the fitted ones, like any window. The
-//! corrections are stored with the group ([`ThermalGroupView::window_corrections`]), so the
-//! window's own estimate is the stored point plus its correction. The corrections are made
-//! from the model they feed: [`Windows::propagate`] puts that into the model's covariance
-//! and the held-out residuals (`procedures::thermal::corrected`, T4–T5).
+//! the window's span nor a turn of the ramp inside it. So a window's estimate y_w is
+//! modelled as p(T_w) + δ_w(c): δ_w, the window's bias from the model at every segment's
+//! own temperature (the segment's mean reading of the accelerometers' or the gyros' sensor,
+//! calibrated), is affine in the model's coefficients c for a given width of the play
+//! (the heating/cooling hysteresis), δ_w = D_w·c + e_w, so the model is solved for directly
+//! by generalized least squares on y = (X + D)·c + e ([`Windows::fit_forward`];
+//! `procedures::thermal::corrected`, F1) — no correct-and-refit iteration, whose fixed
+//! point is biased and whose covariance is not the estimator's. Only the play's width h is
+//! iterated: held fixed in each fit, set to the fitted model's own, until the corrections
+//! move by no more than [`CONVERGED_FRACTION_OF_U`] of their point's u (at most
+//! [`MAX_PASSES`] fits). Held-out windows are predicted the same way, their δ_w's
+//! dependence on c in their residuals' u. The corrections δ_w(ĉ) are stored with the group
+//! ([`ThermalGroupView::window_corrections`]): the stored point is the window's own estimate
+//! less its correction, the parameters at its index.
 
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DVector};
 use strapcal_procedures::sensor::{AccelFitConfig, GyroFitConfig, NoiseSource};
 use strapcal_procedures::thermal::{
-    Leg, ProbeModel, ThermalModel, accel_window_bias, gyro_window_bias, verify_held_out_corrected,
-    with_correction_jacobians,
+    HeldOutResidual, Leg, OrderChoice, ProbeModel, ThermalFitConfig, ThermalModel, ThermalPoint,
+    accel_window_bias, fit_thermal, fit_thermal_forward, gyro_window_bias,
+    verify_held_out_corrected,
 };
 
 use super::channel_shift::ChannelShift;
 use super::model::procedure;
+use super::ramp::RampSoak;
 use super::setpoint::SetpointResult;
 use crate::config::Config;
 use crate::station::error::RunError;
 use crate::storage::{SetpointView, ThermalGroupView};
 
-/// Passes of correction and refit at most.
+/// Per window, δ_w = D_w·c + e_w: the Jacobians D_w and the offsets e_w.
+type Linearized = (Vec<DMatrix<f64>>, Vec<Vec<f64>>);
+
+/// Forward fits (one per play width) at most.
 pub const MAX_PASSES: usize = 40;
-/// The iteration stops when no correction moved by more than this fraction of its point's
-/// standard uncertainty.
+/// The play width's iteration stops when the corrections move by no more than this fraction
+/// of their point's standard uncertainty.
 pub const CONVERGED_FRACTION_OF_U: f64 = 0.01;
 
 /// Which triad a correction is for.
@@ -61,23 +70,24 @@ pub struct Windows<'a> {
     /// The channel model and, per window, the channel set its sensor run converted with.
     channels: &'a ThermalModel,
     used_channels: Vec<&'a [f64]>,
-    /// The sign of the block's rate as the ramp began (+1 heating, −1 cooling, 0 unknown).
-    start_direction: f64,
+    /// The ramp's start soak: the block's temperature through it (nominal, °C) and each
+    /// sensor's calibrated temperature at its end; none: the play starts centred.
+    start: Option<(&'a [f64], [f64; 2])>,
     config: &'a Config,
 }
 
 impl<'a> Windows<'a> {
     /// The windows of `results` (indexed as `setpoints`), their segments' temperatures from
     /// the sensors' calibrations `probes`, the channel `group` (its points are the
-    /// windows' channel sets) and the block's rate as the ramp began (its start soak's last
-    /// reading, °C/min: which side of its play the block was on). Errors: a segment
-    /// without temperature readings.
+    /// windows' channel sets) and the ramp's start soak (the path it took decides which
+    /// side of its play the block was on). Errors: a segment without temperature readings,
+    /// a start reading the sensors' calibration refuses.
     pub fn new(
         results: &'a [SetpointResult],
         setpoints: &'a [SetpointView],
         probes: &[ProbeModel],
         channels: &'a ThermalGroupView,
-        start_rate_c_per_min: f64,
+        start: Option<&'a RampSoak>,
         config: &'a Config,
     ) -> Result<Self, RunError> {
         let temperatures_c = results
@@ -108,17 +118,25 @@ impl<'a> Windows<'a> {
                     .collect()
             })
             .collect::<Result<_, RunError>>()?;
+        let start = match start {
+            Some(soak) if !soak.trace_c.is_empty() => {
+                let c = |k: usize| {
+                    probes[k]
+                        .to_celsius(soak.reading.sensor_v[k], 0.0)
+                        .map(|(c, _)| c)
+                        .map_err(procedure)
+                };
+                Some((&soak.trace_c[..], [c(0)?, c(1)?]))
+            }
+            _ => None,
+        };
         Ok(Self {
             results,
             setpoints,
             temperatures_c,
             channels: &channels.model,
             used_channels: channels.points.iter().map(|p| &p.values[..]).collect(),
-            start_direction: if start_rate_c_per_min.is_finite() {
-                start_rate_c_per_min.signum()
-            } else {
-                0.0
-            },
+            start,
             config,
         })
     }
@@ -137,6 +155,7 @@ impl<'a> Windows<'a> {
         &self,
         model: &ThermalModel,
         triad: Triad,
+        h_c: f64,
     ) -> Result<Vec<Vec<f64>>, RunError> {
         let s = &self.config.station.sensors;
         let k = triad.sensor();
@@ -145,7 +164,6 @@ impl<'a> Windows<'a> {
             step: format!("{}: ramp window correction", super::model::STEP),
             source: e,
         };
-        let h_c = play_half_width_c(model);
         let dead_band_c = self.dead_bands(k, h_c);
         let mut out = Vec::with_capacity(self.results.len());
         for (w, r) in self.results.iter().enumerate() {
@@ -219,19 +237,105 @@ impl<'a> Windows<'a> {
     }
 }
 
+/// A triad's model fitted forward (F1) to the ramp's windows.
+pub struct ForwardFit {
+    /// The model (without the parts shared by every point).
+    pub model: ThermalModel,
+    /// Every window's estimate less its correction δ(ĉ): the parameters at its index.
+    pub points: Vec<ThermalPoint>,
+    /// Per window, δ(ĉ) (W1).
+    pub corrections: Vec<Vec<f64>>,
+    /// The held-out windows against the model, the corrections' share included.
+    pub held_out: Vec<HeldOutResidual>,
+}
+
 impl Windows<'_> {
-    /// The group fitted to the corrected windows with its uncertainty through the
-    /// corrections: D_w = ∂δ_w/∂c of every window by forward differences of
-    /// [`Self::corrections`] (each coefficient moved by its u; δ is linear in c but for the
-    /// play's width), then the model's covariance (T5 of `procedures::thermal::corrected`)
-    /// and the held-out residuals with them. Costs one pass of corrections per coefficient.
-    pub fn propagate(
+    /// Fits `triad`'s model to the windows' own estimates `raw` (moved to the channel
+    /// model's set, not corrected) by the forward model (F1 of
+    /// `procedures::thermal::corrected`): y = (X + D)·c + e with δ(c) = D·c + e from
+    /// [`Self::corrections`], exactly affine for a given play half-width h. With the orders
+    /// selected (`config`), the columns are chosen on the windows corrected by the fit of
+    /// the largest order first. h is the model's own ([`play_half_width_c`]): starting from
+    /// 0, the fit is repeated with the h of the last until δ(ĉ) moves by no more than
+    /// [`CONVERGED_FRACTION_OF_U`] of its point's u (at most [`MAX_PASSES`]). Errors: the
+    /// fits', the corrections', or no convergence (named by the triad).
+    pub fn fit_forward(
         &self,
-        mut group: ThermalGroupView,
         triad: Triad,
-    ) -> Result<ThermalGroupView, RunError> {
-        let model = &group.model;
-        let base = self.corrections(model, triad)?;
+        raw: Vec<ThermalPoint>,
+        config: &ThermalFitConfig,
+    ) -> Result<ForwardFit, RunError> {
+        let largest = ThermalFitConfig {
+            order: OrderChoice::Fixed(match config.order {
+                OrderChoice::Fixed(q) => q,
+                OrderChoice::Select { max_order, .. } => max_order,
+            }),
+            ..config.clone()
+        };
+        let mut h_c = 0.0;
+        let start = fit_thermal(&raw, &largest).map_err(procedure)?;
+        let (d, e) = self.linearize(&start, triad, h_c)?;
+        let mut model = fit_thermal_forward(&raw, &largest, &start, &d, &e).map_err(procedure)?;
+        let mut layout = start;
+        if matches!(config.order, OrderChoice::Select { .. }) {
+            let delta = self.corrections(&model, triad, h_c)?;
+            layout = fit_thermal(&corrected(&raw, &delta), config).map_err(procedure)?;
+        }
+        let mut moved_u = f64::INFINITY;
+        let mut last: Option<(f64, f64)> = None;
+        for _ in 0..MAX_PASSES {
+            let (d, e) = self.linearize(&layout, triad, h_c)?;
+            model = fit_thermal_forward(&raw, config, &layout, &d, &e).map_err(procedure)?;
+            let delta = self.corrections(&model, triad, h_c)?;
+            let next_h_c = play_half_width_c(&model);
+            let next = self.corrections(&model, triad, next_h_c)?;
+            moved_u = 0.0;
+            for (w, pt) in raw.iter().enumerate() {
+                for (k, (a, b)) in delta[w].iter().zip(&next[w]).enumerate() {
+                    moved_u = moved_u.max((a - b).abs() / pt.covariance[k][k].sqrt());
+                }
+            }
+            if moved_u <= CONVERGED_FRACTION_OF_U {
+                let points = corrected(&raw, &delta);
+                let held_out = verify_held_out_corrected(&model, &points, &d).map_err(procedure)?;
+                return Ok(ForwardFit {
+                    model,
+                    points,
+                    corrections: delta,
+                    held_out,
+                });
+            }
+            // The next width: the model's own, then the secant on g(h) = play(h) − h.
+            let g = next_h_c - h_c;
+            let step = match last {
+                Some((h0, g0)) if (g - g0).abs() > 0.0 => -g * (h_c - h0) / (g - g0),
+                _ => g,
+            };
+            last = Some((h_c, g));
+            h_c = (h_c + step).max(0.0);
+            layout = model.clone();
+        }
+        Err(RunError::BadData {
+            step: super::model::STEP.into(),
+            message: format!(
+                "{triad:?}: the play's width the ramp windows are corrected with did not \
+                 settle in {MAX_PASSES} fits (the last moved the corrections by \
+                 {moved_u:.2} u)"
+            ),
+        })
+    }
+
+    /// δ(c) = D·c + e for play half-width `h_c`: D_w = ∂δ_w/∂c by differences of
+    /// [`Self::corrections`] (exact, δ being affine in c for a given h; each coefficient of
+    /// `model` moved by its u), e_w = δ_w − D_w·c. Costs one pass of corrections per
+    /// coefficient.
+    fn linearize(
+        &self,
+        model: &ThermalModel,
+        triad: Triad,
+        h_c: f64,
+    ) -> Result<Linearized, RunError> {
+        let base = self.corrections(model, triad, h_c)?;
         let p = model.coefficient_count().map_err(procedure)?;
         let n = model.parameters.len();
         let mut d = vec![DMatrix::<f64>::zeros(n, p); base.len()];
@@ -240,7 +344,7 @@ impl Windows<'_> {
             let h = if h > 0.0 { h } else { 1e-12 };
             let moved = model.with_coefficient_moved(j, h).map_err(procedure)?;
             for (w, (m, b)) in self
-                .corrections(&moved, triad)?
+                .corrections(&moved, triad, h_c)?
                 .iter()
                 .zip(&base)
                 .enumerate()
@@ -250,21 +354,28 @@ impl Windows<'_> {
                 }
             }
         }
-        group.model =
-            with_correction_jacobians(&group.model, &group.points, &d).map_err(procedure)?;
-        group.held_out =
-            verify_held_out_corrected(&group.model, &group.points, &d).map_err(procedure)?;
-        Ok(group)
+        let c = DVector::from_vec(model.coefficient_vector().map_err(procedure)?);
+        let e = base
+            .iter()
+            .zip(&d)
+            .map(|(b, d)| {
+                let dc = d * &c;
+                b.iter().zip(dc.iter()).map(|(b, x)| b - x).collect()
+            })
+            .collect();
+        Ok((d, e))
     }
 
     /// Per window and segment: T_eff − T_steady, how far the play's effective temperature
     /// (sensor `k`'s temperatures through the run, half-width `h_c`) is from where a steady
     /// ramp on the window's leg puts it (T ∓ h): 0 on a steady leg, up to ±2h just after a
-    /// reversal (the dead band). The play starts where the block's direction before the
-    /// ramp left it (T ∓ h; centred when that is unknown: at most h off then).
+    /// reversal (the dead band). The play starts where the ramp's start soak left it
+    /// ([`play_after`] over the soak's path, from the temperature the soak ended at); with
+    /// no start soak, centred on the first segment (at most h off).
     fn dead_bands(&self, k: usize, h_c: f64) -> Vec<Vec<f64>> {
-        let mut eff: Option<f64> = None;
-        let start = self.start_direction;
+        let mut eff: Option<f64> = self
+            .start
+            .map(|(trace, at_c)| at_c[k] + play_after(trace, h_c));
         self.results
             .iter()
             .zip(&self.temperatures_c)
@@ -273,7 +384,7 @@ impl Windows<'_> {
                     .iter()
                     .map(|t| {
                         let x = t[k];
-                        let y = eff.map_or(x - start * h_c, |y| y.clamp(x - h_c, x + h_c));
+                        let y = eff.map_or(x, |y| y.clamp(x - h_c, x + h_c));
                         eff = Some(y);
                         y - (x - 2.0 * r.leg.sign() * h_c)
                     })
@@ -281,6 +392,23 @@ impl Windows<'_> {
             })
             .collect()
     }
+}
+
+/// Where a play of half-width `h_c` ends after the path `trace_c`, relative to the path's
+/// last temperature (−h_c…+h_c): started centred on the first (the block's history before
+/// the soak is unknown; it sat at rest), then y ← clamp(y, x − h, x + h) at every step, as
+/// the block's play follows its temperature. A soak approached from below by more than 2h
+/// leaves −h (the block's parameters lag below its temperature), from above +h; one that
+/// barely moved leaves the play where it was, whatever the sign of its last rate.
+pub fn play_after(trace_c: &[f64], h_c: f64) -> f64 {
+    let Some((&first, rest)) = trace_c.split_first() else {
+        return 0.0;
+    };
+    let mut y = first;
+    for &x in rest {
+        y = y.clamp(x - h_c, x + h_c);
+    }
+    y - trace_c.last().copied().unwrap_or(first)
 }
 
 /// The play half-width h_T (°C) the model's hysteresis implies: a play makes heating minus
@@ -305,57 +433,42 @@ pub fn play_half_width_c(model: &ThermalModel) -> f64 {
     }
 }
 
-/// Fits with no corrections, then corrects and refits until converged: `fit` builds the
-/// group from per-window corrections (empty: none), `correct` computes them from a model.
-/// Each pass moves the applied corrections by a step λ·(new − applied); λ starts at 1 and
-/// halves whenever a pass moved more than the one before (a first model far off — a fast
-/// ramp on a slow block — can overshoot). Returns the last group with the corrections its
-/// points carry. Errors: the fit's, or no convergence within [`MAX_PASSES`] (the message
-/// names the triad and how far the last pass moved: ramp slower).
-pub fn iterate(
-    what: &str,
-    mut fit: impl FnMut(&[Vec<f64>]) -> Result<ThermalGroupView, RunError>,
-    mut correct: impl FnMut(&ThermalModel) -> Result<Vec<Vec<f64>>, RunError>,
-) -> Result<ThermalGroupView, RunError> {
-    let mut applied: Vec<Vec<f64>> = Vec::new();
-    let mut group = fit(&applied)?;
-    let mut step = 1.0;
-    let mut last_moved = f64::INFINITY;
-    for _ in 0..MAX_PASSES {
-        let next = correct(&group.model)?;
-        let mut moved: f64 = 0.0;
-        let stepped: Vec<Vec<f64>> = next
-            .iter()
-            .enumerate()
-            .map(|(w, c)| {
-                c.iter()
-                    .enumerate()
-                    .map(|(k, v)| {
-                        let before = applied.get(w).map_or(0.0, |a| a[k]);
-                        let u = group.points[w].covariance[k][k].sqrt();
-                        moved = moved.max((v - before).abs() / u);
-                        before + step * (v - before)
-                    })
-                    .collect()
+/// The windows' estimates less their corrections.
+fn corrected(raw: &[ThermalPoint], delta: &[Vec<f64>]) -> Vec<ThermalPoint> {
+    raw.iter()
+        .zip(delta)
+        .map(|(p, c)| ThermalPoint {
+            values: p.values.iter().zip(c).map(|(v, c)| v - c).collect(),
+            ..p.clone()
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::play_after;
+
+    /// The play after a soak follows the soak's path, not the sign of its last rate: an
+    /// approach from below by more than 2h leaves −h whatever the noise on the flat end
+    /// does; a path that never moved by h leaves it centred.
+    #[test]
+    fn the_play_after_a_soak_follows_its_path() {
+        let h = 0.05;
+        // An exponential approach from 20 to 25 °C, its flat end jittered by ±1 mK.
+        let approach: Vec<f64> = (0..400)
+            .map(|i| {
+                let jitter = if i % 2 == 0 { 1e-3 } else { -1e-3 };
+                25.0 - 5.0 * (-(i as f64) / 40.0).exp() + jitter
             })
             .collect();
-        if moved <= CONVERGED_FRACTION_OF_U {
-            group.window_corrections = applied;
-            return Ok(group);
-        }
-        if moved > last_moved {
-            step *= 0.5;
-        }
-        last_moved = moved;
-        applied = stepped;
-        group = fit(&applied)?;
+        assert!((play_after(&approach, h) + h).abs() < 2e-3);
+        let down: Vec<f64> = approach.iter().map(|t| 50.0 - t).collect();
+        assert!((play_after(&down, h) - h).abs() < 2e-3);
+        // A block that sat at its soak temperature: centred, whatever its last step did.
+        let flat: Vec<f64> = (0..400).map(|i| 25.0 + 1e-3 * (i % 3) as f64).collect();
+        assert!(play_after(&flat, h).abs() < 3e-3);
+        // No play, no path.
+        assert_eq!(play_after(&approach, 0.0), 0.0);
+        assert_eq!(play_after(&[], h), 0.0);
     }
-    Err(RunError::BadData {
-        step: super::model::STEP.into(),
-        message: format!(
-            "{what}: the ramp windows' corrections did not converge in {MAX_PASSES} passes \
-             (the last moved {last_moved:.2} u): the parameters change too much through a \
-             window for the model to follow; ramp slower"
-        ),
-    })
 }
