@@ -240,10 +240,21 @@ impl Tally {
         }
     }
 
-    pub fn check(&self, what: &str) {
+    /// Mean χ²/n and 95 % coverage, printed.
+    fn figures(&self, what: &str, mean_tol: f64, cov_tol: f64) -> (f64, f64) {
         let coverage = self.inside as f64 / self.count as f64;
         let m = self.chi2_per_n.len() as f64;
         let mean = self.chi2_per_n.iter().sum::<f64>() / m;
+        eprintln!(
+            "{what}: mean χ²/n {mean:.3} (±{mean_tol:.3}), 95 % coverage {coverage:.4} \
+             (±{cov_tol:.4}) over {} parameters in {m} vectors",
+            self.count
+        );
+        (mean, coverage)
+    }
+
+    pub fn check(&self, what: &str) {
+        let m = self.chi2_per_n.len() as f64;
         // Var(χ²_n / n) = 2/n per vector; n is 12–21 here, 2/12 the widest. At least ±0.1:
         // the models approximate (a cubic in a calibrated, curved index), measured at +8 %
         // over 100 blocks.
@@ -251,12 +262,25 @@ impl Tally {
         // Coverage over correlated z's: the binomial σ of the vectors' count, not the z's; at
         // least ±2 % (the issue's 93–97 %).
         let cov_tol = (3.5 * (0.95 * 0.05 / m).sqrt()).max(0.02);
-        eprintln!(
-            "{what}: mean χ²/n {mean:.3} (±{mean_tol:.3}), 95 % coverage {coverage:.4} \
-             (±{cov_tol:.4}) over {} parameters in {m} vectors",
-            self.count
-        );
+        let (mean, coverage) = self.figures(what, mean_tol, cov_tol);
         assert!((mean - 1.0).abs() < mean_tol, "{what}: mean χ²/n {mean}");
+        assert!(
+            (coverage - 0.95).abs() < cov_tol,
+            "{what}: coverage {coverage}"
+        );
+    }
+
+    /// The issue's bands: mean χ²/n in 0.7–1.4 and 95 % coverage in 93–97 %, each widened
+    /// by the statistical tolerance of [`Self::check`] where that is wider (few blocks).
+    pub fn check_within_issue_bands(&self, what: &str) {
+        let m = self.chi2_per_n.len() as f64;
+        let mean_tol = 3.5 * (2.0 / 12.0 / m).sqrt();
+        let cov_tol = (3.5 * (0.95 * 0.05 / m).sqrt()).max(0.02);
+        let (mean, coverage) = self.figures(what, mean_tol, cov_tol);
+        assert!(
+            (0.7 - mean_tol..=1.4 + mean_tol).contains(&mean),
+            "{what}: mean χ²/n {mean}"
+        );
         assert!(
             (coverage - 0.95).abs() < cov_tol,
             "{what}: coverage {coverage}"

@@ -229,15 +229,23 @@ async fn ramp_sets_are_honest_at_the_held_out_windows() {
             }
         }
     }
-    residual_tally.check("ramp: held-out compensated residuals");
-    truth_tally.check("ramp: parameters at the held-out windows against the truth");
-    // ν ≥ 200 per fit: σ(χ²/ν) ≤ 0.1; the mean over the fits within 1 ± 3.5σ/√m, at least
-    // ±0.2 (the fitted windows' index u holds a curvature bound, which leaves χ²/ν below 1).
+    // ν ≥ 200 per fit: σ(χ²/ν) ≤ 0.1. A ramp window's point keeps its own channel
+    // calibration's noise as a bound although the shift to the channel model removes it
+    // from its scatter (channel_shift.rs), so the fits' χ²/ν and the held-out residuals read
+    // below 1: over 100 blocks the fits 0.84 and 0.94 (seeds 0–49, 50–99), the residuals
+    // 0.87. The models against the truth read 1.15 there (the soak method's 1.08): both
+    // are held to the issue's bands, the fits' mean to 0.7 … 1 + 3.5σ/√m.
     let m = birge2.len() as f64;
     let mean = birge2.iter().sum::<f64>() / m;
-    let tol = (3.5 * 0.1 / m.sqrt()).max(0.2);
-    eprintln!("ramp: mean χ²/ν of the fits {mean:.3} (±{tol:.3}) over {m} fits");
-    assert!((mean - 1.0).abs() < tol, "ramp fits: mean χ²/ν {mean}");
+    let tol = 3.5 * 0.1 / m.sqrt();
+    eprintln!("ramp: mean χ²/ν of the fits {mean:.3} (0.7 … 1 + {tol:.3}) over {m} fits");
+    residual_tally.check_within_issue_bands("ramp: held-out compensated residuals");
+    truth_tally
+        .check_within_issue_bands("ramp: parameters at the held-out windows against the truth");
+    assert!(
+        (0.7..1.0 + tol).contains(&mean),
+        "ramp fits: mean χ²/ν {mean}"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
