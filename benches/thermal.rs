@@ -12,6 +12,8 @@
 //! compared by, each model against the simulated truth at its held-out windows
 //! (`tests/station/thermal_truth.rs`): the RMS and largest error of the accelerometer and
 //! gyro biases and scale factors, and the mean z² of those errors against the model's u.
+//! `STRAPCAL_BENCH_METHOD=soak` or `=ramp` runs one method only;
+//! `STRAPCAL_BENCH_RAMP_RATE=1.5` (°C/min) ramps at another rate than the default plan's.
 
 use std::time::Instant;
 
@@ -35,6 +37,12 @@ use strapcal_drivers::rig::{Rig, SimRig};
 async fn one(label: &str, method: ThermalMethod) {
     let mut station = Config::default().station;
     station.thermal.method = method;
+    if let Some(rate) = std::env::var("STRAPCAL_BENCH_RAMP_RATE")
+        .ok()
+        .and_then(|r| r.parse().ok())
+    {
+        station.thermal.ramp_rate_c_per_min = rate;
+    }
     let config = Config::from_station(station).unwrap();
     let dir = std::env::temp_dir().join(format!("strapcal-bench-thermal-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
@@ -182,6 +190,12 @@ async fn one(label: &str, method: ThermalMethod) {
         rms(&accel_b),
         rms(&gyro_b)
     );
+    println!(
+        "{label}: the fits' χ²/ν — accelerometers {:.2}, gyros {:.2}, channels {:.2}",
+        set.accelerometer.model.birge_ratio.powi(2),
+        set.gyro.model.birge_ratio.powi(2),
+        set.channels.model.birge_ratio.powi(2)
+    );
     store.close().await;
     let db_mb = std::fs::metadata(&db).map_or(0.0, |m| m.len() as f64 / 1e6);
     println!(
@@ -195,14 +209,15 @@ async fn one(label: &str, method: ThermalMethod) {
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() {
-    one(
-        "thermal soak, default block (tau 1800 s), default plan",
-        ThermalMethod::Soak,
-    )
-    .await;
-    one(
-        "thermal ramp, default block (tau 1800 s), default plan",
-        ThermalMethod::Ramp,
-    )
-    .await;
+    let only = std::env::var("STRAPCAL_BENCH_METHOD").ok();
+    let runs = [("soak", ThermalMethod::Soak), ("ramp", ThermalMethod::Ramp)];
+    for (name, method) in runs {
+        if only.as_deref().is_none_or(|o| o == name) {
+            one(
+                &format!("thermal {name}, default block (tau 1800 s), default plan"),
+                method,
+            )
+            .await;
+        }
+    }
 }
