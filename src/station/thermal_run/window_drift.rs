@@ -255,10 +255,12 @@ impl Windows<'_> {
     /// `procedures::thermal::corrected`): y = (X + D)·c + e with δ(c) = D·c + e from
     /// [`Self::corrections`], exactly affine for a given play half-width h. With the orders
     /// selected (`config`), the columns are chosen on the windows corrected by the fit of
-    /// the largest order first. h is the model's own ([`play_half_width_c`]): starting from
-    /// 0, the fit is repeated with the h of the last until δ(ĉ) moves by no more than
-    /// [`CONVERGED_FRACTION_OF_U`] of its point's u (at most [`MAX_PASSES`]). Errors: the
-    /// fits', the corrections', or no convergence (named by the triad).
+    /// the largest order first. h must be the fitted model's own ([`play_half_width_c`]):
+    /// starting from 0, each fit holds h fixed, the next h is a secant step on
+    /// g(h) = play(model(h)) − h (the first step to the model's own; never below 0), until
+    /// the corrections at h and at the model's own h differ by no more than
+    /// [`CONVERGED_FRACTION_OF_U`] of their point's u (at most [`MAX_PASSES`] fits). Errors:
+    /// the fits', the corrections', or no convergence (named by the triad).
     pub fn fit_forward(
         &self,
         triad: Triad,
