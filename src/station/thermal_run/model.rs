@@ -219,6 +219,7 @@ fn fit_models(
     probe_soaks: Vec<ProbeSoakView>,
     shared_u_c: [f64; 3],
     probes: Vec<ProbeModel>,
+    // Some on a ramp, with its start soak if it had one.
     ramp_start: Option<Option<&RampSoak>>,
     channel_names: &[String],
     monitor: &MonitorChannels,
@@ -317,9 +318,8 @@ fn fit_models(
         })
         .collect::<Result<_, _>>()?;
 
-    // Each window's estimate: shifted to the model's channel set (ramp), less its
-    // correction for the parameters' change through the window (ramp, window_drift.rs),
-    // less the shared part.
+    // Each window's estimate: shifted to the model's channel set (ramp), less the shared
+    // part; a ramp's is fitted forward with its correction (window_drift.rs).
     let estimate_points = |k: usize| -> Vec<ThermalPoint> {
         results
             .iter()
