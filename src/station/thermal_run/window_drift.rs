@@ -275,11 +275,10 @@ impl Windows<'_> {
             ..config.clone()
         };
         let mut h_c = 0.0;
-        let start = fit_thermal(&raw, &largest).map_err(procedure)?;
-        let (d, e) = self.linearize(&start, triad, h_c)?;
-        let mut model = fit_thermal_forward(&raw, &largest, &start, &d, &e).map_err(procedure)?;
-        let mut layout = start;
+        let mut layout = fit_thermal(&raw, &largest).map_err(procedure)?;
         if matches!(config.order, OrderChoice::Select { .. }) {
+            let (d, e) = self.linearize(&layout, triad, h_c)?;
+            let model = fit_thermal_forward(&raw, &largest, &layout, &d, &e).map_err(procedure)?;
             let delta = self.corrections(&model, triad, h_c)?;
             layout = fit_thermal(&corrected(&raw, &delta), config).map_err(procedure)?;
         }
@@ -287,7 +286,7 @@ impl Windows<'_> {
         let mut last: Option<(f64, f64)> = None;
         for _ in 0..MAX_PASSES {
             let (d, e) = self.linearize(&layout, triad, h_c)?;
-            model = fit_thermal_forward(&raw, config, &layout, &d, &e).map_err(procedure)?;
+            let model = fit_thermal_forward(&raw, config, &layout, &d, &e).map_err(procedure)?;
             let delta = self.corrections(&model, triad, h_c)?;
             let next_h_c = play_half_width_c(&model);
             let next = self.corrections(&model, triad, next_h_c)?;
@@ -315,7 +314,7 @@ impl Windows<'_> {
             };
             last = Some((h_c, g));
             h_c = (h_c + step).max(0.0);
-            layout = model.clone();
+            layout = model;
         }
         Err(RunError::BadData {
             step: super::model::STEP.into(),
