@@ -17,10 +17,6 @@
 
 use std::time::Instant;
 
-/// Accelerometer bias in mg per m/s², gyro bias in °/h per rad/s.
-const MG_PER_MPS2: f64 = 1e3 / 9.80665;
-const DEG_H_PER_RAD_S: f64 = 3600.0 * 180.0 / std::f64::consts::PI;
-
 #[path = "../tests/station/thermal_truth.rs"]
 #[allow(dead_code)]
 mod thermal_truth;
@@ -33,6 +29,7 @@ use strapcal_drivers::SerialNumber;
 use strapcal_drivers::chamber::{Chamber, SimChamber};
 use strapcal_drivers::mock::{AirHandle, AirSettings, BlockSpec, SimBoard, SimDevice};
 use strapcal_drivers::rig::{Rig, SimRig};
+use strapcal_procedures::sensor::{DEG_PER_H_PER_RAD_PER_S, MG_PER_M_PER_S2};
 
 async fn one(label: &str, method: ThermalMethod) {
     let mut station = Config::default().station;
@@ -91,8 +88,8 @@ async fn one(label: &str, method: ThermalMethod) {
     let (mut chi2, mut vectors) = (0.0, 0usize);
     let (mut accel_b, mut gyro_b) = (Vec::new(), Vec::new());
     for (group, out, scale) in [
-        (&set.accelerometer, &mut accel_b, MG_PER_MPS2),
-        (&set.gyro, &mut gyro_b, DEG_H_PER_RAD_S),
+        (&set.accelerometer, &mut accel_b, MG_PER_M_PER_S2),
+        (&set.gyro, &mut gyro_b, DEG_PER_H_PER_RAD_PER_S),
     ] {
         let names: Vec<&str> = group
             .model
@@ -155,7 +152,13 @@ async fn one(label: &str, method: ThermalMethod) {
                     "S_xx" | "S_yy" | "S_zz" | "M_xx" | "M_yy" | "M_zz"
                 );
                 if p.name.starts_with("b_") {
-                    errors[2 * k].push(e * if k == 0 { MG_PER_MPS2 } else { DEG_H_PER_RAD_S });
+                    errors[2 * k].push(
+                        e * if k == 0 {
+                            MG_PER_M_PER_S2
+                        } else {
+                            DEG_PER_H_PER_RAD_PER_S
+                        },
+                    );
                 } else if diagonal {
                     errors[2 * k + 1].push(e * 1e6);
                 } else {
