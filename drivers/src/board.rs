@@ -43,7 +43,7 @@ impl InputSource {
 /// What a board says about itself (IDENTITY).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Identity {
-    /// Board protocol version (1).
+    /// Board protocol version (1 or 2).
     pub protocol_version: u8,
     /// The block's factory serial number.
     pub serial: SerialNumber,
@@ -59,6 +59,17 @@ pub struct Identity {
     pub max_sample_rate_hz: u32,
     /// One name per channel, in channel order.
     pub channel_names: Vec<String>,
+    /// Protocol v2: what the board can do beyond v1 ([`capability`]); empty for v1.
+    #[serde(default)]
+    pub capabilities: Vec<u8>,
+}
+
+/// Capability codes of a v2 IDENTITY (`docs/protocol.md` §10.1).
+pub mod capability {
+    /// The model image requests: MODEL_STATUS, WRITE_MODEL, READ_MODEL, ACTIVATE_MODEL.
+    pub const MODEL_IMAGE: u8 = 1;
+    /// SET_OUTPUT and the COMPENSATED stream.
+    pub const COMPENSATED_OUTPUT: u8 = 2;
 }
 
 impl Identity {
@@ -70,6 +81,11 @@ impl Identity {
     /// Largest positive code; a sample at `code_max()` or `−code_max() − 1` is saturated.
     pub fn code_max(&self) -> i32 {
         ((1i64 << (self.adc_bits.clamp(2, 32) - 1)) - 1) as i32
+    }
+
+    /// Whether the board announced capability `code` ([`capability`]).
+    pub fn has_capability(&self, code: u8) -> bool {
+        self.protocol_version >= 2 && self.capabilities.contains(&code)
     }
 
     /// Channel mask with every channel enabled.
@@ -102,6 +118,71 @@ pub struct ChannelCoefficients {
     pub offset_v: f64,
     /// Gain relative to the nominal code-to-volt conversion (dimensionless, ≈ 1).
     pub gain: f64,
+}
+
+/// What a v2 board's stream carries (SET_OUTPUT).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[repr(u8)]
+pub enum OutputMode {
+    /// SAMPLES: raw ADC codes (the power-up mode, and v1's only one).
+    Raw = 0,
+    /// COMPENSATED: the active model applied, engineering units.
+    Compensated = 1,
+}
+
+impl OutputMode {
+    /// The mode for a wire code.
+    pub fn from_code(code: u8) -> Option<Self> {
+        match code {
+            0 => Some(Self::Raw),
+            1 => Some(Self::Compensated),
+            _ => None,
+        }
+    }
+}
+
+/// One COMPENSATED frame: the block's outputs with its active model applied, block frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CompensatedSample {
+    /// Sequence number, as SAMPLES.
+    pub sequence: u32,
+    /// Board timestamp, µs.
+    pub timestamp_us: u64,
+    /// Status bits (`crate::nvm::CompensationStatus`).
+    pub status: u8,
+    /// Specific force x, y, z, m/s².
+    pub accel_mps2: [f32; 3],
+    /// Angular rate x, y, z, rad/s.
+    pub rate_rad_s: [f32; 3],
+    /// The accelerometers' and gyros' temperature sensors, °C (NaN: not in the model).
+    pub temperature_c: [f32; 2],
+}
+
+/// One image slot as a v2 board reports it (MODEL_STATUS).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct SlotStatus {
+    /// Whether its commit record and image verify.
+    pub valid: bool,
+    /// The commit's generation (0 when not valid).
+    pub generation: u32,
+    /// The committed image's length, bytes.
+    pub image_len: u32,
+    /// The committed image's CRC-32C.
+    pub image_crc: u32,
+}
+
+/// A v2 board's model slots (MODEL_STATUS).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ModelStatus {
+    /// The slot the board runs on (0 = A, 1 = B), `None` without a valid model.
+    pub active: Option<u8>,
+    /// The bytes one slot holds.
+    pub slot_capacity: u32,
+    /// The most data bytes one WRITE_MODEL or READ_MODEL carries.
+    pub max_chunk: u16,
+    /// Slots A and B.
+    pub slots: [SlotStatus; 2],
 }
 
 /// Link health counters kept by a host driver.
@@ -171,10 +252,57 @@ pub trait Board: Send {
         }
         Ok(())
     }
+    /// Protocol v2 MODEL_STATUS: the image slots. A v1 board has none.
+    async fn model_status(&mut self) -> Result<ModelStatus> {
+        Err(no_v2(self.describe(), "MODEL_STATUS"))
+    }
+    /// Protocol v2 WRITE_MODEL: `data` into the inactive `slot` at `offset`.
+    async fn write_model_chunk(&mut self, slot: u8, offset: u32, data: &[u8]) -> Result<()> {
+        let _ = (slot, offset, data);
+        Err(no_v2(self.describe(), "WRITE_MODEL"))
+    }
+    /// Protocol v2 READ_MODEL: `len` bytes of `slot` from `offset`.
+    async fn read_model_chunk(&mut self, slot: u8, offset: u32, len: u16) -> Result<Vec<u8>> {
+        let _ = (slot, offset, len);
+        Err(no_v2(self.describe(), "READ_MODEL"))
+    }
+    /// Protocol v2 ACTIVATE_MODEL: the board verifies the image in `slot` (its length and
+    /// CRC-32C) and makes it the active model.
+    async fn activate_model(&mut self, slot: u8, image_len: u32, image_crc: u32) -> Result<()> {
+        let _ = (slot, image_len, image_crc);
+        Err(no_v2(self.describe(), "ACTIVATE_MODEL"))
+    }
+    /// Protocol v2 SET_OUTPUT: raw codes or compensated outputs (while not streaming).
+    async fn set_output(&mut self, mode: OutputMode) -> Result<()> {
+        match mode {
+            OutputMode::Raw => Ok(()),
+            OutputMode::Compensated => Err(no_v2(self.describe(), "SET_OUTPUT")),
+        }
+    }
+    /// Waits for at least one COMPENSATED frame and appends up to `max` to `out`.
+    async fn read_compensated(
+        &mut self,
+        out: &mut Vec<CompensatedSample>,
+        max: usize,
+    ) -> Result<()> {
+        let _ = (out, max);
+        Err(no_v2(self.describe(), "COMPENSATED"))
+    }
     /// Link health counters since the board was opened.
     fn link_stats(&self) -> LinkStats {
         LinkStats::default()
     }
     /// Where the board is, for messages (`serial:/dev/ttyUSB0`, `mock:in-process`).
     fn describe(&self) -> String;
+}
+
+/// The error of a v2 request on a board that does not speak it.
+fn no_v2(board: String, what: &str) -> crate::Error {
+    crate::Error::new(
+        crate::ErrorKind::Protocol,
+        format!(
+            "{board} does not offer {what}: it speaks protocol v1 (channel coefficients only) \
+             or lacks the capability (docs/protocol.md §10)"
+        ),
+    )
 }

@@ -9,6 +9,8 @@
 //!
 //! - [`rig`]: how the block gets to each position or rate (operator prompts, a serial
 //!   positioner / rate table, or the simulation).
+//! - [`nvm`]: the calibrated model as the block keeps it (the NVM image, its A/B slots, the
+//!   compensation a board computes with it, and the host's write and read-back).
 //! - [`chamber`]: the temperature chamber the block sits in, a part of its own next to the
 //!   rig (operator prompts, a serial chamber controller, or the simulated chamber's air).
 //!
@@ -21,12 +23,16 @@ pub mod chamber;
 pub mod error;
 mod line_link;
 pub mod mock;
+pub mod nvm;
 pub mod protocol;
 pub mod rig;
 pub mod serial_number;
 pub mod transport;
 
-pub use board::{Board, ChannelCoefficients, Identity, InputSource, LinkStats, Sample};
+pub use board::{
+    Board, ChannelCoefficients, CompensatedSample, Identity, InputSource, LinkStats, ModelStatus,
+    OutputMode, Sample, SlotStatus,
+};
 pub use chamber::{Chamber, ChamberLimits, ChamberState, ChamberStatus};
 pub use error::{Error, ErrorKind, Result};
 pub use rig::{Orientation, RateCommand, Rig};

@@ -189,15 +189,25 @@ fn on_identity(f: fn(&mut Vec<u8>)) -> Rewrite {
     })
 }
 
+/// A v1 board's IDENTITY (no capability list), for the rewrites below.
+fn v1_spec(seed: u64) -> BlockSpec {
+    let mut spec = spec(seed);
+    spec.protocol_version = 1;
+    spec
+}
+
 #[tokio::test]
-async fn a_board_of_protocol_version_2_is_refused_after_identify() {
-    let (mut board, tap) =
-        tapped_in_process(SimDevice::new(spec(7)), quick(), on_identity(|p| p[1] = 2));
+async fn a_board_of_protocol_version_3_is_refused_after_identify() {
+    let (mut board, tap) = tapped_in_process(
+        SimDevice::new(v1_spec(7)),
+        quick(),
+        on_identity(|p| p[1] = 3),
+    );
     let err = board.identify().await.unwrap_err();
     assert_eq!(err.kind(), ErrorKind::Protocol, "{err}");
     assert!(
         err.to_string()
-            .contains("speaks protocol version 2; this station speaks version 1 only"),
+            .contains("speaks protocol version 3; this station speaks versions 1 and 2 only"),
         "{err}"
     );
     assert_eq!(tap.requests(), [Request::Identify]);
@@ -207,7 +217,7 @@ async fn a_board_of_protocol_version_2_is_refused_after_identify() {
 async fn a_malformed_identity_is_reported_at_once_naming_the_field() {
     // Serial "ST-8" → "ST 8" (a space is outside the serial alphabet).
     let (mut board, tap) = tapped_in_process(
-        SimDevice::new(spec(8)),
+        SimDevice::new(v1_spec(8)),
         quick(),
         on_identity(|p| p[5] = b' '),
     );
@@ -220,7 +230,7 @@ async fn a_malformed_identity_is_reported_at_once_naming_the_field() {
 
     // A channel name that runs past the end of the payload.
     let (mut board, _) = tapped_in_process(
-        SimDevice::new(spec(9)),
+        SimDevice::new(v1_spec(9)),
         quick(),
         on_identity(|p| {
             p.pop();

@@ -37,6 +37,7 @@ fn identity(channels: usize, serial: &str) -> Identity {
         channel_names: (0..channels)
             .map(|i| format!("ch{i:02}-sensor_name.x"))
             .collect(),
+        capabilities: vec![1, 2],
     }
 }
 
@@ -103,6 +104,7 @@ fn all_responses() -> Vec<Response> {
     empty.adc_full_scale_v = f64::MIN_POSITIVE;
     let mut odd = identity(1, "0");
     odd.protocol_version = 0xFF;
+    odd.capabilities.clear();
     odd.adc_bits = 32;
     odd.channel_names = vec![" ~".to_owned()];
     let mut responses = vec![
@@ -187,11 +189,11 @@ fn nack_codes_round_trip_and_describe_themselves() {
     for code in 0..=255u8 {
         let nack = NackCode::from_code(code);
         assert_eq!(nack.code(), code);
-        assert_eq!(matches!(nack, NackCode::Other(_)), !(1..=6).contains(&code));
+        assert_eq!(matches!(nack, NackCode::Other(_)), !(1..=8).contains(&code));
         assert!(!nack.description().is_empty());
     }
     // The §5 names (docs/protocol.md), not the Rust variant names.
-    let names: Vec<String> = (1..=6)
+    let names: Vec<String> = (1..=8)
         .map(|c| NackCode::from_code(c).to_string())
         .collect();
     assert_eq!(
@@ -203,6 +205,8 @@ fn nack_codes_round_trip_and_describe_themselves() {
             "busy (NACK code 4)",
             "NVM failure (NACK code 5)",
             "not configured (NACK code 6)",
+            "bad image (NACK code 7)",
+            "no model (NACK code 8)",
         ]
     );
     assert_eq!(NackCode::Other(99).to_string(), "unknown NACK code 99");
@@ -267,7 +271,7 @@ fn error(payload: &[u8], request: bool) -> MessageError {
 fn decoding_errors_name_type_and_nack_code() {
     let e = error(&[], true);
     assert_eq!((e.message_type, e.code), (0, NackCode::BadLength));
-    assert_eq!(error(&[0x08], true).code, NackCode::UnknownMessage);
+    assert_eq!(error(&[0x0D], true).code, NackCode::UnknownMessage);
     assert_eq!(error(&[msg::ACK, 1], true).code, NackCode::UnknownMessage);
     assert_eq!(
         error(&[msg::IDENTIFY], false).code,

@@ -95,6 +95,7 @@ fn capture_expected() -> Vec<Response> {
         channel_names: ["ax", "ay", "az", "gx", "gy", "gz"]
             .map(str::to_owned)
             .to_vec(),
+        capabilities: Vec::new(),
     };
     let mut responses = vec![
         Response::Identity(identity),

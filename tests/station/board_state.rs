@@ -49,15 +49,18 @@ async fn a_block_left_streaming_is_calibrated_on_every_transport() {
 }
 
 #[tokio::test]
-async fn a_board_of_protocol_version_2_gets_nothing_beyond_identify() {
+async fn a_board_of_protocol_version_3_gets_nothing_beyond_identify() {
     let (_dir, store) = file_store().await;
     let config = quick_config();
+    // A v1 IDENTITY body (no capability list) under version number 3.
+    let mut spec = block(95);
+    spec.protocol_version = 1;
     let (mut board, tap) = tapped_in_process(
-        SimDevice::new(block(95)),
+        SimDevice::new(spec),
         config.link_settings(),
         Box::new(|payload| {
             if payload.first() == Some(&msg::IDENTITY) {
-                payload[1] = 2;
+                payload[1] = 3;
             }
             true
         }),
@@ -74,7 +77,7 @@ async fn a_board_of_protocol_version_2_gets_nothing_beyond_identify() {
     assert_ne!(report.status, RunStatus::Passed);
     let reason = report.reason.unwrap_or_default();
     assert!(
-        reason.contains("speaks protocol version 2; this station speaks version 1 only"),
+        reason.contains("speaks protocol version 3; this station speaks versions 1 and 2 only"),
         "{reason}"
     );
     assert_eq!(

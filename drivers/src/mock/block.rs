@@ -14,7 +14,7 @@ use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
 use super::thermal::{ChannelThermal, ThermalSpec};
-use crate::board::{ChannelCoefficients, Identity};
+use crate::board::{ChannelCoefficients, Identity, capability};
 use crate::protocol::{PROTOCOL_VERSION, Response};
 use crate::{Error, ErrorKind, Result, SerialNumber};
 
@@ -32,6 +32,10 @@ pub struct BlockSpec {
     /// Firmware version reported in IDENTITY.
     #[serde(default = "default_firmware")]
     pub firmware_version: String,
+    /// Board protocol version the firmware speaks: 2 (the default: model image and
+    /// compensated output) or 1 (channel coefficients only, as the first boards).
+    #[serde(default = "default_protocol_version")]
+    pub protocol_version: u8,
     /// Seed of the noise generators (the noise sequence, not the block's parameters).
     #[serde(default)]
     pub noise_seed: u64,
@@ -52,6 +56,10 @@ pub struct BlockSpec {
     /// the block sits at `environment.temperature_c` with no temperature coefficients.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub thermal: Option<ThermalSpec>,
+}
+
+fn default_protocol_version() -> u8 {
+    PROTOCOL_VERSION
 }
 
 fn default_firmware() -> String {
@@ -277,6 +285,10 @@ pub struct FaultSpec {
     /// §6.3) before its ACK, on byte-stream transports; requests received meanwhile wait and
     /// are answered in order afterwards.
     pub nvm_write_ms: Option<u64>,
+    /// Protocol v2: the power goes after this many bytes of the model NVM (image slots and
+    /// commit records) are programmed since power-up; the board then answers nothing until
+    /// it is power-cycled (`SimDevice::power_cycle`), and boots whichever model is valid.
+    pub power_cut_after_nvm_bytes: Option<u64>,
 }
 
 /// A temporary offset on every channel (a disturbance during one stage, say).
@@ -387,6 +399,12 @@ impl BlockSpec {
                 "faults.saturate_channel names unknown channel {name:?}"
             ));
         }
+        if !crate::protocol::SUPPORTED_VERSIONS.contains(&self.protocol_version) {
+            return bad(format!(
+                "protocol_version = {}: the simulated firmware speaks 1 or 2",
+                self.protocol_version
+            ));
+        }
         if let Some(ms) = self.faults.nvm_write_ms
             && ms > 500
         {
@@ -408,7 +426,7 @@ impl BlockSpec {
     /// The IDENTITY a board with this description sends.
     pub fn identity(&self) -> Identity {
         Identity {
-            protocol_version: PROTOCOL_VERSION,
+            protocol_version: self.protocol_version,
             serial: self.serial.clone(),
             firmware_version: self.firmware_version.clone(),
             channel_count: self.channels.len().min(usize::from(u8::MAX)) as u8,
@@ -416,6 +434,11 @@ impl BlockSpec {
             adc_full_scale_v: self.adc.full_scale_v,
             max_sample_rate_hz: self.adc.max_sample_rate_hz,
             channel_names: self.channels.iter().map(|c| c.name.clone()).collect(),
+            capabilities: if self.protocol_version >= 2 {
+                vec![capability::MODEL_IMAGE, capability::COMPENSATED_OUTPUT]
+            } else {
+                Vec::new()
+            },
         }
     }
 
@@ -492,6 +515,7 @@ impl BlockSpec {
         Self {
             serial,
             firmware_version: default_firmware(),
+            protocol_version: default_protocol_version(),
             noise_seed: seed,
             adc: AdcSpec::default(),
             reference: ReferenceSourceSpec {

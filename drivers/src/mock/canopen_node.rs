@@ -74,7 +74,8 @@ impl CanopenBlock {
         }
         od.insert_var(SERIAL_TEXT, 0, Ro, serial.as_bytes().to_vec());
         od.insert(BOARD_INFO, 0, Ro, [5u8]);
-        od.insert(BOARD_INFO, 1, Ro, [identity.protocol_version]);
+        // The CANopen profile carries protocol v1 (channel coefficients only) for now.
+        od.insert(BOARD_INFO, 1, Ro, [identity.protocol_version.min(1)]);
         od.insert(BOARD_INFO, 2, Ro, [channels]);
         od.insert(BOARD_INFO, 3, Ro, [identity.adc_bits]);
         od.insert(BOARD_INFO, 4, Ro, identity.adc_full_scale_v.to_le_bytes());

@@ -6,10 +6,15 @@
 use super::air::AirHandle;
 use super::analog::AnalogFrontEnd;
 use super::block::BlockSpec;
+use super::model_memory::ModelMemory;
 use super::motion::{MotionHandle, MotionReceiver};
 use super::table::TurningTable;
 use super::thermal::{BlockTemperatures, ThermalProbe};
-use crate::board::{ChannelCoefficients, Identity, InputSource, Sample};
+use crate::board::{
+    ChannelCoefficients, CompensatedSample, Identity, InputSource, ModelStatus, OutputMode, Sample,
+};
+use crate::nvm::Compensator;
+use crate::nvm::slots::SlotStore;
 use crate::protocol::{NackCode, Request, Response};
 
 /// What the device does after a request.
@@ -35,6 +40,7 @@ pub struct SimDevice {
     segments: u64,
     nvm: Vec<ChannelCoefficients>,
     nvm_writes: u64,
+    memory: ModelMemory,
     motion: Option<MotionReceiver>,
     // The turning table of the current motion state, integrated per sample.
     table: Option<TurningTable>,
@@ -61,7 +67,13 @@ impl SimDevice {
     }
 
     fn powered_up(spec: BlockSpec) -> Self {
+        let memory = ModelMemory::new(
+            spec.adc.bits,
+            spec.adc.full_scale_v,
+            spec.faults.power_cut_after_nvm_bytes,
+        );
         Self {
+            memory,
             front_end: AnalogFrontEnd::new(spec),
             rate_hz: 1000,
             mask: 0,
@@ -76,6 +88,33 @@ impl SimDevice {
             motion: None,
             table: None,
         }
+    }
+
+    /// Power off and on (`docs/protocol.md` §6.1): idle, not configured, every input on its
+    /// sensor, raw output; the NVM (coefficients and model slots) stays, and the newest valid
+    /// model slot is loaded. A pending injected power cut is gone (the power is back).
+    pub fn power_cycle(&mut self) {
+        self.streaming = false;
+        self.configured = false;
+        self.sequence = 0;
+        let all = self.all_channels_mask();
+        self.front_end.set_input(all, InputSource::Sensor);
+        self.memory.power_cycle();
+    }
+
+    /// The model slots as MODEL_STATUS reports them.
+    pub fn model_status(&self) -> ModelStatus {
+        self.memory.status()
+    }
+
+    /// The model NVM (both slots and their commit records).
+    pub fn model_slots(&self) -> &SlotStore {
+        self.memory.slots()
+    }
+
+    /// The model the board runs on (loaded at power-up or by ACTIVATE_MODEL).
+    pub fn loaded_model(&self) -> Option<&Compensator> {
+        self.memory.loaded()
     }
 
     /// Lets a rig move the block: the device takes `handle`'s state before every sample.
@@ -122,6 +161,7 @@ impl SimDevice {
             || faults
                 .nvm_silent_after_write
                 .is_some_and(|n| self.nvm_writes >= n)
+            || self.memory.power_lost()
     }
 
     /// Whether the injected "unplugged" fault has struck.
@@ -152,6 +192,14 @@ impl SimDevice {
         let ack = Reply::Send(Response::Ack { request: kind });
         let channels = self.spec().channels.len();
         let all = self.all_channels_mask();
+        if self.spec().protocol_version >= 2 {
+            if let Some(answer) = self.memory.handle(&request, self.streaming) {
+                return answer.map_or(Reply::Nothing, Reply::Send);
+            }
+        } else if kind >= crate::protocol::msg::MODEL_STATUS {
+            // A v1 board knows no v2 request.
+            return nack(NackCode::UnknownMessage);
+        }
         match request {
             Request::Identify => Reply::Send(Response::Identity(self.identity())),
             Request::Configure {
@@ -214,6 +262,11 @@ impl SimDevice {
                 self.write_nvm(coefficients, kind)
             }
             Request::ReadCoefficients => Reply::Send(Response::Coefficients(self.nvm.clone())),
+            Request::ModelStatus
+            | Request::WriteModel { .. }
+            | Request::ReadModel { .. }
+            | Request::ActivateModel { .. }
+            | Request::SetOutput(_) => nack(NackCode::UnknownMessage),
         }
     }
 
@@ -249,6 +302,38 @@ impl SimDevice {
             return Reply::Nothing;
         }
         Reply::Send(Response::Ack { request: kind })
+    }
+
+    /// What the stream carries (SET_OUTPUT).
+    pub fn output_mode(&self) -> OutputMode {
+        self.memory.output()
+    }
+
+    /// The next stream frame: SAMPLES, or COMPENSATED after SET_OUTPUT compensated.
+    pub fn next_frame(&mut self) -> Option<Response> {
+        match self.memory.output() {
+            OutputMode::Raw => self.next_sample().map(Response::Samples),
+            OutputMode::Compensated => self.next_compensated().map(Response::Compensated),
+        }
+    }
+
+    /// The next COMPENSATED frame: every channel acquired at one instant and the loaded model
+    /// applied (`crate::nvm::compensate`), rounded to f32 as on the wire.
+    pub fn next_compensated(&mut self) -> Option<CompensatedSample> {
+        let mask = self.mask;
+        self.mask = self.all_channels_mask();
+        let sample = self.next_sample();
+        self.mask = mask;
+        let sample = sample?;
+        let c = self.memory.loaded()?.compensate(&sample.codes);
+        Some(CompensatedSample {
+            sequence: sample.sequence,
+            timestamp_us: sample.timestamp_us,
+            status: c.status.0,
+            accel_mps2: c.accel_mps2.map(|x| x as f32),
+            rate_rad_s: c.rate_rad_s.map(|x| x as f32),
+            temperature_c: c.temperature_c.map(|x| x as f32),
+        })
     }
 
     /// The next sample while streaming (advances the simulated clock by 1/rate).

@@ -15,7 +15,7 @@ use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::sync::mpsc;
 
 use super::device::{Reply, SimDevice};
-use crate::protocol::{DeviceDecoder, Request, Response};
+use crate::protocol::{DeviceDecoder, Request};
 
 /// How the simulated board's clock relates to wall time.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -90,9 +90,9 @@ where
         }
         let mut produced = 0usize;
         while produced < BATCH {
-            match device.next_sample() {
-                Some(sample) => {
-                    Response::Samples(sample).write_frame(&mut out);
+            match device.next_frame() {
+                Some(frame) => {
+                    frame.write_frame(&mut out);
                     produced += 1;
                 }
                 None => break,

@@ -4,7 +4,8 @@
 //! - [`air`]: a simulated temperature chamber's air, shared by the chamber and the block;
 //! - [`analog`]: its analog front end and 24-bit ADC, sample by sample;
 //! - [`noise`]: extra noise processes (bias instability, rate ramp, channel ripple);
-//! - [`device`]: its firmware logic, sans-I/O;
+//! - [`device`]: its firmware logic, sans-I/O (protocol v2's model slots and compensated
+//!   output in `model_memory`);
 //! - [`motion`]: how it moves (orientation and table rate → what its sensors feel);
 //! - [`table`]: a rate table that really turns (attitude integrated per sample, ramps,
 //!   wobble, ripple, bumps);
@@ -31,6 +32,7 @@ pub mod chamber_server;
 mod command_lines;
 pub mod device;
 pub mod firmware;
+mod model_memory;
 pub mod motion;
 pub mod noise;
 pub mod positioner;

@@ -7,8 +7,13 @@
 use async_trait::async_trait;
 
 use super::device::{Reply, SimDevice};
-use crate::answer::{expect_ack, expect_coefficients, expect_identity};
-use crate::board::{Board, ChannelCoefficients, Identity, InputSource, Sample};
+use crate::answer::{
+    expect_ack, expect_coefficients, expect_identity, expect_model_data, expect_model_status,
+};
+use crate::board::{
+    Board, ChannelCoefficients, CompensatedSample, Identity, InputSource, ModelStatus, OutputMode,
+    Sample,
+};
 use crate::protocol::{Request, Response};
 use crate::{Error, ErrorKind, Result};
 
@@ -27,6 +32,16 @@ impl SimBoard {
     /// The device behind the board (truth, NVM).
     pub fn device(&self) -> &SimDevice {
         &self.device
+    }
+
+    /// The device, to power-cycle it or change its state.
+    pub fn device_mut(&mut self) -> &mut SimDevice {
+        &mut self.device
+    }
+
+    async fn ack(&mut self, request: Request) -> Result<()> {
+        let response = self.exchange(&request)?;
+        expect_ack(&request, response, "mock:direct")
     }
 
     fn exchange(&mut self, request: &Request) -> Result<Response> {
@@ -115,6 +130,65 @@ impl Board for SimBoard {
         let request = Request::ReadCoefficients;
         let response = self.exchange(&request)?;
         expect_coefficients(&request, response, "mock:direct")
+    }
+
+    async fn model_status(&mut self) -> Result<ModelStatus> {
+        let request = Request::ModelStatus;
+        let response = self.exchange(&request)?;
+        expect_model_status(&request, response, "mock:direct")
+    }
+
+    async fn write_model_chunk(&mut self, slot: u8, offset: u32, data: &[u8]) -> Result<()> {
+        self.ack(Request::WriteModel {
+            slot,
+            offset,
+            data: data.to_vec(),
+        })
+        .await
+    }
+
+    async fn read_model_chunk(&mut self, slot: u8, offset: u32, len: u16) -> Result<Vec<u8>> {
+        let request = Request::ReadModel { slot, offset, len };
+        let response = self.exchange(&request)?;
+        expect_model_data(&request, response, "mock:direct")
+    }
+
+    async fn activate_model(&mut self, slot: u8, image_len: u32, image_crc: u32) -> Result<()> {
+        self.ack(Request::ActivateModel {
+            slot,
+            image_len,
+            image_crc,
+        })
+        .await
+    }
+
+    async fn set_output(&mut self, mode: OutputMode) -> Result<()> {
+        self.ack(Request::SetOutput(mode)).await
+    }
+
+    async fn read_compensated(
+        &mut self,
+        out: &mut Vec<CompensatedSample>,
+        max: usize,
+    ) -> Result<()> {
+        for _ in 0..max.max(1) {
+            match self.device.next_compensated() {
+                Some(sample) => out.push(sample),
+                None if self.device.is_unplugged() => {
+                    return Err(Error::new(
+                        ErrorKind::Disconnected,
+                        "mock:direct was unplugged",
+                    ));
+                }
+                None => {
+                    return Err(Error::new(
+                        ErrorKind::Timeout,
+                        "mock:direct sends no COMPENSATED frames",
+                    ));
+                }
+            }
+        }
+        Ok(())
     }
 
     fn describe(&self) -> String {

@@ -115,14 +115,19 @@ impl HostDecoder {
         };
         frames.push(bytes, &mut |payload| match checked(payload) {
             Ok(response) => {
-                if let Response::Samples(sample) = &response {
+                let sequence = match &response {
+                    Response::Samples(sample) => Some(sample.sequence),
+                    Response::Compensated(sample) => Some(sample.sequence),
+                    _ => None,
+                };
+                if let Some(sequence) = sequence {
                     if let Some(expected) = *next_sequence {
-                        let gap = sample.sequence.wrapping_sub(expected);
+                        let gap = sequence.wrapping_sub(expected);
                         if gap < 1 << 31 {
                             *lost_samples += u64::from(gap);
                         }
                     }
-                    *next_sequence = Some(sample.sequence.wrapping_add(1));
+                    *next_sequence = Some(sequence.wrapping_add(1));
                 }
                 out.push(response);
             }

@@ -11,7 +11,9 @@ mod encode;
 
 use std::fmt;
 
-use crate::board::{ChannelCoefficients, Identity, InputSource, Sample};
+use crate::board::{
+    ChannelCoefficients, CompensatedSample, Identity, InputSource, ModelStatus, OutputMode, Sample,
+};
 
 pub use super::decoder::{DeviceDecoder, HostDecoder};
 use super::frame::encode_frame;
@@ -32,6 +34,16 @@ pub mod msg {
     pub const WRITE_COEFFICIENTS: u8 = 0x06;
     /// READ_COEFFICIENTS, empty body.
     pub const READ_COEFFICIENTS: u8 = 0x07;
+    /// v2 MODEL_STATUS, empty body.
+    pub const MODEL_STATUS: u8 = 0x08;
+    /// v2 WRITE_MODEL: slot u8, offset u32, len u16, data, crc u32.
+    pub const WRITE_MODEL: u8 = 0x09;
+    /// v2 READ_MODEL: slot u8, offset u32, len u16.
+    pub const READ_MODEL: u8 = 0x0A;
+    /// v2 ACTIVATE_MODEL: slot u8, image_len u32, image_crc u32.
+    pub const ACTIVATE_MODEL: u8 = 0x0B;
+    /// v2 SET_OUTPUT: mode u8.
+    pub const SET_OUTPUT: u8 = 0x0C;
     /// ACK: request type u8.
     pub const ACK: u8 = 0x80;
     /// NACK: request type u8, error code u8.
@@ -42,7 +54,16 @@ pub mod msg {
     pub const SAMPLES: u8 = 0x83;
     /// COEFFICIENTS: count u8, count × (offset_v f64, gain f64).
     pub const COEFFICIENTS: u8 = 0x84;
+    /// v2 MODEL_SLOTS (answers MODEL_STATUS).
+    pub const MODEL_SLOTS: u8 = 0x85;
+    /// v2 MODEL_DATA (answers READ_MODEL): slot u8, offset u32, len u16, data, crc u32.
+    pub const MODEL_DATA: u8 = 0x86;
+    /// v2 COMPENSATED: sequence u32, timestamp_us u64, status u8, 8 × f32.
+    pub const COMPENSATED: u8 = 0x87;
 }
+
+/// The most data bytes one WRITE_MODEL or MODEL_DATA carries.
+pub const MAX_MODEL_CHUNK: usize = 512;
 
 /// Most channels a board can have (channel masks are `u32`); bounds every per-channel list.
 pub const MAX_CHANNELS: usize = 32;
@@ -65,7 +86,12 @@ pub enum NackCode {
     NvmFailure,
     /// 0x06 START_STREAM before CONFIGURE.
     NotConfigured,
-    /// Any other code (never 1–6: those decode to the named variants).
+    /// 0x07 (v2) a model chunk's CRC does not match, or the image to activate does not
+    /// verify.
+    BadImage,
+    /// 0x08 (v2) SET_OUTPUT compensated without an active model.
+    NoModel,
+    /// Any other code (never 1–8: those decode to the named variants).
     Other(u8),
 }
 
@@ -79,6 +105,8 @@ impl NackCode {
             Self::Busy => 4,
             Self::NvmFailure => 5,
             Self::NotConfigured => 6,
+            Self::BadImage => 7,
+            Self::NoModel => 8,
             Self::Other(code) => code,
         }
     }
@@ -92,6 +120,8 @@ impl NackCode {
             4 => Self::Busy,
             5 => Self::NvmFailure,
             6 => Self::NotConfigured,
+            7 => Self::BadImage,
+            8 => Self::NoModel,
             other => Self::Other(other),
         }
     }
@@ -105,6 +135,8 @@ impl NackCode {
             Self::Busy => "not allowed while streaming",
             Self::NvmFailure => "non-volatile memory write failed",
             Self::NotConfigured => "START_STREAM before CONFIGURE",
+            Self::BadImage => "model data or image does not verify",
+            Self::NoModel => "no active model",
             Self::Other(_) => "unknown NACK code",
         }
     }
@@ -119,6 +151,8 @@ impl NackCode {
             Self::Busy => "busy",
             Self::NvmFailure => "NVM failure",
             Self::NotConfigured => "not configured",
+            Self::BadImage => "bad image",
+            Self::NoModel => "no model",
             Self::Other(_) => return None,
         })
     }
@@ -162,6 +196,37 @@ pub enum Request {
     WriteCoefficients(Vec<ChannelCoefficients>),
     /// READ_COEFFICIENTS.
     ReadCoefficients,
+    /// v2 MODEL_STATUS.
+    ModelStatus,
+    /// v2 WRITE_MODEL (the CRC is computed when encoding, checked when decoding).
+    WriteModel {
+        /// 0 = A, 1 = B.
+        slot: u8,
+        /// Byte offset in the slot.
+        offset: u32,
+        /// At most [`MAX_MODEL_CHUNK`] bytes.
+        data: Vec<u8>,
+    },
+    /// v2 READ_MODEL.
+    ReadModel {
+        /// 0 = A, 1 = B.
+        slot: u8,
+        /// Byte offset in the slot.
+        offset: u32,
+        /// Bytes wanted, at most [`MAX_MODEL_CHUNK`].
+        len: u16,
+    },
+    /// v2 ACTIVATE_MODEL.
+    ActivateModel {
+        /// 0 = A, 1 = B.
+        slot: u8,
+        /// The image's length, bytes.
+        image_len: u32,
+        /// The image's CRC-32C (its header's).
+        image_crc: u32,
+    },
+    /// v2 SET_OUTPUT.
+    SetOutput(OutputMode),
 }
 
 /// Board → host responses.
@@ -185,6 +250,19 @@ pub enum Response {
     Samples(Sample),
     /// COEFFICIENTS.
     Coefficients(Vec<ChannelCoefficients>),
+    /// v2 MODEL_SLOTS.
+    ModelSlots(ModelStatus),
+    /// v2 MODEL_DATA (CRC checked when decoding).
+    ModelData {
+        /// 0 = A, 1 = B.
+        slot: u8,
+        /// Byte offset in the slot.
+        offset: u32,
+        /// The bytes.
+        data: Vec<u8>,
+    },
+    /// v2 COMPENSATED.
+    Compensated(CompensatedSample),
 }
 
 /// A payload that passed CRC but is not a valid message.
@@ -230,6 +308,11 @@ impl Request {
             Self::StopStream => msg::STOP_STREAM,
             Self::WriteCoefficients(_) => msg::WRITE_COEFFICIENTS,
             Self::ReadCoefficients => msg::READ_COEFFICIENTS,
+            Self::ModelStatus => msg::MODEL_STATUS,
+            Self::WriteModel { .. } => msg::WRITE_MODEL,
+            Self::ReadModel { .. } => msg::READ_MODEL,
+            Self::ActivateModel { .. } => msg::ACTIVATE_MODEL,
+            Self::SetOutput(_) => msg::SET_OUTPUT,
         }
     }
 
@@ -253,6 +336,8 @@ impl Request {
             Self::WriteCoefficients(coefficients) => {
                 decode::check_coefficients(msg::WRITE_COEFFICIENTS, coefficients, true)
             }
+            Self::WriteModel { data, .. } => decode::check_chunk(msg::WRITE_MODEL, data.len()),
+            Self::ReadModel { len, .. } => decode::check_chunk(msg::READ_MODEL, usize::from(*len)),
             _ => Ok(()),
         }
     }
@@ -281,6 +366,9 @@ impl Response {
             Self::Identity(_) => msg::IDENTITY,
             Self::Samples(_) => msg::SAMPLES,
             Self::Coefficients(_) => msg::COEFFICIENTS,
+            Self::ModelSlots(_) => msg::MODEL_SLOTS,
+            Self::ModelData { .. } => msg::MODEL_DATA,
+            Self::Compensated(_) => msg::COMPENSATED,
         }
     }
 
@@ -312,6 +400,8 @@ impl Response {
             Self::Coefficients(coefficients) => {
                 decode::check_coefficients(msg::COEFFICIENTS, coefficients, false)
             }
+            Self::ModelData { data, .. } => decode::check_chunk(msg::MODEL_DATA, data.len()),
+            Self::ModelSlots(_) | Self::Compensated(_) => Ok(()),
         }
     }
 

@@ -20,9 +20,13 @@ use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt, ReadHalf, Wr
 use tokio::time::Instant;
 
 use crate::answer::{
-    answers, expect_ack, expect_coefficients, expect_identity, request_name, response_type_name,
+    answers, expect_ack, expect_coefficients, expect_identity, expect_model_data,
+    expect_model_status, request_name, response_type_name,
 };
-use crate::board::{Board, ChannelCoefficients, Identity, InputSource, LinkStats, Sample};
+use crate::board::{
+    Board, ChannelCoefficients, CompensatedSample, Identity, InputSource, LinkStats, ModelStatus,
+    OutputMode, Sample,
+};
 use crate::protocol::{HostDecoder, MessageError, Request, Response, msg};
 use crate::{Error, ErrorKind, Result};
 
@@ -60,6 +64,10 @@ pub struct StreamBoard<S> {
     decoded: Vec<Response>,
     responses: VecDeque<Response>,
     samples: VecDeque<Sample>,
+    compensated: VecDeque<CompensatedSample>,
+    /// The protocol version of the last IDENTITY (v2 requests are refused locally to a v1
+    /// board).
+    version: Option<u8>,
     read_buf: Vec<u8>,
     frame: Vec<u8>,
     settings: LinkSettings,
@@ -81,6 +89,8 @@ impl<S: AsyncRead + AsyncWrite + Send> StreamBoard<S> {
             decoded: Vec::new(),
             responses: VecDeque::new(),
             samples: VecDeque::new(),
+            compensated: VecDeque::new(),
+            version: None,
             read_buf: vec![0; 16 * 1024],
             frame: Vec::with_capacity(64),
             settings,
@@ -144,11 +154,12 @@ impl<S: AsyncRead + AsyncWrite + Send> StreamBoard<S> {
             self.decoder
                 .take_errors()
                 .into_iter()
-                .filter(|e| e.message_type != msg::SAMPLES),
+                .filter(|e| e.message_type != msg::SAMPLES && e.message_type != msg::COMPENSATED),
         );
         for response in self.decoded.drain(..) {
             match response {
                 Response::Samples(sample) => self.samples.push_back(sample),
+                Response::Compensated(sample) => self.compensated.push_back(sample),
                 other => self.responses.push_back(other),
             }
         }
@@ -163,7 +174,11 @@ impl<S: AsyncRead + AsyncWrite + Send> StreamBoard<S> {
     /// How long to wait for the answer to `request`.
     fn answer_timeout(&self, request: &Request) -> Duration {
         let first = !self.spoke;
-        if first || request.message_type() == msg::WRITE_COEFFICIENTS {
+        let nvm = matches!(
+            request.message_type(),
+            msg::WRITE_COEFFICIENTS | msg::WRITE_MODEL | msg::ACTIVATE_MODEL
+        );
+        if first || nvm {
             self.settings.answer_timeout.max(WRITE_ANSWER_TIMEOUT)
         } else {
             self.settings.answer_timeout
@@ -177,6 +192,8 @@ impl<S: AsyncRead + AsyncWrite + Send> StreamBoard<S> {
             msg::ACK | msg::NACK => true,
             msg::IDENTITY => kind == msg::IDENTIFY,
             msg::COEFFICIENTS => kind == msg::READ_COEFFICIENTS,
+            msg::MODEL_SLOTS => kind == msg::MODEL_STATUS,
+            msg::MODEL_DATA => kind == msg::READ_MODEL,
             _ => false,
         })?;
         Some(Error::new(
@@ -235,12 +252,28 @@ impl<S: AsyncRead + AsyncWrite + Send> StreamBoard<S> {
 }
 
 impl<S: AsyncRead + AsyncWrite + Send> StreamBoard<S> {
+    /// Refuses a v2 request to a board whose IDENTITY said version 1, before sending it.
+    fn require_v2(&self, request: &Request) -> Result<()> {
+        if self.version == Some(1) {
+            return Err(Error::new(
+                ErrorKind::Protocol,
+                format!(
+                    "{} speaks protocol version 1 (channel coefficients only): it has no {}",
+                    self.name,
+                    request_name(request.message_type())
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     /// STOP_STREAM; the samples queued until its ACK are discarded and counted.
     async fn stop_and_discard(&mut self) -> Result<usize> {
         let request = Request::StopStream;
         let response = self.exchange(&request).await;
-        let discarded = self.samples.len();
+        let discarded = self.samples.len() + self.compensated.len();
         self.samples.clear();
+        self.compensated.clear();
         expect_ack(&request, response?, &self.name)?;
         Ok(discarded)
     }
@@ -253,6 +286,7 @@ impl<S: AsyncRead + AsyncWrite + Send> Board for StreamBoard<S> {
         let response = self.exchange(&request).await?;
         let identity = expect_identity(&request, response, &self.name)?;
         self.decoder.expect_adc_bits(identity.adc_bits);
+        self.version = Some(identity.protocol_version);
         Ok(identity)
     }
 
@@ -284,6 +318,7 @@ impl<S: AsyncRead + AsyncWrite + Send> Board for StreamBoard<S> {
         let mut attempt = 0;
         loop {
             self.samples.clear();
+            self.compensated.clear();
             self.decoder.expect_stream_start();
             match self.exchange_attempts(&request, 1).await {
                 Ok(response) => return expect_ack(&request, response, &self.name),
@@ -331,6 +366,66 @@ impl<S: AsyncRead + AsyncWrite + Send> Board for StreamBoard<S> {
         let request = Request::ReadCoefficients;
         let response = self.exchange(&request).await?;
         expect_coefficients(&request, response, &self.name)
+    }
+
+    async fn model_status(&mut self) -> Result<ModelStatus> {
+        let request = Request::ModelStatus;
+        self.require_v2(&request)?;
+        let response = self.exchange(&request).await?;
+        expect_model_status(&request, response, &self.name)
+    }
+
+    async fn write_model_chunk(&mut self, slot: u8, offset: u32, data: &[u8]) -> Result<()> {
+        let request = Request::WriteModel {
+            slot,
+            offset,
+            data: data.to_vec(),
+        };
+        self.require_v2(&request)?;
+        let response = self.exchange(&request).await?;
+        expect_ack(&request, response, &self.name)
+    }
+
+    async fn read_model_chunk(&mut self, slot: u8, offset: u32, len: u16) -> Result<Vec<u8>> {
+        let request = Request::ReadModel { slot, offset, len };
+        self.require_v2(&request)?;
+        let response = self.exchange(&request).await?;
+        expect_model_data(&request, response, &self.name)
+    }
+
+    async fn activate_model(&mut self, slot: u8, image_len: u32, image_crc: u32) -> Result<()> {
+        let request = Request::ActivateModel {
+            slot,
+            image_len,
+            image_crc,
+        };
+        self.require_v2(&request)?;
+        let response = self.exchange(&request).await?;
+        expect_ack(&request, response, &self.name)
+    }
+
+    async fn set_output(&mut self, mode: OutputMode) -> Result<()> {
+        let request = Request::SetOutput(mode);
+        if mode == OutputMode::Raw && self.version == Some(1) {
+            return Ok(());
+        }
+        self.require_v2(&request)?;
+        let response = self.exchange(&request).await?;
+        expect_ack(&request, response, &self.name)
+    }
+
+    async fn read_compensated(
+        &mut self,
+        out: &mut Vec<CompensatedSample>,
+        max: usize,
+    ) -> Result<()> {
+        let deadline = Instant::now() + self.settings.sample_timeout;
+        while self.compensated.is_empty() {
+            self.fill(deadline, "COMPENSATED").await?;
+        }
+        let n = self.compensated.len().min(max.max(1));
+        out.extend(self.compensated.drain(..n));
+        Ok(())
     }
 
     fn link_stats(&self) -> LinkStats {

@@ -30,7 +30,7 @@ use super::canopen::pdo::{MAX_CHANNELS, TpdoAssembler};
 use super::canopen::sdo_client::SdoTransfer;
 use super::frame::CanFrame;
 use crate::board::{Board, ChannelCoefficients, Identity, InputSource, LinkStats, Sample};
-use crate::protocol::{PROTOCOL_VERSION, Response};
+use crate::protocol::{PROTOCOL_VERSION, Response, SUPPORTED_VERSIONS};
 use crate::{Error, ErrorKind, Result, SerialNumber};
 
 /// Timing of the CANopen host side.
@@ -118,11 +118,11 @@ impl<B: CanBus> Board for CanBoard<B> {
     async fn identify(&mut self) -> Result<Identity> {
         // The version first: a host must not go beyond it with a board of another version.
         let [protocol_version] = self.read_fixed(BOARD_INFO, 1).await?;
-        if protocol_version != PROTOCOL_VERSION {
+        if !SUPPORTED_VERSIONS.contains(&protocol_version) {
             return Err(Error::new(
                 ErrorKind::Protocol,
                 format!(
-                    "{} speaks protocol version {protocol_version} ({}); this station speaks version {PROTOCOL_VERSION} only",
+                    "{} speaks protocol version {protocol_version} ({}); this station speaks versions 1 and {PROTOCOL_VERSION} only",
                     self.name,
                     object_name(BOARD_INFO, 1)
                 ),
@@ -152,6 +152,8 @@ impl<B: CanBus> Board for CanBoard<B> {
             adc_full_scale_v: f64::from_le_bytes(full_scale),
             max_sample_rate_hz: u32::from_le_bytes(max_rate),
             channel_names,
+            // The model image and compensated output are not in the CANopen profile yet.
+            capabilities: Vec::new(),
         };
         // The IDENTITY rules of docs/protocol.md §4.2 hold for the objects too.
         Response::Identity(identity.clone())

@@ -4,11 +4,18 @@
 //! over is [`NackCode::BadLength`], a value outside its range [`NackCode::BadParameter`], a
 //! type byte this side does not receive [`NackCode::UnknownMessage`].
 
-use super::{MAX_CHANNELS, MessageError, NackCode, Request, Response, SAMPLES_HEADER_LEN, msg};
+use super::{
+    MAX_CHANNELS, MAX_MODEL_CHUNK, MessageError, NackCode, Request, Response, SAMPLES_HEADER_LEN,
+    msg,
+};
 use crate::SerialNumber;
-use crate::board::{ChannelCoefficients, Identity, InputSource, Sample};
-use crate::protocol::PROTOCOL_VERSION;
+use crate::board::{
+    ChannelCoefficients, CompensatedSample, Identity, InputSource, ModelStatus, OutputMode, Sample,
+    SlotStatus,
+};
+use crate::nvm::crc32c;
 use crate::protocol::frame::MAX_PAYLOAD_LEN;
+use crate::protocol::{PROTOCOL_VERSION, SUPPORTED_VERSIONS};
 
 /// Bytes of one coefficient entry: offset_v f64 + gain f64.
 const COEFFICIENT_LEN: usize = 16;
@@ -45,6 +52,43 @@ pub(super) fn request(payload: &[u8]) -> Result<Request, MessageError> {
             check_coefficients(msg::WRITE_COEFFICIENTS, &coefficients, true)?;
             Request::WriteCoefficients(coefficients)
         }
+        msg::MODEL_STATUS => Request::ModelStatus,
+        msg::WRITE_MODEL => {
+            let (slot, offset, data) = chunk(&mut r)?;
+            Request::WriteModel { slot, offset, data }
+        }
+        msg::READ_MODEL => {
+            let slot = r.u8()?;
+            let offset = r.u32()?;
+            let len = r.u16()?;
+            r.finish()?;
+            check_slot(&r, slot)?;
+            check_chunk(msg::READ_MODEL, usize::from(len))?;
+            Request::ReadModel { slot, offset, len }
+        }
+        msg::ACTIVATE_MODEL => {
+            let slot = r.u8()?;
+            let image_len = r.u32()?;
+            let image_crc = r.u32()?;
+            r.finish()?;
+            check_slot(&r, slot)?;
+            Request::ActivateModel {
+                slot,
+                image_len,
+                image_crc,
+            }
+        }
+        msg::SET_OUTPUT => {
+            let code = r.u8()?;
+            r.finish()?;
+            let mode = OutputMode::from_code(code).ok_or_else(|| {
+                r.error(
+                    NackCode::BadParameter,
+                    format!("output mode {code} is not 0 or 1"),
+                )
+            })?;
+            Request::SetOutput(mode)
+        }
         other => {
             return Err(r.error(
                 NackCode::UnknownMessage,
@@ -72,6 +116,12 @@ pub(super) fn response(payload: &[u8]) -> Result<Response, MessageError> {
             check_coefficients(msg::COEFFICIENTS, &coefficients, false)?;
             Response::Coefficients(coefficients)
         }
+        msg::MODEL_SLOTS => Response::ModelSlots(model_status(&mut r)?),
+        msg::MODEL_DATA => {
+            let (slot, offset, data) = chunk(&mut r)?;
+            Response::ModelData { slot, offset, data }
+        }
+        msg::COMPENSATED => Response::Compensated(compensated(&mut r)?),
         other => {
             return Err(r.error(
                 NackCode::UnknownMessage,
@@ -84,18 +134,18 @@ pub(super) fn response(payload: &[u8]) -> Result<Response, MessageError> {
 }
 
 /// Decodes an IDENTITY body. Every error names the field (`serial`, `firmware_version`,
-/// `channel_count`, `adc_bits`, `adc_full_scale_v`, `max_sample_rate_hz`, `channel name k`)
-/// and says what is wrong with it. A body whose protocol_version is not 1 is still read as
-/// version 1 (the host then refuses the version by name); if it does not read as version 1,
-/// the error leads with the version.
+/// `channel_count`, `adc_bits`, `adc_full_scale_v`, `max_sample_rate_hz`, `channel name k`,
+/// `capabilities`) and says what is wrong with it. Version 1 ends after the channel names,
+/// version 2 adds its capability list. A body of any other version is still read as version 1
+/// (the host then refuses the version by name); if it does not read as version 1, the error
+/// leads with the version.
 fn identity(r: &mut Reader<'_>) -> Result<Identity, MessageError> {
     let protocol_version = r.u8().map_err(|e| in_field(e, "protocol_version"))?;
     identity_v1(r, protocol_version).map_err(|mut e| {
-        if protocol_version != PROTOCOL_VERSION {
+        if !SUPPORTED_VERSIONS.contains(&protocol_version) {
             e.reason = format!(
-                "protocol version {protocol_version} (this station speaks version \
-                 {PROTOCOL_VERSION} only), and the body does not read as version \
-                 {PROTOCOL_VERSION}: {}",
+                "protocol version {protocol_version} (this station speaks versions 1 and \
+                 {PROTOCOL_VERSION} only), and the body does not read as version 1: {}",
                 e.reason
             );
         }
@@ -132,12 +182,24 @@ fn identity_v1(r: &mut Reader<'_>, protocol_version: u8) -> Result<Identity, Mes
     for k in 0..channel_count {
         channel_names.push(r.text(&format!("channel name {k}"))?.to_owned());
     }
+    let mut capabilities = Vec::new();
+    if protocol_version == 2 {
+        let count = usize::from(r.u8().map_err(|e| in_field(e, "capabilities"))?);
+        for _ in 0..count {
+            capabilities.push(r.u8().map_err(|e| in_field(e, "capabilities"))?);
+        }
+    }
     if r.remaining() > 0 {
         return Err(r.error(
             NackCode::BadLength,
             format!(
-                "{} bytes after the last channel name (channel_count is {channel_count})",
-                r.remaining()
+                "{} bytes after the last {} (channel_count is {channel_count})",
+                r.remaining(),
+                if protocol_version == 2 {
+                    "capability"
+                } else {
+                    "channel name"
+                }
             ),
         ));
     }
@@ -150,6 +212,7 @@ fn identity_v1(r: &mut Reader<'_>, protocol_version: u8) -> Result<Identity, Mes
         adc_full_scale_v,
         max_sample_rate_hz,
         channel_names,
+        capabilities,
     };
     check_identity(&identity)?;
     Ok(identity)
@@ -203,6 +266,18 @@ pub(super) fn check_identity(identity: &Identity) -> Result<(), MessageError> {
     if identity.max_sample_rate_hz == 0 {
         return bad("max_sample_rate_hz: 0, at least 1".to_owned());
     }
+    if identity.protocol_version != 2 && !identity.capabilities.is_empty() {
+        return bad(format!(
+            "capabilities: a version 2 field, in an IDENTITY of version {}",
+            identity.protocol_version
+        ));
+    }
+    if identity.capabilities.len() > 255 {
+        return bad(format!(
+            "capabilities: {} codes, at most 255",
+            identity.capabilities.len()
+        ));
+    }
     let len = identity_payload_len(identity);
     if len > MAX_PAYLOAD_LEN {
         return bad(format!(
@@ -219,12 +294,136 @@ fn identity_payload_len(identity: &Identity) -> usize {
         .iter()
         .map(|name| 1 + name.len())
         .sum();
+    let capabilities = if identity.protocol_version == 2 {
+        1 + identity.capabilities.len()
+    } else {
+        0
+    };
     2 + (1 + identity.serial.as_str().len())
         + (1 + identity.firmware_version.len())
         + 2
         + 8
         + 4
         + texts
+        + capabilities
+}
+
+/// A model chunk body: slot u8, offset u32, len u16, data, crc u32 (CRC-32C of the body
+/// before it). A CRC mismatch is [`NackCode::BadImage`].
+fn chunk(r: &mut Reader<'_>) -> Result<(u8, u32, Vec<u8>), MessageError> {
+    let body = r.body;
+    let slot = r.u8()?;
+    let offset = r.u32()?;
+    let len = usize::from(r.u16()?);
+    if r.remaining() != len + 4 {
+        let reason = format!(
+            "len {len} needs {} bytes of data and CRC, got {}",
+            len + 4,
+            r.remaining()
+        );
+        return Err(r.error(NackCode::BadLength, reason));
+    }
+    check_slot(r, slot)?;
+    check_chunk(r.message_type, len)?;
+    let data = r.body[..len].to_vec();
+    r.body = &r.body[len..];
+    let crc = r.u32()?;
+    let computed = crc32c(&body[..7 + len]);
+    if crc != computed {
+        return Err(r.error(
+            NackCode::BadImage,
+            format!("chunk CRC-32C 0x{crc:08X}, the data's is 0x{computed:08X}"),
+        ));
+    }
+    Ok((slot, offset, data))
+}
+
+fn check_slot(r: &Reader<'_>, slot: u8) -> Result<(), MessageError> {
+    if slot > 1 {
+        return Err(r.error(
+            NackCode::BadParameter,
+            format!("slot {slot} is not 0 (A) or 1 (B)"),
+        ));
+    }
+    Ok(())
+}
+
+/// At most [`MAX_MODEL_CHUNK`] bytes in one model request or answer.
+pub(super) fn check_chunk(message_type: u8, len: usize) -> Result<(), MessageError> {
+    if len > MAX_MODEL_CHUNK {
+        return Err(MessageError::new(
+            message_type,
+            NackCode::BadParameter,
+            format!("chunk of {len} bytes, at most {MAX_MODEL_CHUNK}"),
+        ));
+    }
+    Ok(())
+}
+
+fn model_status(r: &mut Reader<'_>) -> Result<ModelStatus, MessageError> {
+    let active = match r.u8()? {
+        0xFF => None,
+        slot @ (0 | 1) => Some(slot),
+        other => {
+            return Err(r.error(
+                NackCode::BadParameter,
+                format!("active slot {other} is not 0, 1 or 0xFF"),
+            ));
+        }
+    };
+    let slot_capacity = r.u32()?;
+    let max_chunk = r.u16()?;
+    let mut slots = [SlotStatus::default(); 2];
+    for slot in &mut slots {
+        let valid = match r.u8()? {
+            0 => false,
+            1 => true,
+            other => {
+                return Err(r.error(
+                    NackCode::BadParameter,
+                    format!("slot valid flag {other} is not 0 or 1"),
+                ));
+            }
+        };
+        *slot = SlotStatus {
+            valid,
+            generation: r.u32()?,
+            image_len: r.u32()?,
+            image_crc: r.u32()?,
+        };
+    }
+    if let Some(a) = active
+        && !slots[usize::from(a)].valid
+    {
+        return Err(r.error(
+            NackCode::BadParameter,
+            format!("active slot {a} is not valid"),
+        ));
+    }
+    Ok(ModelStatus {
+        active,
+        slot_capacity,
+        max_chunk,
+        slots,
+    })
+}
+
+fn compensated(r: &mut Reader<'_>) -> Result<CompensatedSample, MessageError> {
+    let sequence = r.u32()?;
+    let timestamp_us = r.u64()?;
+    let status = r.u8()?;
+    let mut v = [0f32; 8];
+    for x in &mut v {
+        *x = f32::from_le_bytes(r.take::<4>()?);
+    }
+    Ok(CompensatedSample {
+        sequence,
+        timestamp_us,
+        status,
+        accel_mps2: [v[0], v[1], v[2]],
+        rate_rad_s: [v[3], v[4], v[5]],
+        temperature_c: [v[6], v[7]],
+    })
 }
 
 fn samples(r: &mut Reader<'_>) -> Result<Sample, MessageError> {
@@ -340,6 +539,10 @@ impl<'a> Reader<'a> {
 
     fn u8(&mut self) -> Result<u8, MessageError> {
         self.take::<1>().map(|[b]| b)
+    }
+
+    fn u16(&mut self) -> Result<u16, MessageError> {
+        self.take().map(u16::from_le_bytes)
     }
 
     fn u32(&mut self) -> Result<u32, MessageError> {

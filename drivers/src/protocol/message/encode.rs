@@ -5,7 +5,8 @@
 //! types reports such values beforehand.
 
 use super::{Request, Response};
-use crate::board::{ChannelCoefficients, Identity, Sample};
+use crate::board::{ChannelCoefficients, CompensatedSample, Identity, ModelStatus, Sample};
+use crate::nvm::crc32c;
 
 /// Appends a request payload.
 pub(super) fn request(request: &Request, out: &mut Vec<u8>) {
@@ -30,6 +31,62 @@ pub(super) fn request(request: &Request, out: &mut Vec<u8>) {
             out.push(input.code());
         }
         Request::WriteCoefficients(coefficients) => put_coefficients(coefficients, out),
+        Request::ModelStatus => {}
+        Request::WriteModel { slot, offset, data } => put_chunk(*slot, *offset, data, out),
+        Request::ReadModel { slot, offset, len } => {
+            out.push(*slot);
+            out.extend_from_slice(&offset.to_le_bytes());
+            out.extend_from_slice(&len.to_le_bytes());
+        }
+        Request::ActivateModel {
+            slot,
+            image_len,
+            image_crc,
+        } => {
+            out.push(*slot);
+            out.extend_from_slice(&image_len.to_le_bytes());
+            out.extend_from_slice(&image_crc.to_le_bytes());
+        }
+        Request::SetOutput(mode) => out.push(*mode as u8),
+    }
+}
+
+/// slot u8, offset u32, len u16, data, crc u32 = CRC-32C of the body before it (the data
+/// cut to 65535 bytes).
+fn put_chunk(slot: u8, offset: u32, data: &[u8], out: &mut Vec<u8>) {
+    let start = out.len();
+    let data = &data[..data.len().min(usize::from(u16::MAX))];
+    out.push(slot);
+    out.extend_from_slice(&offset.to_le_bytes());
+    out.extend_from_slice(&(data.len() as u16).to_le_bytes());
+    out.extend_from_slice(data);
+    let crc = crc32c(&out[start..]);
+    out.extend_from_slice(&crc.to_le_bytes());
+}
+
+fn put_model_status(status: &ModelStatus, out: &mut Vec<u8>) {
+    out.push(status.active.unwrap_or(0xFF));
+    out.extend_from_slice(&status.slot_capacity.to_le_bytes());
+    out.extend_from_slice(&status.max_chunk.to_le_bytes());
+    for slot in &status.slots {
+        out.push(u8::from(slot.valid));
+        out.extend_from_slice(&slot.generation.to_le_bytes());
+        out.extend_from_slice(&slot.image_len.to_le_bytes());
+        out.extend_from_slice(&slot.image_crc.to_le_bytes());
+    }
+}
+
+fn put_compensated(sample: &CompensatedSample, out: &mut Vec<u8>) {
+    out.extend_from_slice(&sample.sequence.to_le_bytes());
+    out.extend_from_slice(&sample.timestamp_us.to_le_bytes());
+    out.push(sample.status);
+    let values = sample
+        .accel_mps2
+        .iter()
+        .chain(&sample.rate_rad_s)
+        .chain(&sample.temperature_c);
+    for v in values {
+        out.extend_from_slice(&v.to_le_bytes());
     }
 }
 
@@ -42,6 +99,9 @@ pub(super) fn response(response: &Response, out: &mut Vec<u8>) {
         Response::Identity(identity) => put_identity(identity, out),
         Response::Samples(sample) => put_samples(sample, out),
         Response::Coefficients(coefficients) => put_coefficients(coefficients, out),
+        Response::ModelSlots(status) => put_model_status(status, out),
+        Response::ModelData { slot, offset, data } => put_chunk(*slot, *offset, data, out),
+        Response::Compensated(sample) => put_compensated(sample, out),
     }
 }
 
@@ -56,6 +116,11 @@ fn put_identity(identity: &Identity, out: &mut Vec<u8>) {
     out.extend_from_slice(&identity.max_sample_rate_hz.to_le_bytes());
     for name in names {
         put_text(name, out);
+    }
+    if identity.protocol_version == 2 {
+        let caps = &identity.capabilities[..identity.capabilities.len().min(255)];
+        out.push(caps.len() as u8);
+        out.extend_from_slice(caps);
     }
 }
 
