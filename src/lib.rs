@@ -10,6 +10,7 @@ pub mod cli;
 pub mod config;
 pub mod csv_input;
 pub mod http;
+pub mod model_image;
 pub mod noise_export;
 pub mod panel;
 pub mod report;

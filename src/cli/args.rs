@@ -69,6 +69,9 @@ pub enum Command {
         #[arg(long, value_enum, default_value_t = Format::Table)]
         format: Format,
     },
+    /// Write a block's calibrated model as its NVM image (docs/nvm.md) for production, or
+    /// decode an image file (`strapcal nvm decode FILE`).
+    Nvm(crate::cli::nvm::NvmArgs),
     /// Print the run history of a block, newest first.
     History {
         /// Block serial number.

@@ -8,6 +8,7 @@
 pub mod allan;
 mod args;
 pub mod fit;
+pub mod nvm;
 mod populate;
 pub mod thermal;
 pub mod users;
@@ -246,6 +247,7 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             format == AllanFormat::Json,
         ),
         Command::Fit { what } => crate::cli::fit::run(what),
+        Command::Nvm(args) => crate::cli::nvm::run(args).await,
         Command::Dev {
             what: DevCommand::Populate(args),
         } => populate::run(&args).await,

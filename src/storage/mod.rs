@@ -31,6 +31,7 @@ mod drift;
 mod error;
 mod lease;
 mod model;
+mod model_sources;
 mod noise;
 mod noise_chunks;
 mod nvm;
@@ -59,6 +60,7 @@ pub use model::{
     NewCoefficientSet, NewRun, ReferenceRecord, RunDetail, RunEvent, RunOutcome, RunStatus,
     RunSummary, StoredEvent,
 };
+pub use model_sources::{ModelSources, StoredSetId, channel_set_json, sha256};
 pub use noise::{NoiseChannelRecord, NoiseChannelView, NoiseRecording, NoiseTermView};
 pub use noise_chunks::{CHUNK_SAMPLES, NoiseChunk, NoiseRecordingHeader, RecordedChannel};
 pub use nvm::{NvmState, NvmView};

@@ -17,6 +17,7 @@ mod http;
 mod http_limits;
 mod interop;
 mod lifecycle;
+mod model_image;
 mod noise;
 mod noise_stream;
 mod nvm;
