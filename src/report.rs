@@ -512,6 +512,7 @@ mod tests {
             output: None,
             sensors: None,
             log: RunLog::default(),
+            model_write: None,
         };
         (report, None)
     }

@@ -229,3 +229,31 @@ async fn compensated_output_reads_gravity_and_earth_rate_at_rest() {
             .all(|w| w[1].sequence == w[0].sequence + 1)
     );
 }
+
+/// A model whose S is singular is refused at activation (NACK 7) and never committed: the
+/// block keeps running its previous model.
+#[tokio::test]
+async fn a_singular_model_is_not_activated() {
+    let spec = spec(5);
+    let mut board = SimBoard::new(SimDevice::new(spec.clone()));
+    let good = truth_model(&spec, 1).encode().unwrap();
+    write_image(&mut board, &good).await.unwrap();
+    let mut bad = truth_model(&spec, 2);
+    bad.accelerometers.as_mut().unwrap().scale_misalignment[2] = [0.0; 3];
+    let e = write_image(&mut board, &bad.encode().unwrap())
+        .await
+        .unwrap_err();
+    assert!(e.to_string().contains("bad image"), "{e}");
+    assert_eq!(read_active_image(&mut board).await.unwrap().unwrap(), good);
+    board.device_mut().power_cycle();
+    assert_eq!(
+        board
+            .device()
+            .loaded_model()
+            .unwrap()
+            .model()
+            .metadata
+            .run_id,
+        1
+    );
+}

@@ -19,6 +19,7 @@ pub mod chambers;
 pub mod channel_run;
 pub mod error;
 mod lifecycle;
+pub mod model_write;
 pub mod noise_run;
 pub mod procedure;
 pub mod progress;
@@ -77,6 +78,8 @@ pub struct RunReport {
     pub sensors: Option<SensorRunOutput>,
     /// What was recorded.
     pub log: RunLog,
+    /// The model write after the run (protocol v2 boards; `None`: not attempted).
+    pub model_write: Option<model_write::ModelWrite>,
 }
 
 fn context_for(
@@ -291,6 +294,7 @@ pub async fn calibrate_with(
         output: None,
         sensors: None,
         log: RunLog::default(),
+        model_write: None,
     };
     let cancel = &run.cancel;
     let identified = cancel
@@ -373,6 +377,7 @@ pub async fn calibrate_with(
     )));
 
     let channel_count = identity.channel_count;
+    let identity_v = identity.clone();
     let mut rig = rig.map(|r| CancellableRig::new(r, cancel.clone()));
     // A board in an unknown state (left streaming by a host that vanished) is made known
     // before anything else; a link lost here is stored with the run like any other.
@@ -439,7 +444,19 @@ pub async fn calibrate_with(
                 .finish_run(run_id, RunOutcome::PassedThermal(set))
                 .await?;
             report.status = RunStatus::Passed;
-            progress.finish(&format!("{serial}: thermal set stored (run {run_id})"));
+            report.model_write = model_write::write_current_model(
+                board,
+                &identity_v,
+                config,
+                store,
+                &serial,
+                Some(run_id),
+            )
+            .await?;
+            progress.finish(&format!(
+                "{serial}: thermal set stored (run {run_id}){}",
+                model_note(&report.model_write)
+            ));
         }
         Ok(Produced::Noise(channels)) => {
             store.add_noise(run_id, &channels).await?;
@@ -466,7 +483,19 @@ pub async fn calibrate_with(
             report.status = RunStatus::Passed;
             report.output = channels;
             report.sensors = Some(*sensors);
-            progress.finish(&format!("{serial}: passed (run {run_id})"));
+            report.model_write = model_write::write_current_model(
+                board,
+                &identity_v,
+                config,
+                store,
+                &serial,
+                Some(run_id),
+            )
+            .await?;
+            progress.finish(&format!(
+                "{serial}: passed (run {run_id}){}",
+                model_note(&report.model_write)
+            ));
         }
         Ok(Produced::Channels(output)) => {
             let set = NewCoefficientSet {
@@ -496,6 +525,14 @@ pub async fn calibrate_with(
         }
     }
     Ok(report)
+}
+
+/// `; model written …` for the progress line, or nothing.
+fn model_note(write: &Option<model_write::ModelWrite>) -> String {
+    write
+        .as_ref()
+        .map(|w| format!("; {}", w.message))
+        .unwrap_or_default()
 }
 
 /// Calibrates several boards concurrently, one task per board, each with its own run.

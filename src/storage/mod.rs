@@ -32,6 +32,7 @@ mod error;
 mod lease;
 mod model;
 mod model_sources;
+mod model_writes;
 mod noise;
 mod noise_chunks;
 mod nvm;
@@ -61,6 +62,7 @@ pub use model::{
     RunSummary, StoredEvent,
 };
 pub use model_sources::{ModelSources, StoredSetId, channel_set_json, sha256};
+pub use model_writes::{ModelWriteView, NewModelWrite};
 pub use noise::{NoiseChannelRecord, NoiseChannelView, NoiseRecording, NoiseTermView};
 pub use noise_chunks::{CHUNK_SAMPLES, NoiseChunk, NoiseRecordingHeader, RecordedChannel};
 pub use nvm::{NvmState, NvmView};

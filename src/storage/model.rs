@@ -267,6 +267,11 @@ pub struct CoefficientsView {
     /// recorded and whether it holds this channel set (`null` if no run touched it; always
     /// `null` in a run's [`RunDetail::coefficients`]).
     pub nvm: Option<NvmView>,
+    /// The latest write of the block's whole model (protocol v2, `docs/nvm.md`): when, which
+    /// slot, its CRC, and whether the block reported it active (`null`: never written;
+    /// always `null` in a run's [`RunDetail::coefficients`]).
+    #[serde(default)]
+    pub model: Option<super::ModelWriteView>,
 }
 
 /// One run, as listed in a device's history.

@@ -177,6 +177,7 @@ impl Store {
         };
         let nvm = super::nvm::nvm_view(&mut tx, serial).await?;
         let thermal = super::thermal::current_thermal(&mut tx, serial).await?;
+        let model = self.latest_model_write(serial).await?;
         tx.commit()
             .await
             .map_err(|e| StorageError::query(action(), e))?;
@@ -191,10 +192,11 @@ impl Store {
                 gyro: None,
                 thermal: Some(thermal),
                 nvm: None,
+                model: None,
             }),
             (None, None) => None,
         };
-        Ok(view.map(|view| CoefficientsView { nvm, ..view }))
+        Ok(view.map(|view| CoefficientsView { nvm, model, ..view }))
     }
 
     /// The current accelerometer and gyro sets of `serial` (each `None` if it has none).
@@ -343,6 +345,7 @@ async fn channel_view(
         gyro: None,
         thermal: None,
         nvm: None,
+        model: None,
     })
 }
 
@@ -421,6 +424,7 @@ fn combine(
             gyro: None,
             thermal: None,
             nvm: None,
+            model: None,
         },
         (None, None) => return Ok(None),
     };

@@ -375,8 +375,8 @@ def check_header(data):
 
 
 def walk_sections(data, section_count):
-    """Section 3: returns [(number, id, start, body_start, body_end)] after checking that the declared sections
-    exactly fill the body."""
+    """Section 3: returns [(number, id, start, body_start, body_end)], after checking that
+    the declared sections exactly fill the body."""
     end = len(data)
     pos = HEADER_LEN
     sections = []

@@ -77,6 +77,16 @@ fn nvm_export_in_three_formats_decodes_and_matches_the_database() {
     }
     // The binary decodes here too, with the serial and both sensor sections.
     let model = decode(&images[0]).unwrap();
+    // The passing run wrote the same image into the block (protocol v2), and says so.
+    let (out, stdout, _) = run(strapcal()
+        .args(["coefficients", "SB-NVM-1", "--db"])
+        .arg(&db));
+    assert!(out.status.success());
+    let view: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let crc = u32::from_le_bytes(images[0][12..16].try_into().unwrap());
+    assert_eq!(view["model"]["outcome"], "active", "{view}");
+    assert_eq!(view["model"]["image_crc"], i64::from(crc), "{view}");
+    assert_eq!(view["model"]["image_len"], images[0].len() as i64);
     assert_eq!(model.metadata.serial, "SB-NVM-1");
     assert!(model.accelerometers.is_some() && model.gyros.is_some());
     assert_eq!(model.metadata.sets.len(), 3);

@@ -168,26 +168,27 @@ impl ModelMemory {
                         nack(NackCode::BadParameter)
                     }
                 } else {
-                    match self.slots.activate(*slot, *image_len, *image_crc) {
-                        Ok(model) => {
-                            match Compensator::new(model, self.adc_bits, self.adc_full_scale_v) {
-                                Ok(c) => {
-                                    self.loaded = Some(c);
-                                    ack
-                                }
-                                // Committed but not usable (a singular matrix): the board
-                                // boots it, and refuses compensated output with it.
-                                Err(_) => {
-                                    self.loaded = None;
-                                    nack(NackCode::BadImage)
-                                }
+                    // A model the board could not run on (a singular S or M) is refused
+                    // before its commit record is written (docs/nvm.md §4).
+                    let len = (*image_len as usize).min(MAX_IMAGE_LEN);
+                    let usable = crate::nvm::decode(self.slots.read(*slot, 0, len))
+                        .ok()
+                        .and_then(|m| {
+                            Compensator::new(m, self.adc_bits, self.adc_full_scale_v).ok()
+                        });
+                    match usable {
+                        None => nack(NackCode::BadImage),
+                        Some(c) => match self.slots.activate(*slot, *image_len, *image_crc) {
+                            Ok(_) => {
+                                self.loaded = Some(c);
+                                ack
                             }
-                        }
-                        Err(ActivateError::BadImage { .. }) => nack(NackCode::BadImage),
-                        Err(ActivateError::PowerCut(_)) => {
-                            self.power_lost = true;
-                            None
-                        }
+                            Err(ActivateError::BadImage { .. }) => nack(NackCode::BadImage),
+                            Err(ActivateError::PowerCut(_)) => {
+                                self.power_lost = true;
+                                None
+                            }
+                        },
                     }
                 }
             }
