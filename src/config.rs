@@ -16,6 +16,7 @@ use strapcal_procedures::{OutlierRule, Reference};
 
 use crate::selector::BoardSelector;
 
+mod acceptance;
 mod can;
 mod http;
 mod lease;
@@ -23,6 +24,7 @@ mod noise;
 mod sensors;
 mod thermal;
 
+pub use acceptance::AcceptanceConfig;
 pub use can::CanConfig;
 pub use http::HttpConfig;
 pub use lease::LeaseConfig;
@@ -60,6 +62,8 @@ pub struct StationConfig {
     pub lease: LeaseConfig,
     /// The HTTP server (`strapcal serve`).
     pub http: HttpConfig,
+    /// The acceptance of a compensated block (`--procedure acceptance`).
+    pub acceptance: AcceptanceConfig,
     /// Boards to calibrate concurrently, as selectors (`mock:seed=7`, `serial:/dev/ttyUSB0`).
     pub boards: Vec<String>,
 }
@@ -156,6 +160,7 @@ impl Default for StationConfig {
             thermal: ThermalConfig::default(),
             lease: LeaseConfig::default(),
             http: HttpConfig::default(),
+            acceptance: AcceptanceConfig::default(),
             boards: Vec::new(),
         }
     }
@@ -328,6 +333,7 @@ impl Config {
         }
         station.can.validate()?;
         station.sensors.validate()?;
+        station.acceptance.validate(&station.sensors.rates_deg_s)?;
         station.thermal.validate()?;
         let boards = station
             .boards

@@ -85,6 +85,8 @@ pub struct DeviceFacts {
     pub firmware_version: Option<String>,
     /// Ids of the run's sensor sets, `(kind, id)`.
     pub sensor_set_ids: Vec<(String, i64)>,
+    /// The device's latest acceptance run, if it came after this run (docs/acceptance.md).
+    pub acceptance: Option<crate::storage::AcceptanceView>,
 }
 
 /// The certificate, as the HTML page, the PDF and `GET /api/runs/{id}/certificate` show it.
@@ -442,7 +444,25 @@ pub fn build(
             calibrated_at: run.ended_at.clone().unwrap_or_default(),
             issued_at: authorization.signoff.as_ref().map(|s| s.signed_at.clone()),
         },
-        conditions: conditions(&config, detail),
+        conditions: {
+            let mut lines = conditions(&config, detail);
+            if let Some(a) = device.acceptance.as_ref().filter(|a| a.run_id > run.id) {
+                lines.push(Line {
+                    label: "acceptance of the compensated block".into(),
+                    text: if a.accepted {
+                        format!("accepted by run {} ({})", a.run_id, a.tested_at)
+                    } else {
+                        format!(
+                            "not accepted by run {} ({}): {}",
+                            a.run_id,
+                            a.tested_at,
+                            a.reasons.join("; ")
+                        )
+                    },
+                });
+            }
+            lines
+        },
         results,
         coverage_k: COVERAGE_K,
         rounding: "U = k·u with k = 2 (about 95 % coverage for a normal distribution), \

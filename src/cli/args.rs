@@ -268,6 +268,10 @@ pub enum ProcedureArg {
     /// chamber, then each parameter as a polynomial in temperature (needs a rig and a
     /// chamber, docs/thermal.md).
     Thermal,
+    /// The block's compensated outputs against `[acceptance]` at points no fit used (needs a
+    /// rig and a protocol v2 block with a model; a fresh `--mock` block is flashed with the
+    /// current model first; docs/acceptance.md).
+    Acceptance,
 }
 
 /// `strapcal calibrate` flags.

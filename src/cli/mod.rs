@@ -432,8 +432,11 @@ async fn calibrate(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
             ProcedureArg::Gyro => station::Procedure::Gyro,
             ProcedureArg::Full => station::Procedure::Full,
             ProcedureArg::Thermal => station::Procedure::Thermal,
+            ProcedureArg::Acceptance => station::Procedure::Acceptance,
         },
         cancel: cancel.clone(),
+        // A simulated block starts with an empty NVM: flash it, as a production line does.
+        flash_model: args.mock && args.procedure == ProcedureArg::Acceptance,
         ..RunContext::default()
     };
     let mut opened = Vec::new();

@@ -92,6 +92,7 @@ async fn load(state: &AppState, run_id: i64) -> Result<Certificate, CertError> {
     let facts = DeviceFacts {
         firmware_version: device.map(|d| d.firmware_version),
         sensor_set_ids: state.store.run_sensor_set_ids(run_id).await?,
+        acceptance: state.store.latest_acceptance(&detail.run.serial).await?,
     };
     let signoff = state.store.certificate_signoff(run_id).await?;
     certificate::build(&detail, &facts, signoff).map_err(refused)

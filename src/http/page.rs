@@ -58,6 +58,9 @@ pub(super) async fn device(
         json!({
             "d": device,
             "nvm": device.nvm,
+            "model": coefficients.as_ref().and_then(|v| v.model.as_ref()),
+            "model_crc": coefficients.as_ref().and_then(|v| v.model.as_ref()).map(|w| format!("0x{:08X}", w.image_crc)),
+            "acceptance": coefficients.as_ref().and_then(|v| v.acceptance.as_ref()),
             "channels": coefficients.as_ref().and_then(channel_table),
             "accelerometer": accelerometer.map(accelerometer_tables),
             "gyro": gyro.map(gyro_tables),

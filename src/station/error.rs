@@ -133,6 +133,10 @@ pub enum RunError {
     /// Verification failed.
     #[error("step verification: {0}")]
     VerificationFailed(String),
+    /// The acceptance found the compensated block outside its specification, or its model
+    /// stale or corrupted; the reasons, `; `-separated.
+    #[error("not accepted: {0}")]
+    NotAccepted(String),
     /// The NVM does not hold what was written.
     #[error(
         "step {step}, channel {channel}: wrote offset_v={wrote_offset_v:e}, gain={wrote_gain}; read offset_v={read_offset_v:e}, gain={read_gain}"

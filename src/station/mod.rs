@@ -12,6 +12,7 @@
 //! process: the stream is stopped, the inputs are switched back to the sensors, the run is
 //! stored `aborted` with the cancellation's reason ([`cancel`]).
 
+mod acceptance;
 pub mod acquire;
 pub mod boards;
 pub mod cancel;
@@ -55,6 +56,7 @@ enum Produced {
     Noise(Vec<crate::storage::NoiseChannelRecord>),
     Sensors(Option<ChannelRunOutput>, Box<SensorRunOutput>),
     Thermal(Box<crate::storage::ThermalSetView>),
+    Acceptance(acceptance::AcceptanceOutput),
 }
 
 /// What happened on one board.
@@ -174,6 +176,9 @@ async fn run_procedure(
     if run.procedure == Procedure::Thermal {
         return Ok(thermal(board, rig, chamber, ctx, job, log).await);
     }
+    if run.procedure == Procedure::Acceptance {
+        return accept(board, rig, ctx, job, log).await;
+    }
     let Some(scope) = run.procedure.sensor_scope() else {
         return Ok(match run.procedure {
             Procedure::Noise => {
@@ -234,6 +239,55 @@ async fn run_procedure(
         return Ok(Err(e));
     }
     Ok(Ok(Produced::Sensors(channels, Box::new(sensors))))
+}
+
+/// Procedure `acceptance`: needs a rig; flashes the current model first when asked.
+async fn accept(
+    board: &mut dyn Board,
+    rig: Option<&mut dyn Rig>,
+    ctx: &BoardContext,
+    job: &Job<'_>,
+    log: &mut RunLog,
+) -> anyhow::Result<Result<Produced, RunError>> {
+    let Some(rig) = rig else {
+        return Ok(Err(RunError::BadData {
+            step: "rig".into(),
+            message: "procedure acceptance needs a rig to move the block (--rig prompt | \
+                      serial:PATH, or a simulated block, which brings its own)"
+                .into(),
+        }));
+    };
+    if job.run.flash_model {
+        let serial = &ctx.identity.serial;
+        let written = model_write::write_current_model(
+            board,
+            &ctx.identity,
+            job.config,
+            job.store,
+            serial,
+            Some(job.run_id),
+        )
+        .await?;
+        match written {
+            Some(w) if w.active => log.event("model", None, "model_written", w.message),
+            Some(w) => {
+                return Ok(Err(RunError::BadData {
+                    step: "model".into(),
+                    message: w.message,
+                }));
+            }
+            None => {}
+        }
+    }
+    let out =
+        acceptance::run_acceptance(board, ctx, rig, job.config, job.store, job.progress, log).await;
+    Ok(out.and_then(|out| {
+        if out.accepted {
+            Ok(Produced::Acceptance(out))
+        } else {
+            Err(RunError::NotAccepted(out.reasons.join("; ")))
+        }
+    }))
 }
 
 /// Procedure `thermal`: needs a rig and a chamber.
@@ -456,6 +510,14 @@ pub async fn calibrate_with(
             progress.finish(&format!(
                 "{serial}: thermal set stored (run {run_id}){}",
                 model_note(&report.model_write)
+            ));
+        }
+        Ok(Produced::Acceptance(out)) => {
+            store.finish_run(run_id, RunOutcome::Measured).await?;
+            report.status = RunStatus::Passed;
+            progress.finish(&format!(
+                "{serial}: accepted, {} points within [acceptance] (run {run_id})",
+                out.points
             ));
         }
         Ok(Produced::Noise(channels)) => {

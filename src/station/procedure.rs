@@ -35,6 +35,9 @@ pub enum Procedure {
     /// Channels, accelerometers and gyros at every chamber setpoint, then each parameter as
     /// a polynomial in temperature (needs a rig and a chamber).
     Thermal,
+    /// The compensated block against the product specification at points no fit used
+    /// (needs a rig and a protocol v2 board with a model; docs/acceptance.md).
+    Acceptance,
 }
 
 impl Procedure {
@@ -47,10 +50,11 @@ impl Procedure {
             Self::Gyro => "gyro",
             Self::Full => "full",
             Self::Thermal => "thermal",
+            Self::Acceptance => "acceptance",
         }
     }
 
-    /// Parses a procedure name (`channels`, `noise`, `accel`, `gyro`, `full`, `thermal`).
+    /// Parses a procedure name (`channels`, `noise`, `accel`, `gyro`, `full`, `thermal`, `acceptance`).
     pub fn parse(text: &str) -> Option<Self> {
         [
             Self::Channels,
@@ -59,6 +63,7 @@ impl Procedure {
             Self::Gyro,
             Self::Full,
             Self::Thermal,
+            Self::Acceptance,
         ]
         .into_iter()
         .find(|p| p.as_str() == text)
@@ -69,7 +74,7 @@ impl Procedure {
             Self::Accel => Some(SensorScope::Accelerometers),
             Self::Gyro => Some(SensorScope::Gyros),
             Self::Full => Some(SensorScope::Both),
-            Self::Channels | Self::Noise | Self::Thermal => None,
+            Self::Channels | Self::Noise | Self::Thermal | Self::Acceptance => None,
         }
     }
 }
@@ -89,6 +94,10 @@ pub struct RunContext {
     /// calibrated (nothing is stored). Compared ignoring ASCII case, as serials are looked
     /// up.
     pub expected_serial: Option<SerialNumber>,
+    /// Procedure `acceptance` only: write the device's current model into the block first,
+    /// as a production line flashes a fresh block (`calibrate --mock --procedure
+    /// acceptance`: a fresh simulated block has an empty NVM).
+    pub flash_model: bool,
 }
 
 impl Default for RunContext {
@@ -99,6 +108,7 @@ impl Default for RunContext {
             procedure: Procedure::Channels,
             cancel: Cancel::new(),
             expected_serial: None,
+            flash_model: false,
         }
     }
 }

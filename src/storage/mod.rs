@@ -26,6 +26,7 @@
 //! several boards can be calibrated concurrently against one database file (WAL journal, 5 s
 //! busy timeout).
 
+mod acceptance;
 mod devices;
 mod drift;
 mod error;
@@ -52,6 +53,7 @@ use std::time::Duration;
 
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions};
 
+pub use acceptance::AcceptanceView;
 pub use devices::{DevicePage, DeviceQuery, StationStatus};
 pub use drift::{DriftCoefficient, DriftPoint, MAX_DRIFT_POINTS};
 pub use error::StorageError;

@@ -272,6 +272,10 @@ pub struct CoefficientsView {
     /// always `null` in a run's [`RunDetail::coefficients`]).
     #[serde(default)]
     pub model: Option<super::ModelWriteView>,
+    /// The latest acceptance of the compensated block (`accepted` with the reasons; `null`:
+    /// never tested; always `null` in a run's [`RunDetail::coefficients`]).
+    #[serde(default)]
+    pub acceptance: Option<super::AcceptanceView>,
 }
 
 /// One run, as listed in a device's history.

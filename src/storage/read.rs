@@ -177,10 +177,12 @@ impl Store {
         };
         let nvm = super::nvm::nvm_view(&mut tx, serial).await?;
         let thermal = super::thermal::current_thermal(&mut tx, serial).await?;
-        let model = self.latest_model_write(serial).await?;
         tx.commit()
             .await
             .map_err(|e| StorageError::query(action(), e))?;
+        // After the transaction: an in-memory store has a single connection.
+        let model = self.latest_model_write(serial).await?;
+        let acceptance = self.latest_acceptance(serial).await?;
         let view = match (combine(serial, view, sensors)?, thermal) {
             (Some(view), thermal) => Some(CoefficientsView { thermal, ..view }),
             (None, Some(thermal)) => Some(CoefficientsView {
@@ -193,10 +195,16 @@ impl Store {
                 thermal: Some(thermal),
                 nvm: None,
                 model: None,
+                acceptance: None,
             }),
             (None, None) => None,
         };
-        Ok(view.map(|view| CoefficientsView { nvm, model, ..view }))
+        Ok(view.map(|view| CoefficientsView {
+            nvm,
+            model,
+            acceptance,
+            ..view
+        }))
     }
 
     /// The current accelerometer and gyro sets of `serial` (each `None` if it has none).
@@ -346,6 +354,7 @@ async fn channel_view(
         thermal: None,
         nvm: None,
         model: None,
+        acceptance: None,
     })
 }
 
@@ -425,6 +434,7 @@ fn combine(
             thermal: None,
             nvm: None,
             model: None,
+            acceptance: None,
         },
         (None, None) => return Ok(None),
     };

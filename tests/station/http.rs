@@ -123,9 +123,11 @@ async fn coefficients_json_has_exactly_the_contract_keys() {
         keys(&json),
         [
             "accelerometer",
+            "acceptance",
             "calibrated_at",
             "channels",
             "gyro",
+            "model",
             "nvm",
             "run_id",
             "serial",
@@ -134,6 +136,8 @@ async fn coefficients_json_has_exactly_the_contract_keys() {
     );
     assert_eq!(json["accelerometer"], Value::Null);
     assert_eq!(json["thermal"], Value::Null);
+    assert_eq!(json["model"], Value::Null, "no model was written");
+    assert_eq!(json["acceptance"], Value::Null, "never tested");
     assert_eq!(json["gyro"], Value::Null);
     assert_eq!(
         json["nvm"],

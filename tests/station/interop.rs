@@ -36,7 +36,7 @@ fn root() -> &'static Path {
 }
 
 /// The venv's python, creating the venv first if it cannot import the pinned packages.
-fn interop_python() -> PathBuf {
+pub(crate) fn interop_python() -> PathBuf {
     if let Some(python) = std::env::var_os("STRAPCAL_INTEROP_PYTHON") {
         return PathBuf::from(python);
     }
@@ -208,7 +208,9 @@ fn python_canopen_remote_node_reads_the_simulated_block_as_strapcal_describes_it
     let id = device.identity();
     assert_eq!(got["software_version"], id.firmware_version.as_str());
     let info = &got["board_info"];
-    assert_eq!(info["protocol_version"], id.protocol_version);
+    // The CANopen profile carries protocol v1's objects (the model image is serial-only for
+    // now), whatever the block speaks on its serial port.
+    assert_eq!(info["protocol_version"], id.protocol_version.min(1));
     assert_eq!(info["channel_count"], id.channel_count);
     assert_eq!(info["adc_bits"], id.adc_bits);
     assert_eq!(info["adc_full_scale_v"].as_f64(), Some(id.adc_full_scale_v));

@@ -1,5 +1,6 @@
 //! Whole-station integration tests on the simulated block: one test binary, shared helpers.
 
+mod acceptance;
 mod allan_cli;
 mod auth;
 mod auth_cli;
@@ -21,6 +22,7 @@ mod model_image;
 mod noise;
 mod noise_stream;
 mod nvm;
+mod nvm_interop;
 mod nvm_views;
 mod panel;
 mod populate;

@@ -320,20 +320,27 @@ impl SimDevice {
     /// The next COMPENSATED frame: every channel acquired at one instant and the loaded model
     /// applied (`crate::nvm::compensate`), rounded to f32 as on the wire.
     pub fn next_compensated(&mut self) -> Option<CompensatedSample> {
+        self.next_compensated_traced().map(|(_, c)| c)
+    }
+
+    /// [`Self::next_compensated`] with the raw codes of every channel it was computed from
+    /// (for an independent check of the compensation, `tests/interop/nvm_check.py`).
+    pub fn next_compensated_traced(&mut self) -> Option<(Sample, CompensatedSample)> {
         let mask = self.mask;
         self.mask = self.all_channels_mask();
         let sample = self.next_sample();
         self.mask = mask;
         let sample = sample?;
         let c = self.memory.loaded()?.compensate(&sample.codes);
-        Some(CompensatedSample {
+        let compensated = CompensatedSample {
             sequence: sample.sequence,
             timestamp_us: sample.timestamp_us,
             status: c.status.0,
             accel_mps2: c.accel_mps2.map(|x| x as f32),
             rate_rad_s: c.rate_rad_s.map(|x| x as f32),
             temperature_c: c.temperature_c.map(|x| x as f32),
-        })
+        };
+        Some((sample, compensated))
     }
 
     /// The next sample while streaming (advances the simulated clock by 1/rate).

@@ -100,6 +100,68 @@ pub fn add_to_gyro(est: &mut GyroEstimate, channels: &ChannelUncertainty) {
     );
 }
 
+/// The covariance [`add_to_accel`] adds to an accelerometer estimate of parameter values
+/// `values` (S row-major, b, χ): what the channel calibration contributes. A compensated
+/// output through the same channel set does not carry it (the fit absorbed the channels'
+/// errors), so an acceptance test subtracts it from the stored covariance.
+pub fn accel_channel_share(values: &[f64], channels: &ChannelUncertainty) -> DMatrix<f64> {
+    let chi = values.len() >= 15;
+    let rows: [Vec<usize>; 3] = std::array::from_fn(|i| {
+        let mut r = vec![3 * i, 3 * i + 1, 3 * i + 2, 9 + i];
+        if chi {
+            r.push(12 + i);
+        }
+        r
+    });
+    share(values, &rows, [9, 10, 11], channels)
+}
+
+/// The covariance [`add_to_gyro`] adds to a gyro estimate of parameter values `values` (M, b,
+/// G per axis (15) or full (21)), as [`accel_channel_share`].
+pub fn gyro_channel_share(values: &[f64], channels: &ChannelUncertainty) -> DMatrix<f64> {
+    let full = values.len() >= 21;
+    let rows: [Vec<usize>; 3] = std::array::from_fn(|i| {
+        let mut r = vec![3 * i, 3 * i + 1, 3 * i + 2, 9 + i];
+        if full {
+            r.extend([12 + 3 * i, 13 + 3 * i, 14 + 3 * i]);
+        } else {
+            r.push(12 + i);
+        }
+        r
+    });
+    share(values, &rows, [9, 10, 11], channels)
+}
+
+/// Σᵢⱼ pᵢ·pⱼᵀ·Cov(δgᵢ, δgⱼ) + Σᵢ e_b·e_bᵀ·uᵢ² (module docs).
+fn share(
+    values: &[f64],
+    rows: &[Vec<usize>; 3],
+    bias: [usize; 3],
+    channels: &ChannelUncertainty,
+) -> DMatrix<f64> {
+    let n = values.len();
+    let mut out = DMatrix::zeros(n, n);
+    let p: Vec<DVector<f64>> = (0..3)
+        .map(|i| {
+            let mut v = DVector::zeros(n);
+            for &k in rows[i].iter().filter(|&&k| k < n) {
+                v[k] = values[k];
+            }
+            v
+        })
+        .collect();
+    for i in 0..3 {
+        for j in 0..3 {
+            out += &p[i] * p[j].transpose() * channels.gain_covariance[(i, j)];
+        }
+        if bias[i] < n {
+            let u = channels.u_offset_reading[i];
+            out[(bias[i], bias[i])] += u * u;
+        }
+    }
+    out
+}
+
 fn add(
     covariance: &mut DMatrix<f64>,
     parameters: &mut [Parameter],
@@ -107,23 +169,8 @@ fn add(
     bias: [usize; 3],
     channels: &ChannelUncertainty,
 ) {
-    let n = parameters.len();
-    // p_i: the parameter vector with only row i's entries.
-    let row_vector = |i: usize| {
-        let mut v = DVector::zeros(n);
-        for &k in &rows[i] {
-            v[k] = parameters[k].value;
-        }
-        v
-    };
-    let p: Vec<DVector<f64>> = (0..3).map(row_vector).collect();
-    for i in 0..3 {
-        for j in 0..3 {
-            *covariance += &p[i] * p[j].transpose() * channels.gain_covariance[(i, j)];
-        }
-        let u = channels.u_offset_reading[i];
-        covariance[(bias[i], bias[i])] += u * u;
-    }
+    let values: Vec<f64> = parameters.iter().map(|p| p.value).collect();
+    *covariance += share(&values, rows, bias, channels);
     for (k, param) in parameters.iter_mut().enumerate() {
         param.u = covariance[(k, k)].max(0.0).sqrt();
     }

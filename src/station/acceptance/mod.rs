@@ -1,0 +1,340 @@
+//! Procedure `acceptance` (docs/acceptance.md): the block tested as a user will use it. The
+//! block streams its compensated outputs (protocol v2, computed by the block with the model
+//! in its NVM) at static positions and table rates no fit used; each point's mean minus the
+//! known input (local gravity; table rate plus the Earth rate) is a residual with its
+//! uncertainty, judged against the product specification of `[acceptance]`.
+//!
+//! Before measuring, the model in the block is read back and compared with the device's
+//! current stored sets: a model built from other sets (stale) or whose contents differ from
+//! its sets (corrupted) is a reason for refusal on its own, named as such, and the points are
+//! measured anyway so the record shows what the block does.
+//!
+//! Uncertainty of a residual, per axis: u² = u_mean² + J·C·Jᵀ — the mean's (scatter of the
+//! compensated output over the dwell) and the model's (J the row of the set's design matrix
+//! at the true input, as for a verification residual, `procedures::sensor::segments`; to
+//! first order a compensated output errs by −(δS·a + δb) and −(δM·ω + δb + δG·a)). C is the
+//! stored covariance less the channel calibration's share: the sets were fitted on readings
+//! corrected with the channel set the block applies, so its errors cancel in the output.
+
+mod check;
+mod points;
+
+use nalgebra::{DMatrix, DVector, Vector3};
+use strapcal_drivers::board::capability;
+use strapcal_drivers::nvm::decode;
+use strapcal_drivers::nvm::transfer::read_active_image;
+use strapcal_drivers::rig::Rig;
+use strapcal_drivers::{Board, OutputMode};
+use strapcal_procedures::sensor::segments::{
+    SegmentAccumulator, true_rate_rad_per_s, true_specific_force_m_per_s2,
+};
+use strapcal_procedures::verdict::{Limits, Measurement, Verdict, decide};
+
+use super::acquire::BoardContext;
+use super::channel_run::RunLog;
+use super::error::RunError;
+use super::progress::Progress;
+use crate::config::Config;
+use crate::storage::Store;
+
+use points::{Point, plan};
+
+/// g in m/s² per mg (the conventional 9.80665 m/s²).
+const MPS2_PER_MG: f64 = 9.80665e-3;
+/// rad/s per °/h.
+const RAD_S_PER_DEG_H: f64 = std::f64::consts::PI / 180.0 / 3600.0;
+
+/// What an acceptance run found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AcceptanceOutput {
+    /// Every check passed.
+    pub accepted: bool,
+    /// Why not (empty when accepted).
+    pub reasons: Vec<String>,
+    /// Points measured.
+    pub points: usize,
+    /// Σ z² and the number of residuals, over every axis of every point (for the
+    /// statistics of `docs/acceptance.md`).
+    pub z2_sum: f64,
+    /// Residuals in `z2_sum`.
+    pub residuals: usize,
+    /// Residuals whose |z| ≤ 1.96.
+    pub within_95: usize,
+}
+
+/// Runs the acceptance on a v2 board whose NVM holds a model.
+pub(super) async fn run_acceptance(
+    board: &mut dyn Board,
+    ctx: &BoardContext,
+    rig: &mut dyn Rig,
+    config: &Config,
+    store: &Store,
+    progress: &dyn Progress,
+    log: &mut RunLog,
+) -> Result<AcceptanceOutput, RunError> {
+    const STEP: &str = "model";
+    let identity = &ctx.identity;
+    if !(identity.has_capability(capability::MODEL_IMAGE)
+        && identity.has_capability(capability::COMPENSATED_OUTPUT))
+    {
+        return Err(RunError::BadData {
+            step: STEP.into(),
+            message: format!(
+                "procedure acceptance needs a board that keeps its model and streams \
+                 compensated outputs (protocol v2); {} speaks version {}",
+                board.describe(),
+                identity.protocol_version
+            ),
+        });
+    }
+    let board_error = |step: &'static str| move |e| RunError::board(step)(e);
+    let image = read_active_image(board)
+        .await
+        .map_err(board_error("read model"))?
+        .ok_or_else(|| RunError::BadData {
+            step: STEP.into(),
+            message: "the block has no model in its NVM: calibrate it (`--procedure full`) or \
+                      flash one (`strapcal nvm SERIAL -o FILE`)"
+                .into(),
+        })?;
+    let in_block = decode(&image).map_err(|e| RunError::BadData {
+        step: STEP.into(),
+        message: format!("the block's model does not decode: {e}"),
+    })?;
+    let mut reasons = check::model_against_store(&in_block, store, config, &identity.serial)
+        .await
+        .map_err(|e| RunError::BadData {
+            step: STEP.into(),
+            message: e.to_string(),
+        })?;
+    for r in &reasons {
+        log.event(STEP, None, "model_check", r.clone());
+    }
+    let sets = check::sets(store, &identity.serial, config).await?;
+    let s = &config.station.sensors;
+    let a = &config.station.acceptance;
+    let points = plan(a).map_err(|message| RunError::BadData {
+        step: "plan".into(),
+        message,
+    })?;
+    board
+        .set_output(OutputMode::Compensated)
+        .await
+        .map_err(board_error("set output"))?;
+    let measured = measure(board, ctx, rig, config, &points, progress).await;
+    let restored = board.set_output(OutputMode::Raw).await;
+    let means = measured?;
+    restored.map_err(board_error("set output"))?;
+
+    let site = s.site();
+    let g = s.gravity();
+    let mut out = AcceptanceOutput {
+        accepted: false,
+        reasons: Vec::new(),
+        points: points.len(),
+        z2_sum: 0.0,
+        residuals: 0,
+        within_95: 0,
+    };
+    for (point, (mean, saturated)) in points.iter().zip(&means) {
+        if *saturated {
+            reasons.push(format!("{}: a channel saturated", point.name));
+        }
+        let f_true = true_specific_force_m_per_s2(&point.spec, g);
+        let w_true = true_rate_rad_per_s(&point.spec, &site);
+        let u_mean_f = mean.u_specific_force_m_per_s2();
+        let u_mean_w = mean.u_rate_rad_per_s();
+        let checks = [
+            (
+                "accel",
+                mean.mean_specific_force_m_per_s2 - f_true,
+                u_mean_f,
+                sets.accel_u(&f_true),
+                a.accel_bias_limit_mg
+                    + a.accel_scale_limit_ppm * 1e-6 * f_true.norm() / MPS2_PER_MG,
+                1.0 / MPS2_PER_MG,
+                "mg",
+            ),
+            (
+                "gyro",
+                mean.mean_rate_rad_per_s - w_true,
+                u_mean_w,
+                sets.gyro_u(&w_true, &f_true),
+                a.gyro_bias_limit_deg_h
+                    + a.gyro_scale_limit_ppm * 1e-6 * w_true.norm() / RAD_S_PER_DEG_H,
+                1.0 / RAD_S_PER_DEG_H,
+                "°/h",
+            ),
+        ];
+        for (triad, residual, u_mean, u_model, limit, scale, unit) in checks {
+            for (i, axis) in ["x", "y", "z"].iter().enumerate() {
+                let u = (u_mean[i].powi(2) + u_model[i].powi(2)).sqrt();
+                let value = residual[i] * scale;
+                let limits = Limits::symmetric(limit);
+                let verdict = decide(value, u * scale, limits, a.coverage_k);
+                let z = residual[i] / u;
+                out.z2_sum += z * z;
+                out.residuals += 1;
+                out.within_95 += usize::from(z.abs() <= 1.96);
+                let m = Measurement {
+                    step: format!("acceptance: {}", point.name),
+                    channel: None,
+                    name: format!("{triad}_{axis}_residual"),
+                    value,
+                    unit: unit.into(),
+                    u: u * scale,
+                    limits: Some(limits),
+                    verdict: Some(verdict),
+                };
+                log.measurement(&m, &[]);
+                if verdict != Verdict::Pass {
+                    reasons.push(format!(
+                        "{triad}_{axis} at {}: {value:+.4} {unit} ± {:.4} (k = {}) {} ±{limit:.4} {unit}",
+                        point.name,
+                        u * scale,
+                        a.coverage_k,
+                        if verdict == Verdict::Fail {
+                            "outside"
+                        } else {
+                            "not shown inside (marginal)"
+                        }
+                    ));
+                }
+            }
+        }
+    }
+    out.accepted = reasons.is_empty();
+    out.reasons = reasons;
+    log.event(
+        "acceptance",
+        None,
+        if out.accepted {
+            "accepted"
+        } else {
+            "not_accepted"
+        },
+        if out.accepted {
+            format!(
+                "accepted: {} points, {} residuals within the specification",
+                out.points, out.residuals
+            )
+        } else {
+            format!("not accepted: {}", out.reasons.join("; "))
+        },
+    );
+    Ok(out)
+}
+
+/// Moves to each point, streams the compensated outputs and averages them; per point the
+/// mean and whether any frame flagged saturation.
+async fn measure(
+    board: &mut dyn Board,
+    ctx: &BoardContext,
+    rig: &mut dyn Rig,
+    config: &Config,
+    points: &[Point],
+    progress: &dyn Progress,
+) -> Result<Vec<(strapcal_procedures::sensor::segments::SegmentMean, bool)>, RunError> {
+    let s = &config.station.sensors;
+    let rate_hz = f64::from(s.sample_rate_hz);
+    let mut out = Vec::with_capacity(points.len());
+    let describe = rig.describe();
+    for (k, point) in points.iter().enumerate() {
+        if ctx.cancel.is_cancelled() {
+            return Err(RunError::Interrupted {
+                step: point.name.clone(),
+                reason: ctx.cancel.reason(),
+            });
+        }
+        let _ = k;
+        progress.begin(&point.name, n_samples(point, s) as u64);
+        let rig_error = |e| RunError::Rig {
+            step: point.name.clone(),
+            rig: describe.clone(),
+            source: e,
+        };
+        rig.position(&point.orientation).await.map_err(rig_error)?;
+        if let Some(rate) = &point.rate {
+            rig.rotate(rate).await.map_err(rig_error)?;
+        }
+        let n = match &point.rate {
+            Some(rate) => s.rate_samples(rate.rate_rad_s.to_degrees()),
+            None => s.dwell_samples(),
+        };
+        let board_error = |e| RunError::board("acceptance stream")(e);
+        board
+            .configure(s.sample_rate_hz, ctx.identity.all_channels_mask())
+            .await
+            .map_err(board_error)?;
+        board.start_stream().await.map_err(board_error)?;
+        let mut acc =
+            SegmentAccumulator::for_segment(&point.spec, rate_hz, s.dwell_samples() as u64);
+        let mut saturated = false;
+        let mut frames = Vec::with_capacity(4096);
+        let mut seen = 0usize;
+        let wanted = s.settle_samples + n;
+        while seen < wanted {
+            frames.clear();
+            board
+                .read_compensated(&mut frames, wanted - seen)
+                .await
+                .map_err(board_error)?;
+            progress.advance(frames.len() as u64);
+            for f in &frames {
+                if seen >= s.settle_samples {
+                    let v = |x: [f32; 3]| {
+                        Vector3::new(f64::from(x[0]), f64::from(x[1]), f64::from(x[2]))
+                    };
+                    acc.push(&v(f.accel_mps2), &v(f.rate_rad_s));
+                    saturated |=
+                        f.status & strapcal_drivers::nvm::CompensationStatus::SATURATED != 0;
+                }
+                seen += 1;
+            }
+        }
+        board.stop_stream().await.map_err(board_error)?;
+        if point.rate.is_some() {
+            rig.stop().await.map_err(rig_error)?;
+        }
+        let mut mean = acc.finish(point.spec).map_err(|e| RunError::Sensor {
+            step: point.name.clone(),
+            source: e,
+        })?;
+        if let Some(rate) = &point.rate {
+            mean.u_turns_rate_rad_per_s =
+                strapcal_procedures::sensor::segments::whole_turns_u_rad_per_s(
+                    &rate.rate_vector_block_rad_s(),
+                    &s.site(),
+                    mean.samples,
+                    rate_hz,
+                    s.rate_turns,
+                    s.table_rate_u_ppm * 1e-6,
+                );
+        }
+        out.push((mean, saturated));
+    }
+    Ok(out)
+}
+
+/// Frames a point takes, settling included.
+fn n_samples(point: &Point, s: &crate::config::SensorsConfig) -> usize {
+    s.settle_samples
+        + match &point.rate {
+            Some(rate) => s.rate_samples(rate.rate_rad_s.to_degrees()),
+            None => s.dwell_samples(),
+        }
+}
+
+/// √(J·C·Jᵀ) per axis for a design row `row(i)` over a covariance `c` (rows).
+fn prediction_u(c: &[Vec<f64>], row: impl Fn(usize, &mut DVector<f64>)) -> Vector3<f64> {
+    let p = c.len();
+    if p == 0 || c.iter().any(|r| r.len() != p) {
+        return Vector3::zeros();
+    }
+    let cov = DMatrix::from_fn(p, p, |i, j| c[i][j]);
+    Vector3::from_fn(|i, _| {
+        let mut j = DVector::zeros(p);
+        row(i, &mut j);
+        (j.transpose() * &cov * &j)[(0, 0)].max(0.0).sqrt()
+    })
+}
