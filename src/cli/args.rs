@@ -115,7 +115,8 @@ pub enum Command {
     },
     /// Serve a simulated block on a pseudo-terminal until stopped (Ctrl-C).
     MockBoard {
-        /// Serve protocol v1 on a pseudo-terminal (as a serial port).
+        /// Serve the board on a pseudo-terminal (as a serial port), with its positioner and
+        /// chamber on two more; prints `board: PATH`, `positioner: PATH`, `chamber: PATH`.
         #[arg(
             long,
             required_unless_present = "can_slcan_pty",
@@ -145,6 +146,10 @@ pub enum Command {
         /// vanished mid-run leaves a board.
         #[arg(long)]
         already_streaming: bool,
+        /// Station configuration whose site (`[sensors]` latitude, gravity) and probe
+        /// uncertainty the simulated positioner and chamber use; the built-in one otherwise.
+        #[arg(long)]
+        config: Option<PathBuf>,
     },
     /// Fit the accelerometer or gyro model to recorded sensor segments (CSV, see
     /// docs/sensor-csv.md).

@@ -8,6 +8,7 @@
 pub mod allan;
 mod args;
 pub mod fit;
+mod mock_board;
 pub mod nvm;
 mod populate;
 pub mod thermal;
@@ -23,7 +24,7 @@ use std::sync::Arc;
 use anyhow::{Context, bail};
 use clap::Parser;
 use strapcal_drivers::SerialNumber;
-use strapcal_drivers::mock::{Pacing, PtyBoardServer, SimDevice, SlcanBlockServer};
+use strapcal_drivers::mock::Pacing;
 
 use crate::config::Config;
 use crate::report;
@@ -173,6 +174,7 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             seed,
             realtime,
             already_streaming,
+            config,
         } => {
             let source = match block {
                 Some(path) => MockSource::Block(path),
@@ -186,33 +188,17 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             };
             let mut spec = boards::mock_spec(&source)?;
             spec.faults.already_streaming |= already_streaming;
-            let serial = spec.serial.clone();
+            let config = match &config {
+                Some(path) => Config::load(path)?,
+                None => Config::default(),
+            };
             let pacing = if realtime {
                 Pacing::RealTime
             } else {
                 Pacing::Simulated
             };
-            if can_slcan_pty {
-                let server = SlcanBlockServer::start(SimDevice::new(spec), node_id)?;
-                println!("{}", server.path());
-                eprintln!(
-                    "strapcal: simulated block {serial} as CANopen node {node_id} behind an slcan adapter on {} (Ctrl-C to stop)",
-                    server.path()
-                );
-                let _ = tokio::signal::ctrl_c().await;
-                return Ok(ExitCode::SUCCESS);
-            }
-            let server = PtyBoardServer::start(SimDevice::new(spec), pacing)?;
-            println!("{}", server.path());
-            eprintln!(
-                "strapcal: simulated block {serial} on {} (Ctrl-C to stop)",
-                server.path()
-            );
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                result = server.wait() => result.context("simulated block stopped")?,
-            }
-            Ok(ExitCode::SUCCESS)
+            let node = can_slcan_pty.then_some(node_id);
+            crate::cli::mock_board::serve(spec, &config, pacing, node).await
         }
         Command::Export {
             run_id,

@@ -95,6 +95,24 @@ fn nvm_export_in_three_formats_decodes_and_matches_the_database() {
     let hex: String = images[0].iter().map(|b| format!("{b:02x}")).collect();
     assert_eq!(json["image_hex"], hex);
 
+    // A bare `--mock` acceptance flashes the fresh simulated block with the current model
+    // first, as a production line does, and accepts it.
+    let (out, stdout, stderr) = run(strapcal()
+        .args([
+            "calibrate",
+            "--mock",
+            "--serial",
+            "SB-NVM-1",
+            "--procedure",
+            "acceptance",
+        ])
+        .args(["--quiet", "--config"])
+        .arg(config(dir.path()))
+        .arg("--db")
+        .arg(&db));
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    assert!(stdout.contains("PASSED"), "{stdout}");
+
     // A damaged file is refused, naming the CRC.
     let mut bad = images[0].clone();
     let last = bad.len() - 1;
@@ -160,4 +178,46 @@ fn nvm_export_in_three_formats_decodes_and_matches_the_database() {
         stderr.contains("no block with serial SB-NOBODY"),
         "{stderr}"
     );
+}
+
+/// `strapcal mock-board --pty` as a block in another process with its positioner: `full`
+/// writes the model into it, and a later `acceptance` run (a new station process) finds it
+/// there and accepts the block — the block kept its NVM between runs, as hardware does.
+#[test]
+fn a_separate_board_process_keeps_its_model_between_full_and_acceptance() {
+    let server = crate::support::MockBoardProcess::spawn(&["--pty", "--serial", "SB-PROC-1"]);
+    let positioner = server.positioner.clone().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("station.db");
+    for procedure in ["full", "acceptance"] {
+        let (out, stdout, stderr) = run(strapcal()
+            .args(["calibrate", "--port", &server.path, "--rig"])
+            .arg(format!("serial:{positioner}"))
+            .args(["--procedure", procedure, "--quiet", "--config"])
+            .arg(config(dir.path()))
+            .arg("--db")
+            .arg(&db));
+        assert!(out.status.success(), "{procedure}: {stdout}\n{stderr}");
+        assert!(stdout.contains("PASSED"), "{procedure}: {stdout}");
+    }
+    let (_, stdout, _) = run(strapcal()
+        .args(["coefficients", "SB-PROC-1", "--db"])
+        .arg(&db));
+    let view: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(view["acceptance"]["accepted"], true, "{view}");
+    assert_eq!(view["model"]["outcome"], "active", "{view}");
+    // The third pty is the block's chamber, answering in its serial protocol: its air is
+    // the block's environment (25 °C).
+    let chamber = server.chamber.clone().unwrap();
+    let status = tokio::runtime::Runtime::new().unwrap().block_on(async {
+        use strapcal_drivers::Chamber;
+        let mut c = strapcal_drivers::chamber::open_serial_chamber(
+            &chamber,
+            &strapcal_drivers::chamber::SerialChamberSettings::default(),
+        )
+        .await
+        .unwrap();
+        c.status().await.unwrap()
+    });
+    assert!((status.air_c - 25.0).abs() < 0.5, "{status:?}");
 }

@@ -45,12 +45,16 @@ pub async fn file_store() -> (tempfile::TempDir, Store) {
     (dir, store)
 }
 
-/// A `strapcal mock-board` process and the pty path it printed; killed when dropped.
+/// A `strapcal mock-board` process and the pty paths it printed; killed when dropped.
 pub struct MockBoardProcess {
     /// The process.
     pub child: std::process::Child,
-    /// The pty it serves the block on.
+    /// The pty it serves the block on (`--pty`) or its slcan adapter (`--can-slcan-pty`).
     pub path: String,
+    /// `--pty`: the simulated positioner's pty.
+    pub positioner: Option<String>,
+    /// `--pty`: the simulated chamber's pty.
+    pub chamber: Option<String>,
 }
 
 impl MockBoardProcess {
@@ -69,13 +73,40 @@ impl MockBoardProcess {
             .stderr(stderr)
             .spawn()
             .unwrap();
-        let mut path = String::new();
-        BufReader::new(child.stdout.take().unwrap())
-            .read_line(&mut path)
-            .unwrap();
-        let path = path.trim().to_owned();
+        let mut out = BufReader::new(child.stdout.take().unwrap());
+        let mut line = || {
+            let mut text = String::new();
+            out.read_line(&mut text).unwrap();
+            text.trim().to_owned()
+        };
+        let first = line();
+        let (path, positioner, chamber) = match first.strip_prefix("board: ") {
+            Some(board) => {
+                let positioner = line();
+                let chamber = line();
+                (
+                    board.to_owned(),
+                    positioner.strip_prefix("positioner: ").map(str::to_owned),
+                    chamber.strip_prefix("chamber: ").map(str::to_owned),
+                )
+            }
+            None => (first, None, None),
+        };
         assert!(path.starts_with("/dev/pts/"), "mock-board printed {path:?}");
-        Self { child, path }
+        if args.contains(&"--pty") {
+            for p in [&positioner, &chamber] {
+                assert!(
+                    p.as_deref().is_some_and(|p| p.starts_with("/dev/pts/")),
+                    "mock-board printed {p:?}"
+                );
+            }
+        }
+        Self {
+            child,
+            path,
+            positioner,
+            chamber,
+        }
     }
 }
 
