@@ -435,10 +435,19 @@ pub async fn calibrate_with(
     let mut rig = rig.map(|r| CancellableRig::new(r, cancel.clone()));
     // A board in an unknown state (left streaming by a host that vanished) is made known
     // before anything else; a link lost here is stored with the run like any other.
-    let connected = board
+    let mut connected = board
         .reset_to_known_state(identity.all_channels_mask())
         .await
         .map_err(RunError::board("connect"));
+    // A v2 board a previous host left in compensated output streams raw codes again.
+    if connected.is_ok()
+        && identity.has_capability(strapcal_drivers::board::capability::COMPENSATED_OUTPUT)
+    {
+        connected = board
+            .set_output(strapcal_drivers::OutputMode::Raw)
+            .await
+            .map_err(RunError::board("connect"));
+    }
     let mut result = match connected.and_then(|()| context_for(identity, config, cancel)) {
         Ok(ctx) => {
             report.channel_names = ctx.names.clone();

@@ -19,7 +19,7 @@ pub struct NewModelWrite {
     pub image: Vec<u8>,
     /// `Some((slot, generation))` when the block reported the image active afterwards.
     pub active: Option<(u8, u32)>,
-    /// Wall time of the chunk writes and of the read-back, ms.
+    /// Wall time of the chunk writes, ms.
     pub write_ms: Option<f64>,
     /// Wall time of the read-back, ms.
     pub read_ms: Option<f64>,

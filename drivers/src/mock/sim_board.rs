@@ -39,6 +39,35 @@ impl SimBoard {
         &mut self.device
     }
 
+    /// Up to `max` (at least one) stream frames from `next`; a stream that ends is a timeout,
+    /// an unplugged block a disconnection.
+    fn drain<T>(
+        &mut self,
+        out: &mut Vec<T>,
+        max: usize,
+        next: fn(&mut SimDevice) -> Option<T>,
+        what: &str,
+    ) -> Result<()> {
+        for _ in 0..max.max(1) {
+            match next(&mut self.device) {
+                Some(frame) => out.push(frame),
+                None if self.device.is_unplugged() => {
+                    return Err(Error::new(
+                        ErrorKind::Disconnected,
+                        "mock:direct was unplugged",
+                    ));
+                }
+                None => {
+                    return Err(Error::new(
+                        ErrorKind::Timeout,
+                        format!("mock:direct sends no {what}"),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
     async fn ack(&mut self, request: Request) -> Result<()> {
         let response = self.exchange(&request)?;
         expect_ack(&request, response, "mock:direct")
@@ -100,24 +129,7 @@ impl Board for SimBoard {
     }
 
     async fn read_samples(&mut self, out: &mut Vec<Sample>, max: usize) -> Result<()> {
-        for _ in 0..max.max(1) {
-            match self.device.next_sample() {
-                Some(sample) => out.push(sample),
-                None if self.device.is_unplugged() => {
-                    return Err(Error::new(
-                        ErrorKind::Disconnected,
-                        "mock:direct was unplugged",
-                    ));
-                }
-                None => {
-                    return Err(Error::new(
-                        ErrorKind::Timeout,
-                        "mock:direct sends no samples",
-                    ));
-                }
-            }
-        }
-        Ok(())
+        self.drain(out, max, SimDevice::next_sample, "samples")
     }
 
     async fn write_coefficients(&mut self, coefficients: &[ChannelCoefficients]) -> Result<()> {
@@ -171,24 +183,7 @@ impl Board for SimBoard {
         out: &mut Vec<CompensatedSample>,
         max: usize,
     ) -> Result<()> {
-        for _ in 0..max.max(1) {
-            match self.device.next_compensated() {
-                Some(sample) => out.push(sample),
-                None if self.device.is_unplugged() => {
-                    return Err(Error::new(
-                        ErrorKind::Disconnected,
-                        "mock:direct was unplugged",
-                    ));
-                }
-                None => {
-                    return Err(Error::new(
-                        ErrorKind::Timeout,
-                        "mock:direct sends no COMPENSATED frames",
-                    ));
-                }
-            }
-        }
-        Ok(())
+        self.drain(out, max, SimDevice::next_compensated, "COMPENSATED frames")
     }
 
     fn describe(&self) -> String {
