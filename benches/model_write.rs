@@ -4,12 +4,18 @@
 //! `serialport` path over a pty, which runs at memory speed: a pty does not pace bytes at the
 //! baud rate, so the measured figure is the host's and firmware's own cost).
 //!
+//! Over CANopen the image moves as one segmented domain (0x2400:1, `docs/protocol.md` §9.6):
+//! the bus time is computed from the frames at 1 Mbit/s, and the host and node cost measured
+//! over the simulated bus (which does not pace frames).
+//!
 //! Two images: a calibrated block without thermal model (8 channels, accelerometers, gyros)
 //! and one with the three thermal groups at order 3. Run with `cargo bench --bench
 //! model_write`; median of 7 of each.
 
 use std::time::{Duration, Instant};
 
+use strapcal_drivers::can::{CanBoard, CanSettings, SimBus};
+use strapcal_drivers::mock::canopen_node::serve_canopen;
 use strapcal_drivers::mock::{BlockSpec, Pacing, PtyBoardServer, SimDevice, in_process};
 use strapcal_drivers::nvm::transfer::{read_active_image, write_image};
 use strapcal_drivers::nvm::{
@@ -250,10 +256,9 @@ async fn main() {
             w.as_secs_f64() * 1e3,
             r.as_secs_f64() * 1e3
         );
-        // CANopen SDO segmented transfer at 1 Mbit/s (the domain object is not in the
-        // profile yet: computed only). Initiate + response, then per 7 data bytes a segment
-        // and its response, each a standard frame with DLC 8: 47 + 64 bits + at most 24
-        // stuff bits.
+        // CANopen SDO segmented transfer of 0x2400:1 at 1 Mbit/s. Initiate + response, then
+        // per 7 data bytes a segment and its response, each a standard frame with DLC 8:
+        // 47 + 64 bits + at most 24 stuff bits.
         let segments = image.len().div_ceil(7);
         let frames = 2 + 2 * segments;
         let (best, worst) = (frames * 111, frames * 135);
@@ -264,5 +269,20 @@ async fn main() {
             best as f64 / 1e3,
             worst as f64 / 1e3
         );
+        let bus = SimBus::new();
+        let station = bus.node("station");
+        let spec = BlockSpec::random(7, SerialNumber::parse("SB-BENCH").unwrap());
+        let node = tokio::spawn(serve_canopen(SimDevice::new(spec), 1, bus.node("block")));
+        let mut can = CanBoard::connect(station, 1, CanSettings::default())
+            .await
+            .unwrap();
+        let (w, r) = measure(&mut can, &image).await;
+        println!(
+            "  measured, CanBoard over the simulated bus (no bit timing): write {:.2} ms, \
+             read-back {:.2} ms",
+            w.as_secs_f64() * 1e3,
+            r.as_secs_f64() * 1e3
+        );
+        node.abort();
     }
 }

@@ -136,6 +136,14 @@ def main() -> None:
     rows = [f"{1e-6 * ((37 * i) % 11 - 5):.9f},{2.5 + 1e-6 * ((53 * i) % 7 - 3):.9f}" for i in range(64)]
     write("allan_csv", [b"\x00ax,ay\n" + "\n".join(rows).encode() + b"\n", b"\x02ax\n1.0\n2.0\n1.5\n\n3\n"])
 
+    # NVM images (docs/nvm.md), committed under fuzz/seeds/nvm/: full.bin is what `strapcal
+    # nvm SERIAL -o` wrote after a simulated `full` run; the others were written by the
+    # independent encoder of tests/interop/nvm_check.py's author from docs/nvm.md (three
+    # thermal groups, pendulosity and a skippable 0x123 section; the same sections shuffled;
+    # a singular S).
+    nvm = sorted((ROOT / "fuzz/seeds/nvm").glob("*.bin"))
+    write("nvm_image", [p.read_bytes() for p in nvm])
+
     # HTTP: one request line per input: "METHOD PATH?QUERY".
     write("http_extract", [
         b"GET /api/devices", b"GET /api/devices/SB-EXAMPLE-01/coefficients", b"GET /api/devices/SB-EXAMPLE-01/runs",

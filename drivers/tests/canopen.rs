@@ -428,3 +428,65 @@ async fn random_frames_on_the_bus_never_panic_the_station() {
         let _ = board.stop_stream().await;
     }
 }
+
+/// Protocol v2's model image over CANopen (0x2400, `docs/protocol.md` §9.6): the host's
+/// chunked write goes to the node as one segmented domain, is read back, activated, and the
+/// active image reads back whole; a second write goes to the other slot.
+#[tokio::test]
+async fn the_model_image_goes_through_sdo_domains() {
+    use strapcal_drivers::nvm::transfer::{read_active_image, write_image};
+    let spec = spec(40);
+    let (mut board, _bus) = on_sim_bus(spec.clone()).await;
+    let identity = board.identify().await.unwrap();
+    assert_eq!(identity.protocol_version, 2);
+    assert!(identity.has_capability(strapcal_drivers::board::capability::MODEL_IMAGE));
+    assert_eq!(read_active_image(&mut board).await.unwrap(), None);
+    // An image large enough for many segments: the channels and two sections of padding
+    // under an extension id (skipped by readers).
+    let model = strapcal_drivers::nvm::BlockModel {
+        channels: spec.true_channel_coefficients(),
+        axes: strapcal_drivers::nvm::AxisMap {
+            channel: [0, 1, 2, 3, 4, 5],
+            units_per_v: [29.4, 29.4, 29.4, 0.035, 0.035, 0.035],
+        },
+        accelerometers: None,
+        gyros: None,
+        thermal: Vec::new(),
+        temperature_sensors: Vec::new(),
+        metadata: strapcal_drivers::nvm::Metadata {
+            serial: spec.serial.to_string(),
+            station_id: "can".into(),
+            software_version: "test".into(),
+            calibrated_at: "2026-12-17T00:00:00Z".into(),
+            run_id: 1,
+            sets: Vec::new(),
+        },
+    };
+    let image = model.encode().unwrap();
+    let started = std::time::Instant::now();
+    let report = write_image(&mut board, &image).await.unwrap();
+    let elapsed = started.elapsed();
+    assert_eq!(report.slot, 0);
+    assert_eq!(read_active_image(&mut board).await.unwrap().unwrap(), image);
+    let mut second = model.clone();
+    second.metadata.run_id = 2;
+    let second = second.encode().unwrap();
+    let report = write_image(&mut board, &second).await.unwrap();
+    assert_eq!((report.slot, report.generation), (1, 2));
+    assert_eq!(
+        read_active_image(&mut board).await.unwrap().unwrap(),
+        second
+    );
+    println!(
+        "{} bytes written over the simulated bus in {elapsed:?}",
+        image.len()
+    );
+    // A v1 node has no 0x2400: the host sees no capability, and a write is refused.
+    let mut v1 = spec.clone();
+    v1.protocol_version = 1;
+    let (mut board, _bus) = on_sim_bus(v1).await;
+    let identity = board.identify().await.unwrap();
+    assert!(identity.capabilities.is_empty());
+    let e = write_image(&mut board, &image).await.unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Nack, "{e}");
+}

@@ -6,7 +6,9 @@
 
 mod fuzz_harness;
 
-use fuzz_harness::{block_toml, device_decoder, frame, host_decoder, positioner, sdo, slcan, tpdo};
+use fuzz_harness::{
+    block_toml, device_decoder, frame, host_decoder, nvm_image, positioner, sdo, slcan, tpdo,
+};
 
 #[path = "../../fuzz/replay.rs"]
 mod replay;
@@ -18,6 +20,11 @@ fn replay(target: &str, body: fn(&[u8])) {
         target,
         body,
     );
+}
+
+#[test]
+fn nvm_image_corpus() {
+    replay("nvm_image", nvm_image::run);
 }
 
 #[test]

@@ -18,6 +18,10 @@ What it does, in order:
 6. NMT start, heartbeat operational, stream start (0x2102 = 1), ``--sets`` sample sets of
    TPDOs decoded by python-canopen's PDO maps, stream stop.
 
+With ``--model-only`` it only reads the block's model back (protocol v2 over CANopen,
+docs/protocol.md §9.6): segmented uploads of the active image 0x2400:3 and of the slot status
+0x2400:4, printed in hex.
+
 Prints one JSON object with everything read on stdout.
 """
 
@@ -52,6 +56,8 @@ def main():
     parser.add_argument("--mask", type=lambda s: int(s, 0), default=0xFF, help="channel mask")
     parser.add_argument("--input", type=int, default=1, help="input: 0 sensor, 1 zero, 2 reference")
     parser.add_argument("--sets", type=int, default=100, help="sample sets to receive")
+    parser.add_argument("--model-only", action="store_true",
+                        help="only read the active model image and the slot status (0x2400)")
     parser.add_argument("--timeout", type=float, default=20.0,
                         help="seconds to wait for heartbeats, SDO answers and TPDOs")
     args = parser.parse_args()
@@ -67,6 +73,11 @@ def main():
         out = {"node_id": node.id}
 
         out["state_before_start"] = node.nmt.wait_for_heartbeat(timeout=args.timeout)
+        if args.model_only:
+            out["active_image_hex"] = bytes(node.sdo[0x2400][3].raw).hex()
+            out["model_status_hex"] = bytes(node.sdo[0x2400][4].raw).hex()
+            print(json.dumps(out))
+            return 0
 
         identity = node.sdo[0x1018]
         out["identity"] = {

@@ -208,9 +208,7 @@ fn python_canopen_remote_node_reads_the_simulated_block_as_strapcal_describes_it
     let id = device.identity();
     assert_eq!(got["software_version"], id.firmware_version.as_str());
     let info = &got["board_info"];
-    // The CANopen profile carries protocol v1's objects (the model image is serial-only for
-    // now), whatever the block speaks on its serial port.
-    assert_eq!(info["protocol_version"], id.protocol_version.min(1));
+    assert_eq!(info["protocol_version"], id.protocol_version);
     assert_eq!(info["channel_count"], id.channel_count);
     assert_eq!(info["adc_bits"], id.adc_bits);
     assert_eq!(info["adc_full_scale_v"].as_f64(), Some(id.adc_full_scale_v));
@@ -298,12 +296,59 @@ fn python_canopen_remote_node_reads_the_simulated_block_as_strapcal_describes_it
             .expect("CanBoard connects");
         let identity = can_board.identify().await.expect("identify");
         assert_eq!(identity.serial.as_str(), serial);
-        can_board
+        let nvm = can_board
             .read_coefficients()
             .await
-            .expect("read coefficients")
+            .expect("read coefficients");
+        // Protocol v2 over CANopen: strapcal writes a model image through 0x2400.
+        assert!(identity.has_capability(strapcal_drivers::board::capability::MODEL_IMAGE));
+        let image = model_image(serial, &nvm);
+        strapcal_drivers::nvm::transfer::write_image(&mut can_board, &image)
+            .await
+            .expect("model written over CANopen");
+        (nvm, image)
     });
+    let (nvm, image) = nvm;
     assert_eq!(nvm, written);
+    // python-canopen reads the active image back, segmented, bit for bit.
+    let out = read_block(&board.path, 5, &["--model-only"]);
+    assert!(
+        out.status.success(),
+        "read_block.py --model-only failed:\n{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let got: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    assert_eq!(hex(&got["active_image_hex"]), image);
+    let status = hex(&got["model_status_hex"]);
+    assert_eq!(status.len(), 33, "MODEL_SLOTS body");
+    assert_eq!(status[0], 0, "slot A active");
+}
+
+/// A small model of `serial` with the channel set `channels`, for the CANopen image test.
+fn model_image(serial: &str, channels: &[ChannelCoefficients]) -> Vec<u8> {
+    use strapcal_drivers::nvm::{AxisMap, BlockModel, Metadata};
+    BlockModel {
+        channels: channels.to_vec(),
+        axes: AxisMap {
+            channel: [0, 1, 2, 3, 4, 5],
+            units_per_v: [29.4, 29.4, 29.4, 0.035, 0.035, 0.035],
+        },
+        accelerometers: None,
+        gyros: None,
+        thermal: Vec::new(),
+        temperature_sensors: Vec::new(),
+        metadata: Metadata {
+            serial: serial.into(),
+            station_id: "interop".into(),
+            software_version: "test".into(),
+            calibrated_at: "2026-12-17T00:00:00Z".into(),
+            run_id: 1,
+            sets: Vec::new(),
+        },
+    }
+    .encode()
+    .expect("encodes")
 }
 
 #[test]
@@ -367,7 +412,8 @@ fn strapcal_reaches_a_python_canopen_local_node_built_from_the_eds() {
         let identity = board.identify().await.expect("identify");
         assert_eq!(identity.serial.as_str(), serial);
         assert_eq!(identity.firmware_version, "py-canopen-2.4.1");
-        assert_eq!(identity.protocol_version, 1);
+        // The EDS says version 2 (it lists the model image 0x2400).
+        assert_eq!(identity.protocol_version, 2);
         assert_eq!(identity.adc_bits, 24);
         assert_eq!(identity.adc_full_scale_v, 10.24);
         assert_eq!(identity.max_sample_rate_hz, 4000);

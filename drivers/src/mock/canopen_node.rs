@@ -25,7 +25,7 @@ use crate::can::canopen::sdo::{
     ObjectAccess, SDO_REQUEST_BASE, SDO_RESPONSE_BASE, SdoAbort, SdoServer,
 };
 use crate::can::frame::{CanEvent, CanFrame};
-use crate::protocol::{NackCode, Request, Response};
+use crate::protocol::{MAX_MODEL_CHUNK, NackCode, Request, Response};
 
 /// Default producer heartbeat time, ms.
 pub const DEFAULT_HEARTBEAT_MS: u16 = 100;
@@ -36,6 +36,8 @@ pub struct CanopenBlock {
     device: SimDevice,
     od: ObjectDictionary,
     staged: Vec<Option<ChannelCoefficients>>,
+    /// The slot and length of the last image written through 0x2400:1, until activated.
+    model_written: Option<(u8, usize)>,
     state: NmtState,
     counter: u8,
 }
@@ -74,8 +76,7 @@ impl CanopenBlock {
         }
         od.insert_var(SERIAL_TEXT, 0, Ro, serial.as_bytes().to_vec());
         od.insert(BOARD_INFO, 0, Ro, [5u8]);
-        // The CANopen profile carries protocol v1 (channel coefficients only) for now.
-        od.insert(BOARD_INFO, 1, Ro, [identity.protocol_version.min(1)]);
+        od.insert(BOARD_INFO, 1, Ro, [identity.protocol_version]);
         od.insert(BOARD_INFO, 2, Ro, [channels]);
         od.insert(BOARD_INFO, 3, Ro, [identity.adc_bits]);
         od.insert(BOARD_INFO, 4, Ro, identity.adc_full_scale_v.to_le_bytes());
@@ -96,6 +97,13 @@ impl CanopenBlock {
             od.insert(COEFFICIENTS, sub, Rw, [0u8; 16]);
         }
         od.insert(STORE_COEFFICIENTS, 0, Wo, 0u32.to_le_bytes());
+        if identity.protocol_version >= 2 {
+            od.insert(MODEL_IMAGE, 0, Ro, [MODEL_SLOTS]);
+            od.insert_var(MODEL_IMAGE, MODEL_WRITE, Rw, Vec::new());
+            od.insert(MODEL_IMAGE, MODEL_ACTIVATE, Wo, 0u32.to_le_bytes());
+            od.insert_var(MODEL_IMAGE, MODEL_ACTIVE, Ro, Vec::new());
+            od.insert_var(MODEL_IMAGE, MODEL_SLOTS, Ro, Vec::new());
+        }
         for k in 0..MAX_TPDOS {
             let index = TPDO_COMMUNICATION + k as u16;
             od.insert(index, 0, Ro, [5u8]);
@@ -123,6 +131,7 @@ impl CanopenBlock {
             device,
             od,
             staged: vec![None; usize::from(channels)],
+            model_written: None,
             state: NmtState::BootUp,
             counter: 0,
         }
@@ -157,10 +166,55 @@ impl CanopenBlock {
             Reply::Send(Response::Ack { .. }) => Ok(()),
             Reply::Send(Response::Nack { code, .. }) => Err(match code {
                 NackCode::Busy | NackCode::NotConfigured => SdoAbort::DEVICE_STATE,
-                NackCode::BadParameter | NackCode::BadLength => SdoAbort::INVALID_VALUE,
+                NackCode::BadParameter | NackCode::BadLength | NackCode::BadImage => {
+                    SdoAbort::INVALID_VALUE
+                }
                 _ => SdoAbort::GENERAL,
             }),
             _ => Err(SdoAbort::GENERAL),
+        }
+    }
+
+    /// 0x2400:1 written: the image goes into the slot the block does not run on, in the
+    /// firmware's chunks (`docs/protocol.md` §9.6).
+    fn write_model(&mut self, image: &[u8]) -> std::result::Result<(), SdoAbort> {
+        let slot = match self.device.model_status().active {
+            Some(active) => 1 - active,
+            None => 0,
+        };
+        self.model_written = None;
+        for (k, chunk) in image.chunks(MAX_MODEL_CHUNK).enumerate() {
+            self.run(Request::WriteModel {
+                slot,
+                offset: (k * MAX_MODEL_CHUNK) as u32,
+                data: chunk.to_vec(),
+            })?;
+        }
+        self.model_written = Some((slot, image.len()));
+        Ok(())
+    }
+
+    /// 0x2400:1 (what the last write left in its slot), :3 (the active image), :4 (the
+    /// MODEL_SLOTS body).
+    fn read_model(&mut self, sub: u8) -> std::result::Result<Vec<u8>, SdoAbort> {
+        let status = self.device.model_status();
+        let slots = self.device.model_slots();
+        match sub {
+            MODEL_WRITE => {
+                let (slot, len) = self.model_written.ok_or(SdoAbort::DEVICE_STATE)?;
+                Ok(slots.read(slot, 0, len).to_vec())
+            }
+            MODEL_ACTIVE => {
+                let slot = status.active.ok_or(SdoAbort::DEVICE_STATE)?;
+                let len = status.slots[usize::from(slot)].image_len as usize;
+                Ok(slots.read(slot, 0, len).to_vec())
+            }
+            _ => {
+                let mut body = Vec::with_capacity(34);
+                Response::ModelSlots(status).encode(&mut body);
+                body.remove(0);
+                Ok(body)
+            }
         }
     }
 
@@ -180,6 +234,11 @@ impl ObjectAccess for CanopenBlock {
     fn read(&mut self, index: u16, sub: u8) -> std::result::Result<Vec<u8>, SdoAbort> {
         let nvm = self.device.nvm();
         match (index, sub) {
+            (MODEL_IMAGE, MODEL_WRITE | MODEL_ACTIVE | MODEL_SLOTS)
+                if self.od.get(index, sub).is_some() =>
+            {
+                self.read_model(sub)
+            }
             (COEFFICIENTS, 0) => Ok(vec![nvm.len() as u8]),
             (COEFFICIENTS, 1..) if self.od.get(index, sub).is_some() => nvm
                 .get(usize::from(sub) - 1)
@@ -232,6 +291,17 @@ impl ObjectAccess for CanopenBlock {
             (COEFFICIENTS, 1..) => {
                 let c = decode_coefficients(data).ok_or(SdoAbort::LENGTH_MISMATCH)?;
                 self.staged[usize::from(sub) - 1] = Some(c);
+                return Ok(());
+            }
+            (MODEL_IMAGE, MODEL_WRITE) => return self.write_model(data),
+            (MODEL_IMAGE, MODEL_ACTIVATE) => {
+                let (slot, len) = self.model_written.ok_or(SdoAbort::DEVICE_STATE)?;
+                self.run(Request::ActivateModel {
+                    slot,
+                    image_len: len as u32,
+                    image_crc: value,
+                })?;
+                self.model_written = None;
                 return Ok(());
             }
             (STORE_COEFFICIENTS, 0) => {

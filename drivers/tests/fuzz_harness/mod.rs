@@ -8,6 +8,7 @@ pub mod block_toml;
 pub mod device_decoder;
 pub mod frame;
 pub mod host_decoder;
+pub mod nvm_image;
 pub mod positioner;
 pub mod sdo;
 pub mod slcan;

@@ -29,7 +29,9 @@ use super::canopen::objects::*;
 use super::canopen::pdo::{MAX_CHANNELS, TpdoAssembler};
 use super::canopen::sdo_client::SdoTransfer;
 use super::frame::CanFrame;
-use crate::board::{Board, ChannelCoefficients, Identity, InputSource, LinkStats, Sample};
+use crate::board::{
+    Board, ChannelCoefficients, Identity, InputSource, LinkStats, ModelStatus, Sample,
+};
 use crate::protocol::{PROTOCOL_VERSION, Response, SUPPORTED_VERSIONS};
 use crate::{Error, ErrorKind, Result, SerialNumber};
 
@@ -72,6 +74,10 @@ pub struct CanBoard<B> {
     channel_mask: u32,
     stats: LinkStats,
     name: String,
+    /// Model chunks not sent yet (slot, image so far).
+    model_pending: Option<(u8, Vec<u8>)>,
+    /// The last model domain read (slot, bytes), served chunk by chunk.
+    model_read: Option<(u8, Vec<u8>)>,
 }
 
 impl<B: CanBus> CanBoard<B> {
@@ -96,6 +102,8 @@ impl<B: CanBus> CanBoard<B> {
             channel_mask: 0,
             stats: LinkStats::default(),
             name,
+            model_pending: None,
+            model_read: None,
         };
         board.nmt(NmtCommand::Start).await?;
         Ok(board)
@@ -110,6 +118,15 @@ impl<B: CanBus> CanBoard<B> {
     /// The bus the board talks over.
     pub fn bus(&self) -> &B {
         &self.bus
+    }
+
+    /// Sends the model chunks gathered since the last flush as one domain to 0x2400:1.
+    async fn flush_model(&mut self) -> Result<()> {
+        if let Some((_, image)) = self.model_pending.take() {
+            self.model_read = None;
+            self.write(MODEL_IMAGE, MODEL_WRITE, &image).await?;
+        }
+        Ok(())
     }
 }
 
@@ -143,6 +160,17 @@ impl<B: CanBus> Board for CanBoard<B> {
         for sub in 1..=channel_count {
             channel_names.push(self.read_text(CHANNEL_NAMES, sub).await?);
         }
+        // Version 2 over CANopen: the model image record 0x2400 (docs/protocol.md §9.6); the
+        // compensated stream is not in the profile.
+        let capabilities = if protocol_version >= 2 {
+            match self.read(MODEL_IMAGE, 0).await {
+                Ok(_) => vec![crate::board::capability::MODEL_IMAGE],
+                Err(e) if e.kind() == ErrorKind::Nack => Vec::new(),
+                Err(e) => return Err(e),
+            }
+        } else {
+            Vec::new()
+        };
         let identity = Identity {
             protocol_version,
             serial,
@@ -152,8 +180,7 @@ impl<B: CanBus> Board for CanBoard<B> {
             adc_full_scale_v: f64::from_le_bytes(full_scale),
             max_sample_rate_hz: u32::from_le_bytes(max_rate),
             channel_names,
-            // The model image and compensated output are not in the CANopen profile yet.
-            capabilities: Vec::new(),
+            capabilities,
         };
         // The IDENTITY rules of docs/protocol.md §4.2 hold for the objects too.
         Response::Identity(identity.clone())
@@ -278,6 +305,80 @@ impl<B: CanBus> Board for CanBoard<B> {
             })?);
         }
         Ok(out)
+    }
+
+    async fn model_status(&mut self) -> Result<ModelStatus> {
+        let body = self.read(MODEL_IMAGE, MODEL_SLOTS).await?;
+        let mut payload = vec![crate::protocol::msg::MODEL_SLOTS];
+        payload.extend_from_slice(&body);
+        match Response::decode(&payload) {
+            Ok(Response::ModelSlots(status)) => Ok(status),
+            Ok(_) => unreachable!("a MODEL_SLOTS payload decodes to MODEL_SLOTS"),
+            Err(e) => Err(Error::new(
+                ErrorKind::Protocol,
+                format!(
+                    "{}: {} is not a MODEL_SLOTS body: {}",
+                    self.name,
+                    object_name(MODEL_IMAGE, MODEL_SLOTS),
+                    e.reason
+                ),
+            )),
+        }
+    }
+
+    /// Chunks are gathered here and sent as one domain (0x2400:1) when the image is read back
+    /// or activated: CANopen moves the image whole, segmented.
+    async fn write_model_chunk(&mut self, slot: u8, offset: u32, data: &[u8]) -> Result<()> {
+        let (pending_slot, image) = self.model_pending.get_or_insert_with(|| (slot, Vec::new()));
+        if *pending_slot != slot {
+            *pending_slot = slot;
+            image.clear();
+        }
+        let end = offset as usize + data.len();
+        if end > crate::nvm::MAX_IMAGE_LEN {
+            return Err(Error::new(
+                ErrorKind::InvalidInput,
+                format!(
+                    "{}: model bytes up to {end}, a slot holds {}",
+                    self.name,
+                    crate::nvm::MAX_IMAGE_LEN
+                ),
+            ));
+        }
+        if image.len() < end {
+            image.resize(end, 0xFF);
+        }
+        image[offset as usize..end].copy_from_slice(data);
+        self.model_read = None;
+        Ok(())
+    }
+
+    async fn read_model_chunk(&mut self, slot: u8, offset: u32, len: u16) -> Result<Vec<u8>> {
+        self.flush_model().await?;
+        if self.model_read.as_ref().is_none_or(|(s, _)| *s != slot) {
+            let active = self.model_status().await?.active;
+            let sub = if active == Some(slot) {
+                MODEL_ACTIVE
+            } else {
+                MODEL_WRITE
+            };
+            let bytes = self.read(MODEL_IMAGE, sub).await?;
+            self.model_read = Some((slot, bytes));
+        }
+        let bytes = &self.model_read.as_ref().expect("just read").1;
+        let start = (offset as usize).min(bytes.len());
+        let end = (offset as usize + usize::from(len)).min(bytes.len());
+        let mut out = bytes[start..end].to_vec();
+        // Past what the domain holds, a slot reads erased.
+        out.resize(usize::from(len), 0xFF);
+        Ok(out)
+    }
+
+    async fn activate_model(&mut self, _slot: u8, _image_len: u32, image_crc: u32) -> Result<()> {
+        self.flush_model().await?;
+        self.model_read = None;
+        self.write(MODEL_IMAGE, MODEL_ACTIVATE, &image_crc.to_le_bytes())
+            .await
     }
 
     fn link_stats(&self) -> LinkStats {

@@ -21,6 +21,10 @@
 //! | 0x1800–0x1803, 0x1A00–0x1A03 | TPDO communication and mapping parameters | records | ro | SAMPLES |
 //! | 0x2300:0, 0x2301:1–8 | sample-set counter U8, channel codes INTEGER24 (PDO-mapped) | | ro | SAMPLES |
 //! | 0x2201:0 | store coefficients: write "save" (0x65766173) to commit all staged subs | UNSIGNED32 | wo | WRITE_COEFFICIENTS |
+//! | 0x2400:1 | model image to write: the NVM image into the inactive slot; reads back what is there | DOMAIN | rw | WRITE_MODEL / READ_MODEL (v2) |
+//! | 0x2400:2 | activate: the image's CRC-32C commits the written slot | UNSIGNED32 | wo | ACTIVATE_MODEL (v2) |
+//! | 0x2400:3 | the active image | DOMAIN | ro | READ_MODEL (v2) |
+//! | 0x2400:4 | model status: the MODEL_SLOTS body | DOMAIN | ro | MODEL_STATUS (v2) |
 
 use crate::board::ChannelCoefficients;
 
@@ -56,6 +60,17 @@ pub const STORE_COEFFICIENTS: u16 = 0x2201;
 pub const TPDO_COMMUNICATION: u16 = 0x1800;
 /// 0x1A00 + k: TPDO k+1 mapping parameters.
 pub const TPDO_MAPPING: u16 = 0x1A00;
+/// 0x2400 the model image record (protocol v2 boards, `docs/protocol.md` §9.6).
+pub const MODEL_IMAGE: u16 = 0x2400;
+/// 0x2400:1 the image to write (DOMAIN rw).
+pub const MODEL_WRITE: u8 = 1;
+/// 0x2400:2 activate the written image: its CRC-32C (UNSIGNED32 wo).
+pub const MODEL_ACTIVATE: u8 = 2;
+/// 0x2400:3 the active image (DOMAIN ro).
+pub const MODEL_ACTIVE: u8 = 3;
+/// 0x2400:4 the slots, as protocol v2's MODEL_SLOTS body (DOMAIN ro).
+pub const MODEL_SLOTS: u8 = 4;
+
 /// 0x2300 sample-set counter (PDO-mapped; reads 0 over SDO).
 pub const SAMPLE_COUNTER: u16 = 0x2300;
 /// 0x2301:1–8 channel codes, INTEGER24 (PDO-mapped; read 0 over SDO).
@@ -120,6 +135,7 @@ pub fn object_name(index: u16, sub: u8) -> String {
         STREAM_CONTROL => "stream control",
         COEFFICIENTS => "coefficient table",
         STORE_COEFFICIENTS => "store coefficients",
+        MODEL_IMAGE => "model image",
         _ => "object",
     };
     format!("0x{index:04X}:{sub:02X} ({name})")

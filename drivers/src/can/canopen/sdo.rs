@@ -137,8 +137,9 @@ enum ServerState {
     },
 }
 
-/// Largest segmented download a server accepts, in bytes.
-pub const MAX_TRANSFER_LEN: usize = 4096;
+/// Largest segmented download a server accepts, in bytes: a whole NVM image
+/// (`crate::nvm::MAX_IMAGE_LEN`, through 0x2400:1).
+pub const MAX_TRANSFER_LEN: usize = crate::nvm::MAX_IMAGE_LEN;
 
 /// The server side of one SDO channel.
 #[derive(Debug, Default)]
