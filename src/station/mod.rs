@@ -177,7 +177,7 @@ async fn run_procedure(
         return Ok(thermal(board, rig, chamber, ctx, job, log).await);
     }
     if run.procedure == Procedure::Acceptance {
-        return accept(board, rig, ctx, job, log).await;
+        return acceptance::procedure(board, rig, ctx, job, log).await;
     }
     let Some(scope) = run.procedure.sensor_scope() else {
         return Ok(match run.procedure {
@@ -239,55 +239,6 @@ async fn run_procedure(
         return Ok(Err(e));
     }
     Ok(Ok(Produced::Sensors(channels, Box::new(sensors))))
-}
-
-/// Procedure `acceptance`: needs a rig; flashes the current model first when asked.
-async fn accept(
-    board: &mut dyn Board,
-    rig: Option<&mut dyn Rig>,
-    ctx: &BoardContext,
-    job: &Job<'_>,
-    log: &mut RunLog,
-) -> anyhow::Result<Result<Produced, RunError>> {
-    let Some(rig) = rig else {
-        return Ok(Err(RunError::BadData {
-            step: "rig".into(),
-            message: "procedure acceptance needs a rig to move the block (--rig prompt | \
-                      serial:PATH, or a simulated block, which brings its own)"
-                .into(),
-        }));
-    };
-    if job.run.flash_model {
-        let serial = &ctx.identity.serial;
-        let written = model_write::write_current_model(
-            board,
-            &ctx.identity,
-            job.config,
-            job.store,
-            serial,
-            Some(job.run_id),
-        )
-        .await?;
-        match written {
-            Some(w) if w.active => log.event("model", None, "model_written", w.message),
-            Some(w) => {
-                return Ok(Err(RunError::BadData {
-                    step: "model".into(),
-                    message: w.message,
-                }));
-            }
-            None => {}
-        }
-    }
-    let out =
-        acceptance::run_acceptance(board, ctx, rig, job.config, job.store, job.progress, log).await;
-    Ok(out.and_then(|out| {
-        if out.accepted {
-            Ok(Produced::Acceptance(out))
-        } else {
-            Err(RunError::NotAccepted(out.reasons.join("; ")))
-        }
-    }))
 }
 
 /// Procedure `thermal`: needs a rig and a chamber.
@@ -518,7 +469,7 @@ pub async fn calibrate_with(
             .await?;
             progress.finish(&format!(
                 "{serial}: thermal set stored (run {run_id}){}",
-                model_note(&report.model_write)
+                model_write::note(&report.model_write)
             ));
         }
         Ok(Produced::Acceptance(out)) => {
@@ -565,7 +516,7 @@ pub async fn calibrate_with(
             .await?;
             progress.finish(&format!(
                 "{serial}: passed (run {run_id}){}",
-                model_note(&report.model_write)
+                model_write::note(&report.model_write)
             ));
         }
         Ok(Produced::Channels(output)) => {
@@ -596,14 +547,6 @@ pub async fn calibrate_with(
         }
     }
     Ok(report)
-}
-
-/// `; model written …` for the progress line, or nothing.
-fn model_note(write: &Option<model_write::ModelWrite>) -> String {
-    write
-        .as_ref()
-        .map(|w| format!("; {}", w.message))
-        .unwrap_or_default()
 }
 
 /// Calibrates several boards concurrently, one task per board, each with its own run.

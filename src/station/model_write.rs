@@ -93,3 +93,11 @@ pub async fn write_current_model(
     store.record_model_write(&record).await?;
     Ok(Some(outcome))
 }
+
+/// `; model written …` for the progress line, or nothing.
+pub(super) fn note(write: &Option<ModelWrite>) -> String {
+    write
+        .as_ref()
+        .map(|w| format!("; {}", w.message))
+        .unwrap_or_default()
+}

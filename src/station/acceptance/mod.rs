@@ -62,6 +62,54 @@ pub struct AcceptanceOutput {
     pub within_95: usize,
 }
 
+/// Procedure `acceptance`: needs a rig; flashes the current model first when asked.
+pub(super) async fn procedure(
+    board: &mut dyn Board,
+    rig: Option<&mut dyn Rig>,
+    ctx: &BoardContext,
+    job: &super::Job<'_>,
+    log: &mut RunLog,
+) -> anyhow::Result<Result<super::Produced, RunError>> {
+    let Some(rig) = rig else {
+        return Ok(Err(RunError::BadData {
+            step: "rig".into(),
+            message: "procedure acceptance needs a rig to move the block (--rig prompt | \
+                      serial:PATH, or a simulated block, which brings its own)"
+                .into(),
+        }));
+    };
+    if job.run.flash_model {
+        let serial = &ctx.identity.serial;
+        let written = super::model_write::write_current_model(
+            board,
+            &ctx.identity,
+            job.config,
+            job.store,
+            serial,
+            Some(job.run_id),
+        )
+        .await?;
+        match written {
+            Some(w) if w.active => log.event("model", None, "model_written", w.message),
+            Some(w) => {
+                return Ok(Err(RunError::BadData {
+                    step: "model".into(),
+                    message: w.message,
+                }));
+            }
+            None => {}
+        }
+    }
+    let out = run_acceptance(board, ctx, rig, job.config, job.store, job.progress, log).await;
+    Ok(out.and_then(|out| {
+        if out.accepted {
+            Ok(super::Produced::Acceptance(out))
+        } else {
+            Err(RunError::NotAccepted(out.reasons.join("; ")))
+        }
+    }))
+}
+
 /// Runs the acceptance on a v2 board whose NVM holds a model.
 pub(super) async fn run_acceptance(
     board: &mut dyn Board,
