@@ -1,7 +1,7 @@
 //! strapcal-drivers: how the station reaches a sensor block's ADC board.
 //!
 //! Three layers, none of which knows about SQL or HTTP:
-//! - [`protocol`]: board protocol v1 (COBS frames with CRC-16/CCITT-FALSE), sans-I/O;
+//! - [`protocol`]: board protocol v1 and v2 (COBS frames with CRC-16/CCITT-FALSE), sans-I/O;
 //! - [`transport`]: byte streams that carry it (serial port through `serialport`, any tokio
 //!   byte stream) and the host side of the protocol, [`transport::StreamBoard`];
 //! - [`mock`]: the simulated sensor block (A-30 accelerometers, DNG-15 gyros, 24-bit ADC),

@@ -1,4 +1,4 @@
-//! [`StreamBoard`]: the host side of protocol v1 over any async byte stream.
+//! [`StreamBoard`]: the host side of protocol v1 and v2 over any async byte stream.
 //!
 //! Request/answer: the host sends one request and waits for its answer, up to
 //! [`LinkSettings::answer_timeout`]; SAMPLES that arrive meanwhile are queued (while
