@@ -21,7 +21,8 @@ fn config() -> Config {
     Config::from_station(station).expect("valid configuration")
 }
 
-async fn open(spec: BlockSpec, config: &Config) -> OpenedBoard {
+/// `spec` on the direct transport, moved by the simulated rig.
+pub(crate) async fn open(spec: BlockSpec, config: &Config) -> OpenedBoard {
     open_mock_with_rig(
         spec,
         MockTransport::Direct,
@@ -33,7 +34,8 @@ async fn open(spec: BlockSpec, config: &Config) -> OpenedBoard {
     .unwrap()
 }
 
-async fn run(
+/// Runs `procedure` on `opened`.
+pub(crate) async fn run(
     opened: &mut OpenedBoard,
     procedure: Procedure,
     config: &Config,

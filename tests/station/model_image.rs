@@ -7,9 +7,7 @@ use std::process::{Command, Output};
 
 use strapcal_drivers::nvm::decode;
 
-fn strapcal() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_strapcal"))
-}
+use crate::cli::strapcal;
 
 fn config(dir: &Path) -> std::path::PathBuf {
     let path = dir.join("station.toml");

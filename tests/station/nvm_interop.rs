@@ -7,18 +7,15 @@ use std::fmt::Write as _;
 use std::path::Path;
 use std::process::Command;
 
-use strapcal::selector::{MockTransport, RigChoice};
-use strapcal::station::boards::open_mock_with_rig;
-use strapcal::station::{NoProgress, Procedure, RunContext, calibrate_with_rig};
+use strapcal::station::Procedure;
 use strapcal::storage::RunStatus;
-use strapcal_drivers::mock::{BlockSpec, Pacing, SimBoard, SimDevice};
+use strapcal_drivers::mock::{BlockSpec, SimBoard, SimDevice};
 use strapcal_drivers::nvm::transfer::{read_active_image, write_image};
 use strapcal_drivers::nvm::{
     BlockModel, Pendulosity, TemperatureRole, TemperatureTransfer, ThermalGroup, ThermalPolynomial,
     ThermalTarget, decode,
 };
 use strapcal_drivers::protocol::Request;
-use strapcal_drivers::rig::Rig;
 use strapcal_drivers::{Board, OutputMode};
 
 use crate::interop::interop_python;
@@ -91,28 +88,8 @@ async fn images() -> (BlockSpec, Vec<u8>, Vec<u8>) {
     let spec = block(501);
     let config = quick_config();
     let (_dir, store) = file_store().await;
-    let mut opened = open_mock_with_rig(
-        spec.clone(),
-        MockTransport::Direct,
-        &config,
-        Pacing::Simulated,
-        &RigChoice::Sim,
-    )
-    .await
-    .unwrap();
-    let report = calibrate_with_rig(
-        opened.board.as_mut(),
-        opened.rig.as_deref_mut().map(|r| r as &mut dyn Rig),
-        &config,
-        &store,
-        &RunContext {
-            procedure: Procedure::Full,
-            ..RunContext::default()
-        },
-        &NoProgress,
-    )
-    .await
-    .unwrap();
+    let mut opened = crate::acceptance::open(spec.clone(), &config).await;
+    let report = crate::acceptance::run(&mut opened, Procedure::Full, &config, &store).await;
     assert_eq!(report.status, RunStatus::Passed, "{:?}", report.reason);
     let image = read_active_image(opened.board.as_mut())
         .await

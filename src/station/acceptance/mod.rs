@@ -53,13 +53,8 @@ pub struct AcceptanceOutput {
     pub reasons: Vec<String>,
     /// Points measured.
     pub points: usize,
-    /// Σ z² and the number of residuals, over every axis of every point (for the
-    /// statistics of `docs/acceptance.md`).
-    pub z2_sum: f64,
-    /// Residuals in `z2_sum`.
+    /// Residuals judged (every axis of every point; each is a stored measurement).
     pub residuals: usize,
-    /// Residuals whose |z| ≤ 1.96.
-    pub within_95: usize,
 }
 
 /// Procedure `acceptance`: needs a rig; flashes the current model first when asked.
@@ -180,9 +175,7 @@ pub(super) async fn run_acceptance(
         accepted: false,
         reasons: Vec::new(),
         points: points.len(),
-        z2_sum: 0.0,
         residuals: 0,
-        within_95: 0,
     };
     for (point, (mean, saturated)) in points.iter().zip(&means) {
         if *saturated {
@@ -220,10 +213,7 @@ pub(super) async fn run_acceptance(
                 let value = residual[i] * scale;
                 let limits = Limits::symmetric(limit);
                 let verdict = decide(value, u * scale, limits, a.coverage_k);
-                let z = residual[i] / u;
-                out.z2_sum += z * z;
                 out.residuals += 1;
-                out.within_95 += usize::from(z.abs() <= 1.96);
                 let m = Measurement {
                     step: format!("acceptance: {}", point.name),
                     channel: None,
