@@ -30,22 +30,30 @@ const RUN_TIMEOUT: Duration = Duration::from_secs(240);
 /// The text of the element `css` selects.
 ///
 /// A page that navigates between the find and the read leaves the element
-/// stale; the read is then tried again on the new page.
+/// stale, and a find while the next page is still loading finds nothing yet;
+/// both are tried again (for up to about 5 s) on the new page.
 async fn text(client: &Client, css: &str) -> String {
     let mut tries = 0;
     loop {
-        let element = client
-            .find(Locator::Css(css))
-            .await
-            .unwrap_or_else(|e| panic!("{css}: {e}"));
-        match element.text().await {
-            Ok(text) => return text,
-            Err(e) if tries < 20 && e.to_string().contains("stale") => {
-                tries += 1;
-                tokio::time::sleep(Duration::from_millis(50)).await;
-            }
+        let error = match client.find(Locator::Css(css)).await {
+            Ok(element) => match element.text().await {
+                Ok(text) => return text,
+                Err(e) if e.is_stale_element_reference() => e,
+                Err(e) => panic!("{css}: {e}"),
+            },
+            Err(e) if e.is_no_such_element() => e,
             Err(e) => panic!("{css}: {e}"),
+        };
+        if tries == 100 {
+            let url = client.current_url().await.map(|u| u.to_string());
+            let page = match client.source().await {
+                Ok(source) => source.chars().take(2000).collect::<String>(),
+                Err(e) => format!("(no page source: {e})"),
+            };
+            panic!("{css}: {error}\nat {url:?}, the page reads:\n{page}");
         }
+        tries += 1;
+        tokio::time::sleep(Duration::from_millis(50)).await;
     }
 }
 
