@@ -87,7 +87,8 @@ fn the_eds_describes_the_simulated_node() {
             assert_eq!(entry.access, access, "{what}");
             let size = match var["DataType"].as_str() {
                 "0x0005" => Some(1),
-                "0x0006" => Some(2),
+                "0x0003" | "0x0006" => Some(2),
+                "0x0008" => Some(4),
                 "0x0007" => Some(4),
                 "0x0010" => Some(3),
                 "0x0011" => Some(8),
@@ -114,7 +115,8 @@ fn the_eds_describes_the_simulated_node() {
             }
             assert_eq!(
                 var["PDOMapping"] == "1",
-                index == 0x2300 || (index == 0x2301 && sub > 0),
+                matches!(index, 0x2300 | 0x2313)
+                    || (matches!(index, 0x2301 | 0x2310..=0x2312) && sub > 0),
                 "{what}"
             );
             described.push((index, sub));

@@ -4,7 +4,7 @@
 
 use strapcal_drivers::mock::{BlockSpec, SimBoard, SimDevice, in_process};
 use strapcal_drivers::nvm::transfer::{read_active_image, write_image};
-use strapcal_drivers::nvm::{AxisMap, BlockModel, Metadata, decode};
+use strapcal_drivers::nvm::{BlockModel, Metadata, decode};
 use strapcal_drivers::protocol::{Request, Response};
 use strapcal_drivers::transport::LinkSettings;
 use strapcal_drivers::{Board, ErrorKind, OutputMode, SerialNumber};
@@ -13,47 +13,17 @@ fn spec(seed: u64) -> BlockSpec {
     BlockSpec::random(seed, SerialNumber::parse(&format!("NV-{seed:03}")).unwrap())
 }
 
-/// A model built from the simulated block's truth (channels and triads), as a station that
-/// calibrated it perfectly would write.
+/// The model a station that calibrated the simulated block perfectly would write.
 fn truth_model(spec: &BlockSpec, run_id: i64) -> BlockModel {
-    let truth = spec.sensor_truth(9.81).expect("a standard block");
-    let channels = spec.true_channel_coefficients();
-    let mut axes = AxisMap {
-        channel: [0; 6],
-        units_per_v: [0.0; 6],
+    let metadata = Metadata {
+        serial: spec.serial.to_string(),
+        station_id: "test".into(),
+        software_version: "test".into(),
+        calibrated_at: "2026-12-17T00:00:00Z".into(),
+        run_id,
+        sets: Vec::new(),
     };
-    for k in 0..3 {
-        axes.channel[k] = truth.accel_channels[k] as u8;
-        axes.units_per_v[k] = truth.g_unit_mps2 / truth.accel_v_per_g[k];
-        axes.channel[3 + k] = truth.gyro_channels[k] as u8;
-        axes.units_per_v[3 + k] = 1f64.to_radians() / truth.gyro_v_per_deg_s[k];
-    }
-    let m =
-        |x: &nalgebra::Matrix3<f64>| std::array::from_fn(|i| std::array::from_fn(|j| x[(i, j)]));
-    BlockModel {
-        channels,
-        axes,
-        accelerometers: Some(strapcal_drivers::nvm::AccelSection {
-            bias_mps2: truth.accel_bias_mps2.into(),
-            scale_misalignment: m(&truth.accel_scale_misalignment),
-            pendulosity: None,
-        }),
-        gyros: Some(strapcal_drivers::nvm::GyroSection {
-            bias_rad_s: truth.gyro_bias_rad_s.into(),
-            scale_misalignment: m(&truth.gyro_scale_misalignment),
-            g_sensitivity_rad_s_per_mps2: m(&truth.gyro_g_sensitivity_rad_s_per_mps2),
-        }),
-        thermal: Vec::new(),
-        temperature_sensors: Vec::new(),
-        metadata: Metadata {
-            serial: spec.serial.to_string(),
-            station_id: "test".into(),
-            software_version: "test".into(),
-            calibrated_at: "2026-12-17T00:00:00Z".into(),
-            run_id,
-            sets: Vec::new(),
-        },
-    }
+    spec.truth_model(9.81, metadata).expect("a standard block")
 }
 
 #[tokio::test]
@@ -256,4 +226,85 @@ async fn a_singular_model_is_not_activated() {
             .run_id,
         1
     );
+}
+
+/// `n` compensated samples from `board`: identify, a refusal without a model, the model
+/// written, compensated output (a switch while streaming refused), then raw codes again.
+async fn compensated_run(
+    board: &mut dyn Board,
+    image: &[u8],
+    n: usize,
+) -> Vec<strapcal_drivers::CompensatedSample> {
+    use strapcal_drivers::board::capability::COMPENSATED_OUTPUT;
+    let identity = board.identify().await.unwrap();
+    assert!(identity.has_capability(COMPENSATED_OUTPUT), "{identity:?}");
+    let e = board.set_output(OutputMode::Compensated).await.unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Nack, "{}: {e}", board.describe());
+    write_image(board, image).await.unwrap();
+    board.set_output(OutputMode::Compensated).await.unwrap();
+    board
+        .configure(1000, identity.all_channels_mask())
+        .await
+        .unwrap();
+    board.start_stream().await.unwrap();
+    let e = board.set_output(OutputMode::Raw).await.unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Nack, "{}: {e}", board.describe());
+    let mut frames = Vec::new();
+    while frames.len() < n {
+        let room = n - frames.len();
+        board.read_compensated(&mut frames, room).await.unwrap();
+    }
+    board.stop_stream().await.unwrap();
+    board.set_output(OutputMode::Raw).await.unwrap();
+    board.start_stream().await.unwrap();
+    let mut samples = Vec::new();
+    board.read_samples(&mut samples, 10).await.unwrap();
+    board.stop_stream().await.unwrap();
+    assert_eq!(samples[0].codes.len(), identity.channel_count as usize);
+    frames
+}
+
+/// Compensated TPDOs (`docs/protocol.md` §9.7): the same block over CANopen sends the serial
+/// COMPENSATED frames' values, the REAL32s bit for bit and the temperatures to 0.01 °C, in
+/// order; the node refuses compensated output without a model and a switch while streaming.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn compensated_tpdos_carry_the_serial_frames_values() {
+    use strapcal_drivers::can::{CanBoard, CanSettings, SimBus};
+    use strapcal_drivers::mock::canopen_node::serve_canopen;
+    for seed in [4, 9] {
+        let spec = spec(seed);
+        let image = truth_model(&spec, 1).encode().unwrap();
+        let mut serial = in_process(SimDevice::new(spec.clone()), LinkSettings::default());
+        let expected = compensated_run(&mut serial, &image, 1500).await;
+        let bus = SimBus::new();
+        let node = tokio::spawn(serve_canopen(SimDevice::new(spec), 5, bus.node("block")));
+        let mut can = CanBoard::connect(bus.node("station"), 5, CanSettings::default())
+            .await
+            .unwrap();
+        let got = compensated_run(&mut can, &image, 1500).await;
+        node.abort();
+        assert!(!can.link_stats().has_errors(), "{:?}", can.link_stats());
+        assert_eq!(got.len(), expected.len());
+        for (i, (g, e)) in got.iter().zip(&expected).enumerate() {
+            assert_eq!(g.sequence, i as u32, "seed {seed}");
+            assert_eq!(g.status, e.status, "seed {seed} sample {i}");
+            assert_eq!(
+                (
+                    g.accel_mps2.map(f32::to_bits),
+                    g.rate_rad_s.map(f32::to_bits)
+                ),
+                (
+                    e.accel_mps2.map(f32::to_bits),
+                    e.rate_rad_s.map(f32::to_bits)
+                ),
+                "seed {seed} sample {i}"
+            );
+            for (a, b) in g.temperature_c.iter().zip(e.temperature_c) {
+                assert!(
+                    (a.is_nan() && b.is_nan()) || (a - b).abs() <= 0.0051,
+                    "seed {seed} sample {i}: {a} vs {b}"
+                );
+            }
+        }
+    }
 }

@@ -22,6 +22,11 @@ With ``--model-only`` it only reads the block's model back (protocol v2 over CAN
 docs/protocol.md §9.6): segmented uploads of the active image 0x2400:3 and of the slot status
 0x2400:4, printed in hex.
 
+With ``--compensated`` it only streams compensated outputs (docs/protocol.md §9.7): output
+mode 0x2103 = 1, the TPDO mapping read over SDO (it changes with the mode), ``--sets``
+samples decoded by python-canopen's PDO maps (REAL32 and INTEGER16 as the EDS types them),
+then raw output again.
+
 Prints one JSON object with everything read on stdout.
 """
 
@@ -46,6 +51,61 @@ def coefficient_values(channels):
             for i in range(channels)]
 
 
+def mapping(node):
+    """The four TPDO maps as python-canopen holds them."""
+    return [{"cob_id": m.cob_id, "enabled": m.enabled, "trans_type": m.trans_type,
+             "entries": [[v.index, v.subindex, v.length] for v in m.map]}
+            for m in (node.tpdo[k] for k in range(1, 5))]
+
+
+def stream(node, frames_wanted, timeout):
+    """Starts the stream, collects ``frames_wanted`` TPDOs as [number 1..4, values], stops."""
+    frames = []
+    enough = threading.Event()
+
+    def on_tpdo(pdo_map):
+        if enough.is_set():
+            return
+        k = (pdo_map.cob_id - node.id) // 0x100  # TPDO number 1..4
+        frames.append([k, [v.raw for v in pdo_map.map]])
+        if len(frames) >= frames_wanted:
+            enough.set()
+
+    for k in range(1, 5):
+        node.tpdo[k].add_callback(on_tpdo)
+    node.sdo[0x2102].raw = 1
+    if not enough.wait(timeout):
+        raise RuntimeError(f"only {len(frames)} TPDOs within {timeout} s")
+    node.sdo[0x2102].raw = 0
+    return frames
+
+
+def compensated(node, args, out):
+    """Compensated output: the mapping over SDO, ``args.sets`` samples, raw output again."""
+    node.sdo[0x2103].raw = 1
+    node.tpdo.read()
+    out["output_mode"] = node.sdo[0x2103].raw
+    out["tpdo_mapping_sdo"] = mapping(node)
+    node.sdo[0x2100][1].raw = args.rate
+    node.sdo[0x2100][2].raw = args.mask
+    node.sdo[0x2101][1].raw = args.mask
+    node.sdo[0x2101][2].raw = args.input
+    node.nmt.state = "OPERATIONAL"
+    frames = stream(node, 4 * args.sets, args.timeout)
+    node.sdo[0x2103].raw = 0
+    out["output_mode_after"] = node.sdo[0x2103].raw
+    samples = []
+    for i in range(0, len(frames) - len(frames) % 4, 4):
+        group = frames[i:i + 4]
+        if [f[0] for f in group] != [1, 2, 3, 4]:
+            raise RuntimeError(f"TPDOs {[f[0] for f in group]} do not form one sample (frame {i})")
+        (ax, ay), (az, wx), (wy, wz), (counter, status, t_accel, t_gyro) = (f[1] for f in group)
+        samples.append({"counter": counter, "status": status,
+                        "accel_mps2": [ax, ay, az], "rate_rad_s": [wx, wy, wz],
+                        "temperature_centi_c": [t_accel, t_gyro]})
+    out["compensated"] = samples
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--channel", required=True, help="slcan adapter path, e.g. /dev/pts/3")
@@ -58,6 +118,8 @@ def main():
     parser.add_argument("--sets", type=int, default=100, help="sample sets to receive")
     parser.add_argument("--model-only", action="store_true",
                         help="only read the active model image and the slot status (0x2400)")
+    parser.add_argument("--compensated", action="store_true",
+                        help="only stream --sets compensated samples (0x2103, 0x2310-0x2313)")
     parser.add_argument("--timeout", type=float, default=20.0,
                         help="seconds to wait for heartbeats, SDO answers and TPDOs")
     args = parser.parse_args()
@@ -76,6 +138,10 @@ def main():
         if args.model_only:
             out["active_image_hex"] = bytes(node.sdo[0x2400][3].raw).hex()
             out["model_status_hex"] = bytes(node.sdo[0x2400][4].raw).hex()
+            print(json.dumps(out))
+            return 0
+        if args.compensated:
+            compensated(node, args, out)
             print(json.dumps(out))
             return 0
 
@@ -124,37 +190,16 @@ def main():
 
         # TPDO mapping: as the EDS gives it, then as the node reports it over SDO (last, so
         # the maps decode by what the node says).
-        def mapping():
-            return [{"cob_id": m.cob_id, "enabled": m.enabled, "trans_type": m.trans_type,
-                     "entries": [[v.index, v.subindex, v.length] for v in m.map]}
-                    for m in (node.tpdo[k] for k in range(1, 5))]
         node.tpdo.read(from_od=True)
-        out["tpdo_mapping_eds"] = mapping()
+        out["tpdo_mapping_eds"] = mapping(node)
         node.tpdo.read()
-        out["tpdo_mapping_sdo"] = mapping()
+        out["tpdo_mapping_sdo"] = mapping(node)
 
-        frames = []
-        enough = threading.Event()
         tpdos_per_set = (bin(args.mask).count("1") + 1) // 2
-
-        def on_tpdo(pdo_map):
-            if enough.is_set():
-                return
-            k = (pdo_map.cob_id - args.node_id) // 0x100  # TPDO number 1..4
-            values = [v.raw for v in pdo_map.map]
-            frames.append([k, values[0], values[1:]])
-            if len(frames) >= args.sets * tpdos_per_set:
-                enough.set()
-
-        for k in range(1, 5):
-            node.tpdo[k].add_callback(on_tpdo)
-
         node.nmt.state = "OPERATIONAL"
         out["state_after_start"] = node.nmt.wait_for_heartbeat(timeout=args.timeout)
-        node.sdo[0x2102].raw = 1
-        if not enough.wait(args.timeout):
-            raise RuntimeError(f"only {len(frames)} TPDOs within {args.timeout} s")
-        node.sdo[0x2102].raw = 0
+        frames = [[k, values[0], values[1:]]
+                  for k, values in stream(node, args.sets * tpdos_per_set, args.timeout)]
         out["stream_control_after_stop"] = node.sdo[0x2102].raw
 
         # Sample sets: TPDOs 1..n with one counter each, counters consecutive.

@@ -168,6 +168,32 @@ async fn a_calibrated_block_is_accepted_an_altered_or_stale_model_is_not() {
 
 /// Over many seeded blocks (`STRAPCAL_SEEDS`, default 12): the acceptance residuals of
 /// calibrated blocks against their u. The figures of the closing note come from 100.
+/// Over CANopen the same path holds: the model goes in through 0x2400 (`docs/protocol.md`
+/// §9.6) and acceptance reads the compensated TPDOs (§9.7).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_block_on_canopen_is_written_and_accepted() {
+    let config = config();
+    let (_dir, store) = file_store().await;
+    let mut opened = open_mock_with_rig(
+        block(302),
+        MockTransport::CanSim,
+        &config,
+        Pacing::Simulated,
+        &RigChoice::Sim,
+    )
+    .await
+    .unwrap();
+    let full = run(&mut opened, Procedure::Full, &config, &store).await;
+    assert_eq!(full.status, RunStatus::Passed, "{:?}", full.reason);
+    let written = full.model_write.expect("a v2 node gets its model");
+    assert!(written.active, "{}", written.message);
+    let accepted = run(&mut opened, Procedure::Acceptance, &config, &store).await;
+    assert_eq!(accepted.status, RunStatus::Passed, "{:?}", accepted.reason);
+    let z = z_scores(&store, accepted.run_id.unwrap()).await;
+    assert_eq!(z.len(), (6 + 12) * 6);
+    assert!(opened.board.link_stats().lost_samples == 0);
+}
+
 #[tokio::test]
 async fn acceptance_residuals_are_honest_over_many_blocks() {
     let seeds: u64 = std::env::var("STRAPCAL_SEEDS")

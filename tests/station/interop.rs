@@ -23,6 +23,7 @@ use std::time::Duration;
 use strapcal::selector::seed_for_serial;
 use strapcal_drivers::can::canopen::objects::{
     PRODUCT_CODE, REVISION, VENDOR_ID, decode_coefficients, serial_number_u32, tpdo_mapping,
+    tpdo_mapping_compensated,
 };
 use strapcal_drivers::can::canopen::pdo::{I24_MAX, I24_MIN, tpdo_cob_id};
 use strapcal_drivers::can::canopen::{SdoStep, SdoTransfer};
@@ -262,7 +263,7 @@ fn python_canopen_remote_node_reads_the_simulated_block_as_strapcal_describes_it
     // codes those of the same simulated device replaying the same requests.
     let sets = got["sample_sets"].as_array().expect("sample sets");
     assert_eq!(sets.len(), SETS);
-    let mut replay = SimDevice::new(spec);
+    let mut replay = SimDevice::new(spec.clone());
     replay.handle(Request::Configure {
         sample_rate_hz: RATE_HZ,
         channel_mask: 0xFF,
@@ -302,7 +303,7 @@ fn python_canopen_remote_node_reads_the_simulated_block_as_strapcal_describes_it
             .expect("read coefficients");
         // Protocol v2 over CANopen: strapcal writes a model image through 0x2400.
         assert!(identity.has_capability(strapcal_drivers::board::capability::MODEL_IMAGE));
-        let image = model_image(serial, &nvm);
+        let image = model_image(&spec, serial);
         strapcal_drivers::nvm::transfer::write_image(&mut can_board, &image)
             .await
             .expect("model written over CANopen");
@@ -323,32 +324,98 @@ fn python_canopen_remote_node_reads_the_simulated_block_as_strapcal_describes_it
     let status = hex(&got["model_status_hex"]);
     assert_eq!(status.len(), 33, "MODEL_SLOTS body");
     assert_eq!(status[0], 0, "slot A active");
+
+    // Compensated TPDOs (docs/protocol.md §9.7), decoded by python-canopen from the mapping
+    // the node reports over SDO in that mode and the EDS's types: at rest, level, the truth
+    // model gives gravity and Earth rate.
+    let out = read_block(
+        &board.path,
+        5,
+        &[
+            "--compensated",
+            "--sets",
+            "128",
+            "--input",
+            "0",
+            "--mask",
+            "0xFF",
+        ],
+    );
+    assert!(
+        out.status.success(),
+        "read_block.py --compensated failed:\n{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let got: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    assert_eq!(
+        (got["output_mode"].clone(), got["output_mode_after"].clone()),
+        (1.into(), 0.into())
+    );
+    for (k, map) in got["tpdo_mapping_sdo"]
+        .as_array()
+        .expect("maps")
+        .iter()
+        .enumerate()
+    {
+        let entries: Vec<u32> = map["entries"]
+            .as_array()
+            .expect("entries")
+            .iter()
+            .map(|e| {
+                let n = |i: usize| e[i].as_u64().expect("number") as u32;
+                n(0) << 16 | n(1) << 8 | n(2)
+            })
+            .collect();
+        assert_eq!(entries, tpdo_mapping_compensated(k), "TPDO{}", k + 1);
+    }
+    let samples = got["compensated"].as_array().expect("samples");
+    assert_eq!(samples.len(), 128);
+    let mut sum_f = [0.0f64; 3];
+    let mut sum_w = [0.0f64; 3];
+    for (i, s) in samples.iter().enumerate() {
+        assert_eq!(s["counter"], i % 256, "sample {i}");
+        use strapcal_drivers::nvm::CompensationStatus as Bits;
+        let status = s["status"].as_u64().expect("U8") as u8;
+        assert_eq!(
+            status & (Bits::SATURATED | Bits::NO_ACCEL_MODEL | Bits::NO_GYRO_MODEL),
+            0,
+            "sample {i}: compensation status {status:#04x}"
+        );
+        assert_eq!(
+            s["temperature_centi_c"],
+            serde_json::json!([i16::MIN, i16::MIN]),
+            "no temperature sensors in this model"
+        );
+        // The first samples after the switch from zero to sensor input show the sensors'
+        // bandwidth settling (about 5 samples at 2000 Hz): the second half is averaged.
+        for k in (0..3).filter(|_| i >= 64) {
+            sum_f[k] += s["accel_mps2"][k].as_f64().expect("REAL32");
+            sum_w[k] += s["rate_rad_s"][k].as_f64().expect("REAL32");
+        }
+    }
+    let f = sum_f.map(|x| x / 64.0);
+    let w = sum_w.map(|x| x / 64.0);
+    let g = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
+    assert!((g - 9.81).abs() < 0.02, "|f| = {g} m/s² from {f:?}");
+    let rate = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
+    assert!(rate < 5e-4, "|ω| = {rate} rad/s from {w:?} at rest");
 }
 
-/// A small model of `serial` with the channel set `channels`, for the CANopen image test.
-fn model_image(serial: &str, channels: &[ChannelCoefficients]) -> Vec<u8> {
-    use strapcal_drivers::nvm::{AxisMap, BlockModel, Metadata};
-    BlockModel {
-        channels: channels.to_vec(),
-        axes: AxisMap {
-            channel: [0, 1, 2, 3, 4, 5],
-            units_per_v: [29.4, 29.4, 29.4, 0.035, 0.035, 0.035],
-        },
-        accelerometers: None,
-        gyros: None,
-        thermal: Vec::new(),
-        temperature_sensors: Vec::new(),
-        metadata: Metadata {
-            serial: serial.into(),
-            station_id: "interop".into(),
-            software_version: "test".into(),
-            calibrated_at: "2026-12-17T00:00:00Z".into(),
-            run_id: 1,
-            sets: Vec::new(),
-        },
-    }
-    .encode()
-    .expect("encodes")
+/// The model a perfect calibration of `spec` gives, for the CANopen image test.
+fn model_image(spec: &BlockSpec, serial: &str) -> Vec<u8> {
+    let metadata = strapcal_drivers::nvm::Metadata {
+        serial: serial.into(),
+        station_id: "interop".into(),
+        software_version: "test".into(),
+        calibrated_at: "2026-12-17T00:00:00Z".into(),
+        run_id: 1,
+        sets: Vec::new(),
+    };
+    spec.truth_model(9.81, metadata)
+        .expect("a standard block")
+        .encode()
+        .expect("encodes")
 }
 
 #[test]

@@ -15,12 +15,14 @@ use tokio::time::Instant;
 
 use super::device::{Reply, SimDevice};
 use crate::Result;
+use crate::board::OutputMode;
 use crate::board::{ChannelCoefficients, InputSource};
 use crate::can::bus::CanBus;
 use crate::can::canopen::nmt::{HEARTBEAT_BASE, NMT_COB_ID, NmtCommand, NmtState};
 use crate::can::canopen::objects::*;
 use crate::can::canopen::od::{Access, ObjectDictionary};
 use crate::can::canopen::pdo::{MAX_CHANNELS, MAX_TPDOS, encode_set, tpdo_cob_id};
+use crate::can::canopen::pdo_compensated::encode_compensated;
 use crate::can::canopen::sdo::{
     ObjectAccess, SDO_REQUEST_BASE, SDO_RESPONSE_BASE, SdoAbort, SdoServer,
 };
@@ -103,6 +105,18 @@ impl CanopenBlock {
             od.insert(MODEL_IMAGE, MODEL_ACTIVATE, Wo, 0u32.to_le_bytes());
             od.insert_var(MODEL_IMAGE, MODEL_ACTIVE, Ro, Vec::new());
             od.insert_var(MODEL_IMAGE, MODEL_SLOTS, Ro, Vec::new());
+            od.insert(OUTPUT_MODE, 0, Rw, [OutputMode::Raw as u8]);
+            for (index, n) in [(COMPENSATED_ACCEL, 3u8), (COMPENSATED_RATE, 3)] {
+                od.insert(index, 0, Ro, [n]);
+                for sub in 1..=n {
+                    od.insert(index, sub, Ro, 0f32.to_le_bytes());
+                }
+            }
+            od.insert(COMPENSATED_TEMPERATURE, 0, Ro, [2u8]);
+            for sub in 1..=2 {
+                od.insert(COMPENSATED_TEMPERATURE, sub, Ro, 0i16.to_le_bytes());
+            }
+            od.insert(COMPENSATION_STATUS, 0, Ro, [0u8]);
         }
         for k in 0..MAX_TPDOS {
             let index = TPDO_COMMUNICATION + k as u16;
@@ -117,9 +131,9 @@ impl CanopenBlock {
             od.insert(index, 3, Ro, 0u16.to_le_bytes());
             od.insert(index, 5, Ro, 0u16.to_le_bytes());
             let index = TPDO_MAPPING + k as u16;
-            od.insert(index, 0, Ro, [3u8]);
-            for (sub, entry) in tpdo_mapping(k).into_iter().enumerate() {
-                od.insert(index, sub as u8 + 1, Ro, entry.to_le_bytes());
+            od.insert(index, 0, Ro, [0u8]);
+            for sub in 1..=4 {
+                od.insert(index, sub, Ro, 0u32.to_le_bytes());
             }
         }
         od.insert(SAMPLE_COUNTER, 0, Ro, [0u8]);
@@ -127,13 +141,31 @@ impl CanopenBlock {
         for sub in 1..=MAX_CHANNELS as u8 {
             od.insert(CHANNEL_CODES, sub, Ro, [0u8; 3]);
         }
-        Self {
+        let mut block = Self {
             device,
             od,
             staged: vec![None; usize::from(channels)],
             model_written: None,
             state: NmtState::BootUp,
             counter: 0,
+        };
+        block.map_tpdos(OutputMode::Raw);
+        block
+    }
+
+    /// Sets the TPDO mapping objects to what the TPDOs carry in `mode`.
+    fn map_tpdos(&mut self, mode: OutputMode) {
+        for k in 0..MAX_TPDOS {
+            let entries = match mode {
+                OutputMode::Raw => tpdo_mapping(k).to_vec(),
+                OutputMode::Compensated => tpdo_mapping_compensated(k),
+            };
+            let index = TPDO_MAPPING + k as u16;
+            self.od.set(index, 0, [entries.len() as u8]);
+            for sub in 1..=4u8 {
+                let entry = entries.get(usize::from(sub) - 1).copied().unwrap_or(0);
+                self.od.set(index, sub, entry.to_le_bytes());
+            }
         }
     }
 
@@ -152,12 +184,18 @@ impl CanopenBlock {
         self.state
     }
 
-    /// Applies an NMT command; resets also stop the stream.
+    /// Applies an NMT command; resets also stop the stream, and a node reset (the
+    /// application's) brings the output back to raw codes, as at power-up.
     pub fn nmt(&mut self, command: NmtCommand) {
         self.state = self.state.after(command);
         if self.state != NmtState::Operational && self.device.is_streaming() {
             self.device.handle(Request::StopStream);
             self.od.set(STREAM_CONTROL, 0, [0u8]);
+        }
+        if command == NmtCommand::ResetNode && self.od.get(OUTPUT_MODE, 0).is_some() {
+            self.device.handle(Request::SetOutput(OutputMode::Raw));
+            self.od.set(OUTPUT_MODE, 0, [OutputMode::Raw as u8]);
+            self.map_tpdos(OutputMode::Raw);
         }
     }
 
@@ -169,6 +207,7 @@ impl CanopenBlock {
                 NackCode::BadParameter | NackCode::BadLength | NackCode::BadImage => {
                     SdoAbort::INVALID_VALUE
                 }
+                NackCode::NoModel => SdoAbort::NO_DATA,
                 _ => SdoAbort::GENERAL,
             }),
             _ => Err(SdoAbort::GENERAL),
@@ -218,13 +257,17 @@ impl CanopenBlock {
         }
     }
 
-    /// The next sample set as TPDOs (number, data), while operational and streaming.
+    /// The next sample set as TPDOs (number, data), while operational and streaming: raw
+    /// codes or, in compensated output, the compensated sample.
     pub fn next_tpdos(&mut self) -> Option<Vec<(usize, Vec<u8>)>> {
         if self.state != NmtState::Operational {
             return None;
         }
-        let sample = self.device.next_sample()?;
-        let frames = encode_set(self.counter, &sample.codes);
+        let frames = match self.device.next_frame()? {
+            Response::Samples(sample) => encode_set(self.counter, &sample.codes),
+            Response::Compensated(sample) => encode_compensated(self.counter, &sample).to_vec(),
+            _ => return None,
+        };
         self.counter = self.counter.wrapping_add(1);
         Some(frames)
     }
@@ -294,6 +337,11 @@ impl ObjectAccess for CanopenBlock {
                 return Ok(());
             }
             (MODEL_IMAGE, MODEL_WRITE) => return self.write_model(data),
+            (OUTPUT_MODE, 0) => {
+                let mode = OutputMode::from_code(data[0]).ok_or(SdoAbort::INVALID_VALUE)?;
+                self.run(Request::SetOutput(mode))?;
+                self.map_tpdos(mode);
+            }
             (MODEL_IMAGE, MODEL_ACTIVATE) => {
                 let (slot, len) = self.model_written.ok_or(SdoAbort::DEVICE_STATE)?;
                 self.run(Request::ActivateModel {

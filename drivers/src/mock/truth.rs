@@ -151,6 +151,47 @@ impl BlockSpec {
     }
 }
 
+impl BlockSpec {
+    /// The block model a station that calibrated this block perfectly would write into it
+    /// (`docs/nvm.md`): the true channel set, the nominal axis scales and the true triads
+    /// for `g_unit_mps2`, no thermal sections; `None` as for [`Self::sensor_truth`].
+    pub fn truth_model(
+        &self,
+        g_unit_mps2: f64,
+        metadata: crate::nvm::Metadata,
+    ) -> Option<crate::nvm::BlockModel> {
+        let truth = self.sensor_truth(g_unit_mps2)?;
+        let mut axes = crate::nvm::AxisMap {
+            channel: [0; 6],
+            units_per_v: [0.0; 6],
+        };
+        for k in 0..3 {
+            axes.channel[k] = u8::try_from(truth.accel_channels[k]).ok()?;
+            axes.units_per_v[k] = truth.g_unit_mps2 / truth.accel_v_per_g[k];
+            axes.channel[3 + k] = u8::try_from(truth.gyro_channels[k]).ok()?;
+            axes.units_per_v[3 + k] = 1f64.to_radians() / truth.gyro_v_per_deg_s[k];
+        }
+        let m = |x: &Matrix3<f64>| std::array::from_fn(|i| std::array::from_fn(|j| x[(i, j)]));
+        Some(crate::nvm::BlockModel {
+            channels: self.true_channel_coefficients(),
+            axes,
+            accelerometers: Some(crate::nvm::AccelSection {
+                bias_mps2: truth.accel_bias_mps2.into(),
+                scale_misalignment: m(&truth.accel_scale_misalignment),
+                pendulosity: None,
+            }),
+            gyros: Some(crate::nvm::GyroSection {
+                bias_rad_s: truth.gyro_bias_rad_s.into(),
+                scale_misalignment: m(&truth.gyro_scale_misalignment),
+                g_sensitivity_rad_s_per_mps2: m(&truth.gyro_g_sensitivity_rad_s_per_mps2),
+            }),
+            thermal: Vec::new(),
+            temperature_sensors: Vec::new(),
+            metadata,
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use nalgebra::Rotation3;

@@ -3,8 +3,8 @@
 
 use tokio::time::Instant;
 
-use super::CanBoard;
-use crate::board::Sample;
+use super::{Assembly, CanBoard};
+use crate::board::{CompensatedSample, Sample};
 use crate::can::bus::CanBus;
 use crate::can::canopen::objects::object_name;
 use crate::can::canopen::pdo::{TpdoError, tpdo_number};
@@ -39,18 +39,35 @@ impl<B: CanBus> CanBoard<B> {
                     (tpdo_number(raw, self.node_id), self.assembler.as_mut())
                 {
                     self.stats.frames_ok += 1;
-                    match assembler.push(k, frame.data()) {
+                    let timestamp_us = u64::from(self.sequence) * 1_000_000
+                        / u64::from(self.sample_rate_hz.max(1));
+                    let sequence = self.sequence;
+                    let completed = match assembler {
+                        Assembly::Raw(a) => a.push(k, frame.data()).map(|set| {
+                            set.map(|codes| {
+                                self.samples.push_back(Sample {
+                                    sequence,
+                                    timestamp_us,
+                                    codes,
+                                });
+                            })
+                        }),
+                        Assembly::Compensated(a) => a.push(k, frame.data()).map(|set| {
+                            set.map(|s| {
+                                self.compensated.push_back(CompensatedSample {
+                                    sequence,
+                                    timestamp_us,
+                                    status: s.status,
+                                    accel_mps2: s.accel_mps2,
+                                    rate_rad_s: s.rate_rad_s,
+                                    temperature_c: s.temperature_c,
+                                });
+                            })
+                        }),
+                    };
+                    match completed {
+                        Ok(Some(())) => self.sequence = self.sequence.wrapping_add(1),
                         Ok(None) => {}
-                        Ok(Some(codes)) => {
-                            let timestamp_us = u64::from(self.sequence) * 1_000_000
-                                / u64::from(self.sample_rate_hz.max(1));
-                            self.samples.push_back(Sample {
-                                sequence: self.sequence,
-                                timestamp_us,
-                                codes,
-                            });
-                            self.sequence = self.sequence.wrapping_add(1);
-                        }
                         Err(e) => return Err(self.lost(e)),
                     }
                 }
@@ -90,7 +107,7 @@ impl<B: CanBus> CanBoard<B> {
             TpdoError::BadLength { tpdo, len } => {
                 self.stats.malformed += 1;
                 format!(
-                    "TPDO{} has {len} data bytes, which does not fit the channel mask",
+                    "TPDO{} has {len} data bytes, which does not fit the TPDO mapping",
                     tpdo + 1
                 )
             }

@@ -13,7 +13,10 @@
 //! | TPDO counter gap or incomplete sample set | [`ErrorKind::Protocol`] (counted in `lost_samples`) |
 //!
 //! Sample timestamps are reconstructed: `timestamp_us = sequence · 10⁶ / sample_rate_hz`,
-//! from stream start (CANopen TPDOs here carry no board time).
+//! from stream start (CANopen TPDOs here carry no board time). A v2 node's output mode
+//! (0x2103) chooses what the TPDOs carry: raw codes ([`super::canopen::pdo`]) or compensated
+//! outputs ([`super::canopen::pdo_compensated`]), read with `read_samples` and
+//! `read_compensated`.
 
 mod link;
 
@@ -27,10 +30,12 @@ use super::bus::CanBus;
 use super::canopen::nmt::{HeartbeatConsumer, NMT_COB_ID, NmtCommand};
 use super::canopen::objects::*;
 use super::canopen::pdo::{MAX_CHANNELS, TpdoAssembler};
+use super::canopen::pdo_compensated::CompensatedAssembler;
 use super::canopen::sdo_client::SdoTransfer;
 use super::frame::CanFrame;
 use crate::board::{
-    Board, ChannelCoefficients, Identity, InputSource, LinkStats, ModelStatus, Sample,
+    Board, ChannelCoefficients, CompensatedSample, Identity, InputSource, LinkStats, ModelStatus,
+    OutputMode, Sample,
 };
 use crate::protocol::{PROTOCOL_VERSION, Response, SUPPORTED_VERSIONS};
 use crate::{Error, ErrorKind, Result, SerialNumber};
@@ -61,14 +66,27 @@ impl Default for CanSettings {
     }
 }
 
+/// What the TPDOs of the running stream are assembled into.
+enum Assembly {
+    /// Raw codes of the enabled channels.
+    Raw(TpdoAssembler),
+    /// Compensated outputs (protocol v2).
+    Compensated(CompensatedAssembler),
+}
+
 /// A block reached as CANopen node `node_id` on a CAN bus.
 pub struct CanBoard<B> {
     bus: B,
     node_id: u8,
     settings: CanSettings,
     heartbeat: HeartbeatConsumer,
-    assembler: Option<TpdoAssembler>,
+    assembler: Option<Assembly>,
     samples: VecDeque<Sample>,
+    compensated: VecDeque<CompensatedSample>,
+    /// The output mode last set (raw at connect: the station sets it, a node reset clears it).
+    output: OutputMode,
+    /// Whether the node has the output mode object 0x2103 (None until asked).
+    has_output_mode: Option<bool>,
     sequence: u32,
     sample_rate_hz: u32,
     channel_mask: u32,
@@ -97,6 +115,9 @@ impl<B: CanBus> CanBoard<B> {
             settings,
             assembler: None,
             samples: VecDeque::new(),
+            compensated: VecDeque::new(),
+            output: OutputMode::Raw,
+            has_output_mode: None,
             sequence: 0,
             sample_rate_hz: 1000,
             channel_mask: 0,
@@ -118,6 +139,31 @@ impl<B: CanBus> CanBoard<B> {
     /// The bus the board talks over.
     pub fn bus(&self) -> &B {
         &self.bus
+    }
+
+    /// A new assembler for a stream in the current output mode.
+    fn assembly(&self) -> Assembly {
+        match self.output {
+            OutputMode::Raw => {
+                let channels = (self.channel_mask.count_ones() as usize).min(MAX_CHANNELS);
+                Assembly::Raw(TpdoAssembler::new(channels))
+            }
+            OutputMode::Compensated => Assembly::Compensated(CompensatedAssembler::new()),
+        }
+    }
+
+    /// Whether the node has the output mode object 0x2103 (asked once).
+    async fn has_output_mode(&mut self) -> Result<bool> {
+        if let Some(known) = self.has_output_mode {
+            return Ok(known);
+        }
+        let known = match self.read(OUTPUT_MODE, 0).await {
+            Ok(_) => true,
+            Err(e) if e.kind() == ErrorKind::Nack => false,
+            Err(e) => return Err(e),
+        };
+        self.has_output_mode = Some(known);
+        Ok(known)
     }
 
     /// Sends the model chunks gathered since the last flush as one domain to 0x2400:1.
@@ -160,17 +206,22 @@ impl<B: CanBus> Board for CanBoard<B> {
         for sub in 1..=channel_count {
             channel_names.push(self.read_text(CHANNEL_NAMES, sub).await?);
         }
-        // Version 2 over CANopen: the model image record 0x2400 (docs/protocol.md §9.6); the
-        // compensated stream is not in the profile.
-        let capabilities = if protocol_version >= 2 {
+        // Version 2 over CANopen: the model image record 0x2400 (docs/protocol.md §9.6) and
+        // the output mode 0x2103 with the compensated TPDOs (§9.7).
+        let mut capabilities = Vec::new();
+        if protocol_version >= 2 {
             match self.read(MODEL_IMAGE, 0).await {
-                Ok(_) => vec![crate::board::capability::MODEL_IMAGE],
-                Err(e) if e.kind() == ErrorKind::Nack => Vec::new(),
+                Ok(_) => capabilities.push(crate::board::capability::MODEL_IMAGE),
+                Err(e) if e.kind() == ErrorKind::Nack => {}
                 Err(e) => return Err(e),
             }
+            self.has_output_mode = None;
+            if self.has_output_mode().await? {
+                capabilities.push(crate::board::capability::COMPENSATED_OUTPUT);
+            }
         } else {
-            Vec::new()
-        };
+            self.has_output_mode = Some(false);
+        }
         let identity = Identity {
             protocol_version,
             serial,
@@ -212,9 +263,9 @@ impl<B: CanBus> Board for CanBoard<B> {
 
     async fn start_stream(&mut self) -> Result<()> {
         self.samples.clear();
+        self.compensated.clear();
         self.sequence = 0;
-        let channels = (self.channel_mask.count_ones() as usize).min(MAX_CHANNELS);
-        self.assembler = Some(TpdoAssembler::new(channels));
+        self.assembler = Some(self.assembly());
         // A node that rebooted since connect is pre-operational again; NMT start is
         // idempotent and reaches the node before the SDO that follows it (frames stay in order).
         self.nmt(NmtCommand::Start).await?;
@@ -231,8 +282,9 @@ impl<B: CanBus> Board for CanBoard<B> {
                     self.assembler = None;
                     self.write(STREAM_CONTROL, 0, &[0]).await?;
                     self.samples.clear();
+                    self.compensated.clear();
                     self.sequence = 0;
-                    self.assembler = Some(TpdoAssembler::new(channels));
+                    self.assembler = Some(self.assembly());
                 }
                 Err(e) => {
                     self.assembler = None;
@@ -247,6 +299,7 @@ impl<B: CanBus> Board for CanBoard<B> {
         self.assembler = None;
         let stopped = self.write(STREAM_CONTROL, 0, &[0]).await;
         self.samples.clear();
+        self.compensated.clear();
         stopped
     }
 
@@ -379,6 +432,59 @@ impl<B: CanBus> Board for CanBoard<B> {
         self.model_read = None;
         self.write(MODEL_IMAGE, MODEL_ACTIVATE, &image_crc.to_le_bytes())
             .await
+    }
+
+    /// Writes the output mode 0x2103; a node without it has raw codes only.
+    async fn set_output(&mut self, mode: OutputMode) -> Result<()> {
+        if !self.has_output_mode().await? {
+            return match mode {
+                OutputMode::Raw => Ok(()),
+                OutputMode::Compensated => Err(Error::new(
+                    ErrorKind::Protocol,
+                    format!(
+                        "{} has no output mode object {}: it sends raw codes only (protocol v1, \
+                         or a v2 node without compensated TPDOs, docs/protocol.md §9.7)",
+                        self.name,
+                        object_name(OUTPUT_MODE, 0)
+                    ),
+                )),
+            };
+        }
+        self.write(OUTPUT_MODE, 0, &[mode as u8]).await?;
+        self.output = mode;
+        Ok(())
+    }
+
+    async fn read_compensated(
+        &mut self,
+        out: &mut Vec<CompensatedSample>,
+        max: usize,
+    ) -> Result<()> {
+        if self.output != OutputMode::Compensated {
+            return Err(Error::new(
+                ErrorKind::InvalidInput,
+                format!(
+                    "{}: compensated outputs asked for while the output mode is raw codes",
+                    self.name
+                ),
+            ));
+        }
+        let deadline = Instant::now() + self.settings.sample_timeout;
+        while self.compensated.is_empty() {
+            if !self.pump(deadline, "compensated TPDO sets").await? {
+                return Err(Error::new(
+                    ErrorKind::Timeout,
+                    format!(
+                        "{} sent no compensated sample set within {} ms",
+                        self.name,
+                        self.settings.sample_timeout.as_millis()
+                    ),
+                ));
+            }
+        }
+        let n = self.compensated.len().min(max.max(1));
+        out.extend(self.compensated.drain(..n));
+        Ok(())
     }
 
     fn link_stats(&self) -> LinkStats {

@@ -25,6 +25,12 @@
 //! | 0x2400:2 | activate: the image's CRC-32C commits the written slot | UNSIGNED32 | wo | ACTIVATE_MODEL (v2) |
 //! | 0x2400:3 | the active image | DOMAIN | ro | READ_MODEL (v2) |
 //! | 0x2400:4 | model status: the MODEL_SLOTS body | DOMAIN | ro | MODEL_STATUS (v2) |
+//! | 0x2103:0 | output mode: 0 raw codes, 1 compensated (written while not streaming) | UNSIGNED8 | rw | SET_OUTPUT (v2) |
+//! | 0x2310:1–3, 0x2311:1–3 | specific force m/s², angular rate rad/s, block frame (PDO-mapped) | REAL32 | ro | COMPENSATED (v2) |
+//! | 0x2312:1–2, 0x2313:0 | accelerometer, gyro temperature in 0.01 °C; compensation status | INTEGER16, U8 | ro | COMPENSATED (v2) |
+//!
+//! In compensated output the TPDO mapping objects read [`tpdo_mapping_compensated`]
+//! ([`super::pdo_compensated`]); in raw output, [`tpdo_mapping`].
 
 use crate::board::ChannelCoefficients;
 
@@ -70,6 +76,43 @@ pub const MODEL_ACTIVATE: u8 = 2;
 pub const MODEL_ACTIVE: u8 = 3;
 /// 0x2400:4 the slots, as protocol v2's MODEL_SLOTS body (DOMAIN ro).
 pub const MODEL_SLOTS: u8 = 4;
+
+/// 0x2103 output mode (protocol v2): 0 raw codes, 1 compensated outputs.
+pub const OUTPUT_MODE: u16 = 0x2103;
+/// 0x2310:1–3 compensated specific force x, y, z, REAL32 m/s² (PDO-mapped).
+pub const COMPENSATED_ACCEL: u16 = 0x2310;
+/// 0x2311:1–3 compensated angular rate x, y, z, REAL32 rad/s (PDO-mapped).
+pub const COMPENSATED_RATE: u16 = 0x2311;
+/// 0x2312:1–2 accelerometer and gyro temperature, INTEGER16 in 0.01 °C (PDO-mapped).
+pub const COMPENSATED_TEMPERATURE: u16 = 0x2312;
+/// 0x2313:0 compensation status bits, UNSIGNED8 (PDO-mapped).
+pub const COMPENSATION_STATUS: u16 = 0x2313;
+
+/// The mapping entries of TPDO `k` (0-based) in compensated output
+/// (`super::pdo_compensated`'s layout).
+pub fn tpdo_mapping_compensated(k: usize) -> Vec<u32> {
+    let entry = |index: u16, sub: u32, bits: u32| u32::from(index) << 16 | sub << 8 | bits;
+    match k {
+        0 => vec![
+            entry(COMPENSATED_ACCEL, 1, 32),
+            entry(COMPENSATED_ACCEL, 2, 32),
+        ],
+        1 => vec![
+            entry(COMPENSATED_ACCEL, 3, 32),
+            entry(COMPENSATED_RATE, 1, 32),
+        ],
+        2 => vec![
+            entry(COMPENSATED_RATE, 2, 32),
+            entry(COMPENSATED_RATE, 3, 32),
+        ],
+        _ => vec![
+            entry(SAMPLE_COUNTER, 0, 8),
+            entry(COMPENSATION_STATUS, 0, 8),
+            entry(COMPENSATED_TEMPERATURE, 1, 16),
+            entry(COMPENSATED_TEMPERATURE, 2, 16),
+        ],
+    }
+}
 
 /// 0x2300 sample-set counter (PDO-mapped; reads 0 over SDO).
 pub const SAMPLE_COUNTER: u16 = 0x2300;
@@ -136,6 +179,7 @@ pub fn object_name(index: u16, sub: u8) -> String {
         COEFFICIENTS => "coefficient table",
         STORE_COEFFICIENTS => "store coefficients",
         MODEL_IMAGE => "model image",
+        OUTPUT_MODE => "output mode",
         _ => "object",
     };
     format!("0x{index:04X}:{sub:02X} ({name})")

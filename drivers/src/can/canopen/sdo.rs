@@ -53,6 +53,9 @@ impl SdoAbort {
     pub const GENERAL: Self = Self(0x0800_0000);
     /// 0x08000022 data cannot be transferred or stored because of the present device state.
     pub const DEVICE_STATE: Self = Self(0x0800_0022);
+    /// 0x08000024 no data available (a v2 block with no valid model asked for compensated
+    /// output).
+    pub const NO_DATA: Self = Self(0x0800_0024);
 
     /// What the code means (CiA 301 wording).
     pub fn description(self) -> &'static str {
@@ -68,6 +71,7 @@ impl SdoAbort {
             0x0609_0030 => "invalid value for parameter",
             0x0800_0000 => "general error",
             0x0800_0022 => "not possible in the present device state",
+            0x0800_0024 => "no data available",
             _ => "unlisted abort code",
         }
     }
