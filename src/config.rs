@@ -333,7 +333,9 @@ impl Config {
         }
         station.can.validate()?;
         station.sensors.validate()?;
-        station.acceptance.validate(&station.sensors.rates_deg_s)?;
+        station
+            .acceptance
+            .validate(&station.sensors.rates_deg_s, &station.thermal.setpoints_c)?;
         station.thermal.validate()?;
         let boards = station
             .boards

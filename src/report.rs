@@ -16,7 +16,7 @@ use strapcal_procedures::sensor::{
 };
 
 use crate::station::{Progress, RunReport};
-use crate::storage::{CoefficientsView, NvmState, NvmView, RunSummary};
+use crate::storage::{CoefficientsView, NvmState, NvmView, RunStatus, RunSummary};
 use table::Table;
 
 /// Whether log lines on stderr may carry ANSI colours: only when stderr is a terminal and
@@ -101,6 +101,14 @@ pub fn summary(reports: &[(RunReport, Option<BlockSpec>)], db: &Path) -> String 
         }
         if let Some(state) = r.log.nvm_state {
             let _ = writeln!(out, "  nvm: {}", nvm_outcome(state));
+        }
+        if let Some(a) = &r.acceptance {
+            let run = a.run_id.map_or("-".to_owned(), |id| id.to_string());
+            let verdict = match a.status {
+                RunStatus::Passed => "accepted".to_owned(),
+                _ => a.reason.clone().unwrap_or_else(|| a.status.as_str().into()),
+            };
+            let _ = writeln!(out, "  acceptance (run {run}): {verdict}");
         }
         if let Some(output) = &r.output {
             let mut t = Table::new(
@@ -513,6 +521,7 @@ mod tests {
             sensors: None,
             log: RunLog::default(),
             model_write: None,
+            acceptance: None,
         };
         (report, None)
     }

@@ -29,6 +29,13 @@ pub struct AcceptanceConfig {
     pub heading_deg: f64,
     /// Table rates, °/s: each about +X, −X, +Y, … (the fits use `sensors.rates_deg_s`).
     pub rates_deg_s: Vec<f64>,
+    /// Chamber temperatures, °C, at which every point is measured again after a soak
+    /// (`[thermal]`'s soak criteria); empty: only where the block is. Needs a chamber; none
+    /// may be a soak setpoint of the thermal calibration (`thermal.setpoints_c`).
+    pub temperatures_c: Vec<f64>,
+    /// Run the acceptance right after every `full` or `thermal` run that passed and wrote
+    /// its model into the block (a second stored run, procedure `acceptance`).
+    pub after_calibration: bool,
 }
 
 impl Default for AcceptanceConfig {
@@ -42,13 +49,16 @@ impl Default for AcceptanceConfig {
             positions: 6,
             heading_deg: 30.0,
             rates_deg_s: vec![15.0, 45.0],
+            temperatures_c: Vec::new(),
+            after_calibration: false,
         }
     }
 }
 
 impl AcceptanceConfig {
-    /// Checks the ranges; errors name the key.
-    pub fn validate(&self, fit_rates_deg_s: &[f64]) -> anyhow::Result<()> {
+    /// Checks the ranges; errors name the key. `fit_rates_deg_s` and `fit_setpoints_c` are
+    /// the rates and chamber setpoints the fits use.
+    pub fn validate(&self, fit_rates_deg_s: &[f64], fit_setpoints_c: &[f64]) -> anyhow::Result<()> {
         for (key, v) in [
             ("accel_bias_limit_mg", self.accel_bias_limit_mg),
             ("accel_scale_limit_ppm", self.accel_scale_limit_ppm),
@@ -82,6 +92,41 @@ impl AcceptanceConfig {
                 );
             }
         }
+        for t in &self.temperatures_c {
+            if !(t.is_finite() && (-100.0..=200.0).contains(t)) {
+                bail!("acceptance.temperatures_c: {t} must be in [-100, 200] °C");
+            }
+            if fit_setpoints_c.iter().any(|f| (f - t).abs() < 1.0) {
+                bail!(
+                    "acceptance.temperatures_c: {t} °C is within 1 °C of a setpoint the thermal \
+                     fit uses (thermal.setpoints_c): acceptance tests at points no fit used"
+                );
+            }
+        }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn temperatures_at_a_fit_setpoint_or_out_of_range_are_refused() {
+        let c = AcceptanceConfig {
+            temperatures_c: vec![5.0, 40.0],
+            ..AcceptanceConfig::default()
+        };
+        c.validate(&[10.0], &[-10.0, 25.0, 60.0]).unwrap();
+        let e = c.validate(&[10.0], &[40.5]).unwrap_err().to_string();
+        assert!(
+            e.contains("acceptance.temperatures_c: 40") && e.contains("setpoint"),
+            "{e}"
+        );
+        let hot = AcceptanceConfig {
+            temperatures_c: vec![f64::NAN],
+            ..AcceptanceConfig::default()
+        };
+        assert!(hot.validate(&[], &[]).is_err());
     }
 }

@@ -14,6 +14,7 @@
 
 mod acceptance;
 pub mod acquire;
+mod batch;
 pub mod boards;
 pub mod cancel;
 pub mod chambers;
@@ -27,8 +28,6 @@ pub mod progress;
 pub mod sensor_run;
 pub mod thermal_run;
 
-use std::sync::Arc;
-
 use strapcal_drivers::{Board, SerialNumber};
 use tokio_util::task::AbortOnDropHandle;
 
@@ -38,7 +37,7 @@ use crate::storage::{
     RunOutcome, RunStatus, Store,
 };
 use acquire::BoardContext;
-use boards::OpenedBoard;
+pub use batch::calibrate_all;
 pub use cancel::{Cancel, CancellableRig};
 use channel_run::{
     ChannelRunOutput, NvmJournal, RunLog, run_channel_calibration, write_and_read_back,
@@ -82,6 +81,8 @@ pub struct RunReport {
     pub log: RunLog,
     /// The model write after the run (protocol v2 boards; `None`: not attempted).
     pub model_write: Option<model_write::ModelWrite>,
+    /// The acceptance run that followed (`acceptance.after_calibration`), if one was made.
+    pub acceptance: Option<Box<RunReport>>,
 }
 
 fn context_for(
@@ -177,7 +178,7 @@ async fn run_procedure(
         return Ok(thermal(board, rig, chamber, ctx, job, log).await);
     }
     if run.procedure == Procedure::Acceptance {
-        return acceptance::procedure(board, rig, ctx, job, log).await;
+        return acceptance::procedure(board, rig, chamber, ctx, job, log).await;
     }
     let Some(scope) = run.procedure.sensor_scope() else {
         return Ok(match run.procedure {
@@ -278,8 +279,48 @@ pub async fn calibrate_with_rig(
 }
 
 /// Calibrates one board end to end with the rig and the chamber of `fixtures` and stores
-/// the run.
+/// the run; with `acceptance.after_calibration`, a `full` or `thermal` run that passed and
+/// wrote its model into the block is followed by an acceptance run (its report in
+/// [`RunReport::acceptance`]).
 pub async fn calibrate_with(
+    board: &mut dyn Board,
+    fixtures: Fixtures<'_>,
+    config: &Config,
+    store: &Store,
+    run: &RunContext,
+    progress: &dyn Progress,
+) -> anyhow::Result<RunReport> {
+    let Fixtures {
+        mut rig,
+        mut chamber,
+    } = fixtures;
+    let again = Fixtures {
+        rig: rig.as_mut().map(|r| &mut **r as &mut dyn Rig),
+        chamber: chamber
+            .as_mut()
+            .map(|c| &mut **c as &mut dyn strapcal_drivers::chamber::Chamber),
+    };
+    let mut report = calibrate_one(board, again, config, store, run, progress).await?;
+    let follows = config.station.acceptance.after_calibration
+        && matches!(run.procedure, Procedure::Full | Procedure::Thermal)
+        && report.status == RunStatus::Passed
+        && report.model_write.as_ref().is_some_and(|w| w.active)
+        && !run.cancel.is_cancelled();
+    if follows {
+        let acceptance = RunContext {
+            procedure: Procedure::Acceptance,
+            flash_model: false,
+            ..run.clone()
+        };
+        let fixtures = Fixtures { rig, chamber };
+        let accepted = calibrate_one(board, fixtures, config, store, &acceptance, progress).await?;
+        report.acceptance = Some(Box::new(accepted));
+    }
+    Ok(report)
+}
+
+/// One stored run of `run.procedure`.
+async fn calibrate_one(
     board: &mut dyn Board,
     fixtures: Fixtures<'_>,
     config: &Config,
@@ -300,6 +341,7 @@ pub async fn calibrate_with(
         sensors: None,
         log: RunLog::default(),
         model_write: None,
+        acceptance: None,
     };
     let cancel = &run.cancel;
     let identified = cancel
@@ -547,57 +589,4 @@ pub async fn calibrate_with(
         }
     }
     Ok(report)
-}
-
-/// Calibrates several boards concurrently, one task per board, each with its own run.
-///
-/// `progress_for(i)` gives the progress sink of board `i`. Reports come back in board order.
-pub async fn calibrate_all(
-    boards: Vec<OpenedBoard>,
-    config: &Config,
-    store: &Store,
-    run: &RunContext,
-    progress_for: impl Fn(usize) -> Arc<dyn Progress>,
-) -> anyhow::Result<Vec<(RunReport, Option<strapcal_drivers::mock::BlockSpec>)>> {
-    let mut tasks = tokio::task::JoinSet::new();
-    for (i, opened) in boards.into_iter().enumerate() {
-        let (config, store, run, progress) =
-            (config.clone(), store.clone(), run.clone(), progress_for(i));
-        tasks.spawn(async move {
-            let OpenedBoard {
-                mut board,
-                mut rig,
-                mut chamber,
-                truth,
-                server,
-            } = opened;
-            let fixtures = Fixtures {
-                rig: rig.as_deref_mut().map(|r| r as &mut dyn Rig),
-                chamber: chamber
-                    .as_deref_mut()
-                    .map(|c| c as &mut dyn strapcal_drivers::chamber::Chamber),
-            };
-            let report = calibrate_with(
-                board.as_mut(),
-                fixtures,
-                &config,
-                &store,
-                &run,
-                progress.as_ref(),
-            )
-            .await;
-            drop(chamber);
-            drop(rig);
-            drop(board);
-            drop(server);
-            (i, report.map(|r| (r, truth)))
-        });
-    }
-    let mut reports = Vec::new();
-    while let Some(joined) = tasks.join_next().await {
-        let (i, report) = joined?;
-        reports.push((i, report?));
-    }
-    reports.sort_by_key(|(i, _)| *i);
-    Ok(reports.into_iter().map(|(_, r)| r).collect())
 }

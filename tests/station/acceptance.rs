@@ -168,6 +168,29 @@ async fn a_calibrated_block_is_accepted_an_altered_or_stale_model_is_not() {
 
 /// Over many seeded blocks (`STRAPCAL_SEEDS`, default 12): the acceptance residuals of
 /// calibrated blocks against their u. The figures of the closing note come from 100.
+/// `acceptance.after_calibration`: a passing `full` that wrote its model is followed by an
+/// acceptance run of its own; a `channels` run (no model written) is not.
+#[tokio::test]
+async fn acceptance_follows_a_calibration_when_configured() {
+    let mut station: StationConfig = config().station;
+    station.acceptance.after_calibration = true;
+    let config = Config::from_station(station).expect("valid configuration");
+    let (_dir, store) = file_store().await;
+    let mut opened = open(block(303), &config).await;
+    let full = run(&mut opened, Procedure::Full, &config, &store).await;
+    assert_eq!(full.status, RunStatus::Passed, "{:?}", full.reason);
+    let accepted = full.acceptance.expect("an acceptance run followed");
+    assert_eq!(accepted.status, RunStatus::Passed, "{:?}", accepted.reason);
+    let run_id = accepted.run_id.unwrap();
+    assert!(run_id > full.run_id.unwrap());
+    let detail = store.run_detail(run_id).await.unwrap().unwrap();
+    assert_eq!(detail.run.procedure, "acceptance");
+    assert_eq!(z_scores(&store, run_id).await.len(), (6 + 12) * 6);
+    let channels = run(&mut opened, Procedure::Channels, &config, &store).await;
+    assert_eq!(channels.status, RunStatus::Passed, "{:?}", channels.reason);
+    assert!(channels.acceptance.is_none());
+}
+
 /// Over CANopen the same path holds: the model goes in through 0x2400 (`docs/protocol.md`
 /// §9.6) and acceptance reads the compensated TPDOs (§9.7).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

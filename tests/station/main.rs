@@ -1,6 +1,7 @@
 //! Whole-station integration tests on the simulated block: one test binary, shared helpers.
 
 mod acceptance;
+mod acceptance_thermal;
 mod allan_cli;
 mod auth;
 mod auth_cli;

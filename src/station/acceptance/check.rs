@@ -98,6 +98,8 @@ pub(super) async fn model_against_store(
 pub(super) struct StoredCovariances {
     accel: Option<Vec<Vec<f64>>>,
     gyro: Option<Vec<Vec<f64>>>,
+    /// The thermal model's share, when the device has a thermal set.
+    thermal: Option<super::thermal_u::ThermalShare>,
 }
 
 /// The current sets' covariances of `serial`, without the channel calibration's share: a
@@ -167,18 +169,57 @@ pub(super) async fn sets(
             .map(|c| gyro_channel_share(&values(&g.estimate.parameters), &c));
         without(&g.estimate.covariance, share)
     });
-    Ok(StoredCovariances { accel, gyro })
+    let thermal = view.thermal.as_ref().map(|t| {
+        super::thermal_u::ThermalShare::new(
+            &t.set,
+            s.accel_channels.clone(),
+            s.gyro_channels.clone(),
+            s.g_unit_mps2 / s.accel_v_per_g,
+            1f64.to_radians() / s.gyro_v_per_deg_s,
+        )
+    });
+    Ok(StoredCovariances {
+        accel,
+        gyro,
+        thermal,
+    })
+}
+
+/// `c` with the rows and columns `replaced` zeroed (parameters the block's thermal model
+/// replaces: their reference covariance no longer applies).
+fn without_rows(c: &[Vec<f64>], replaced: &[usize]) -> Vec<Vec<f64>> {
+    c.iter()
+        .enumerate()
+        .map(|(i, row)| {
+            row.iter()
+                .enumerate()
+                .map(|(j, &x)| {
+                    if replaced.contains(&i) || replaced.contains(&j) {
+                        0.0
+                    } else {
+                        x
+                    }
+                })
+                .collect()
+        })
+        .collect()
 }
 
 impl StoredCovariances {
     /// u of the accelerometer model's prediction at true specific force `a` (parameters
-    /// S row-major, b, then χ with the cyclic ⊥ axes).
-    pub(super) fn accel_u(&self, a: &Vector3<f64>) -> Vector3<f64> {
+    /// S row-major, b, then χ with the cyclic ⊥ axes), the block's sensors at `t_c`
+    /// (accelerometers', gyros', °C; NaN: not known, the thermal share is left out).
+    pub(super) fn accel_u(&self, a: &Vector3<f64>, t_c: [f64; 2]) -> Vector3<f64> {
         let Some(c) = &self.accel else {
             return Vector3::zeros();
         };
         let perp = [1, 2, 0];
-        prediction_u(c, |i, j: &mut DVector<f64>| {
+        let thermal = self.thermal.as_ref().filter(|_| t_c[0].is_finite());
+        let c = match thermal {
+            Some(t) => without_rows(c, &t.replaced_accel()),
+            None => c.clone(),
+        };
+        let reference = prediction_u(&c, |i, j: &mut DVector<f64>| {
             for k in 0..3 {
                 j[3 * i + k] = a[k];
             }
@@ -186,16 +227,29 @@ impl StoredCovariances {
             if j.len() >= 15 {
                 j[12 + i] = a[i] * a[perp[i]];
             }
-        })
+        });
+        match thermal {
+            Some(t) => reference.zip_map(&t.accel_u(a, t_c[0]), |r, t| r.hypot(t)),
+            None => reference,
+        }
     }
 
     /// u of the gyro model's prediction at true rate `w` and specific force `a` (M, b, then
-    /// G per axis (15 parameters) or full (21)).
-    pub(super) fn gyro_u(&self, w: &Vector3<f64>, a: &Vector3<f64>) -> Vector3<f64> {
+    /// G per axis (15 parameters) or full (21)), the block's sensors at `t_c` as for
+    /// [`Self::accel_u`].
+    pub(super) fn gyro_u(&self, w: &Vector3<f64>, a: &Vector3<f64>, t_c: [f64; 2]) -> Vector3<f64> {
         let Some(c) = &self.gyro else {
             return Vector3::zeros();
         };
-        prediction_u(c, |i, j: &mut DVector<f64>| {
+        let thermal = self
+            .thermal
+            .as_ref()
+            .filter(|_| t_c[0].is_finite() && t_c[1].is_finite());
+        let c = match thermal {
+            Some(t) => without_rows(c, &t.replaced_gyro(c.len())),
+            None => c.clone(),
+        };
+        let reference = prediction_u(&c, |i, j: &mut DVector<f64>| {
             for k in 0..3 {
                 j[3 * i + k] = w[k];
             }
@@ -207,6 +261,10 @@ impl StoredCovariances {
             } else if j.len() >= 15 {
                 j[12 + i] = a[i];
             }
-        })
+        });
+        match thermal {
+            Some(t) => reference.zip_map(&t.gyro_u(w, a, t_c[1], t_c[0]), |r, t| r.hypot(t)),
+            None => reference,
+        }
     }
 }

@@ -14,19 +14,26 @@
 //! at the true input, as for a verification residual, `procedures::sensor::segments`; to
 //! first order a compensated output errs by −(δS·a + δb) and −(δM·ω + δb + δG·a)). C is the
 //! stored covariance less the channel calibration's share: the sets were fitted on readings
-//! corrected with the channel set the block applies, so its errors cancel in the output.
+//! corrected with the channel set the block applies, so its errors cancel in the output. With
+//! a thermal set the block replaces parameters with p(T), whose share is in [`thermal_u`].
+//!
+//! With `acceptance.temperatures_c` and a chamber, every point is measured again at each of
+//! those temperatures after a soak (`[thermal]`'s criteria, `thermal_run::soak_at`); the
+//! chamber is stopped at the end.
 
 mod check;
 mod points;
+mod thermal_u;
 
 use nalgebra::{DMatrix, DVector, Vector3};
 use strapcal_drivers::board::capability;
+use strapcal_drivers::chamber::Chamber;
 use strapcal_drivers::nvm::decode;
 use strapcal_drivers::nvm::transfer::read_active_image;
 use strapcal_drivers::rig::Rig;
 use strapcal_drivers::{Board, OutputMode};
 use strapcal_procedures::sensor::segments::{
-    SegmentAccumulator, true_rate_rad_per_s, true_specific_force_m_per_s2,
+    SegmentAccumulator, SegmentMean, true_rate_rad_per_s, true_specific_force_m_per_s2,
 };
 use strapcal_procedures::verdict::{Limits, Measurement, Verdict, decide};
 
@@ -57,10 +64,16 @@ pub struct AcceptanceOutput {
     pub residuals: usize,
 }
 
-/// Procedure `acceptance`: needs a rig; flashes the current model first when asked.
+/// One point's compensated outputs: the mean, whether a frame flagged saturation, and the
+/// block's accelerometer and gyro temperatures over it (°C, NaN: not in the model).
+type PointMean = (SegmentMean, bool, [f64; 2]);
+
+/// Procedure `acceptance`: needs a rig (and a chamber for `acceptance.temperatures_c`);
+/// flashes the current model first when asked.
 pub(super) async fn procedure(
     board: &mut dyn Board,
     rig: Option<&mut dyn Rig>,
+    chamber: Option<&mut dyn Chamber>,
     ctx: &BoardContext,
     job: &super::Job<'_>,
     log: &mut RunLog,
@@ -95,7 +108,16 @@ pub(super) async fn procedure(
             None => {}
         }
     }
-    let out = run_acceptance(board, ctx, rig, job.config, job.store, job.progress, log).await;
+    let out = run_acceptance(
+        board,
+        ctx,
+        (rig, chamber),
+        job.config,
+        job.store,
+        job.progress,
+        log,
+    )
+    .await;
     Ok(out.and_then(|out| {
         if out.accepted {
             Ok(super::Produced::Acceptance(out))
@@ -105,11 +127,12 @@ pub(super) async fn procedure(
     }))
 }
 
-/// Runs the acceptance on a v2 board whose NVM holds a model.
+/// Runs the acceptance on a v2 board whose NVM holds a model, with the rig and the chamber
+/// (if any) of `fixtures`.
 pub(super) async fn run_acceptance(
     board: &mut dyn Board,
     ctx: &BoardContext,
-    rig: &mut dyn Rig,
+    fixtures: (&mut dyn Rig, Option<&mut dyn Chamber>),
     config: &Config,
     store: &Store,
     progress: &dyn Progress,
@@ -160,26 +183,53 @@ pub(super) async fn run_acceptance(
         step: "plan".into(),
         message,
     })?;
-    board
-        .set_output(OutputMode::Compensated)
-        .await
-        .map_err(board_error("set output"))?;
-    let measured = measure(board, ctx, rig, config, &points, progress).await;
-    let restored = board.set_output(OutputMode::Raw).await;
-    let means = measured?;
-    restored.map_err(board_error("set output"))?;
-
+    let (rig, chamber) = fixtures;
+    if !a.temperatures_c.is_empty() && chamber.is_none() {
+        return Err(RunError::BadData {
+            step: "chamber".into(),
+            message: format!(
+                "acceptance.temperatures_c = {:?} needs a temperature chamber (--chamber sim | \
+                 serial:PATH | prompt; a simulated block brings one)",
+                a.temperatures_c
+            ),
+        });
+    }
+    let mut rounds = vec![(
+        String::new(),
+        compensated_round(board, ctx, rig, config, &points, "", progress).await?,
+    )];
+    if let Some(chamber) = chamber {
+        let measured =
+            at_temperatures(board, ctx, rig, chamber, config, &points, progress, log).await;
+        let describe = chamber.describe();
+        match chamber.stop().await {
+            Ok(()) => log.event("chamber", None, "chamber", format!("{describe}: stopped")),
+            Err(e) => log.event(
+                "chamber",
+                None,
+                "chamber",
+                format!("{describe}: stop failed: {e}"),
+            ),
+        }
+        rounds.extend(measured?);
+    }
     let site = s.site();
     let g = s.gravity();
     let mut out = AcceptanceOutput {
         accepted: false,
         reasons: Vec::new(),
-        points: points.len(),
+        points: points.len() * rounds.len(),
         residuals: 0,
     };
-    for (point, (mean, saturated)) in points.iter().zip(&means) {
+    let judged = rounds.iter().flat_map(|(suffix, means)| {
+        points
+            .iter()
+            .zip(means)
+            .map(move |(point, mean)| (format!("{}{suffix}", point.name), point, mean))
+    });
+    for (name, point, (mean, saturated, t_c)) in judged {
         if *saturated {
-            reasons.push(format!("{}: a channel saturated", point.name));
+            reasons.push(format!("{name}: a channel saturated"));
         }
         let f_true = true_specific_force_m_per_s2(&point.spec, g);
         let w_true = true_rate_rad_per_s(&point.spec, &site);
@@ -190,7 +240,7 @@ pub(super) async fn run_acceptance(
                 "accel",
                 mean.mean_specific_force_m_per_s2 - f_true,
                 u_mean_f,
-                sets.accel_u(&f_true),
+                sets.accel_u(&f_true, *t_c),
                 a.accel_bias_limit_mg
                     + a.accel_scale_limit_ppm * 1e-6 * f_true.norm() / MPS2_PER_MG,
                 1.0 / MPS2_PER_MG,
@@ -200,7 +250,7 @@ pub(super) async fn run_acceptance(
                 "gyro",
                 mean.mean_rate_rad_per_s - w_true,
                 u_mean_w,
-                sets.gyro_u(&w_true, &f_true),
+                sets.gyro_u(&w_true, &f_true, *t_c),
                 a.gyro_bias_limit_deg_h
                     + a.gyro_scale_limit_ppm * 1e-6 * w_true.norm() / RAD_S_PER_DEG_H,
                 1.0 / RAD_S_PER_DEG_H,
@@ -215,7 +265,7 @@ pub(super) async fn run_acceptance(
                 let verdict = decide(value, u * scale, limits, a.coverage_k);
                 out.residuals += 1;
                 let m = Measurement {
-                    step: format!("acceptance: {}", point.name),
+                    step: format!("acceptance: {name}"),
                     channel: None,
                     name: format!("{triad}_{axis}_residual"),
                     value,
@@ -227,8 +277,7 @@ pub(super) async fn run_acceptance(
                 log.measurement(&m, &[]);
                 if verdict != Verdict::Pass {
                     reasons.push(format!(
-                        "{triad}_{axis} at {}: {value:+.4} {unit} ± {:.4} (k = {}) {} ±{limit:.4} {unit}",
-                        point.name,
+                        "{triad}_{axis} at {name}: {value:+.4} {unit} ± {:.4} (k = {}) {} ±{limit:.4} {unit}",
                         u * scale,
                         a.coverage_k,
                         if verdict == Verdict::Fail {
@@ -263,31 +312,88 @@ pub(super) async fn run_acceptance(
     Ok(out)
 }
 
+/// The points measured with the board in compensated output, raw output restored after.
+async fn compensated_round(
+    board: &mut dyn Board,
+    ctx: &BoardContext,
+    rig: &mut dyn Rig,
+    config: &Config,
+    points: &[Point],
+    suffix: &str,
+    progress: &dyn Progress,
+) -> Result<Vec<PointMean>, RunError> {
+    let set_output = |e| RunError::board("set output")(e);
+    board
+        .set_output(OutputMode::Compensated)
+        .await
+        .map_err(set_output)?;
+    let measured = measure(board, ctx, rig, config, points, suffix, progress).await;
+    let restored = board.set_output(OutputMode::Raw).await;
+    let means = measured?;
+    restored.map_err(set_output)?;
+    Ok(means)
+}
+
+/// At each of `acceptance.temperatures_c`: a soak (raw output), then every point again.
+#[allow(clippy::too_many_arguments)]
+async fn at_temperatures(
+    board: &mut dyn Board,
+    ctx: &BoardContext,
+    rig: &mut dyn Rig,
+    chamber: &mut dyn Chamber,
+    config: &Config,
+    points: &[Point],
+    progress: &dyn Progress,
+    log: &mut RunLog,
+) -> Result<Vec<(String, Vec<PointMean>)>, RunError> {
+    let channels = super::thermal_run::MonitorChannels::new(ctx, config)?;
+    let mut rounds = Vec::new();
+    for &t_c in &config.station.acceptance.temperatures_c {
+        let soaked =
+            super::thermal_run::soak_at(board, ctx, chamber, config, t_c, &channels, progress, log)
+                .await?;
+        let suffix = format!(" at {t_c} °C");
+        log.event(
+            &format!("acceptance{suffix}"),
+            None,
+            "soaked",
+            format!(
+                "block at {:.2} °C after {:.0} s",
+                soaked.block_c, soaked.soak_s
+            ),
+        );
+        let means = compensated_round(board, ctx, rig, config, points, &suffix, progress).await?;
+        rounds.push((suffix, means));
+    }
+    Ok(rounds)
+}
+
 /// Moves to each point, streams the compensated outputs and averages them; per point the
-/// mean and whether any frame flagged saturation.
+/// mean, whether any frame flagged saturation, and the mean block temperatures.
 async fn measure(
     board: &mut dyn Board,
     ctx: &BoardContext,
     rig: &mut dyn Rig,
     config: &Config,
     points: &[Point],
+    suffix: &str,
     progress: &dyn Progress,
-) -> Result<Vec<(strapcal_procedures::sensor::segments::SegmentMean, bool)>, RunError> {
+) -> Result<Vec<PointMean>, RunError> {
     let s = &config.station.sensors;
     let rate_hz = f64::from(s.sample_rate_hz);
     let mut out = Vec::with_capacity(points.len());
     let describe = rig.describe();
-    for (k, point) in points.iter().enumerate() {
+    for point in points {
+        let name = format!("{}{suffix}", point.name);
         if ctx.cancel.is_cancelled() {
             return Err(RunError::Interrupted {
-                step: point.name.clone(),
+                step: name,
                 reason: ctx.cancel.reason(),
             });
         }
-        let _ = k;
-        progress.begin(&point.name, n_samples(point, s) as u64);
+        progress.begin(&name, n_samples(point, s) as u64);
         let rig_error = |e| RunError::Rig {
-            step: point.name.clone(),
+            step: name.clone(),
             rig: describe.clone(),
             source: e,
         };
@@ -308,6 +414,7 @@ async fn measure(
         let mut acc =
             SegmentAccumulator::for_segment(&point.spec, rate_hz, s.dwell_samples() as u64);
         let mut saturated = false;
+        let mut t_sum = [0.0f64; 2];
         let mut frames = Vec::with_capacity(4096);
         let mut seen = 0usize;
         let wanted = s.settle_samples + n;
@@ -326,6 +433,9 @@ async fn measure(
                     acc.push(&v(f.accel_mps2), &v(f.rate_rad_s));
                     saturated |=
                         f.status & strapcal_drivers::nvm::CompensationStatus::SATURATED != 0;
+                    for (sum, t) in t_sum.iter_mut().zip(f.temperature_c) {
+                        *sum += f64::from(t);
+                    }
                 }
                 seen += 1;
             }
@@ -335,9 +445,10 @@ async fn measure(
             rig.stop().await.map_err(rig_error)?;
         }
         let mut mean = acc.finish(point.spec).map_err(|e| RunError::Sensor {
-            step: point.name.clone(),
+            step: name.clone(),
             source: e,
         })?;
+        let t_c = t_sum.map(|sum| sum / n.max(1) as f64);
         if let Some(rate) = &point.rate {
             mean.u_turns_rate_rad_per_s =
                 strapcal_procedures::sensor::segments::whole_turns_u_rad_per_s(
@@ -349,7 +460,7 @@ async fn measure(
                     s.table_rate_u_ppm * 1e-6,
                 );
         }
-        out.push((mean, saturated));
+        out.push((mean, saturated, t_c));
     }
     Ok(out)
 }

@@ -38,7 +38,7 @@ use crate::storage::ThermalSetView;
 pub use channels::MonitorChannels;
 pub use ramp::{RampResult, RampSoak};
 pub use setpoint::{SetpointResult, TemperatureReading};
-pub use soak::Soaked;
+pub use soak::{Soaked, chamber_error, soak_at};
 
 /// Runs the thermal procedure on an identified board with `rig` moving the block and
 /// `chamber` around it.
