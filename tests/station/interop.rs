@@ -245,16 +245,7 @@ fn python_canopen_remote_node_reads_the_simulated_block_as_strapcal_describes_it
             assert_eq!(map["cob_id"], tpdo_cob_id(k, 5), "{key} TPDO{}", k + 1);
             assert_eq!(map["enabled"], true, "{key}");
             assert_eq!(map["trans_type"], 0xFE, "{key}");
-            let entries: Vec<u32> = map["entries"]
-                .as_array()
-                .expect("entries")
-                .iter()
-                .map(|e| {
-                    let n = |i: usize| e[i].as_u64().expect("number") as u32;
-                    n(0) << 16 | n(1) << 8 | n(2)
-                })
-                .collect();
-            assert_eq!(entries, tpdo_mapping(k), "{key} TPDO{}", k + 1);
+            assert_eq!(entries(map), tpdo_mapping(k), "{key} TPDO{}", k + 1);
         }
     }
     assert_eq!(got["stream_control_after_stop"], 0);
@@ -352,22 +343,9 @@ fn python_canopen_remote_node_reads_the_simulated_block_as_strapcal_describes_it
         (got["output_mode"].clone(), got["output_mode_after"].clone()),
         (1.into(), 0.into())
     );
-    for (k, map) in got["tpdo_mapping_sdo"]
-        .as_array()
-        .expect("maps")
-        .iter()
-        .enumerate()
-    {
-        let entries: Vec<u32> = map["entries"]
-            .as_array()
-            .expect("entries")
-            .iter()
-            .map(|e| {
-                let n = |i: usize| e[i].as_u64().expect("number") as u32;
-                n(0) << 16 | n(1) << 8 | n(2)
-            })
-            .collect();
-        assert_eq!(entries, tpdo_mapping_compensated(k), "TPDO{}", k + 1);
+    let maps = got["tpdo_mapping_sdo"].as_array().expect("maps");
+    for (k, map) in maps.iter().enumerate() {
+        assert_eq!(entries(map), tpdo_mapping_compensated(k), "TPDO{}", k + 1);
     }
     let samples = got["compensated"].as_array().expect("samples");
     assert_eq!(samples.len(), 128);
@@ -400,6 +378,20 @@ fn python_canopen_remote_node_reads_the_simulated_block_as_strapcal_describes_it
     assert!((g - 9.81).abs() < 0.02, "|f| = {g} m/s² from {f:?}");
     let rate = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
     assert!(rate < 5e-4, "|ω| = {rate} rad/s from {w:?} at rest");
+}
+
+/// A TPDO map's entries as python-canopen lists them ([index, sub, bits]), packed as CiA 301
+/// mapping entries (index << 16 | sub << 8 | bits).
+fn entries(map: &serde_json::Value) -> Vec<u32> {
+    map["entries"]
+        .as_array()
+        .expect("entries")
+        .iter()
+        .map(|e| {
+            let n = |i: usize| e[i].as_u64().expect("number") as u32;
+            n(0) << 16 | n(1) << 8 | n(2)
+        })
+        .collect()
 }
 
 /// The model a perfect calibration of `spec` gives, for the CANopen image test.
