@@ -84,6 +84,48 @@ fn simulated_bias_instability_shows_a_flicker_floor() {
     );
 }
 
+/// IEEE 952's flicker floor σ_A = 0.664·B, measured on the simulated block over 12 noise
+/// seeds: at every octave τ from 1 to 32 s the mean of σ_A/(0.664·B) lies within 10 % of 1
+/// (the decade sum of Gauss–Markov processes ripples by a few % about the floor; 12 records of
+/// 2621 s leave about 3 % of scatter in the mean at 32 s).
+#[test]
+fn simulated_bias_instability_floor_is_0_664_b_over_seeds() {
+    let b_v = 20e-6;
+    let seeds = 12u64;
+    let mut sums: Vec<(f64, f64)> = Vec::new();
+    for seed in 0..seeds {
+        let y = simulated_zero(
+            |s| {
+                s.noise_seed = 5000 + seed;
+                s.channels[0].noise_v = 1e-7;
+                s.channels[0].bias_instability_v = b_v;
+            },
+            1 << 18,
+            100,
+        );
+        let noise = analyze(y, 100.0, "V", 0.95, 0).unwrap();
+        let floor = noise
+            .allan
+            .points
+            .iter()
+            .filter(|p| (1.0..=32.0).contains(&p.tau_s));
+        for (k, p) in floor.enumerate() {
+            if sums.len() <= k {
+                sums.push((p.tau_s, 0.0));
+            }
+            sums[k].1 += p.dev / (0.664 * b_v) / seeds as f64;
+        }
+    }
+    assert!(sums.len() >= 5, "{sums:?}");
+    println!("σ_A/(0.664·B) over {seeds} seeds, by τ: {sums:.3?}");
+    for (tau_s, ratio) in &sums {
+        assert!(
+            (ratio - 1.0).abs() < 0.1,
+            "at τ = {tau_s} s: {ratio:.3} ({sums:.3?})"
+        );
+    }
+}
+
 #[test]
 fn simulated_ramp_and_ripple_are_visible() {
     let y = simulated_zero(

@@ -3,10 +3,12 @@
 //!
 //! Bias instability: a flicker (1/f) floor is approximated by a sum of first-order
 //! Gauss–Markov processes with correlation times τ_j one decade apart. A process of variance
-//! s² and time constant τ has the one-sided spectrum 4s²τ/(1 + (2πfτ)²); summed one per
-//! decade it is ≈ s²/(f·ln 10), equal to the flicker spectrum B²/(2πf) of IEEE Std 952-1997
-//! C.3 (σ_A = 0.664·B on the floor) when s = B·√(ln 10/(2π)). Each is stepped exactly:
-//! x ← a·x + s·√(1 − a²)·w, a = e^(−dt/τ), w ~ N(0, 1), starting from its stationary law.
+//! s² and time constant τ has the two-sided spectrum 2s²τ/(1 + (2πfτ)²); summed one per
+//! decade it is ≈ s²/(2f·ln 10). IEEE Std 952-1997 C.3's flicker spectrum B²/(2πf) is
+//! two-sided, as every PSD of that annex (σ²(τ) = 4∫₀^∞ S(f)·sin⁴(πfτ)/(πfτ)² df), and gives
+//! σ_A = √(2 ln 2/π)·B = 0.664·B on the floor; the two are equal when s = B·√(ln 10/π)
+//! ≈ 0.856·B. Each is stepped exactly: x ← a·x + s·√(1 − a²)·w, a = e^(−dt/τ), w ~ N(0, 1),
+//! starting from its stationary law.
 //!
 //! Nothing here draws a random number when the bias instability is 0, so blocks without it
 //! keep their noise sequences.
@@ -31,8 +33,7 @@ impl ExtraNoise {
     pub fn new(ch: &ChannelSpec) -> Self {
         let mut markov = Vec::new();
         if ch.bias_instability_v > 0.0 {
-            let s =
-                ch.bias_instability_v * (std::f64::consts::LN_10 / std::f64::consts::TAU).sqrt();
+            let s = ch.bias_instability_v * (std::f64::consts::LN_10 / std::f64::consts::PI).sqrt();
             let mut tau = ch.bias_instability_tau_min_s;
             while tau <= ch.bias_instability_tau_max_s * (1.0 + 1e-9) && markov.len() < 16 {
                 markov.push((tau, s, None));
