@@ -198,7 +198,8 @@ pub(super) async fn run_acceptance(
         String::new(),
         compensated_round(board, ctx, rig, config, &points, "", progress).await?,
     )];
-    if let Some(chamber) = chamber {
+    // A chamber the configuration does not use is left as it is (not stopped).
+    if let Some(chamber) = chamber.filter(|_| !a.temperatures_c.is_empty()) {
         let measured =
             at_temperatures(board, ctx, rig, chamber, config, &points, progress, log).await;
         let describe = chamber.describe();
