@@ -308,3 +308,39 @@ async fn compensated_tpdos_carry_the_serial_frames_values() {
         }
     }
 }
+
+/// A node reset (NMT) puts the node back in raw output; the host follows the node's mode at
+/// the next stream start instead of assembling raw TPDOs as compensated ones.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn after_a_node_reset_the_host_streams_what_the_node_sends() {
+    use strapcal_drivers::can::canopen::nmt::NmtCommand;
+    use strapcal_drivers::can::{CanBoard, CanSettings, SimBus};
+    use strapcal_drivers::mock::canopen_node::serve_canopen;
+    let spec = spec(12);
+    let bus = SimBus::new();
+    let node = tokio::spawn(serve_canopen(
+        SimDevice::new(spec.clone()),
+        5,
+        bus.node("block"),
+    ));
+    let mut can = CanBoard::connect(bus.node("station"), 5, CanSettings::default())
+        .await
+        .unwrap();
+    let identity = can.identify().await.unwrap();
+    write_image(&mut can, &truth_model(&spec, 1).encode().unwrap())
+        .await
+        .unwrap();
+    can.set_output(OutputMode::Compensated).await.unwrap();
+    can.nmt(NmtCommand::ResetNode).await.unwrap();
+    tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    can.configure(1000, identity.all_channels_mask())
+        .await
+        .unwrap();
+    can.start_stream().await.unwrap();
+    let mut samples = Vec::new();
+    can.read_samples(&mut samples, 10).await.unwrap();
+    can.stop_stream().await.unwrap();
+    node.abort();
+    assert_eq!(samples[0].codes.len(), usize::from(identity.channel_count));
+    assert!(!can.link_stats().has_errors(), "{:?}", can.link_stats());
+}

@@ -265,6 +265,21 @@ impl<B: CanBus> Board for CanBoard<B> {
         self.samples.clear();
         self.compensated.clear();
         self.sequence = 0;
+        // The node's own output mode decides what its TPDOs carry (an NMT reset node sets it
+        // back to raw without the host's knowing).
+        if self.has_output_mode == Some(true) {
+            let [mode] = self.read_fixed(OUTPUT_MODE, 0).await?;
+            self.output = OutputMode::from_code(mode).ok_or_else(|| {
+                Error::new(
+                    ErrorKind::Protocol,
+                    format!(
+                        "{}: {} reads {mode}, neither raw (0) nor compensated (1)",
+                        self.name,
+                        object_name(OUTPUT_MODE, 0)
+                    ),
+                )
+            })?;
+        }
         self.assembler = Some(self.assembly());
         // A node that rebooted since connect is pre-operational again; NMT start is
         // idempotent and reaches the node before the SDO that follows it (frames stay in order).
