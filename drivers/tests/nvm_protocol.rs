@@ -228,6 +228,27 @@ async fn a_singular_model_is_not_activated() {
     );
 }
 
+/// The simulated block `spec` as CANopen node 5 on a simulated bus, and the host's board on
+/// it (abort the node's task when done: it streams until stopped).
+async fn can_node(
+    spec: BlockSpec,
+) -> (
+    strapcal_drivers::can::CanBoard<strapcal_drivers::can::SimBusNode>,
+    tokio::task::JoinHandle<strapcal_drivers::Result<()>>,
+) {
+    use strapcal_drivers::can::{CanBoard, CanSettings, SimBus};
+    let bus = SimBus::new();
+    let node = tokio::spawn(strapcal_drivers::mock::canopen_node::serve_canopen(
+        SimDevice::new(spec),
+        5,
+        bus.node("block"),
+    ));
+    let board = CanBoard::connect(bus.node("station"), 5, CanSettings::default())
+        .await
+        .unwrap();
+    (board, node)
+}
+
 /// `n` compensated samples from `board`: identify, a refusal without a model, the model
 /// written, compensated output (a switch while streaming refused), then raw codes again.
 async fn compensated_run(
@@ -269,18 +290,12 @@ async fn compensated_run(
 /// order; the node refuses compensated output without a model and a switch while streaming.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn compensated_tpdos_carry_the_serial_frames_values() {
-    use strapcal_drivers::can::{CanBoard, CanSettings, SimBus};
-    use strapcal_drivers::mock::canopen_node::serve_canopen;
     for seed in [4, 9] {
         let spec = spec(seed);
         let image = truth_model(&spec, 1).encode().unwrap();
         let mut serial = in_process(SimDevice::new(spec.clone()), LinkSettings::default());
         let expected = compensated_run(&mut serial, &image, 1500).await;
-        let bus = SimBus::new();
-        let node = tokio::spawn(serve_canopen(SimDevice::new(spec), 5, bus.node("block")));
-        let mut can = CanBoard::connect(bus.node("station"), 5, CanSettings::default())
-            .await
-            .unwrap();
+        let (mut can, node) = can_node(spec).await;
         let got = compensated_run(&mut can, &image, 1500).await;
         node.abort();
         assert!(!can.link_stats().has_errors(), "{:?}", can.link_stats());
@@ -314,18 +329,8 @@ async fn compensated_tpdos_carry_the_serial_frames_values() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn after_a_node_reset_the_host_streams_what_the_node_sends() {
     use strapcal_drivers::can::canopen::nmt::NmtCommand;
-    use strapcal_drivers::can::{CanBoard, CanSettings, SimBus};
-    use strapcal_drivers::mock::canopen_node::serve_canopen;
     let spec = spec(12);
-    let bus = SimBus::new();
-    let node = tokio::spawn(serve_canopen(
-        SimDevice::new(spec.clone()),
-        5,
-        bus.node("block"),
-    ));
-    let mut can = CanBoard::connect(bus.node("station"), 5, CanSettings::default())
-        .await
-        .unwrap();
+    let (mut can, node) = can_node(spec.clone()).await;
     let identity = can.identify().await.unwrap();
     write_image(&mut can, &truth_model(&spec, 1).encode().unwrap())
         .await

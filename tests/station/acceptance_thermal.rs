@@ -7,10 +7,10 @@ use strapcal::config::Config;
 use strapcal::station::{Fixtures, NoProgress, Procedure, RunContext, RunReport, calibrate_with};
 use strapcal::storage::{RunStatus, Store};
 use strapcal_drivers::chamber::{Chamber, SimChamber};
-use strapcal_drivers::mock::{AirHandle, AirSettings, SimBoard, SimDevice};
+use strapcal_drivers::mock::SimBoard;
 use strapcal_drivers::rig::{Rig, SimRig};
 
-use crate::thermal::{thermal_block, thermal_config};
+use crate::thermal::{thermal_bench, thermal_block, thermal_config};
 
 /// Temperatures between the thermal calibration's setpoints (−40 … 60 °C).
 const TEMPERATURES_C: [f64; 2] = [32.0, 50.0];
@@ -36,18 +36,9 @@ impl Bench {
         let mut spec = thermal_block(seed);
         let thermal = spec.thermal.as_mut().expect("a thermal block");
         thermal.initial_c = Some(spec.environment.temperature_c + thermal.self_heating_c);
-        let mut device = SimDevice::new(spec.clone());
-        let air = AirHandle::new(AirSettings {
-            initial_c: spec.environment.temperature_c,
-            ..AirSettings::default()
-        });
-        device.attach_air(&air);
-        let rig = SimRig::new(strapcal::station::boards::mock_site(config));
-        rig.attach(&mut device);
-        let chamber =
-            SimChamber::new(air).with_probe(config.station.thermal.probe_u_c, spec.noise_seed);
+        let (board, rig, chamber, _) = thermal_bench(&spec, config);
         Self {
-            board: SimBoard::new(device),
+            board,
             rig,
             chamber,
         }

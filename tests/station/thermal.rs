@@ -43,6 +43,26 @@ pub struct ThermalOutcome {
     pub chamber_s: f64,
 }
 
+/// Block `spec` in the simulated air of a simulated chamber, on the simulated rig of the
+/// world `config` describes (latitude, local gravity); the air's handle is the chamber's
+/// clock.
+pub fn thermal_bench(
+    spec: &BlockSpec,
+    config: &Config,
+) -> (SimBoard, SimRig, SimChamber, AirHandle) {
+    let mut device = SimDevice::new(spec.clone());
+    let air = AirHandle::new(AirSettings {
+        initial_c: spec.environment.temperature_c,
+        ..AirSettings::default()
+    });
+    device.attach_air(&air);
+    let rig = SimRig::new(strapcal::station::boards::mock_site(config));
+    rig.attach(&mut device);
+    let chamber =
+        SimChamber::new(air.clone()).with_probe(config.station.thermal.probe_u_c, spec.noise_seed);
+    (SimBoard::new(device), rig, chamber, air)
+}
+
 /// Runs `thermal` on `spec` in a simulated chamber with `faults`, direct transport.
 pub async fn run_thermal(
     spec: BlockSpec,
@@ -50,22 +70,8 @@ pub async fn run_thermal(
     store: &Store,
     faults: ChamberFaults,
 ) -> ThermalOutcome {
-    let mut device = SimDevice::new(spec.clone());
-    let air = AirHandle::new(AirSettings {
-        initial_c: spec.environment.temperature_c,
-        ..AirSettings::default()
-    });
-    device.attach_air(&air);
-    // The simulated world the station's configuration describes (latitude, local gravity).
-    let rig = SimRig::new(strapcal::station::boards::mock_site(config));
-    rig.attach(&mut device);
-    let mut rig = rig;
-    let clock = air.clone();
-    let sim = SimChamber::new(air)
-        .with_probe(config.station.thermal.probe_u_c, spec.noise_seed)
-        .with_faults(faults);
-    let mut chamber = sim;
-    let mut board = SimBoard::new(device);
+    let (mut board, mut rig, chamber, clock) = thermal_bench(&spec, config);
+    let mut chamber = chamber.with_faults(faults);
     let report = calibrate_with(
         &mut board,
         Fixtures {
