@@ -45,7 +45,7 @@ pub(crate) fn interop_python() -> PathBuf {
     let python = venv.join("bin/python");
     let ready = || {
         Command::new(&python)
-            .args(["-c", "import can, canopen, serial"])
+            .args(["-c", "import can, canopen, serial, allantools"])
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .status()
