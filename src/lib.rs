@@ -12,6 +12,7 @@ pub mod csv_input;
 pub mod http;
 pub mod model_image;
 pub mod noise_export;
+pub mod noise_units;
 pub mod panel;
 pub mod report;
 pub mod selector;

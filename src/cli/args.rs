@@ -166,6 +166,9 @@ pub enum Command {
     },
     /// Print the default station configuration as TOML.
     DefaultConfig,
+    /// Print a stored noise run's IEEE 952 terms per channel, in volts and in sensor units
+    /// (°/√h, °/h, m/s/√h, µg, …) through the device's current sensor sets.
+    Noise(crate::cli::noise::NoiseArgs),
     /// Export a stored run's data.
     Export {
         /// The run.

@@ -2,13 +2,14 @@
 //! orchestration never sees raw strings.
 //!
 //! The room of the command line: the flags ([`args`]), this dispatcher, `strapcal fit`
-//! ([`fit`]), `strapcal allan` ([`allan`]), `strapcal user` / `strapcal token`
+//! ([`fit`]), `strapcal allan` ([`allan`]), `strapcal noise` ([`noise`]), `strapcal user` / `strapcal token`
 //! ([`users`]) and `strapcal dev populate` (`populate.rs`).
 
 pub mod allan;
 mod args;
 pub mod fit;
 mod mock_board;
+pub mod noise;
 pub mod nvm;
 mod populate;
 pub mod thermal;
@@ -199,6 +200,10 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             };
             let node = can_slcan_pty.then_some(node_id);
             crate::cli::mock_board::serve(spec, &config, pacing, node).await
+        }
+        Command::Noise(args) => {
+            let store = open_existing(&args.db).await?;
+            crate::cli::noise::run(&store, &args, &args.db).await
         }
         Command::Export {
             run_id,

@@ -1,5 +1,5 @@
 //! Noise runs over HTTP: the JSON analysis, the Allan-deviation plot (SVG) per channel and a
-//! page showing them.
+//! page showing them; the terms in volts and in sensor units (`crate::noise_units`).
 
 use axum::Json;
 use axum::extract::rejection::PathRejection;
@@ -11,9 +11,14 @@ use serde_json::json;
 use super::extract::{RunIdParam, parse_run_id};
 use super::plot::allan_svg;
 use super::{AppError, AppState};
-use crate::storage::NoiseChannelView;
+use crate::noise_units::{NoiseChannelUnits, with_sensor_units};
+use crate::storage::{NoiseChannelView, NoiseTermView};
+use strapcal_drivers::SerialNumber;
 
-async fn load(state: &AppState, run_id: i64) -> Result<(String, Vec<NoiseChannelView>), AppError> {
+async fn load(
+    state: &AppState,
+    run_id: i64,
+) -> Result<(SerialNumber, Vec<NoiseChannelView>), AppError> {
     let detail = state
         .store
         .run_detail(run_id)
@@ -26,15 +31,26 @@ async fn load(state: &AppState, run_id: i64) -> Result<(String, Vec<NoiseChannel
             detail.run.procedure
         )));
     }
-    Ok((detail.run.serial.to_string(), channels))
+    Ok((detail.run.serial, channels))
 }
 
-/// `GET /api/runs/{id}/noise`
+/// The channels of noise run `run_id` with their terms in sensor units, and its serial.
+async fn load_with_units(
+    state: &AppState,
+    run_id: i64,
+) -> Result<(SerialNumber, Vec<NoiseChannelUnits>), AppError> {
+    let (serial, channels) = load(state, run_id).await?;
+    let channels = with_sensor_units(&state.store, &serial, channels).await?;
+    Ok((serial, channels))
+}
+
+/// `GET /api/runs/{id}/noise`: every channel as stored (terms in volts units) with
+/// `sensor_terms`, `sensor_scale` and `sensor_units_reason` (`crate::noise_units`).
 pub(super) async fn noise_json(
     State(state): State<AppState>,
     RunIdParam(run_id): RunIdParam,
-) -> Result<Json<Vec<NoiseChannelView>>, AppError> {
-    Ok(Json(load(&state, run_id).await?.1))
+) -> Result<Json<Vec<NoiseChannelUnits>>, AppError> {
+    Ok(Json(load_with_units(&state, run_id).await?.1))
 }
 
 /// `GET /runs/{id}/allan/{channel}.svg`
@@ -59,38 +75,69 @@ pub(super) async fn allan_plot(
         .ok_or_else(|| AppError::NotFound(format!("run {run_id} has no channel {channel:?}")))?;
     Ok((
         [(header::CONTENT_TYPE, "image/svg+xml; charset=utf-8")],
-        allan_svg(&serial, run_id, view),
+        allan_svg(serial.as_str(), run_id, view),
     ))
 }
 
-/// `GET /runs/{id}/noise`: the plots and terms of every channel
-/// (`web/templates/noise.html`).
+/// A term's value ± u as the page shows it.
+fn shown(t: &NoiseTermView) -> serde_json::Value {
+    json!({
+        "term": t.term,
+        "value": format!("{:.4e}", t.value),
+        "u": format!("{:.2e}", t.u),
+        "unit": t.unit,
+    })
+}
+
+/// `GET /runs/{id}/noise`: the plots and terms of every channel, in volts and in sensor
+/// units (`web/templates/noise.html`).
 pub(super) async fn noise_page(
     State(state): State<AppState>,
     RunIdParam(run_id): RunIdParam,
 ) -> Result<Html<String>, AppError> {
-    let (serial, channels) = load(&state, run_id).await?;
+    let (serial, channels) = load_with_units(&state, run_id).await?;
     let channels: Vec<_> = channels
         .iter()
         .map(|c| {
+            let sensor = c.sensor_terms.as_deref().unwrap_or_default();
             let terms: Vec<_> = c
+                .channel
                 .terms
                 .iter()
                 .map(|t| {
-                    json!({
-                        "term": t.term,
-                        "value": format!("{:.4e}", t.value),
-                        "u": format!("{:.2e}", t.u),
-                        "unit": t.unit,
-                    })
+                    let mut row = shown(t);
+                    if let Some(s) = sensor.iter().find(|s| s.term == t.term) {
+                        row["sensor"] = shown(s);
+                    }
+                    row
                 })
                 .collect();
-            json!({ "name": c.channel, "terms": terms })
+            let scale = c.sensor_scale.as_ref().map(|s| {
+                json!({
+                    "kind": s.kind.as_str(),
+                    "axis": s.axis,
+                    "v_per_unit": format!("{:.6e}", s.v_per_si_unit),
+                    "u_rel": format!("{:.1e}", s.v_per_si_unit_u / s.v_per_si_unit),
+                    "si_unit": s.si_unit,
+                    "sensor_set_id": s.sensor_set_id,
+                    "sensor_run_id": s.sensor_run_id,
+                    "channel_set_id": s.channel_set_id,
+                    "channel_run_id": s.channel_run_id,
+                    "stale": s.stale,
+                })
+            });
+            json!({
+                "name": c.channel.channel,
+                "input": c.channel.input,
+                "terms": terms,
+                "scale": scale,
+                "reason": c.sensor_units_reason,
+            })
         })
         .collect();
     let html = state.templates.render(
         "noise.html",
-        json!({ "run_id": run_id, "serial": serial, "channels": channels }),
+        json!({ "run_id": run_id, "serial": serial.as_str(), "channels": channels }),
     )?;
     Ok(Html(html))
 }

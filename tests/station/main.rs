@@ -22,6 +22,7 @@ mod lifecycle;
 mod model_image;
 mod noise;
 mod noise_stream;
+mod noise_units;
 mod nvm;
 mod nvm_interop;
 mod nvm_views;
