@@ -467,6 +467,14 @@ async fn calibrate(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     })
     .await?;
     print!("{}", report::summary(&reports, &args.db));
+    if run.procedure == station::Procedure::Noise {
+        let passed: Vec<i64> = reports
+            .iter()
+            .filter(|(r, _)| r.status == RunStatus::Passed)
+            .filter_map(|(r, _)| r.run_id)
+            .collect();
+        crate::cli::noise::print_runs(&store, &passed, &args.db).await?;
+    }
     if let Some(path) = &args.truth_out {
         let rows = report::truth_rows(&reports, config.station.sensors.g_unit_mps2);
         std::fs::write(path, serde_json::to_string_pretty(&rows)?)

@@ -44,7 +44,32 @@ pub struct NoiseArgs {
 
 /// Runs `strapcal noise` on `store` (opened from `db`).
 pub async fn run(store: &Store, args: &NoiseArgs, db: &Path) -> anyhow::Result<ExitCode> {
-    let run_id = args.run_id;
+    let channels = load(store, args.run_id, db).await?;
+    let text = match args.format {
+        NoiseFormat::Json => serde_json::to_string_pretty(&channels)? + "\n",
+        NoiseFormat::Csv => csv(&channels),
+        NoiseFormat::Table => table(&channels),
+    };
+    print!("{text}");
+    Ok(ExitCode::SUCCESS)
+}
+
+/// After `strapcal calibrate --procedure noise`: the terms of the noise runs `run_ids` (passed,
+/// hence analysed) in volts and sensor units, as `strapcal noise` prints them.
+pub async fn print_runs(store: &Store, run_ids: &[i64], db: &Path) -> anyhow::Result<()> {
+    for &run_id in run_ids {
+        let channels = load(store, run_id, db).await?;
+        print!(
+            "\nnoise run {run_id}, terms in volts and sensor units:\n{}",
+            table(&channels)
+        );
+    }
+    Ok(())
+}
+
+/// Noise run `run_id`'s channels with their sensor units; an error for an unknown run or
+/// one without a noise analysis.
+async fn load(store: &Store, run_id: i64, db: &Path) -> anyhow::Result<Vec<NoiseChannelUnits>> {
     let detail = store
         .run_detail(run_id)
         .await?
@@ -57,14 +82,7 @@ pub async fn run(store: &Store, args: &NoiseArgs, db: &Path) -> anyhow::Result<E
             detail.run.status
         );
     }
-    let channels = with_sensor_units(store, &detail.run.serial, channels).await?;
-    let text = match args.format {
-        NoiseFormat::Json => serde_json::to_string_pretty(&channels)? + "\n",
-        NoiseFormat::Csv => csv(&channels),
-        NoiseFormat::Table => table(&channels),
-    };
-    print!("{text}");
-    Ok(ExitCode::SUCCESS)
+    Ok(with_sensor_units(store, &detail.run.serial, channels).await?)
 }
 
 /// The sensor-unit term of `t`'s symbol, if any.

@@ -270,3 +270,48 @@ async fn noise_terms_in_sensor_units_follow_the_current_sensor_sets() {
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("no noise analysis"));
 }
+
+/// `strapcal calibrate --procedure noise` prints the terms in sensor units after its summary
+/// once the block has sensor sets (a `full` run before), and says why not before.
+#[test]
+fn calibrate_procedure_noise_prints_sensor_units() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("station.db");
+    let config = dir.path().join("station.toml");
+    std::fs::write(&config, "[noise]\nduration_s = 5.0\n").unwrap();
+    let calibrate = |procedure: &str| {
+        let out = strapcal()
+            .args(["calibrate", "--mock", "--serial", "SB-UNITS-1", "--quiet"])
+            .args(["--procedure", procedure, "--config"])
+            .arg(&config)
+            .arg("--db")
+            .arg(&db)
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8(out.stdout).unwrap();
+        assert!(
+            out.status.success(),
+            "{procedure}: {stdout}\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        stdout
+    };
+    let before = calibrate("noise");
+    assert!(
+        before.contains("terms in volts and sensor units"),
+        "{before}"
+    );
+    assert!(before.contains("no calibration set"), "{before}");
+    calibrate("full");
+    let after = calibrate("noise");
+    // A 5 s recording shows N on every channel (B, K need longer ones).
+    for part in [
+        "°/√h",
+        "m/s/√h",
+        "gyro set",
+        "accelerometer set",
+        "zero input",
+    ] {
+        assert!(after.contains(part), "missing {part}: {after}");
+    }
+}
