@@ -15,8 +15,9 @@
 //!   and gyro sets);
 //! - `GET /api/devices/{serial}/runs` — `Vec<RunSummary>`, newest first;
 //! - `GET /api/runs/{id}` — `RunDetail`;
-//! - `GET /api/runs/{id}/noise` — `Vec<NoiseChannelView>` of a noise run;
-//! - `GET /runs/{id}/noise` — a noise run's plots and terms (HTML);
+//! - `GET /api/runs/{id}/noise` — `Vec<NoiseChannelUnits>` of a noise run (each
+//!   `NoiseChannelView` with its terms in sensor units, `crate::noise_units`);
+//! - `GET /runs/{id}/noise` — a noise run's plots and terms, volts and sensor units (HTML);
 //! - `GET /runs/{id}/allan/{channel}.svg` — one channel's Allan-deviation plot (SVG).
 //! - `GET /runs/{id}` — one run: header, measurements with limits and verdicts, events,
 //!   configuration, reference, coefficients, residual plots, downloads (HTML);

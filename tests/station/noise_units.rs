@@ -262,6 +262,22 @@ async fn noise_terms_in_sensor_units_follow_the_current_sensor_sets() {
     ] {
         assert!(table.contains(part), "missing {part}: {table}");
     }
+
+    // A new channel set makes the sensor sets stale: the scale keeps the gain of the channel
+    // set they were fitted against, and says so.
+    let channels_run = sim_run(&spec, Procedure::Channels, &config, &store).await;
+    let (_, json) = server.get_json(&format!("/api/runs/{noise}/noise")).await;
+    let scale = &channel(&json, "gx")["sensor_scale"];
+    assert_eq!(scale["stale"], true, "{scale}");
+    assert_eq!(
+        scale["channel_set_id"],
+        coefficients["gyro"]["channel_set_id"]
+    );
+    assert_eq!(scale["channel_run_id"], full);
+    assert_ne!(channels_run, full);
+    assert_eq!(scale["gain"].as_f64().unwrap(), gain("gx"));
+    let (stale_n, _, _) = term(&channel(&json, "gx")["sensor_terms"], "N");
+    assert_eq!(stale_n, n);
     let out = strapcal()
         .args(["noise", &full.to_string(), "--db"])
         .arg(&db)
