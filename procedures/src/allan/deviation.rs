@@ -15,6 +15,17 @@
 //! since m·ȳ_j(m) = S_{j+m} − S_j. The Hadamard variance takes a third difference of the
 //! phase, so a linear frequency drift (a ramp in y) cancels exactly; the Allan variance
 //! shows it as σ_A = R·τ/√2 (IEEE Std 952-1997 C.1.5).
+//!
+//! The sums of squares of every octave-grid m, both kinds, are computed together on the
+//! first [`CumulativeSums::variance`] of a grid m (fused, cache-blocked, on all cores: see
+//! `deviation/octave.rs`) and kept with the sums; the terms are the direct loop's, bit for
+//! bit, only their order of addition differs (compensated, ≈1e-15 relative).
+
+mod octave;
+
+use std::sync::OnceLock;
+
+use octave::Level;
 
 use crate::error::{ProcedureError, Result};
 
@@ -47,10 +58,20 @@ impl DeviationKind {
 }
 
 /// The prefix sums of one channel's recording, and its sample rate.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct CumulativeSums {
     sums: Vec<f64>,
     rate_hz: f64,
+    /// Σ of squared differences (Allan, Hadamard) per octave-grid level m = 2^k, computed
+    /// once by [`CumulativeSums::compute_octave_grid`].
+    octave: OnceLock<Vec<(f64, f64)>>,
+}
+
+/// Equal sums at an equal rate (whether the octave grid was computed yet does not matter).
+impl PartialEq for CumulativeSums {
+    fn eq(&self, other: &Self) -> bool {
+        self.sums == other.sums && self.rate_hz == other.rate_hz
+    }
 }
 
 impl CumulativeSums {
@@ -96,6 +117,25 @@ impl CumulativeSums {
             .collect()
     }
 
+    /// Computes (once; later calls return at once) the sums of squares of both kinds at
+    /// every m of the octave grid, on all cores; [`CumulativeSums::variance`] at a grid m
+    /// then reads them. Called by the first such `variance`; callers that time the phases
+    /// call it themselves.
+    pub fn compute_octave_grid(&self) {
+        self.octave_sums();
+    }
+
+    fn octave_sums(&self) -> &[(f64, f64)] {
+        self.octave.get_or_init(|| {
+            let levels: Vec<Level> = self
+                .octave_grid(DeviationKind::Allan)
+                .into_iter()
+                .filter_map(|m| Level::new(self.len(), m))
+                .collect();
+            octave::octave_sums(&self.sums, &levels)
+        })
+    }
+
     /// The variance σ²(m·τ₀) of `kind` and its number of terms, or `None` if m = 0 or the
     /// recording is shorter than one term.
     pub fn variance(&self, kind: DeviationKind, m: usize) -> Option<(f64, usize)> {
@@ -103,31 +143,57 @@ impl CumulativeSums {
         if m == 0 || m.checked_mul(kind.span())? > n {
             return None;
         }
-        let s = &self.sums;
-        let terms = n - kind.span() * m + 1;
-        let mut acc = 0.0f64;
-        match kind {
-            DeviationKind::Allan => {
-                // SP 1065 eq. 10 with m·ȳ = S_{j+m} − S_j.
-                for j in 0..terms {
-                    let d = s[j + 2 * m] - 2.0 * s[j + m] + s[j];
-                    acc += d * d;
-                }
+        let level = Level::new(n, m)?;
+        let hadamard = kind == DeviationKind::Hadamard;
+        let (acc, terms) = if m.is_power_of_two() {
+            // On the octave grid (2m ≤ n holds: span·m ≤ n).
+            let (a, h) = self.octave_sums()[m.trailing_zeros() as usize];
+            if hadamard {
+                (h, level.hadamard_terms)
+            } else {
+                (a, level.allan_terms)
             }
-            DeviationKind::Hadamard => {
-                // SP 1065 eq. 18.
-                for j in 0..terms {
-                    let d = s[j + 3 * m] - 3.0 * s[j + 2 * m] + 3.0 * s[j + m] - s[j];
-                    acc += d * d;
-                }
-            }
-        }
+        } else if hadamard {
+            (
+                octave::level_sum(&self.sums, &level, true),
+                level.hadamard_terms,
+            )
+        } else {
+            (
+                octave::level_sum(&self.sums, &level, false),
+                level.allan_terms,
+            )
+        };
         let mf = m as f64;
+        // SP 1065 eq. 10: 1/(2m²(n−2m+1)); eq. 18: 1/(6m²(n−3m+1)).
         let norm = match kind {
             DeviationKind::Allan => 2.0,
             DeviationKind::Hadamard => 6.0,
         };
         Some((acc / (norm * mf * mf * terms as f64), terms))
+    }
+}
+
+/// The running prefix sum S_k = Σ_{i<k} (y_i − y₀) with Kahan compensation (Kahan 1965),
+/// y₀ the first sample: one step per sample, the same arithmetic wherever the sums are built.
+#[derive(Clone, Copy, Debug, Default)]
+struct PrefixSum {
+    origin: Option<f64>,
+    sum: f64,
+    carry: f64,
+}
+
+impl PrefixSum {
+    /// The next sum S_{k+1} after sample y_k.
+    #[inline]
+    fn next(&mut self, y: f64) -> f64 {
+        let y0 = *self.origin.get_or_insert(y);
+        // Kahan summation of y − y₀.
+        let term = (y - y0) - self.carry;
+        let next = self.sum + term;
+        self.carry = (next - self.sum) - term;
+        self.sum = next;
+        next
     }
 }
 
@@ -138,9 +204,7 @@ pub struct SumsBuilder {
     sums: Vec<f64>,
     rate_hz: f64,
     channel: usize,
-    origin: Option<f64>,
-    sum: f64,
-    carry: f64,
+    prefix: PrefixSum,
 }
 
 impl SumsBuilder {
@@ -157,9 +221,7 @@ impl SumsBuilder {
             sums: vec![0.0],
             rate_hz,
             channel,
-            origin: None,
-            sum: 0.0,
-            carry: 0.0,
+            prefix: PrefixSum::default(),
         })
     }
 
@@ -177,13 +239,39 @@ impl SumsBuilder {
                 index: Some(self.sums.len() - 1),
             });
         }
-        let y0 = *self.origin.get_or_insert(y);
-        // Kahan summation of y − y₀.
-        let term = (y - y0) - self.carry;
-        let next = self.sum + term;
-        self.carry = (next - self.sum) - term;
-        self.sum = next;
+        let next = self.prefix.next(y);
         self.sums.push(next);
+        Ok(())
+    }
+
+    /// Appends `samples` (the continuation of the recording, e.g. read by another thread),
+    /// as many [`SumsBuilder::push`]es: the same sums bit for bit. `samples` is consumed
+    /// from its end and shrunk as it goes, so the sums and the samples together never hold
+    /// much more than one f64 per sample (the freed pages go back to the system).
+    /// Errors (naming the index) at a sample that is not finite.
+    pub fn append_samples(&mut self, mut samples: Vec<f64>) -> Result<()> {
+        /// Samples moved between two shrinks (512 KiB).
+        const STEP: usize = 1 << 16;
+        if let Some(i) = samples.iter().position(|y| !y.is_finite()) {
+            return Err(ProcedureError::NonFinite {
+                what: "sample",
+                channel: self.channel,
+                index: Some(self.len() + i),
+            });
+        }
+        self.sums.reserve_exact(samples.len());
+        samples.reverse();
+        // The running state in locals (not behind `&mut self`): the Kahan step's latency
+        // alone sets the pace.
+        let mut prefix = self.prefix;
+        while !samples.is_empty() {
+            let keep = samples.len().saturating_sub(STEP);
+            self.sums
+                .extend(samples[keep..].iter().rev().map(|&y| prefix.next(y)));
+            samples.truncate(keep);
+            samples.shrink_to_fit();
+        }
+        self.prefix = prefix;
         Ok(())
     }
 
@@ -210,6 +298,7 @@ impl SumsBuilder {
         Ok(CumulativeSums {
             sums: self.sums,
             rate_hz: self.rate_hz,
+            octave: OnceLock::new(),
         })
     }
 }
