@@ -71,16 +71,27 @@ fn bad_input_is_an_error() {
     assert!(analyze([1.0, 2.0, 3.0], 1.0, "V", 1.5, 0).is_err());
 }
 
-/// |estimate − truth| ≤ 2u over most seeds, ≤ 4u for all.
+/// |estimate − truth| ≤ 2u over most seeds, ≤ 4u for all; significant in all but a few
+/// (the goodness-of-fit test rejects a true model in 1 % of recordings, and then nothing
+/// is significant: seed 126 of the white N set is one).
 fn check_coverage(label: &str, results: &[(u64, f64, Option<NoiseTerm>)]) {
     let mut inside = 0;
+    let not_significant = results
+        .iter()
+        .filter(|r| r.2.as_ref().is_some_and(|t| !t.significant))
+        .count();
+    assert!(
+        not_significant * 10 <= results.len(),
+        "{label}: {not_significant}/{} not significant",
+        results.len()
+    );
     for (seed, truth, term) in results {
         let t = term
             .as_ref()
             .unwrap_or_else(|| panic!("{label} seed {seed}: term not found"));
         let z = (t.value - truth) / t.u;
         assert!(
-            t.u < 0.25 * t.value && t.significant,
+            t.u < 0.25 * t.value,
             "{label} seed {seed}: uncertainty {} too large for {}",
             t.u,
             t.value
@@ -235,11 +246,17 @@ fn hadamard_of_a_ramp_is_flat_where_allan_is_not() {
 }
 
 #[test]
-fn white_noise_and_a_crossing_show_no_floor() {
+fn white_noise_and_a_crossing_show_no_significant_floor() {
     for seed in 600..620u64 {
         let y = white_plus_rw(seed, 1 << 15, 1e-4, 0.0, 0.0);
         let terms = analyze(y, RATE_HZ, "V", 0.95, 0).unwrap().terms.unwrap();
-        assert!(terms.bias_instability.is_none(), "seed {seed}: {terms:?}");
+        assert!(
+            terms
+                .bias_instability
+                .as_ref()
+                .is_none_or(|b| !b.significant),
+            "seed {seed}: {terms:?}"
+        );
         assert!(
             terms
                 .rate_random_walk
@@ -249,8 +266,14 @@ fn white_noise_and_a_crossing_show_no_floor() {
         );
     }
     // White noise N = 1e-4 V/√Hz and random walk K = 1e-4 V/√s cross near τ = √3 s; the
-    // curve turns there without a flat stretch, so no floor is reported either.
+    // curve turns there without a flat stretch, so no significant floor is reported either.
     let y = white_plus_rw(640, 1 << 17, 1e-4, 1e-4, 0.0);
     let terms = analyze(y, RATE_HZ, "V", 0.95, 0).unwrap().terms.unwrap();
-    assert!(terms.bias_instability.is_none(), "seed 640: {terms:?}");
+    assert!(
+        terms
+            .bias_instability
+            .as_ref()
+            .is_none_or(|b| !b.significant),
+        "seed 640: {terms:?}"
+    );
 }

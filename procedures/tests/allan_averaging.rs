@@ -10,7 +10,9 @@
 use rand::rngs::SmallRng;
 use rand::{RngExt, SeedableRng};
 use rand_distr::StandardNormal;
-use strapcal_procedures::allan::{analyze, plan_from_allan};
+use strapcal_procedures::allan::{
+    DeviationKind, analyze, confidence_interval, equivalent_dof, plan_from_allan,
+};
 use strapcal_procedures::{CycleAccumulator, CyclePlanConfig, plan_cycles};
 
 const RATE_HZ: f64 = 100.0;
@@ -68,16 +70,13 @@ fn run(samples_per_cycle: usize) -> (Vec<f64>, Vec<f64>, Vec<u64>, bool) {
             walk_v: 0.0,
         };
         let recording: Vec<f64> = (0..1 << 16).map(|_| src.next()).collect();
-        let terms = analyze(recording, RATE_HZ, "V", 0.95, 0)
-            .unwrap()
-            .terms
-            .unwrap();
+        let noise = analyze(recording, RATE_HZ, "V", 0.95, 0).unwrap();
         let mut pilot = CycleAccumulator::new(1, samples_per_cycle).unwrap();
         for _ in 0..20 * samples_per_cycle {
             pilot.push(&[src.next()]).unwrap();
         }
         let white = plan_cycles(&pilot.finish(), &CFG).unwrap();
-        let allan = plan_from_allan(&terms, RATE_HZ, samples_per_cycle, &CFG).unwrap();
+        let allan = plan_from_allan(&noise, RATE_HZ, samples_per_cycle, &CFG).unwrap();
         shortened &= allan.cycle_shortened && allan.samples_per_cycle < samples_per_cycle;
         let e_white = calibration_error(&mut src, samples_per_cycle, white.cycles);
         z_white.push(e_white / white.predicted_offset_u_v[0]);
@@ -131,13 +130,63 @@ fn white_noise_gives_the_white_plan() {
     let recording: Vec<f64> = (0..1 << 16)
         .map(|_| NOISE_V * rng.sample::<f64, _>(StandardNormal))
         .collect();
-    let terms = analyze(recording, RATE_HZ, "V", 0.95, 0)
-        .unwrap()
-        .terms
-        .unwrap();
-    let plan = plan_from_allan(&terms, RATE_HZ, 100, &CFG).unwrap();
+    let noise = analyze(recording, RATE_HZ, "V", 0.95, 0).unwrap();
+    let plan = plan_from_allan(&noise, RATE_HZ, 100, &CFG).unwrap();
     assert!(!plan.cycle_shortened, "{plan:?}");
-    // White: σ_c = σ/√M = 1 µV, N = ⌈σ_c²/(K·u²)⌉ = 20, within the fit's few per cent.
-    assert!((18..=22).contains(&plan.cycles), "{plan:?}");
-    assert!(plan.target_reached);
+    // White: σ_c = σ/√M = 1 µV, N = ⌈(r·σ_c)²/(K·u²)⌉ = ⌈20·r²⌉ with r the curve's upper
+    // interval ratio at τ_c = 1 s (≈ 1.045 for Greenhall's ν ≈ 980), within the fit's few %.
+    let expected = (20.0 * plan.upper_ratio.powi(2)).ceil() as usize;
+    assert!(plan.upper_ratio > 1.0 && plan.upper_ratio < 1.1, "{plan:?}");
+    assert!(plan.cycles.abs_diff(expected) <= 2, "{plan:?}");
+    assert!(plan.target_reached && plan.predicted_u_upper <= CFG.target_offset_u_v);
+}
+
+#[test]
+fn greenhall_intervals_shorten_the_dwell_against_a_bound_for_every_noise_type() {
+    // White noise, cycles of τ_c = 10 s on a 655 s recording (ν ≈ 95 there), a target that
+    // needs ~100 cycles. The same recordings with the intervals of the EDF valid for any
+    // noise type (the smallest of SP 1065's simple fits, what strapcal used before) give a
+    // wider upper bound on σ_c, so the plan needs more cycles for the same target.
+    let cfg = CyclePlanConfig {
+        target_offset_u_v: 1.4e-8,
+        ..CFG
+    };
+    let (mut greenhall, mut conservative, mut compared) = (0, 0, 0);
+    for seed in 0..20u64 {
+        let mut rng = SmallRng::seed_from_u64(500 + seed);
+        let recording: Vec<f64> = (0..1 << 16)
+            .map(|_| NOISE_V * rng.sample::<f64, _>(StandardNormal))
+            .collect();
+        let noise = analyze(recording, RATE_HZ, "V", 0.95, 0).unwrap();
+        let mut wide = noise.clone();
+        let n = noise.samples;
+        for p in &mut wide.allan.points {
+            p.edf = equivalent_dof(DeviationKind::Allan, n, p.m);
+            (p.ci_low, p.ci_high) = confidence_interval(p.dev, p.edf, 0.95);
+        }
+        let tight = plan_from_allan(&noise, RATE_HZ, 1000, &cfg).unwrap();
+        let loose = plan_from_allan(&wide, RATE_HZ, 1000, &cfg).unwrap();
+        assert!(
+            tight.upper_ratio < loose.upper_ratio,
+            "seed {seed}: {tight:?} {loose:?}"
+        );
+        assert!(
+            tight.cycles <= loose.cycles,
+            "seed {seed}: {tight:?} {loose:?}"
+        );
+        // A seed whose fit keeps an insignificant drift term cannot reach the target at all.
+        if tight.target_reached && loose.target_reached {
+            assert!(
+                tight.cycles < loose.cycles,
+                "seed {seed}: {tight:?} {loose:?}"
+            );
+            compared += 1;
+            greenhall += tight.cycles;
+            conservative += loose.cycles;
+        }
+    }
+    eprintln!(
+        "cycles over {compared} seeds: Greenhall intervals {greenhall}, conservative {conservative}"
+    );
+    assert!(compared >= 8, "only {compared}/20 seeds reach the target");
 }

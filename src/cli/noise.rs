@@ -169,6 +169,32 @@ fn table(channels: &[NoiseChannelUnits]) -> String {
             ),
         };
     }
+    out.push_str("\nIEEE 952 model fit (docs/noise.md):\n");
+    for c in channels {
+        let name = &c.channel.channel;
+        let _ = match &c.channel.fit_check {
+            None => writeln!(out, "  {name}: not checked"),
+            Some(f) => writeln!(
+                out,
+                "  {name}: {} over {:.3}–{:.3} s (χ² {} on {} dof, p {}){}{}",
+                if f.fits {
+                    "fits"
+                } else {
+                    "DOES NOT FIT, no term significant"
+                },
+                f.range.from_s,
+                f.range.to_s,
+                f.chi2.map_or("–".into(), |c| format!("{c:.2}")),
+                f.dof,
+                f.p_value.map_or("–".into(), |p| format!("{p:.3}")),
+                tau_ranges(" misses at ", &f.failing),
+                f.whole_curve.as_ref().map_or(String::new(), |w| tau_ranges(
+                    "; the whole curve does not fit, misses at ",
+                    &w.failing
+                )),
+            ),
+        };
+    }
     if channels.iter().any(|c| c.channel.input == "zero") {
         out.push_str(
             "(zero input: the acquisition chain's noise referred to the sensor axis, not the \
@@ -176,4 +202,16 @@ fn table(channels: &[NoiseChannelUnits]) -> String {
         );
     }
     out
+}
+
+/// `prefix` and the τ ranges, or nothing if there are none.
+fn tau_ranges(prefix: &str, ranges: &[strapcal_procedures::allan::TauRange]) -> String {
+    if ranges.is_empty() {
+        return String::new();
+    }
+    let list: Vec<String> = ranges
+        .iter()
+        .map(|r| format!("{:.3}–{:.3} s", r.from_s, r.to_s))
+        .collect();
+    format!("{prefix}{}", list.join(", "))
 }

@@ -14,6 +14,7 @@ use super::{AppError, AppState};
 use crate::noise_units::{NoiseChannelUnits, with_sensor_units};
 use crate::storage::{NoiseChannelView, NoiseTermView};
 use strapcal_drivers::SerialNumber;
+use strapcal_procedures::allan::{FitCheck, TauRange};
 
 async fn load(
     state: &AppState,
@@ -132,6 +133,7 @@ pub(super) async fn noise_page(
                 "terms": terms,
                 "scale": scale,
                 "reason": c.sensor_units_reason,
+                "fit": c.channel.fit_check.as_ref().map(fit_view),
             })
         })
         .collect();
@@ -140,4 +142,25 @@ pub(super) async fn noise_page(
         json!({ "run_id": run_id, "serial": serial.as_str(), "channels": channels }),
     )?;
     Ok(Html(html))
+}
+
+/// The goodness-of-fit check as the page shows it (procedures' `allan::FitCheck`).
+fn fit_view(f: &FitCheck) -> serde_json::Value {
+    let ranges = |r: &[TauRange]| {
+        r.iter()
+            .map(|r| format!("{:.3}–{:.3} s", r.from_s, r.to_s))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    json!({
+        "fits": f.fits,
+        "chi2": f.chi2.map(|c| format!("{c:.2}")),
+        "dof": f.dof,
+        "p_value": f.p_value.map(|p| format!("{p:.3}")),
+        "level": f.level,
+        "range": ranges(std::slice::from_ref(&f.range)),
+        "failing": ranges(&f.failing),
+        "whole_curve_failing": f.whole_curve.as_ref().map(|w| ranges(&w.failing)),
+        "whole_curve_p": f.whole_curve.as_ref().and_then(|w| w.p_value).map(|p| format!("{p:.3}")),
+    })
 }

@@ -4,7 +4,7 @@
 //! streamed chunk by chunk in `noise_chunks.rs`).
 
 use serde::{Deserialize, Serialize};
-use strapcal_procedures::allan::{AllanPoint, ChannelNoise, DeviationKind};
+use strapcal_procedures::allan::{AllanPoint, ChannelNoise, DeviationKind, FitCheck};
 
 use super::write::require_running;
 use super::{StorageError, Store};
@@ -35,7 +35,8 @@ pub struct NoiseTermView {
     pub u: f64,
     /// Unit, e.g. "V/√Hz".
     pub unit: String,
-    /// value > 2u.
+    /// The model fits and the term's coefficient C exceeds 2.576·u(C) (procedures'
+    /// `allan::terms`).
     pub significant: bool,
 }
 
@@ -60,6 +61,9 @@ pub struct NoiseChannelView {
     pub terms: Vec<NoiseTermView>,
     /// Fitted σ²(τ) = Σ C_k τ^k, k = −2 … 2 (V²·s^−k), if there was a fit.
     pub model_coefficients: Option<[f64; 5]>,
+    /// Whether that model fits the curve (`None` if there was no fit, or stored before the
+    /// test existed).
+    pub fit_check: Option<FitCheck>,
 }
 
 /// A noise run's raw recording, in volts.
@@ -75,8 +79,26 @@ pub struct NoiseRecording {
     pub complete: bool,
 }
 
-type ChannelRow = (i64, String, String, f64, i64, Option<String>);
-type PointRow = (String, i64, f64, f64, Option<f64>, Option<f64>, i64, f64);
+type ChannelRow = (
+    i64,
+    String,
+    String,
+    f64,
+    i64,
+    Option<String>,
+    Option<String>,
+);
+type PointRow = (
+    String,
+    i64,
+    f64,
+    f64,
+    Option<f64>,
+    Option<f64>,
+    i64,
+    f64,
+    Option<i64>,
+);
 
 impl Store {
     /// Stores the noise analysis of running run `run_id`, all or none, which marks its
@@ -118,10 +140,17 @@ impl Store {
                 .terms
                 .as_ref()
                 .map(|t| serde_json::to_string(&t.model_coefficients).unwrap_or_default());
+            let fit_check = c
+                .noise
+                .terms
+                .as_ref()
+                .and_then(|t| t.fit.as_ref())
+                .map(|f| serde_json::to_string(f).unwrap_or_default());
             sqlx::query(
                 "INSERT INTO noise_channels (run_id, channel_index, channel_name, input, rate_hz,
-                                             samples, volts_per_code, model_coefficients)
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                                             samples, volts_per_code, model_coefficients,
+                                             fit_check)
+                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
             )
             .bind(run_id)
             .bind(i64::from(c.channel_index))
@@ -131,6 +160,7 @@ impl Store {
             .bind(c.noise.samples as i64)
             .bind(c.volts_per_code)
             .bind(model)
+            .bind(fit_check)
             .execute(&mut *tx)
             .await
             .map_err(|e| StorageError::query(action(), e))?;
@@ -138,8 +168,9 @@ impl Store {
                 for p in &curve.points {
                     sqlx::query(
                         "INSERT INTO noise_curve_points (run_id, channel_index, kind, m, tau_s,
-                                         dev, ci_low, ci_high, n_terms, edf, confidence)
-                         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                                         dev, ci_low, ci_high, n_terms, edf, confidence,
+                                         noise_alpha)
+                         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     )
                     .bind(run_id)
                     .bind(i64::from(c.channel_index))
@@ -152,6 +183,7 @@ impl Store {
                     .bind(p.n_terms as i64)
                     .bind(p.edf)
                     .bind(curve.confidence)
+                    .bind(p.noise_alpha.map(i64::from))
                     .execute(&mut *tx)
                     .await
                     .map_err(|e| StorageError::query(action(), e))?;
@@ -187,7 +219,8 @@ impl Store {
     pub async fn noise(&self, run_id: i64) -> Result<Vec<NoiseChannelView>, StorageError> {
         let action = || format!("reading the noise analysis of run {run_id}");
         let rows: Vec<ChannelRow> = sqlx::query_as(
-            "SELECT channel_index, channel_name, input, rate_hz, samples, model_coefficients
+            "SELECT channel_index, channel_name, input, rate_hz, samples, model_coefficients,
+                    fit_check
              FROM noise_channels WHERE run_id = ? ORDER BY channel_index",
         )
         .bind(run_id)
@@ -195,9 +228,9 @@ impl Store {
         .await
         .map_err(|e| StorageError::query(action(), e))?;
         let mut out = Vec::with_capacity(rows.len());
-        for (index, channel, input, rate_hz, samples, model) in rows {
+        for (index, channel, input, rate_hz, samples, model, fit_check) in rows {
             let points: Vec<PointRow> = sqlx::query_as(
-                "SELECT kind, m, tau_s, dev, ci_low, ci_high, n_terms, edf
+                "SELECT kind, m, tau_s, dev, ci_low, ci_high, n_terms, edf, noise_alpha
                  FROM noise_curve_points WHERE run_id = ? AND channel_index = ?
                  ORDER BY kind, m",
             )
@@ -207,7 +240,7 @@ impl Store {
             .await
             .map_err(|e| StorageError::query(action(), e))?;
             let (mut allan, mut hadamard) = (Vec::new(), Vec::new());
-            for (kind, m, tau_s, dev, lo, hi, n_terms, edf) in points {
+            for (kind, m, tau_s, dev, lo, hi, n_terms, edf, alpha) in points {
                 let p = AllanPoint {
                     m: m as usize,
                     tau_s,
@@ -216,6 +249,7 @@ impl Store {
                     ci_high: hi.unwrap_or(f64::NAN),
                     n_terms: n_terms as usize,
                     edf,
+                    noise_alpha: alpha.and_then(|a| i32::try_from(a).ok()),
                 };
                 if kind == DeviationKind::Allan.as_str() {
                     allan.push(p);
@@ -244,6 +278,17 @@ impl Store {
                     )
                 }
             };
+            let fit_check = match fit_check {
+                None => None,
+                Some(text) => {
+                    Some(
+                        serde_json::from_str(&text).map_err(|e| StorageError::Corrupt {
+                            what: format!("noise fit check of run {run_id} channel {channel}"),
+                            problem: e.to_string(),
+                        })?,
+                    )
+                }
+            };
             out.push(NoiseChannelView {
                 channel_index: index as u32,
                 channel,
@@ -263,6 +308,7 @@ impl Store {
                     })
                     .collect(),
                 model_coefficients,
+                fit_check,
             });
         }
         Ok(out)

@@ -21,6 +21,7 @@ mod interop;
 mod lifecycle;
 mod model_image;
 mod noise;
+mod noise_interop;
 mod noise_stream;
 mod noise_units;
 mod nvm;

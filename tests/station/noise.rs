@@ -164,12 +164,13 @@ fn simulated_ramp_and_ripple_are_visible() {
     );
 }
 
-/// A noise run of 20 s at 1000 Hz on block seed 31 (channel `ax` with a random walk), stored
-/// in a file database.
+/// A noise run of 20 s at 1000 Hz on block seed 31 (channel `ax` with a random walk of
+/// 20 µV/√s, which the fit's honest u tells from flicker on a record this short), stored in a
+/// file database.
 async fn noise_run() -> (tempfile::TempDir, Store, i64, BlockSpec) {
     let (dir, store) = crate::support::file_store().await;
     let mut spec = crate::support::block(31);
-    spec.channels[0].drift_v_per_sqrt_s = 5e-6;
+    spec.channels[0].drift_v_per_sqrt_s = 2e-5;
     let mut station = crate::support::quick_config().station;
     station.noise.duration_s = 20.0;
     let config = Config::from_station(station).unwrap();
@@ -223,7 +224,10 @@ async fn noise_run_is_stored_with_curves_terms_and_recording() {
     // The random walk on ax shows as K.
     let ax = &channels[0];
     let k = ax.terms.iter().find(|t| t.term == "K").expect("K of ax");
-    assert!((k.value / 5e-6 - 1.0).abs() < 0.5, "ax: {k:?} vs 5e-6");
+    assert!((k.value / 2e-5 - 1.0).abs() < 0.5, "ax: {k:?} vs 2e-5");
+    assert!(k.significant, "ax: {k:?}");
+    let fit = ax.fit_check.as_ref().expect("the fit is checked");
+    assert!(fit.fits, "ax: {fit:?}");
     let recording = store.noise_recording(run_id).await.unwrap().unwrap();
     assert_eq!(recording.channels[0], "ax");
     assert_eq!(recording.volts[0].len(), 20_000);
@@ -252,9 +256,27 @@ async fn allan_plot_is_served_as_svg_over_http() {
     assert_eq!(json.as_array().unwrap().len(), 8);
     assert_eq!(json[0]["channel"], "ax");
     assert_eq!(json[0]["allan"].as_array().unwrap().len(), 14);
+    // Each point names the noise type its Greenhall EDF assumed; each channel its fit check.
+    assert!(
+        json[0]["allan"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|p| p["noise_alpha"].is_i64())
+    );
+    assert_eq!(
+        json[0]["fit_check"]["fits"], true,
+        "{}",
+        json[0]["fit_check"]
+    );
+    assert!(json[0]["fit_check"]["p_value"].as_f64().unwrap() >= 0.01);
     let (status, page) = server.get(&format!("/runs/{run_id}/noise")).await;
     assert_eq!(status, 200);
     assert!(page.contains(&format!("/runs/{run_id}/allan/gz.svg")));
+    assert!(
+        page.contains("class=\"fit-check fits\">IEEE 952 model over 0.001–8.192 s: fits"),
+        "{page}"
+    );
     let (status, _) = server.get(&format!("/runs/{run_id}/allan/nope.svg")).await;
     assert_eq!(status, 404);
     let (status, _) = server.get(&format!("/runs/{run_id}/allan/ax.png")).await;

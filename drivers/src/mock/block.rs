@@ -229,7 +229,7 @@ pub struct ChannelSpec {
     /// Bias instability B (IEEE 952 flicker floor σ_A ≈ 0.664·B), V (0 = none). Simulated as
     /// a sum of first-order Gauss–Markov processes, one per decade of correlation time from
     /// `bias_instability_tau_min_s` to `bias_instability_tau_max_s`, each of standard
-    /// deviation B·√(ln 10/(2π)), which makes the spectrum ≈ B²/(2πf) in between.
+    /// deviation B·√(ln 10/π), which makes the two-sided spectrum ≈ B²/(2πf) in between.
     #[serde(default)]
     pub bias_instability_v: f64,
     /// Shortest Gauss–Markov correlation time of the bias instability, s.

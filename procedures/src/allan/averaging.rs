@@ -15,14 +15,19 @@
 //!    zero and full-scale stages: the non-white part of the model at the span is what
 //!    averaging cannot remove (for a random walk, C₁·T = K²T/3 is the variance of its mean
 //!    over T about its starting value);
-//! 4. N is the smallest count in [min_cycles, max_cycles] with u ≤ target, or, if none
-//!    reaches it, the count with the smallest u (flagged as not reached).
+//! 4. the noise is itself an estimate: σ_c is also taken at the upper end of the curve's
+//!    confidence interval at τ_c (the ratio ci_high/σ̂ of the curve, interpolated in log τ,
+//!    applied to the model), giving u_upper;
+//! 5. N is the smallest count in [min_cycles, max_cycles] with u_upper ≤ target, or, if
+//!    none reaches it, the count with the smallest u (flagged as not reached).
 //!
-//! For white noise C₀ = C₁ = C₂ = 0 and σ_c = σ/√M, so the plan equals the white-noise one.
+//! For white noise C₀ = C₁ = C₂ = 0 and σ_c = σ/√M, so the plan is the white-noise one with
+//! σ_c at its upper bound. The intervals are Greenhall's for the identified noise type
+//! (`edf.rs`); they are tighter than a bound valid for every type, and N falls with them.
 
 use serde::{Deserialize, Serialize};
 
-use super::NoiseTerms;
+use super::{AllanPoint, ChannelNoise, NoiseTerms};
 use crate::error::{ProcedureError, Result};
 use crate::plan::CyclePlanConfig;
 
@@ -37,6 +42,10 @@ pub struct AllanPlan {
     pub cycle_adev: f64,
     /// Predicted standard uncertainty of the averaged offset (step 3 of the module doc).
     pub predicted_u: f64,
+    /// The same with σ_c at the upper end of the curve's interval (step 4); N is chosen on it.
+    pub predicted_u_upper: f64,
+    /// That upper end over σ̂ at τ_c (1 without a curve).
+    pub upper_ratio: f64,
     /// τ of the model's Allan minimum, s (infinite if the model has no minimum: white).
     pub minimum_tau_s: f64,
     /// Whether M was cut to the Allan minimum.
@@ -45,10 +54,30 @@ pub struct AllanPlan {
     pub target_reached: bool,
 }
 
-/// Plans M and N from the fitted noise `terms` of a recording at `rate_hz`, starting from
-/// the requested `samples_per_cycle` and the target and bounds of `cfg`.
+/// Plans M and N from the analysis `noise` of a recording at `rate_hz` (its fitted terms
+/// and its Allan curve's intervals), starting from the requested `samples_per_cycle` and the
+/// target and bounds of `cfg`. Errors if the analysis has no terms.
 pub fn plan_from_allan(
+    noise: &ChannelNoise,
+    rate_hz: f64,
+    samples_per_cycle: usize,
+    cfg: &CyclePlanConfig,
+) -> Result<AllanPlan> {
+    let terms = noise
+        .terms
+        .as_ref()
+        .ok_or(ProcedureError::InvalidArgument {
+            field: "noise",
+            reason: "the recording is too short for an Allan fit",
+        })?;
+    plan_from_terms(terms, &noise.allan.points, rate_hz, samples_per_cycle, cfg)
+}
+
+/// [`plan_from_allan`] from the `terms` and the Allan curve `points` (may be empty: no
+/// interval, upper ratio 1).
+pub fn plan_from_terms(
     terms: &NoiseTerms,
+    points: &[AllanPoint],
     rate_hz: f64,
     samples_per_cycle: usize,
     cfg: &CyclePlanConfig,
@@ -78,29 +107,53 @@ pub fn plan_from_allan(
     };
     let tau_c_s = m as f64 * tau0_s;
     let cycle_adev = terms.model_adev(tau_c_s);
+    let upper_ratio = upper_ratio_at(points, tau_c_s);
     let k = cfg.stages as f64;
-    let predicted = |n: usize| {
+    let predicted = |n: usize, sigma_c: f64| {
         let span_s = 2.0 * k * n as f64 * tau_c_s;
         let drift = c[2] + c[3] * span_s + c[4] * span_s * span_s;
-        (cycle_adev * cycle_adev / (k * n as f64) + drift).sqrt()
+        (sigma_c * sigma_c / (k * n as f64) + drift).sqrt()
     };
+    let upper = |n: usize| predicted(n, cycle_adev * upper_ratio);
     let chosen = (cfg.min_cycles..=cfg.max_cycles)
-        .find(|&n| predicted(n) <= cfg.target_offset_u_v)
+        .find(|&n| upper(n) <= cfg.target_offset_u_v)
         .unwrap_or_else(|| {
             (cfg.min_cycles..=cfg.max_cycles)
-                .min_by(|&a, &b| predicted(a).total_cmp(&predicted(b)))
+                .min_by(|&a, &b| upper(a).total_cmp(&upper(b)))
                 .unwrap_or(cfg.min_cycles)
         });
-    let predicted_u = predicted(chosen);
+    let predicted_u_upper = upper(chosen);
     Ok(AllanPlan {
         samples_per_cycle: m,
         cycles: chosen,
         cycle_adev,
-        predicted_u,
+        predicted_u: predicted(chosen, cycle_adev),
+        predicted_u_upper,
+        upper_ratio,
         minimum_tau_s,
         cycle_shortened,
-        target_reached: predicted_u <= cfg.target_offset_u_v,
+        target_reached: predicted_u_upper <= cfg.target_offset_u_v,
     })
+}
+
+/// ci_high/σ̂ of the curve at `tau_s`, interpolated in log τ between the points around it
+/// (the nearest end point outside the curve); 1 if no point has a finite interval.
+fn upper_ratio_at(points: &[AllanPoint], tau_s: f64) -> f64 {
+    let usable: Vec<(f64, f64)> = points
+        .iter()
+        .filter(|p| p.dev > 0.0 && p.ci_high.is_finite() && p.tau_s > 0.0)
+        .map(|p| (p.tau_s.ln(), (p.ci_high / p.dev).ln()))
+        .collect();
+    let x = tau_s.ln();
+    let ln_ratio = match usable.iter().position(|p| p.0 >= x) {
+        None => usable.last().map(|p| p.1),
+        Some(0) => usable.first().map(|p| p.1),
+        Some(i) => {
+            let (a, b) = (usable[i - 1], usable[i]);
+            Some(a.1 + (b.1 - a.1) * (x - a.0) / (b.0 - a.0))
+        }
+    };
+    ln_ratio.map_or(1.0, f64::exp)
 }
 
 /// τ of the minimum of the model σ_A(τ), scanned on 40 points per decade from τ₀ to 10⁹·τ₀;

@@ -117,6 +117,16 @@ impl CumulativeSums {
             .collect()
     }
 
+    /// The first `count` non-overlapping m-averages (S_{(k+1)m} − S_{km})/m, less y₀ (for
+    /// the noise identification, which ignores a constant); fewer if the recording ends.
+    pub fn block_means(&self, m: usize, count: usize) -> Vec<f64> {
+        let m = m.max(1);
+        (0..count)
+            .take_while(|k| (k + 1) * m < self.sums.len())
+            .map(|k| (self.sums[(k + 1) * m] - self.sums[k * m]) / m as f64)
+            .collect()
+    }
+
     /// Computes (once; later calls return at once) the sums of squares of both kinds at
     /// every m of the octave grid, on all cores; [`CumulativeSums::variance`] at a grid m
     /// then reads them. Called by the first such `variance`; callers that time the phases

@@ -8,8 +8,12 @@
 //!     σ̂·√(ν/χ²_{(1+c)/2}(ν))  ≤  σ  ≤  σ̂·√(ν/χ²_{(1−c)/2}(ν))                  (SP 1065 eq. 34)
 //! ```
 //!
-//! ν comes from the simple empirical fits of Howe, Allan & Barnes (1981), as tabulated in
-//! SP 1065 §5.3 for the overlapping Allan variance, N phase points, averaging factor m:
+//! ν at each point is Greenhall's ([`super::greenhall`]) for the noise type identified at
+//! that τ ([`super::noise_id`]), as SP 1065 §5.3 and Stable32 do: the overlapping Allan
+//! variance is the d = 2 difference of N = n + 1 phase points, the Hadamard d = 3. Where
+//! Greenhall's method has no answer (white PM at the last τ, r ≤ d), the smallest of the
+//! simple empirical fits of Howe, Allan & Barnes (1981), as tabulated in SP 1065 §5.3, is
+//! used, which is conservative:
 //!
 //! ```text
 //!     white FM:   ν = [3(N−1)/(2m) − 2(N−2)/N] · 4m²/(4m²+5)
@@ -17,11 +21,9 @@
 //!     RW FM:      ν = (N−2)/m · [(N−1)² − 3m(N−1) + 4m²]/(N−3)²
 //! ```
 //!
-//! The noise type at each τ is not identified; the smallest of the three is used, which is
-//! conservative (at most a factor 1.5 below the white-FM value). For the Hadamard variance
-//! the same formulas are evaluated with N reduced by m, which gives the same number of
-//! terms (n − 3m + 1) as the Allan estimator; this is an approximation, not a published fit.
-//! ν is finally kept within [1, number of terms].
+//! (for the Hadamard variance evaluated with N reduced by m, the same number of terms
+//! n − 3m + 1 as the Allan estimator; an approximation, not a published fit), kept within
+//! [1, number of terms].
 //!
 //! The chi-squared quantiles are computed exactly (bisection on the regularised incomplete
 //! gamma function), since ν is small at the longest τ where the Wilson–Hilferty
@@ -29,8 +31,15 @@
 
 use super::deviation::DeviationKind;
 
-/// Equivalent degrees of freedom of the overlapping `kind` variance at averaging factor `m`
-/// from `n` samples (see the module doc for the formulas).
+/// ν of the overlapping `kind` variance at averaging factor `m` from `n` samples for noise
+/// type `alpha` (S_y ∝ f^α): Greenhall's, or [`equivalent_dof`] where his method has none.
+pub fn point_edf(kind: DeviationKind, alpha: i32, n: usize, m: usize) -> f64 {
+    super::greenhall::edf_greenhall(alpha, kind.span() as u32, m, n + 1, true)
+        .unwrap_or_else(|| equivalent_dof(kind, n, m))
+}
+
+/// The conservative ν of the overlapping `kind` variance at averaging factor `m` from `n`
+/// samples whatever the noise (the smallest of the simple fits of the module doc).
 pub fn equivalent_dof(kind: DeviationKind, n: usize, m: usize) -> f64 {
     let span = kind.span();
     if m == 0 || m.saturating_mul(span) > n {

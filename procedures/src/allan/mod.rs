@@ -4,7 +4,11 @@
 //! The thesis chose its averaging "by experiment"; this module measures the noise instead.
 //! A recording of one channel (volts at a fixed rate) becomes [`CumulativeSums`] in one pass,
 //! then an [`AllanCurve`] on the octave grid m = 1, 2, 4, … (τ = m/rate, up to the largest m
-//! with one full term), then [`NoiseTerms`] (Q, N, B, K, R with units and uncertainties).
+//! with one full term) with the noise type identified at each τ and Greenhall's intervals
+//! for it, then [`NoiseTerms`] (Q, N, B, K, R with units and uncertainties, fitted by
+//! generalized least squares with the points' correlations, and a goodness-of-fit test
+//! [`FitCheck`] without which no term is called significant). `docs/noise.md` states the
+//! method and the measured false-alarm rates.
 //! A recording too long to hold (a 24-hour run) is analysed instead in one forward pass
 //! over its stored integer codes with [`OctavePass`], in bounded memory, to the same values.
 //! [`plan_from_allan`] turns the terms into an averaging plan that stays honest when the noise
@@ -21,16 +25,25 @@
 //! ```
 
 mod averaging;
+mod covariance;
 mod deviation;
 mod edf;
+mod fit;
+mod greenhall;
+mod noise_id;
 mod streaming;
 mod terms;
 
 use serde::{Deserialize, Serialize};
 
-pub use averaging::{AllanPlan, plan_from_allan};
+pub use averaging::{AllanPlan, plan_from_allan, plan_from_terms};
 pub use deviation::{CumulativeSums, DeviationKind, SumsBuilder};
-pub use edf::{chi_squared_cdf, chi_squared_quantile_exact, confidence_interval, equivalent_dof};
+pub use edf::{
+    chi_squared_cdf, chi_squared_quantile_exact, confidence_interval, equivalent_dof, point_edf,
+};
+pub use fit::{FIT_LEVEL, FitCheck, SIGNIFICANCE_Z, TauRange};
+pub use greenhall::edf_greenhall;
+pub use noise_id::{MAX_MEANS, MIN_MEANS, NoiseId, assign_types, identify};
 pub use streaming::OctavePass;
 pub use terms::{FLICKER_FACTOR, NoiseTerm, NoiseTerms, extract_terms};
 
@@ -51,8 +64,13 @@ pub struct AllanPoint {
     pub ci_high: f64,
     /// Number of (overlapping) terms in the sum.
     pub n_terms: usize,
-    /// Equivalent degrees of freedom ν.
+    /// Equivalent degrees of freedom ν (Greenhall's, for `noise_alpha`).
     pub edf: f64,
+    /// The noise type the EDF assumes: α of S_y ∝ f^α identified at this τ (lag-1
+    /// autocorrelation, `noise_id`), or carried from a shorter τ; `None` on curves stored
+    /// before the identification existed.
+    #[serde(default)]
+    pub noise_alpha: Option<i32>,
 }
 
 /// A deviation curve on the octave grid.
@@ -70,27 +88,46 @@ pub struct AllanCurve {
 
 /// The `kind` deviation of `sums` on the octave grid, with intervals at `confidence`.
 pub fn allan_curve(sums: &CumulativeSums, kind: DeviationKind, confidence: f64) -> AllanCurve {
+    let n = sums.len();
     let variances = sums.octave_grid(kind).into_iter().filter_map(|m| {
-        sums.variance(kind, m)
-            .map(|(var, n_terms)| (m, var, n_terms))
+        sums.variance(kind, m).map(|(var, n_terms)| {
+            let means = sums.block_means(m, id_means(n, m));
+            (m, var, n_terms, identify(&means, kind.span() as u32))
+        })
     });
-    curve_from_variances(kind, sums.rate_hz(), sums.len(), confidence, variances)
+    curve_from_variances(kind, sums.rate_hz(), n, confidence, variances)
 }
 
-/// The curve of `kind` from its variances `(m, σ², n_terms)` on a recording of `n` samples at
-/// `rate_hz`: deviations, EDF and intervals at `confidence` (shared by the in-memory sums and
-/// the streaming [`OctavePass`]).
+/// How many m-averages the noise identification at m uses on n samples: the first
+/// ⌊(n − 1)/m⌋, at most [`MAX_MEANS`] (the same in one pass and in memory).
+fn id_means(n: usize, m: usize) -> usize {
+    ((n - 1) / m.max(1)).min(MAX_MEANS)
+}
+
+/// The curve of `kind` from its variances `(m, σ², n_terms, noise id)` on a recording of
+/// `n` samples at `rate_hz`: deviations, the noise type per τ, Greenhall's EDF for it and
+/// intervals at `confidence` (shared by the in-memory sums and the streaming
+/// [`OctavePass`]).
 fn curve_from_variances(
     kind: DeviationKind,
     rate_hz: f64,
     n: usize,
     confidence: f64,
-    variances: impl Iterator<Item = (usize, f64, usize)>,
+    variances: impl Iterator<Item = (usize, f64, usize, Option<NoiseId>)>,
 ) -> AllanCurve {
-    let points = variances
-        .map(|(m, var, n_terms)| {
+    let rows: Vec<_> = variances.collect();
+    let ids: Vec<Option<NoiseId>> = rows.iter().map(|r| r.3).collect();
+    let lowest = match kind {
+        DeviationKind::Allan => -2,
+        DeviationKind::Hadamard => -4,
+    };
+    let types = assign_types(&ids, lowest);
+    let points = rows
+        .into_iter()
+        .zip(types)
+        .map(|((m, var, n_terms, _), alpha)| {
             let dev = var.sqrt();
-            let edf = equivalent_dof(kind, n, m);
+            let edf = point_edf(kind, alpha, n, m);
             let (ci_low, ci_high) = confidence_interval(dev, edf, confidence);
             AllanPoint {
                 m,
@@ -100,6 +137,7 @@ fn curve_from_variances(
                 ci_high,
                 n_terms,
                 edf,
+                noise_alpha: Some(alpha),
             }
         })
         .collect();

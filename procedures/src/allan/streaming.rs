@@ -15,8 +15,13 @@
 //! differences are added in f64 with Neumaier compensation and scaled to volts² at the end.
 //! The result equals [`super::analyze`] on the volts `c_i · volts_per_code` to rounding
 //! (≈1e-14 relative on recordings of minutes; tested to 1e-12).
+//!
+//! For the noise identification at each τ (`noise_id.rs`) the pass also keeps the first
+//! [`super::MAX_MEANS`] non-overlapping m-averages of every level, the same ones the
+//! in-memory analysis uses, so memory stays bounded (≤ 2¹⁶ values per level).
 
 use super::deviation::DeviationKind;
+use super::noise_id::identify;
 use super::{AllanCurve, ChannelNoise, curve_from_variances, noise_from_curves};
 use crate::error::{ProcedureError, Result};
 
@@ -54,6 +59,10 @@ struct Level {
     at_3m: Option<usize>,
     allan: Compensated,
     hadamard: Compensated,
+    /// The first non-overlapping m-averages (of codes), for the noise identification.
+    means: Vec<f64>,
+    /// How many of them to keep (`super::id_means`).
+    means_wanted: usize,
 }
 
 /// Accumulates the overlapping Allan and Hadamard variances of one channel's recording of n
@@ -118,6 +127,8 @@ impl OctavePass {
                 at_3m: if 3 * m <= samples { at(3 * m) } else { None },
                 allan: Compensated::default(),
                 hadamard: Compensated::default(),
+                means: Vec::new(),
+                means_wanted: super::id_means(samples, m),
             })
             .collect();
         Ok(Self {
@@ -164,8 +175,17 @@ impl OctavePass {
         let j = self.next_j;
         let s0 = sums[0];
         for level in &mut self.levels {
+            if level.means.len() < level.means_wanted && j.is_multiple_of(level.m) {
+                let s1 = sums[level.at_m];
+                level
+                    .means
+                    .push(s1.wrapping_sub(s0) as f64 / level.m as f64);
+            }
             if j + 2 * level.m > self.samples {
-                break;
+                if level.means.len() >= level.means_wanted {
+                    break;
+                }
+                continue;
             }
             let s1 = sums[level.at_m];
             let s2 = sums[level.at_2m];
@@ -217,7 +237,7 @@ impl OctavePass {
                     };
                     let mf = l.m as f64;
                     let var = acc.value() * scale / (norm * mf * mf * terms as f64);
-                    (l.m, var, terms)
+                    (l.m, var, terms, identify(&l.means, span as u32))
                 })
             });
             curve_from_variances(kind, self.rate_hz, n, confidence, variances)

@@ -15,20 +15,26 @@
 //!
 //! N is a *density*: the standard deviation of one sample of white noise at rate f is
 //! N·√f (discrete), not N. The coefficients C_k of σ² = Σ C_k τ^k (k = −2 … 2) are fitted
-//! by weighted non-negative least squares over the curve points (weights ν/(2σ⁴), the
-//! variance of σ̂² being 2σ⁴/ν, re-weighted twice with the fitted model), and each term is
-//! read from its coefficient. That is the least-squares form of Annex C's reading of each
-//! slope at τ = 1 s or 3 s. B alone is read, as in Annex C, on the flat part of the curve
-//! (σ/0.664 at its lowest flat point), since a real floor is only flicker-like and the
-//! fitted C₀ then absorbs too little of it.
-//! A term whose coefficient the fit sets to zero is not visible in the recording and
-//! reported as `None`. The standard uncertainty of each
-//! coefficient comes from the fit's covariance (the chi-squared EDF of every point); the
-//! correlation between octave points is ignored there, so it is multiplied by √2.
+//! by non-negative generalized least squares over the curve points ([`super::fit`]), with
+//! the covariance of the points under the model itself ([`super::covariance`]): first with
+//! each point's own variance and no correlation, then three times with the covariance of
+//! the model just fitted. Each term is read from its coefficient, B = √C₀/0.664 included:
+//! that is the least-squares form of Annex C's reading of each slope at τ = 1 s or 3 s and
+//! of the flat floor. Its standard uncertainty is the coefficient's from the fit's
+//! covariance (value·u(C)/(2C)).
+//!
+//! A term is **significant** when the model fits ([`FitCheck::fits`]) and its coefficient
+//! exceeds [`SIGNIFICANCE_Z`]·u(C): for a term absent from the data the estimate of C is
+//! about N(0, u²) cut at 0, so that is a one-sided 0.5 % false alarm (nominal; measured 0–2 %
+//! and stated as ≤ 2.5 % in `procedures/tests/allan_fit.rs` and `docs/noise.md`). A term whose coefficient the fit sets to zero is not
+//! visible in the recording and reported as `None`.
 
+use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 use super::AllanPoint;
+use super::covariance::{Level, model_covariance};
+use super::fit::{FitCheck, Fitted, SIGNIFICANCE_Z, check_fit, gls_nnls};
 
 /// One extracted noise term with its unit.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -39,7 +45,8 @@ pub struct NoiseTerm {
     pub u: f64,
     /// Unit, e.g. "V/√Hz".
     pub unit: String,
-    /// True if the term is significant (value > 2u).
+    /// True if the model fits and the term's coefficient C exceeds 2.576·u(C) (false alarm
+    /// ≤ 2.5 % for an absent term; see the module doc).
     pub significant: bool,
 }
 
@@ -58,6 +65,9 @@ pub struct NoiseTerms {
     pub rate_ramp: Option<NoiseTerm>,
     /// The fitted model σ²(τ) = Σ C_k τ^k, coefficients for k = −2, −1, 0, 1, 2.
     pub model_coefficients: [f64; 5],
+    /// Whether that model fits the curve (`None` on analyses stored before the test).
+    #[serde(default)]
+    pub fit: Option<FitCheck>,
     /// τ of the lowest point of the measured curve, s.
     pub minimum_tau_s: f64,
     /// The Allan deviation there, u.
@@ -91,196 +101,142 @@ impl NoiseTerms {
 /// (2 ln 2/π)^½ = 0.664, the flicker floor factor (IEEE 952 C.3).
 pub const FLICKER_FACTOR: f64 = 0.664_282_3;
 
+/// Fewest points a trimmed fit keeps (and at least half of the curve's).
+const MIN_TRIMMED_POINTS: usize = 5;
+
 /// Fits the terms to Allan-deviation `points` of a signal in `unit`. `None` if fewer than
 /// two points are usable.
+///
+/// If the model does not fit the whole curve, the end point with the larger |z| is dropped
+/// and the model refitted, until it fits or half the points, at least
+/// [`MIN_TRIMMED_POINTS`], remain: a recording
+/// whose noise leaves the five-term model at one end (a Gauss–Markov floor that ends, a
+/// sampling filter) still gets terms from the range the model describes. The check then
+/// names the range fitted and keeps the whole curve's failure (`FitCheck::whole_curve`).
 pub fn extract_terms(points: &[AllanPoint], unit: &str) -> Option<NoiseTerms> {
     let pts: Vec<&AllanPoint> = points
         .iter()
-        .filter(|p| p.dev.is_finite() && p.dev > 0.0 && p.edf > 0.0)
+        .filter(|p| p.dev.is_finite() && p.dev > 0.0 && p.edf > 0.0 && p.tau_s > 0.0)
         .collect();
     if pts.len() < 2 {
         return None;
     }
-    let mut weights_var: Vec<f64> = pts.iter().map(|p| p.dev * p.dev).collect();
-    let mut fit = nnls_fit(&pts, &weights_var)?;
-    for _ in 0..2 {
-        weights_var = pts
-            .iter()
-            .zip(&weights_var)
-            .map(|(p, old)| {
-                let model: f64 = (0..5).map(|k| fit.0[k] * p.tau_s.powi(k as i32 - 2)).sum();
-                if model > 0.0 { model } else { *old }
-            })
-            .collect();
-        fit = nnls_fit(&pts, &weights_var)?;
-    }
-    let (c, u_c) = fit;
-    // Coefficient → term: value = scale·√C, u = value·u(C)/(2C), √2 for octave correlation.
-    let term = |k: usize, scale: f64, unit: String| -> Option<NoiseTerm> {
-        (c[k] > 0.0).then(|| {
-            let value = scale * c[k].sqrt();
-            let u = value * std::f64::consts::SQRT_2 * u_c[k] / (2.0 * c[k]);
-            NoiseTerm {
-                value,
-                u,
-                unit,
-                significant: value > 2.0 * u,
+    let (mut fit, mut check) = fit_points(&pts)?;
+    if !check.fits {
+        let whole = check.clone();
+        let (mut lo, mut hi) = (0, pts.len());
+        let keep = MIN_TRIMMED_POINTS.max(pts.len().div_ceil(2));
+        let mut last = check.clone();
+        while !last.fits && hi - lo > keep {
+            let z = &last.residual_z;
+            if z[0].abs() >= z[z.len() - 1].abs() {
+                lo += 1;
+            } else {
+                hi -= 1;
             }
-        })
-    };
+            let Some((f, c)) = fit_points(&pts[lo..hi]) else {
+                break;
+            };
+            last = c;
+            if last.fits {
+                fit = f;
+                check = last.clone();
+                check.whole_curve = Some(Box::new(whole.clone()));
+            }
+        }
+    }
     let lowest = pts
         .iter()
         .min_by(|a, b| a.dev.total_cmp(&b.dev))
         .expect("at least two points");
-    let bias_instability = read_floor(&pts).map(|p| {
-        let value = p.dev / FLICKER_FACTOR;
-        let u = value / (2.0 * p.edf).sqrt();
-        NoiseTerm {
-            value,
-            u,
-            unit: unit.to_owned(),
-            significant: value > 2.0 * u,
+    Some(terms_from_fit(&fit, check, unit, lowest))
+}
+
+/// The GLS fit of the model to `pts` and its goodness-of-fit check.
+fn fit_points(pts: &[&AllanPoint]) -> Option<(Fitted, FitCheck)> {
+    let k = pts.len();
+    let tau: Vec<f64> = pts.iter().map(|p| p.tau_s).collect();
+    let var: Vec<f64> = pts.iter().map(|p| p.dev * p.dev).collect();
+    // The recording behind the points: rate = m/τ, n = terms + 2m − 1.
+    let rate_hz = pts[0].m as f64 / pts[0].tau_s;
+    let n = pts[0].n_terms + 2 * pts[0].m - 1;
+    let levels: Vec<Level> = pts
+        .iter()
+        .map(|p| Level {
+            m: p.m,
+            terms: p.n_terms,
+        })
+        .collect();
+    let model_at = |c: &[f64; 5]| -> Vec<f64> {
+        tau.iter()
+            .zip(&var)
+            .map(|(t, v)| {
+                let m: f64 = (0..5).map(|q| c[q] * t.powi(q as i32 - 2)).sum();
+                if m > 0.0 { m } else { *v }
+            })
+            .collect()
+    };
+    let sd = |model: &[f64], nu: &[f64]| -> Vec<f64> {
+        model
+            .iter()
+            .zip(nu)
+            .map(|(m, n)| m * (2.0 / n).sqrt())
+            .collect()
+    };
+    let identity = DMatrix::identity(k, k);
+    let own_nu: Vec<f64> = pts.iter().map(|p| p.edf).collect();
+    let mut fit = gls_nnls(&tau, &var, &sd(&var, &own_nu), &identity)?;
+    let mut covariance = None;
+    for _ in 0..3 {
+        let Some((nu, rho)) = model_covariance(&levels, n, rate_hz, &fit.c) else {
+            break;
+        };
+        let rho = DMatrix::from_row_slice(k, k, &rho);
+        match gls_nnls(&tau, &var, &sd(&model_at(&fit.c), &nu), &rho) {
+            Some(next) => fit = next,
+            None => break,
         }
-    });
-    Some(NoiseTerms {
+        covariance = Some((nu, rho));
+    }
+    let model = model_at(&fit.c);
+    let params = fit.c.iter().filter(|c| **c > 0.0).count();
+    let check = match model_covariance(&levels, n, rate_hz, &fit.c) {
+        Some((nu, rho)) => {
+            let rho = DMatrix::from_row_slice(k, k, &rho);
+            check_fit(&tau, &var, &model, &nu, &rho, params)
+        }
+        None => {
+            let (nu, rho) = covariance.unwrap_or((own_nu, identity));
+            check_fit(&tau, &var, &model, &nu, &rho, params)
+        }
+    };
+    Some((fit, check))
+}
+
+/// The terms in `unit` from a fit and its check; `lowest` is the curve's lowest point.
+fn terms_from_fit(fit: &Fitted, check: FitCheck, unit: &str, lowest: &AllanPoint) -> NoiseTerms {
+    let (c, u_c) = (fit.c, fit.u);
+    // Coefficient → term: value = scale·√C, u = value·u(C)/(2C).
+    let term = |q: usize, scale: f64, unit: String| -> Option<NoiseTerm> {
+        (c[q] > 0.0).then(|| {
+            let value = scale * c[q].sqrt();
+            NoiseTerm {
+                value,
+                u: value * u_c[q] / (2.0 * c[q]),
+                unit,
+                significant: check.fits && c[q] > SIGNIFICANCE_Z * u_c[q],
+            }
+        })
+    };
+    NoiseTerms {
         quantization: term(0, 1.0 / 3f64.sqrt(), format!("{unit}·s")),
         white_density: term(1, 1.0, format!("{unit}/√Hz")),
-        bias_instability,
+        bias_instability: term(2, 1.0 / FLICKER_FACTOR, unit.to_owned()),
         rate_random_walk: term(3, 3f64.sqrt(), format!("{unit}/√s")),
         rate_ramp: term(4, std::f64::consts::SQRT_2, format!("{unit}/s")),
         model_coefficients: c,
+        fit: Some(check),
         minimum_tau_s: lowest.tau_s,
         minimum_adev: lowest.dev,
-    })
-}
-
-/// The flat part of the curve (IEEE 952 C.3): the lowest point whose log-log slopes to
-/// both neighbours are within ±0.25 and each significantly (2u) away from −½ and +½, with
-/// u(slope) = √(1/(2ν_a) + 1/(2ν_b))/ln(τ_b/τ_a) from the EDFs. `None` if the curve never
-/// flattens (e.g. white noise only). Where other terms still contribute there, B = σ/0.664
-/// reads high (an upper bound). The u of B is that point's u(σ̂)/σ ≈ 1/√(2ν).
-fn read_floor<'a>(pts: &[&'a AllanPoint]) -> Option<&'a AllanPoint> {
-    let flat = |a: &AllanPoint, b: &AllanPoint| {
-        let ratio = (b.tau_s / a.tau_s).ln();
-        let slope = (b.dev / a.dev).ln() / ratio;
-        let u = (0.5 / a.edf + 0.5 / b.edf).sqrt() / ratio;
-        slope.abs() <= 0.25 && (slope + 0.5).abs() > 2.0 * u && (slope - 0.5).abs() > 2.0 * u
-    };
-    pts.windows(3)
-        .filter(|w| flat(w[0], w[1]) && flat(w[1], w[2]))
-        .map(|w| w[1])
-        .min_by(|a, b| a.dev.total_cmp(&b.dev))
-}
-
-/// Weighted non-negative least squares of σ̂² = Σ C_k τ^k; `var_i` is the σ² used in the
-/// weight of point i. Returns (C, u(C)). The NNLS optimum is the best unconstrained fit
-/// among the subsets of terms whose coefficients all come out positive, so all 31 subsets
-/// are tried.
-fn nnls_fit(pts: &[&AllanPoint], var_i: &[f64]) -> Option<([f64; 5], [f64; 5])> {
-    let mut best: Option<(f64, [f64; 5], [f64; 5])> = None;
-    for subset in 1u32..32 {
-        let ks: Vec<usize> = (0..5).filter(|k| subset & (1 << k) != 0).collect();
-        if ks.len() > pts.len() {
-            continue;
-        }
-        let Some((coef, cov_diag, chi2)) = weighted_lsq(pts, var_i, &ks) else {
-            continue;
-        };
-        if coef.iter().any(|c| *c <= 0.0) {
-            continue;
-        }
-        if best.as_ref().is_none_or(|b| chi2 < b.0) {
-            let mut c = [0.0; 5];
-            let mut u = [0.0; 5];
-            for (j, &k) in ks.iter().enumerate() {
-                c[k] = coef[j];
-                u[k] = cov_diag[j].sqrt();
-            }
-            best = Some((chi2, c, u));
-        }
     }
-    best.map(|(_, c, u)| (c, u))
-}
-
-/// Unconstrained weighted least squares on the terms `ks`: (coefficients, variances, χ²).
-fn weighted_lsq(
-    pts: &[&AllanPoint],
-    var_i: &[f64],
-    ks: &[usize],
-) -> Option<(Vec<f64>, Vec<f64>, f64)> {
-    let p = ks.len();
-    // Rows scaled by √w = √(ν/2)/σ²; columns scaled to unit norm for conditioning.
-    let rows: Vec<(Vec<f64>, f64)> = pts
-        .iter()
-        .zip(var_i)
-        .map(|(pt, v)| {
-            let sw = (pt.edf / 2.0).sqrt() / v;
-            let a = ks
-                .iter()
-                .map(|&k| sw * pt.tau_s.powi(k as i32 - 2))
-                .collect();
-            (a, sw * pt.dev * pt.dev)
-        })
-        .collect();
-    let norms: Vec<f64> = (0..p)
-        .map(|j| rows.iter().map(|r| r.0[j] * r.0[j]).sum::<f64>().sqrt())
-        .collect();
-    if norms.iter().any(|n| !(n.is_finite() && *n > 0.0)) {
-        return None;
-    }
-    let mut ata = vec![vec![0.0; p]; p];
-    let mut atb = vec![0.0; p];
-    for (a, b) in &rows {
-        for i in 0..p {
-            atb[i] += a[i] / norms[i] * b;
-            for j in 0..p {
-                ata[i][j] += a[i] / norms[i] * a[j] / norms[j];
-            }
-        }
-    }
-    let inv = invert(ata)?;
-    let scaled: Vec<f64> = (0..p)
-        .map(|i| (0..p).map(|j| inv[i][j] * atb[j]).sum())
-        .collect();
-    let coef: Vec<f64> = (0..p).map(|i| scaled[i] / norms[i]).collect();
-    let var: Vec<f64> = (0..p).map(|i| inv[i][i] / (norms[i] * norms[i])).collect();
-    let chi2 = rows
-        .iter()
-        .map(|(a, b)| {
-            let r = b - a.iter().zip(&coef).map(|(x, c)| x * c).sum::<f64>();
-            r * r
-        })
-        .sum();
-    Some((coef, var, chi2))
-}
-
-/// Inverse of a small symmetric positive matrix by Gauss–Jordan with partial pivoting.
-fn invert(mut a: Vec<Vec<f64>>) -> Option<Vec<Vec<f64>>> {
-    let p = a.len();
-    let mut inv: Vec<Vec<f64>> = (0..p)
-        .map(|i| (0..p).map(|j| if i == j { 1.0 } else { 0.0 }).collect())
-        .collect();
-    for col in 0..p {
-        let pivot = (col..p).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
-        if a[pivot][col].abs() < 1e-12 {
-            return None;
-        }
-        a.swap(col, pivot);
-        inv.swap(col, pivot);
-        let d = a[col][col];
-        for j in 0..p {
-            a[col][j] /= d;
-            inv[col][j] /= d;
-        }
-        for i in 0..p {
-            if i != col {
-                let f = a[i][col];
-                for j in 0..p {
-                    a[i][j] -= f * a[col][j];
-                    inv[i][j] -= f * inv[col][j];
-                }
-            }
-        }
-    }
-    Some(inv)
 }

@@ -200,17 +200,17 @@ pub async fn allan_cycle_plan(
     let mut terms = Vec::with_capacity(builders.len());
     for (i, b) in builders.into_iter().enumerate() {
         let sums = b.finish().map_err(RunError::procedure(PILOT))?;
-        terms.push(
-            analyze_sums(&sums, "V", 0.95)
-                .terms
-                .ok_or_else(|| RunError::BadData {
-                    step: PILOT.into(),
-                    message: format!(
-                        "channel {}: recording too short for an Allan fit",
-                        ctx.names[i]
-                    ),
-                })?,
-        );
+        let noise = analyze_sums(&sums, "V", 0.95);
+        if noise.terms.is_none() {
+            return Err(RunError::BadData {
+                step: PILOT.into(),
+                message: format!(
+                    "channel {}: recording too short for an Allan fit",
+                    ctx.names[i]
+                ),
+            });
+        }
+        terms.push(noise);
     }
     let plans = |m: usize| -> Result<Vec<AllanPlan>, RunError> {
         terms
