@@ -267,8 +267,8 @@ fn bandwidth() -> (f64, f64) {
         let (c, r) = chunk.as_chunks::<8>();
         let mut acc = [0.0; 8];
         for x in c {
-            for l in 0..8 {
-                acc[l] += x[l];
+            for (a, v) in acc.iter_mut().zip(x) {
+                *a += v;
             }
         }
         acc.iter().sum::<f64>() + r.iter().sum::<f64>()
