@@ -126,6 +126,68 @@ fn simulated_bias_instability_floor_is_0_664_b_over_seeds() {
     }
 }
 
+/// The configuration issue 15 reported on (white 2 µV per sample and B = 5 µV, 100 Hz): the
+/// old fit missed the curve at 14 of 15 τ and still called B = 1.54 µV ± 13 nV and a K that
+/// is not there significant. Over 8 noise seeds of 2¹⁸ samples the fit now either fits (on
+/// the whole curve or a trimmed range it names) with B within 3u plus the Gauss–Markov
+/// sum's 5 % ripple of the truth and no significant K, or says it does not fit and calls
+/// nothing significant. (The B = 1.54 µV figure is the issue's, not re-measured here.)
+#[test]
+fn the_simulated_bias_instability_is_fitted_or_refused_never_misreported() {
+    let b_v = 5e-6;
+    let (mut fitted, mut refused) = (0, 0);
+    for seed in 0..8u64 {
+        let y = simulated_zero(
+            |s| {
+                s.noise_seed = 7000 + seed;
+                s.channels[0].noise_v = 2e-6;
+                s.channels[0].bias_instability_v = b_v;
+            },
+            1 << 18,
+            100,
+        );
+        let terms = analyze(y, 100.0, "V", 0.95, 0).unwrap().terms.unwrap();
+        let fit = terms.fit.as_ref().unwrap();
+        let significant = terms
+            .named()
+            .iter()
+            .filter(|(_, t)| t.is_some_and(|t| t.significant))
+            .count();
+        if !fit.fits {
+            refused += 1;
+            assert_eq!(significant, 0, "seed {seed}: {terms:?}");
+            assert!(!fit.failing.is_empty(), "seed {seed}: {fit:?}");
+            continue;
+        }
+        fitted += 1;
+        let b = terms.bias_instability.as_ref().expect("B fitted");
+        assert!(
+            (b.value - b_v).abs() <= 3.0 * b.u + 0.05 * b_v,
+            "seed {seed}: B {b:?} vs {b_v:e}, fit over {:?}",
+            fit.range
+        );
+        assert!(
+            terms
+                .rate_random_walk
+                .as_ref()
+                .is_none_or(|k| !k.significant),
+            "seed {seed}: {terms:?}"
+        );
+        println!(
+            "seed {seed}: B = {:.3e} ± {:.1e} V over {:.2}–{:.1} s (whole curve fits: {})",
+            b.value,
+            b.u,
+            fit.range.from_s,
+            fit.range.to_s,
+            fit.whole_curve.is_none()
+        );
+    }
+    println!("issue 15's configuration: fitted {fitted}, refused {refused} of 8");
+    // Measured: 4 fitted (after trimming the τ below the sum's shortest correlation time,
+    // 0.1 s, where the curve is not flicker), 4 refused.
+    assert!(fitted >= 3, "fitted only {fitted} of 8");
+}
+
 #[test]
 fn simulated_ramp_and_ripple_are_visible() {
     let y = simulated_zero(
