@@ -50,7 +50,8 @@ use strapcal_drivers::SerialNumber;
 
 use crate::config::{Config, SensorsConfig};
 use crate::storage::{
-    ChannelCoefficientRecord, ModelSources, NoiseChannelView, NoiseTermView, StorageError, Store,
+    ChannelCoefficientRecord, ModelSources, NoiseChannelView, NoiseTermView, SensorSetView,
+    StorageError, Store, StoredSetId,
 };
 
 /// Standard gravity, m/s² (the g of µg; CGPM 1901).
@@ -309,6 +310,36 @@ impl Triad {
     }
 }
 
+/// What [`set_diagonal`] reads: the set's id, the diagonal, its u, and (channel set, channel
+/// run, stale).
+type SetDiagonal<'a> = (
+    &'a StoredSetId,
+    [f64; 3],
+    [f64; 3],
+    (Option<i64>, Option<i64>, bool),
+);
+
+/// A current sensor set's id, the diagonal of its scale/misalignment matrix and that
+/// diagonal's u, and (channel set, channel run, stale) of the fit; `None` without a set.
+/// `matrices` picks (S or M, its u) from the triad's estimate.
+fn set_diagonal<'a, E>(
+    id: &'a Option<StoredSetId>,
+    view: &'a Option<SensorSetView<E>>,
+    matrices: impl Fn(&E) -> (&[[f64; 3]; 3], &[[f64; 3]; 3]),
+) -> Option<SetDiagonal<'a>> {
+    let (Some(id), Some(v)) = (id, view) else {
+        return None;
+    };
+    let d = |m: &[[f64; 3]; 3]| [m[0][0], m[1][1], m[2][2]];
+    let (value, u) = matrices(&v.estimate);
+    Some((
+        id,
+        d(value),
+        d(u),
+        (v.channel_set_id, v.channel_run_id, v.stale),
+    ))
+}
+
 /// The current `kind` set of the device in `sources` with the configuration of its run and
 /// the channel set it was fitted against; `Ok(None)` if there is none, `Ok(Some(Err))` with
 /// the reason it cannot be used.
@@ -318,35 +349,18 @@ async fn triad(
     kind: SensorKind,
 ) -> Result<Option<Result<Triad, String>>, StorageError> {
     let c = &sources.coefficients;
-    let (id, diagonal, diagonal_u, fit) = match kind {
+    let read = match kind {
         SensorKind::Accelerometer => {
-            let (Some(id), Some(v)) = (&sources.accelerometer_set, &c.accelerometer) else {
-                return Ok(None);
-            };
-            let e = &v.estimate;
-            let d = |m: &[[f64; 3]; 3]| [m[0][0], m[1][1], m[2][2]];
-            let fit = (v.channel_set_id, v.channel_run_id, v.stale);
-            (
-                id,
-                d(&e.scale_misalignment),
-                d(&e.scale_misalignment_u),
-                fit,
-            )
+            set_diagonal(&sources.accelerometer_set, &c.accelerometer, |e| {
+                (&e.scale_misalignment, &e.scale_misalignment_u)
+            })
         }
-        SensorKind::Gyro => {
-            let (Some(id), Some(v)) = (&sources.gyro_set, &c.gyro) else {
-                return Ok(None);
-            };
-            let e = &v.estimate;
-            let d = |m: &[[f64; 3]; 3]| [m[0][0], m[1][1], m[2][2]];
-            let fit = (v.channel_set_id, v.channel_run_id, v.stale);
-            (
-                id,
-                d(&e.scale_misalignment),
-                d(&e.scale_misalignment_u),
-                fit,
-            )
-        }
+        SensorKind::Gyro => set_diagonal(&sources.gyro_set, &c.gyro, |e| {
+            (&e.scale_misalignment, &e.scale_misalignment_u)
+        }),
+    };
+    let Some((id, diagonal, diagonal_u, fit)) = read else {
+        return Ok(None);
     };
     let (channel_set_id, channel_run_id, stale) = fit;
     let name = kind.as_str();
